@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 import numpy as np
@@ -69,24 +70,211 @@ def _env_rollout(args) -> int:
 
 
 def _env_plot(args) -> int:
-    import matplotlib.pyplot as plt
-
     from workloads.baselines import make_baseline
     from workloads.episodes import play, replay_trace
-    from workloads.figures import episode_figure
+    from workloads.figures import episode_figure, save_figure_as
 
     episode = play(make_baseline(args.policy, args.policy_seed), args.seed, steps=args.steps)
     observations, trace = replay_trace(args.seed, episode.actions)
     figure = episode_figure(
         observations, trace, episode.rewards, episode.actions, title=f"scenario {args.seed}, {args.policy}"
     )
-    try:
-        figure.savefig(args.output, dpi=120, bbox_inches="tight")
-    except (OSError, ValueError) as error:
-        raise UserError(f"evodemo env plot: cannot write {args.output!r}: {error}") from None
-    finally:
-        plt.close(figure)
+    save_figure_as(figure, args.output)
     print(f"wrote {args.output} (return {episode.episode_return:.2f})")
+    return 0
+
+
+def _seed_spec(text: str):
+    from orchestrator.seeds import parse_seeds
+
+    try:
+        return parse_seeds(text, "--seeds")
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("--seeds: ")) from None
+
+
+def _add_config_option(parser) -> None:
+    parser.add_argument(
+        "--config",
+        action="append",
+        required=True,
+        metavar="YAML",
+        help="experiment config; give several to merge them (later files override earlier ones)",
+    )
+
+
+def _add_cluster_options(parser) -> None:
+    parser.add_argument("--address", help="Ray cluster to join ('auto' for the one this machine belongs to)")
+    parser.add_argument("--workers", type=_positive_int, help="CPUs of the local Ray started without --address")
+    parser.add_argument("--no-ray", action="store_true", help="run serially in this process (for debugging)")
+
+
+def _load_config(args):
+    from orchestrator.config import load_config
+
+    return load_config(args.config)
+
+
+def _store_location(args, config) -> str:
+    return args.store or config.demos.store or f"runs/{config.name}/demos"
+
+
+def _add_demo_commands(commands) -> None:
+    demos = commands.add_parser("demos", help="generate, query and summarise GA demonstrations")
+    sub = demos.add_subparsers(dest="demos_command", required=True, parser_class=_Parser)
+
+    generate = sub.add_parser("generate", help="run the GA on scenario seeds and store the demonstrations")
+    _add_config_option(generate)
+    generate.add_argument("--seeds", type=_seed_spec, help="seeds like 10108-10347 or 1,5,9-12 (default: demo_seeds)")
+    generate.add_argument("--store", help="store path or URI (default: demos.store, else runs/<name>/demos)")
+    _add_cluster_options(generate)
+    generate.set_defaults(handler=_demos_generate)
+
+    query = sub.add_parser("query", help="print or export stored demonstrations")
+    query.add_argument("--store", required=True, help="store path or URI")
+    query.add_argument("--table", choices=["episodes", "transitions"], default="episodes")
+    query.add_argument("--seeds", type=_seed_spec, help="only these scenario seeds")
+    query.add_argument("--min-margin", type=float, help="only demonstrations at least this much better than RB")
+    query.add_argument("--accepted", action="store_true", help="only accepted episodes")
+    query.add_argument("--columns", help="comma-separated columns to show")
+    query.add_argument("--format", choices=["table", "csv", "parquet"], default="table")
+    query.add_argument("-o", "--output", help="file to write (required for parquet)")
+    query.set_defaults(handler=_demos_query)
+
+    summary = sub.add_parser("summary", help="seeds tried and accepted, mean returns and margin")
+    summary.add_argument("--store", required=True, help="store path or URI")
+    summary.add_argument("--json", action="store_true", help="print JSON")
+    summary.set_defaults(handler=_demos_summary)
+
+
+def _demos_generate(args) -> int:
+    from orchestrator.demo_sweep import generate
+    from orchestrator.store import DemoStore
+
+    config = _load_config(args)
+    location = _store_location(args, config)
+    store = DemoStore(location, create=True)
+    report = generate(config, store, args.seeds, address=args.address, workers=args.workers, use_ray=not args.no_ray)
+    print(
+        f"{report.requested} seeds requested: {report.skipped} already stored, {report.written} written now "
+        f"({report.accepted} accepted), {len(report.failed)} failed, {report.wall_s:.1f} s; store {location}"
+    )
+    for seed, error in sorted(report.failed.items()):
+        print(f"  seed {seed} failed: {error}", file=sys.stderr)
+    return 1 if report.failed else 0
+
+
+def _demos_query(args) -> int:
+    import pyarrow.compute as pc
+
+    from orchestrator.store import DemoStore
+
+    store = DemoStore(args.store)
+    columns = [c.strip() for c in args.columns.split(",")] if args.columns else None
+    if args.table == "transitions":
+        table = store.transitions(seeds=args.seeds, min_margin=args.min_margin, columns=columns)
+    else:
+        expression = None
+        conditions = []
+        if args.seeds is not None:
+            conditions.append(pc.field("seed").isin(list(args.seeds)))
+        if args.min_margin is not None:
+            conditions.append(pc.field("margin") >= args.min_margin)
+        if args.accepted:
+            conditions.append(pc.field("accepted"))
+        for condition in conditions:
+            expression = condition if expression is None else expression & condition
+        default = ["seed", "ga_return", "rule_based_return", "random_return", "margin", "accepted"]
+        table = store.episodes(expression, columns=columns or default).sort_by("seed")
+    if args.format == "parquet":
+        if not args.output:
+            raise UserError("evodemo demos query: --format parquet needs -o FILE")
+        import pyarrow.parquet as pq
+
+        pq.write_table(table, args.output)
+        print(f"wrote {table.num_rows} rows to {args.output}")
+        return 0
+    frame = table.to_pandas()
+    text = frame.to_csv(index=False) if args.format == "csv" else frame.to_string(index=False)
+    if args.output:
+        with open(args.output, "w") as handle:
+            handle.write(text)
+        print(f"wrote {table.num_rows} rows to {args.output}")
+    else:
+        print(text)
+    return 0
+
+
+def _demos_summary(args) -> int:
+    import json
+
+    from orchestrator.store import DemoStore
+
+    summary = DemoStore(args.store).summary()
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    for key, value in summary.items():
+        print(f"{key:>24}: {value:.3f}" if isinstance(value, float) else f"{key:>24}: {value}")
+    return 0
+
+
+def _add_search_commands(commands) -> None:
+    search = commands.add_parser("search", help="plan the best action sequence of one scenario")
+    sub = search.add_subparsers(dest="search_command", required=True, parser_class=_Parser)
+    exhaustive = sub.add_parser("exhaustive", help="exact optimum by depth-first search (short horizons)")
+    exhaustive.add_argument("--seed", type=_non_negative_int, required=True, help="scenario seed")
+    exhaustive.add_argument("--steps", type=_positive_int, default=15, help="horizon (default 15, at most 30)")
+    exhaustive.set_defaults(handler=_search_exhaustive)
+    ga = sub.add_parser("ga", help="the paper's GA on one scenario")
+    ga.add_argument("--seed", type=_non_negative_int, required=True, help="scenario seed")
+    ga.add_argument("--steps", type=_positive_int, default=100, help="horizon (default 100)")
+    ga.add_argument("--ga-seed", type=_non_negative_int, default=0, help="seed of the GA's generator")
+    ga.add_argument("--config", action="append", metavar="YAML", help="take GA settings from these configs")
+    ga.add_argument("--plot", metavar="FILE", help="write the fitness-over-generations figure")
+    ga.set_defaults(handler=_search_ga)
+
+
+def _print_sequence(actions, value: float, label: str) -> None:
+    print(f"{label}: return {value:.2f}")
+    print("sequence: " + "".join(str(int(a)) for a in actions))
+
+
+def _search_exhaustive(args) -> int:
+    from workloads.exhaustive import best_sequence
+
+    result = best_sequence(args.seed, args.steps, progress=None)
+    _print_sequence(
+        result.best_actions, result.best_return, f"exhaustive optimum, scenario {args.seed}, {args.steps} steps"
+    )
+    print(f"{result.plant_steps} plant-steps in {result.wall_s:.3f} s")
+    return 0
+
+
+def _search_ga(args) -> int:
+    from workloads.ga import GAConfig, run_ga
+
+    config = _load_config(args) if args.config else None
+    ga_config = config.ga if config else GAConfig()
+    params = config.plant if config else None
+    rule_based = None
+    if ga_config.seed_with_rule_based:
+        from workloads.baselines import RuleBasedPolicy
+        from workloads.episodes import play
+
+        rule_based = play(RuleBasedPolicy(), args.seed, args.steps, params).actions
+    result = run_ga(
+        args.seed, ga_config, horizon=args.steps, seed=args.ga_seed, params=params, rule_based_actions=rule_based
+    )
+    _print_sequence(result.best_actions, result.best_return, f"GA best, scenario {args.seed}, {args.steps} steps")
+    print(
+        f"{result.evaluations} evaluations in {result.wall_s:.3f} s, best found in generation {result.best_generation}"
+    )
+    if args.plot:
+        from workloads.figures import ga_fitness_figure, save_figure_as
+
+        save_figure_as(ga_fitness_figure(result.history, title=f"GA on scenario {args.seed}"), args.plot)
+        print(f"wrote {args.plot}")
     return 0
 
 
@@ -94,6 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_env_commands(commands)
+    _add_demo_commands(commands)
+    _add_search_commands(commands)
     return parser
 
 
@@ -101,8 +291,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return args.handler(args)
-    except UserError as error:
-        print(f"error: {error}", file=sys.stderr)
+    except (UserError, ValueError) as error:
+        # Bad input of any layer (arguments, configs, stores, plant parameters) is one line;
+        # EVODEMO_DEBUG=1 shows the traceback.
+        if os.environ.get("EVODEMO_DEBUG"):
+            raise
+        message = " ".join(str(error).split())
+        print(f"error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted; finished work is kept, rerun the same command to continue", file=sys.stderr)

@@ -42,7 +42,7 @@ class RandomPolicy:
 
     name = "random"
 
-    def __init__(self, seed: int = 0) -> None:
+    def __init__(self, seed: int | list[int] = 0) -> None:
         self.seed = seed
         self._rng = np.random.default_rng(seed)
 

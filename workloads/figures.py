@@ -98,3 +98,31 @@ def episode_figure(
     bale_count = sum(len(b) for b in log.values())
     figure.suptitle(f"{title}  return {float(np.sum(rewards)):.2f}, {bale_count} bales".strip())
     return figure
+
+
+def save_figure_as(figure: Figure, path) -> None:
+    """Write `figure` to one file (format from the suffix) and close it; ValueError if it cannot."""
+    try:
+        figure.savefig(path, dpi=120, bbox_inches="tight")
+    except (OSError, ValueError) as error:
+        raise ValueError(f"cannot write {str(path)!r}: {error}") from None
+    finally:
+        plt.close(figure)
+
+
+def ga_fitness_figure(history: np.ndarray, title: str = "") -> Figure:
+    """GA fitness over generations (the paper's Figure 3, left): max, mean and min of each
+    generation, and the best return marked where it was first reached. history (G+1, 3)."""
+    generations = np.arange(len(history))
+    figure, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    ax.plot(generations, history[:, 0], label="max", color="tab:green")
+    ax.plot(generations, history[:, 1], label="mean", color="tab:blue")
+    ax.plot(generations, history[:, 2], label="min", color="tab:red")
+    ax.fill_between(generations, history[:, 2], history[:, 0], color="tab:blue", alpha=0.08)
+    best = int(np.argmax(history[:, 0]))
+    ax.plot(best, history[best, 0], marker="*", ms=14, color="gold", mec="black", label=f"best {history[best, 0]:.2f}")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness (return)")
+    ax.set_title(title)
+    ax.legend()
+    return figure

@@ -1,0 +1,27 @@
+# The paper's study: 240 demonstration seeds from 10108, 100-step horizon, GA 100 x 25,
+# demonstrations accepted at a 15% margin over the rule-based agent.
+name: paper
+horizon: 100
+demo_seeds: "10108-10347"
+train_seeds: "20000-20999"
+eval_seeds: "30000-30009"
+benchmark_seeds: "1-100"
+tuning_seeds: "40000-40019"
+plant:
+  sorting_noise: 0.05
+  bale_size: 200
+  press_time: 10
+  thresholds: [0.85, 0.80, 0.75, 0.70]
+ga:
+  population_size: 100
+  generations: 25
+  crossover_rate: 0.7
+  mutation_rate: 0.1
+  mutation: resample
+  tournament_size: 2
+  elitism: 0
+  seed_with_rule_based: false
+demos:
+  min_margin: 0.15
+  ga_seed: 0
+  random_seed: 0

@@ -1,0 +1,236 @@
+"""Experiment configs: YAML files loaded into typed, validated dataclasses.
+
+Several files may be given; later files override earlier ones key by key. Every error
+names the file and the field's path (`ga.population_size`) and says what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from envs.params import PlantParams
+from orchestrator.errors import UserError
+from orchestrator.seeds import format_seeds, parse_seeds
+from workloads.ga import GAConfig
+
+SEED_SETS = ("demo_seeds", "train_seeds", "eval_seeds", "benchmark_seeds", "tuning_seeds")
+
+
+class Seeds(tuple):
+    """A seed set from text like '10108-10347' or '1,5,9-12' (a tuple of ints)."""
+
+
+@dataclass(frozen=True)
+class DemoSettings:
+    """How demonstrations are generated and filtered."""
+
+    min_margin: float = 0.15
+    """Accept a GA sequence when it beats the rule-based return by at least this share of |RB|."""
+    ga_seed: int = 0
+    """Seed of the GA's generators (combined with each scenario seed)."""
+    random_seed: int = 0
+    """Seed of the random baseline's generators (combined with each scenario seed)."""
+    store: str = ""
+    """Demonstration store (path or pyarrow URI); empty: <run directory>/demos."""
+    chunk_size: int = 0
+    """Seeds per Ray task; 0 chooses so that each worker gets about four tasks (at most 64 seeds)."""
+
+    def __post_init__(self) -> None:
+        if self.min_margin < 0:
+            raise ValueError(f"min_margin must be at least 0, got {self.min_margin}")
+        if self.chunk_size < 0:
+            raise ValueError(f"chunk_size must be at least 0, got {self.chunk_size}")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One experiment: seed sets, plant, GA and demonstration settings."""
+
+    name: str = "experiment"
+    """Name of the experiment; the default run directory is runs/<name>."""
+    horizon: int = 100
+    """Steps per demonstration and per GA sequence."""
+    demo_seeds: Seeds = field(default_factory=lambda: Seeds(range(10108, 10348)))
+    """Scenario seeds the GA demonstrates on."""
+    train_seeds: Seeds = field(default_factory=lambda: Seeds(range(20000, 21000)))
+    """Scenario seeds RL training episodes are drawn from."""
+    eval_seeds: Seeds = field(default_factory=lambda: Seeds(range(30000, 30010)))
+    """Scenario seeds of the evaluations during training."""
+    benchmark_seeds: Seeds = field(default_factory=lambda: Seeds(range(1, 101)))
+    """Held-out scenario seeds of the final benchmark."""
+    tuning_seeds: Seeds = field(default_factory=lambda: Seeds(range(40000, 40020)))
+    """Scenario seeds of hyperparameter tuning objectives."""
+    plant: PlantParams = field(default_factory=PlantParams)
+    ga: GAConfig = field(default_factory=GAConfig)
+    demos: DemoSettings = field(default_factory=DemoSettings)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.horizon <= 10_000:
+            raise ValueError(f"horizon must be in 1..10000, got {self.horizon}")
+
+    def demo_settings_id(self) -> str:
+        """Identity of everything that decides a demonstration row (not which seeds)."""
+        key = {
+            "horizon": self.horizon,
+            "plant": self.plant.to_dict(),
+            "ga": self.ga.to_dict(),
+            "ga_seed": self.demos.ga_seed,
+            "random_seed": self.demos.random_seed,
+            "min_margin": self.demos.min_margin,
+        }
+        return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+    def to_dict(self) -> dict:
+        """Plain data (seed sets as compact text) that loads back into the same config."""
+        return _to_plain(self)
+
+
+def _to_plain(value):
+    if isinstance(value, Seeds):
+        return format_seeds(value)
+    if dataclasses.is_dataclass(value):
+        return {f.name: _to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, tuple):
+        return [_to_plain(v) for v in value]
+    return value
+
+
+def _type_name(hint) -> str:
+    return getattr(hint, "__name__", str(hint))
+
+
+def _convert(hint, value, where: str):
+    """`value` from YAML as type `hint`, or a ValueError naming `where`."""
+    origin = typing.get_origin(hint)
+    if hint is Seeds:
+        return Seeds(parse_seeds(value, where))
+    if dataclasses.is_dataclass(hint):
+        return build(hint, value, where)
+    if origin in (typing.Union, types.UnionType):
+        options = [h for h in typing.get_args(hint) if h is not type(None)]
+        if value is None and len(options) < len(typing.get_args(hint)):
+            return None
+        return _convert(options[0], value, where)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{where}: expected a list, got {value!r}")
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ValueError(f"{where}: expected {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ValueError(f"{where}: expected a mapping, got {value!r}")
+        key_type, value_type = typing.get_args(hint)
+        return {_convert(key_type, k, where): _convert(value_type, v, f"{where}.{k}") for k, v in value.items()}
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{where}: expected a whole number, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: expected text, got {value!r}")
+        return value
+    if hint is typing.Any:
+        return value
+    raise TypeError(f"{where}: no loader for type {_type_name(hint)}")
+
+
+def build(cls, data, where: str = ""):
+    """An instance of dataclass `cls` from a mapping; ValueError naming the field on bad input."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{where or 'config'}: expected a mapping of settings, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in data if k not in names]
+    if unknown:
+        path = f"{where}.{unknown[0]}" if where else str(unknown[0])
+        raise ValueError(f"{path}: unknown setting (known here: {', '.join(names)})")
+    values = {name: _convert(hints[name], data[name], f"{where}.{name}" if where else name) for name in data}
+    try:
+        return cls(**values)
+    except ValueError as error:
+        message = str(error)
+        named = next((n for n in names if message.startswith(n + " ")), None)
+        if named is None:
+            raise ValueError(f"{where or 'config'}: {message}") from None
+        path = f"{where}.{named}" if where else named
+        raise ValueError(f"{path}: {message[len(named) + 1 :]}") from None
+
+
+def merge(base: dict, override: dict) -> dict:
+    """Deep merge of two mappings; the override wins key by key."""
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def read_yaml(path: str | Path) -> dict:
+    """The mapping in a YAML file; UserError naming the file if it is missing or malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"config file {str(path)!r} does not exist (or is not a file)")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark else ""
+        raise UserError(f"{path}: not valid YAML{where}: {getattr(error, 'problem', error)}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a mapping of settings at the top, got {type(data).__name__}")
+    return data
+
+
+def load_config(paths, overrides: dict | None = None) -> ExperimentConfig:
+    """Load and merge config files (later ones win), apply overrides, validate; UserError on bad input."""
+    paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
+    merged: dict = {}
+    for path in paths:
+        merged = merge(merged, read_yaml(path))
+    if overrides:
+        merged = merge(merged, overrides)
+    source = " + ".join(str(p) for p in paths) or "config"
+    try:
+        config = build(ExperimentConfig, merged)
+    except (ValueError, TypeError) as error:
+        raise UserError(f"{source}: {error}") from None
+    check_disjoint_seeds(config, source)
+    return config
+
+
+def check_disjoint_seeds(config: ExperimentConfig, source: str = "config") -> None:
+    """UserError naming the seed sets that share seeds, and the shared seeds."""
+    for i, first in enumerate(SEED_SETS):
+        for second in SEED_SETS[i + 1 :]:
+            shared = set(getattr(config, first)) & set(getattr(config, second))
+            if shared:
+                raise UserError(
+                    f"{source}: {first} and {second} overlap in seeds {format_seeds(shared)}; "
+                    "seed sets must be disjoint so that no result is measured on seeds it learned from"
+                )

@@ -1,0 +1,225 @@
+"""Demonstration generation fanned out over scenario seeds: one Ray task per chunk of seeds,
+each chunk committed to the store as soon as it finishes."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+from tqdm import tqdm
+
+from orchestrator.config import ExperimentConfig
+from orchestrator.store import EPISODES_SCHEMA, TRANSITIONS_SCHEMA, DemoStore, Part
+from workloads.demos import Demonstration, demonstrate
+
+MAX_CHUNK = 64
+TASK_RETRIES = 3
+
+
+@dataclass
+class SweepReport:
+    """What a sweep did: seeds requested, already stored, written now, accepted, failed."""
+
+    requested: int
+    skipped: int
+    written: int = 0
+    accepted: int = 0
+    failed: dict[int, str] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def provenance() -> dict:
+    """Package version and git revision (when this runs from a checkout)."""
+    try:
+        version = metadata.version("evodemo")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    revision = None
+    try:
+        result = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        if result.returncode == 0:
+            revision = result.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"package_version": version, "git_revision": revision}
+
+
+def _node_id() -> str:
+    try:
+        import ray
+
+        if ray.is_initialized():
+            return ray.get_runtime_context().get_node_id()
+    except Exception:  # outside a Ray worker the node is just this machine
+        pass
+    return f"local:{os.uname().nodename}"
+
+
+def _part_from(demos: list[Demonstration], config: ExperimentConfig, settings_id: str, origin: dict) -> Part:
+    now = datetime.now(UTC)
+    node = _node_id()
+    columns: dict[str, list] = {name: [] for name in EPISODES_SCHEMA.names}
+    transition_tables = []
+    for demo in demos:
+        history = demo.ga.history
+        values = {
+            "seed": demo.scenario_seed,
+            "settings_id": settings_id,
+            "part_id": "",
+            "ga_return": demo.ga.best_return,
+            "rule_based_return": demo.rule_based_return,
+            "random_return": demo.random_return,
+            "margin": demo.margin,
+            "accepted": demo.accepted,
+            "actions": demo.ga.best_actions.tolist(),
+            "history_max": history[:, 0].tolist(),
+            "history_mean": history[:, 1].tolist(),
+            "history_min": history[:, 2].tolist(),
+            "ga_evaluations": demo.ga.evaluations,
+            "horizon": config.horizon,
+            "ga_settings": json.dumps(config.ga.to_dict(), sort_keys=True),
+            "plant_params": json.dumps(config.plant.to_dict(), sort_keys=True),
+            "package_version": origin["package_version"],
+            "git_revision": origin["git_revision"],
+            "node_id": node,
+            "created_at": now,
+            "wall_s": demo.wall_s,
+            "ga_wall_s": demo.ga.wall_s,
+        }
+        for name, value in values.items():
+            columns[name].append(value)
+        if demo.transitions is not None:
+            t = demo.transitions
+            n = len(t.step)
+            transition_tables.append(
+                pa.table(
+                    {
+                        "seed": np.full(n, demo.scenario_seed, dtype=np.int64),
+                        "settings_id": [settings_id] * n,
+                        "part_id": [""] * n,
+                        "step": t.step,
+                        "obs": pa.FixedSizeListArray.from_arrays(t.obs.reshape(-1), 33).cast(pa.list_(pa.float32())),
+                        "action": t.action,
+                        "reward": t.reward,
+                        "next_obs": pa.FixedSizeListArray.from_arrays(t.next_obs.reshape(-1), 33).cast(
+                            pa.list_(pa.float32())
+                        ),
+                        "terminated": t.terminated,
+                        "truncated": t.truncated,
+                    },
+                    schema=TRANSITIONS_SCHEMA,
+                )
+            )
+    episodes = pa.table(columns, schema=EPISODES_SCHEMA)
+    transitions = pa.concat_tables(transition_tables) if transition_tables else TRANSITIONS_SCHEMA.empty_table()
+    return Part(episodes, transitions)
+
+
+def demo_chunk(seeds: list[int], config: ExperimentConfig, settings_id: str, origin: dict) -> tuple[Part, dict]:
+    """Demonstrations of a chunk of seeds as a store part, and {seed: error} for seeds that failed."""
+    demos, failed = [], {}
+    for seed in seeds:
+        try:
+            demos.append(
+                demonstrate(
+                    seed,
+                    config.ga,
+                    horizon=config.horizon,
+                    ga_seed=config.demos.ga_seed,
+                    random_seed=config.demos.random_seed,
+                    min_margin=config.demos.min_margin,
+                    params=config.plant,
+                )
+            )
+        except Exception as error:  # one bad seed must not sink the chunk; it is reported
+            failed[seed] = f"{type(error).__name__}: {error}"
+            traceback.print_exc(file=sys.stderr)
+    return _part_from(demos, config, settings_id, origin), failed
+
+
+def _chunks(seeds: list[int], size: int) -> list[list[int]]:
+    return [seeds[i : i + size] for i in range(0, len(seeds), size)]
+
+
+def chunk_size_for(n_seeds: int, workers: int, requested: int = 0) -> int:
+    """Seeds per task: as requested, else about four tasks per worker, at most MAX_CHUNK."""
+    if requested:
+        return requested
+    return max(1, min(MAX_CHUNK, math.ceil(n_seeds / (4 * workers))))
+
+
+def generate(
+    config: ExperimentConfig,
+    store: DemoStore,
+    seeds=None,
+    *,
+    address: str | None = None,
+    workers: int | None = None,
+    use_ray: bool = True,
+    progress: bool = True,
+) -> SweepReport:
+    """Generate and store demonstrations for `seeds` (default: the config's demo_seeds),
+    skipping seeds already stored under the same settings."""
+    started = time.perf_counter()
+    settings_id = config.demo_settings_id()
+    requested = list(seeds) if seeds is not None else list(config.demo_seeds)
+    done = store.stored_seeds(settings_id)
+    todo = [s for s in requested if s not in done]
+    report = SweepReport(requested=len(requested), skipped=len(requested) - len(todo))
+    if not todo:
+        report.wall_s = time.perf_counter() - started
+        return report
+    origin = provenance()
+    bar = tqdm(total=len(todo), unit="seed", desc="demonstrations", disable=not progress, file=sys.stderr)
+
+    def record(chunk: list[int], outcome) -> None:
+        if isinstance(outcome, BaseException):
+            message = f"task failed after {TASK_RETRIES} retries: {type(outcome).__name__}: {outcome}"
+            report.failed.update({seed: message for seed in chunk})
+        else:
+            part, failed = outcome
+            written = store.commit(part)
+            accepted = set(part.episodes.filter(part.episodes["accepted"])["seed"].to_pylist())
+            report.written += len(written)
+            report.accepted += len(accepted & set(written))
+            report.failed.update(failed)
+        bar.update(len(chunk))
+        bar.set_postfix(accepted=report.accepted, failed=len(report.failed))
+
+    try:
+        if use_ray:
+            from orchestrator.ray_session import cluster_cpus, ray_session, stream_results
+
+            with ray_session(address, workers) as ray:
+                cpus = cluster_cpus(ray)
+                task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(demo_chunk)
+                config_ref = ray.put(config)
+                chunks = _chunks(todo, chunk_size_for(len(todo), cpus, config.demos.chunk_size))
+                for chunk, outcome in stream_results(
+                    ray, lambda c: task.remote(c, config_ref, settings_id, origin), chunks, max_in_flight=2 * cpus
+                ):
+                    record(chunk, outcome)
+        else:
+            for chunk in _chunks(todo, chunk_size_for(len(todo), 1, config.demos.chunk_size)):
+                record(chunk, demo_chunk(chunk, config, settings_id, origin))
+    finally:
+        bar.close()
+    report.wall_s = time.perf_counter() - started
+    return report

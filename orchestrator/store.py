@@ -1,0 +1,379 @@
+"""The demonstration store: two Parquet tables in a directory any pyarrow filesystem opens.
+
+    STORE/_store.json                     format and schema version
+    STORE/episodes/part-<id>.parquet      one row per (scenario seed, demonstration settings)
+    STORE/transitions/part-<id>.parquet   one row per step of the accepted demonstrations
+
+A part is written as a transitions file, then an episodes file with the same <id>: the
+episodes file is the commit. Each file is written under a temporary name starting with '.'
+(which pyarrow, pandas, DuckDB and Ray Data skip) and renamed when complete, so readers never
+see half a file; a transitions file without its episodes file (a crash between the two) is
+ignored by readers. On a local store, commits take a file lock and skip seeds that another
+writer stored meanwhile, so two sweeps on one store never store a seed twice.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.dataset as ds
+import pyarrow.fs as pafs
+import pyarrow.parquet as pq
+
+from orchestrator.errors import UserError
+
+SCHEMA_VERSION = 1
+FORMAT = "evodemo-demo-store"
+OBS_SIZE = 33
+
+EPISODES_SCHEMA = pa.schema(
+    [
+        ("seed", pa.int64()),
+        ("settings_id", pa.string()),
+        ("part_id", pa.string()),
+        ("ga_return", pa.float64()),
+        ("rule_based_return", pa.float64()),
+        ("random_return", pa.float64()),
+        ("margin", pa.float64()),
+        ("accepted", pa.bool_()),
+        ("actions", pa.list_(pa.int8())),
+        ("history_max", pa.list_(pa.float64())),
+        ("history_mean", pa.list_(pa.float64())),
+        ("history_min", pa.list_(pa.float64())),
+        ("ga_evaluations", pa.int64()),
+        ("horizon", pa.int32()),
+        ("ga_settings", pa.string()),
+        ("plant_params", pa.string()),
+        ("package_version", pa.string()),
+        ("git_revision", pa.string()),
+        ("node_id", pa.string()),
+        ("created_at", pa.timestamp("ms", tz="UTC")),
+        ("wall_s", pa.float64()),
+        ("ga_wall_s", pa.float64()),
+    ]
+)
+TRANSITIONS_SCHEMA = pa.schema(
+    [
+        ("seed", pa.int64()),
+        ("settings_id", pa.string()),
+        ("part_id", pa.string()),
+        ("step", pa.int32()),
+        ("obs", pa.list_(pa.float32())),
+        ("action", pa.int8()),
+        ("reward", pa.float64()),
+        ("next_obs", pa.list_(pa.float32())),
+        ("terminated", pa.bool_()),
+        ("truncated", pa.bool_()),
+    ]
+)
+
+
+class StoreError(UserError):
+    """A store that cannot be opened or read: names the path or file and what is wrong."""
+
+
+@dataclass(frozen=True)
+class Part:
+    """Rows of one commit: an episodes table and the transitions of its accepted seeds."""
+
+    episodes: pa.Table
+    transitions: pa.Table
+
+
+def _filesystem(location: str) -> tuple[pafs.FileSystem, str, bool]:
+    """(filesystem, path inside it, is local) of a store location (path or URI)."""
+    if "://" in location:
+        try:
+            fs, path = pafs.FileSystem.from_uri(location)
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError, OSError) as error:
+            raise StoreError(f"store {location!r}: cannot open this location: {error}") from None
+        return fs, path.rstrip("/"), isinstance(fs, pafs.LocalFileSystem)
+    return pafs.LocalFileSystem(), str(Path(location).expanduser().resolve()), True
+
+
+class DemoStore:
+    """A demonstration store at `location` (a local path or a pyarrow filesystem URI).
+
+    Opening a location that does not exist creates the store when `create` is true and
+    raises StoreError otherwise; a location that is a file, or a store of another schema
+    version, raises StoreError.
+    """
+
+    def __init__(self, location: str | os.PathLike, create: bool = False) -> None:
+        self.location = str(location)
+        self.fs, self.root, self.local = _filesystem(self.location)
+        info = self.fs.get_file_info(self.root)
+        if info.type == pafs.FileType.File:
+            raise StoreError(f"store {self.location!r} is a file; a store is a directory, give another path")
+        marker = f"{self.root}/_store.json"
+        if self.fs.get_file_info(marker).type == pafs.FileType.NotFound:
+            if info.type == pafs.FileType.Directory and self._has_entries(self.root):
+                names = {Path(i.path).name for i in self.fs.get_file_info(pafs.FileSelector(self.root))}
+                if not names <= {"episodes", "transitions"}:
+                    raise StoreError(
+                        f"store {self.location!r} is a directory with other content and no _store.json; "
+                        "give an empty or new directory"
+                    )
+            if not create:
+                raise StoreError(
+                    f"no demonstration store at {self.location!r}; generate demonstrations first: "
+                    "evodemo demos generate --config configs/quick.yaml --store " + self.location
+                )
+            for sub in ("", "/episodes", "/transitions"):
+                self.fs.create_dir(self.root + sub, recursive=True)
+            self._write_atomic(marker, json.dumps({"format": FORMAT, "schema_version": SCHEMA_VERSION}).encode())
+        else:
+            with self.fs.open_input_stream(marker) as stream:
+                try:
+                    meta = json.loads(stream.read().decode())
+                except ValueError:
+                    raise StoreError(f"{marker}: not valid JSON; this is not a store this version can read") from None
+            if meta.get("format") != FORMAT or meta.get("schema_version") != SCHEMA_VERSION:
+                raise StoreError(
+                    f"store {self.location!r} has format {meta.get('format')!r} schema version "
+                    f"{meta.get('schema_version')!r}; this version reads {FORMAT!r} version {SCHEMA_VERSION}. "
+                    "Use a new store path, or the evodemo version that wrote it"
+                )
+            for sub in ("/episodes", "/transitions"):
+                self.fs.create_dir(self.root + sub, recursive=True)
+        self._known_parts: set[str] = set()
+        self._known_keys: set[tuple[int, str]] = set()
+
+    def _has_entries(self, path: str) -> bool:
+        return bool(self.fs.get_file_info(pafs.FileSelector(path)))
+
+    def _write_atomic(self, path: str, payload: bytes) -> None:
+        directory, name = path.rsplit("/", 1)
+        temporary = f"{directory}/.tmp-{uuid.uuid4().hex}-{name}"
+        with self.fs.open_output_stream(temporary) as stream:
+            stream.write(payload)
+        self._rename(temporary, path)
+
+    def _write_table_atomic(self, table: pa.Table, path: str) -> None:
+        directory, name = path.rsplit("/", 1)
+        temporary = f"{directory}/.tmp-{uuid.uuid4().hex}-{name}"
+        pq.write_table(table, temporary, filesystem=self.fs, compression="zstd")
+        self._rename(temporary, path)
+
+    def _rename(self, source: str, target: str) -> None:
+        """Publish a complete file (atomic on local and POSIX filesystems)."""
+        self.fs.move(source, target)
+
+    # ---- files
+    def part_files(self, table: str) -> dict[str, str]:
+        """{part id: file path} of the visible files of `table` ('episodes' or 'transitions')."""
+        selector = pafs.FileSelector(f"{self.root}/{table}", allow_not_found=True)
+        files = {}
+        for info in self.fs.get_file_info(selector):
+            name = Path(info.path).name
+            if info.type == pafs.FileType.File and name.startswith("part-") and name.endswith(".parquet"):
+                files[name[len("part-") : -len(".parquet")]] = info.path
+        return files
+
+    def _dataset(self, table: str, parts: set[str] | None = None) -> ds.Dataset | None:
+        files = self.part_files(table)
+        if parts is not None:
+            files = {p: f for p, f in files.items() if p in parts}
+        if not files:
+            return None
+        schema = EPISODES_SCHEMA if table == "episodes" else TRANSITIONS_SCHEMA
+        return ds.dataset(sorted(files.values()), schema=schema, format="parquet", filesystem=self.fs)
+
+    def _read(self, table: str, filter, columns, parts: set[str] | None = None) -> pa.Table:
+        schema = EPISODES_SCHEMA if table == "episodes" else TRANSITIONS_SCHEMA
+        if columns is not None:
+            unknown = [c for c in columns if c not in schema.names]
+            if unknown:
+                raise UserError(f"unknown {table} column(s) {unknown}; columns: {', '.join(schema.names)}")
+        dataset = self._dataset(table, parts)
+        if dataset is None:
+            return schema.empty_table() if columns is None else schema.empty_table().select(columns)
+        try:
+            return dataset.to_table(filter=filter, columns=columns)
+        except (pa.ArrowInvalid, OSError) as error:
+            raise self._locate_damage(table, error) from None
+
+    def _locate_damage(self, table: str, error: Exception) -> StoreError:
+        for path in sorted(self.part_files(table).values()):
+            problem = self._check_file(path, EPISODES_SCHEMA if table == "episodes" else TRANSITIONS_SCHEMA)
+            if problem:
+                return StoreError(f"{path}: {problem}; run 'evodemo demos verify --store {self.location}'")
+        return StoreError(f"store {self.location!r}: reading {table} failed: {error}")
+
+    def _check_file(self, path: str, schema: pa.Schema) -> str | None:
+        try:
+            with self.fs.open_input_file(path) as handle:
+                parquet = pq.ParquetFile(handle)
+                if not parquet.schema_arrow.equals(schema, check_metadata=False):
+                    return "its columns do not match the store schema"
+                parquet.read()
+        except (pa.ArrowInvalid, OSError, ValueError) as error:
+            return f"unreadable Parquet ({str(error).splitlines()[0]})"
+        return None
+
+    # ---- reading
+    def episodes(self, filter: pc.Expression | None = None, columns: list[str] | None = None) -> pa.Table:
+        """Episode rows matching `filter` (a pyarrow expression, pushed down to the files)."""
+        return self._read("episodes", filter, columns)
+
+    def _committed_parts(self) -> set[str]:
+        return set(self.part_files("episodes"))
+
+    def transitions(
+        self,
+        seeds=None,
+        min_margin: float | None = None,
+        settings_id: str | None = None,
+        columns: list[str] | None = None,
+    ) -> pa.Table:
+        """Transitions of accepted demonstrations, optionally only of `seeds`, of episodes whose
+        margin is at least `min_margin`, or of one settings id; rows in (seed, step) order."""
+        selected = None
+        if min_margin is not None:
+            episode_filter = (pc.field("margin") >= min_margin) & pc.field("accepted")
+            if settings_id is not None:
+                episode_filter &= pc.field("settings_id") == settings_id
+            chosen = self.episodes(episode_filter, columns=["seed"])["seed"].to_pylist()
+            selected = set(chosen) if seeds is None else set(chosen) & {int(s) for s in seeds}
+        elif seeds is not None:
+            selected = {int(s) for s in seeds}
+        expression = None
+        if selected is not None:
+            expression = pc.field("seed").isin(pa.array(sorted(selected), pa.int64()))
+        if settings_id is not None:
+            by_settings = pc.field("settings_id") == settings_id
+            expression = by_settings if expression is None else expression & by_settings
+        table = self._read("transitions", expression, None, parts=self._committed_parts())
+        table = table.sort_by([("seed", "ascending"), ("step", "ascending")])
+        return table if columns is None else table.select(columns)
+
+    def to_imitation(self, seeds=None, min_margin: float | None = None, settings_id: str | None = None):
+        """The selected transitions as `imitation.data.types.Transitions` (dones = terminated or truncated)."""
+        from imitation.data.types import Transitions
+
+        table = self.transitions(seeds=seeds, min_margin=min_margin, settings_id=settings_id)
+        if table.num_rows == 0:
+            raise StoreError(f"store {self.location!r} has no accepted transitions for this selection")
+        obs = _matrix(table["obs"])
+        next_obs = _matrix(table["next_obs"])
+        dones = np.logical_or(table["terminated"].to_numpy(), table["truncated"].to_numpy())
+        return Transitions(
+            obs=obs,
+            acts=table["action"].to_numpy().astype(np.int64),
+            infos=np.array([{}] * table.num_rows),
+            next_obs=next_obs,
+            dones=dones,
+        )
+
+    def stored_seeds(self, settings_id: str) -> set[int]:
+        """Scenario seeds already stored for a settings id."""
+        self._refresh_keys()
+        return {seed for seed, sid in self._known_keys if sid == settings_id}
+
+    def _refresh_keys(self) -> None:
+        files = self.part_files("episodes")
+        new = set(files) - self._known_parts
+        if not new:
+            return
+        dataset = ds.dataset([files[p] for p in sorted(new)], schema=EPISODES_SCHEMA, filesystem=self.fs)
+        try:
+            keys = dataset.to_table(columns=["seed", "settings_id"])
+        except (pa.ArrowInvalid, OSError) as error:
+            raise self._locate_damage("episodes", error) from None
+        self._known_keys.update(zip(keys["seed"].to_pylist(), keys["settings_id"].to_pylist(), strict=True))
+        self._known_parts |= new
+
+    def summary(self, settings_id: str | None = None) -> dict:
+        """Seeds tried and accepted, acceptance rate, mean returns and margin."""
+        filter = None if settings_id is None else pc.field("settings_id") == settings_id
+        table = self.episodes(
+            filter,
+            columns=["seed", "accepted", "ga_return", "rule_based_return", "random_return", "margin", "wall_s"],
+        )
+        n = table.num_rows
+        accepted = int(pc.sum(table["accepted"]).as_py() or 0) if n else 0
+        transitions = self._read("transitions", None, ["seed"], parts=self._committed_parts()).num_rows
+
+        def mean(column: str):
+            return float(np.mean(table[column].to_numpy())) if n else None
+
+        return {
+            "store": self.location,
+            "seeds_tried": n,
+            "seeds_accepted": accepted,
+            "acceptance_rate": accepted / n if n else None,
+            "mean_ga_return": mean("ga_return"),
+            "mean_rule_based_return": mean("rule_based_return"),
+            "mean_random_return": mean("random_return"),
+            "mean_margin": mean("margin"),
+            "transitions": transitions,
+        }
+
+    def fingerprint(self, seeds=None, min_margin: float | None = None) -> dict:
+        """What a consumer read: location, seeds, row count and a content hash of the transitions."""
+        table = self.transitions(seeds=seeds, min_margin=min_margin)
+        digest = hashlib.sha256()
+        for column in ("seed", "step", "action", "reward"):
+            digest.update(np.ascontiguousarray(table[column].to_numpy()).tobytes())
+        if table.num_rows:
+            digest.update(_matrix(table["obs"]).tobytes())
+        used = sorted(set(table["seed"].to_pylist()))
+        return {"store": self.location, "seeds": used, "rows": table.num_rows, "sha256": digest.hexdigest()}
+
+    # ---- writing
+    @contextlib.contextmanager
+    def _commit_lock(self):
+        if not self.local:
+            yield
+            return
+        import fcntl
+
+        with open(os.path.join(self.root, "_commit.lock"), "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
+    def commit(self, part: Part) -> list[int]:
+        """Store a part, leaving out seeds already stored under the same settings; return the
+        seeds written. A crash at any point leaves every visible file complete."""
+        with self._commit_lock():
+            self._refresh_keys()
+            keys = list(zip(part.episodes["seed"].to_pylist(), part.episodes["settings_id"].to_pylist(), strict=True))
+            fresh = [k not in self._known_keys for k in keys]
+            if not any(fresh):
+                return []
+            part_id = f"{np.datetime64('now', 's').astype(int):010d}-{uuid.uuid4().hex[:12]}"
+            episodes = part.episodes.filter(pa.array(fresh))
+            seeds = set(episodes["seed"].to_pylist())
+            episodes = episodes.set_column(
+                episodes.schema.get_field_index("part_id"), "part_id", pa.array([part_id] * episodes.num_rows)
+            )
+            transitions = part.transitions.filter(pc.field("seed").isin(pa.array(sorted(seeds), pa.int64())))
+            transitions = transitions.set_column(
+                transitions.schema.get_field_index("part_id"), "part_id", pa.array([part_id] * transitions.num_rows)
+            )
+            if transitions.num_rows:
+                self._write_table_atomic(
+                    transitions.cast(TRANSITIONS_SCHEMA), f"{self.root}/transitions/part-{part_id}.parquet"
+                )
+            self._write_table_atomic(episodes.cast(EPISODES_SCHEMA), f"{self.root}/episodes/part-{part_id}.parquet")
+            self._known_parts.add(part_id)
+            self._known_keys.update(zip(episodes["seed"].to_pylist(), episodes["settings_id"].to_pylist(), strict=True))
+            return sorted(seeds)
+
+
+def _matrix(column: pa.ChunkedArray) -> np.ndarray:
+    """A list<float32> column of fixed length 33 as an (n, 33) float32 array."""
+    flat = pc.list_flatten(column).to_numpy(zero_copy_only=False)
+    return flat.reshape(-1, OBS_SIZE).astype(np.float32, copy=False)

@@ -1,0 +1,172 @@
+"""The genetic algorithm of the paper, planning an action sequence on one frozen scenario.
+
+Population of binary sequences, fitness = return on the scenario (the whole population in
+one `envs.simulate` call), tournament selection, single-point crossover, per-gene mutation.
+The best sequence ever evaluated is the result; its fitness is bit-identical to the return
+of replaying it in `SortingPlant-v0`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from envs import HORIZON, simulate
+from envs.params import PlantParams
+
+MUTATION_KINDS = ("resample", "flip")
+
+
+@dataclass(frozen=True)
+class GAConfig:
+    """Settings of the GA; the defaults are the paper's."""
+
+    population_size: int = 100
+    """Sequences per generation."""
+    generations: int = 25
+    """Generations after the initial population (so population_size * (generations + 1) evaluations)."""
+    crossover_rate: float = 0.7
+    """Probability that a pair of parents is recombined by single-point crossover."""
+    mutation_rate: float = 0.1
+    """Per-gene mutation probability (see `mutation`)."""
+    mutation: str = "resample"
+    """'resample': a mutated gene is redrawn from {0, 1}, as the published code does (it flips half
+    the time); 'flip': a mutated gene is flipped."""
+    tournament_size: int = 2
+    """Sequences drawn (with replacement) per tournament; the fittest wins."""
+    elitism: int = 0
+    """Best sequences of a generation carried unchanged into the next (beyond the paper)."""
+    seed_with_rule_based: bool = False
+    """Put the rule-based agent's sequence into the initial population (beyond the paper)."""
+
+    def __post_init__(self) -> None:
+        if self.population_size < 2:
+            raise ValueError(f"population_size must be at least 2, got {self.population_size}")
+        if self.generations < 0:
+            raise ValueError(f"generations must be at least 0, got {self.generations}")
+        for name in ("crossover_rate", "mutation_rate"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1], got {value}")
+        if self.mutation not in MUTATION_KINDS:
+            raise ValueError(f"mutation must be one of {MUTATION_KINDS}, got {self.mutation!r}")
+        if self.tournament_size < 1:
+            raise ValueError(f"tournament_size must be at least 1, got {self.tournament_size}")
+        if not 0 <= self.elitism < self.population_size:
+            raise ValueError(f"elitism must be in [0, population_size), got {self.elitism}")
+
+    @property
+    def evaluations(self) -> int:
+        """Sequences simulated by one run."""
+        return self.population_size * (self.generations + 1)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class GAResult:
+    """best_actions (T,) int8; best_return its return; history (generations + 1, 3) holding
+    the max, mean and min fitness of each evaluated generation (row 0: initial population)."""
+
+    best_actions: np.ndarray
+    best_return: float
+    history: np.ndarray
+    evaluations: int
+    wall_s: float
+
+    @property
+    def best_generation(self) -> int:
+        """First generation in which the best return was reached."""
+        return int(np.argmax(self.history[:, 0] >= self.best_return))
+
+
+def tournament(fitness: np.ndarray, n_winners: int, size: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of `n_winners` tournament winners; each tournament draws `size` contestants
+    with replacement and the fittest wins (the first drawn on ties)."""
+    contestants = rng.integers(0, len(fitness), size=(n_winners, size))
+    return contestants[np.arange(n_winners), np.argmax(fitness[contestants], axis=1)]
+
+
+def single_point_crossover(parents: np.ndarray, rate: float, rng: np.random.Generator) -> np.ndarray:
+    """Children of consecutive pairs: with probability `rate` a pair swaps its tails after a
+    cut point uniform in 1..T-1, else the pair is copied. An odd last parent is copied."""
+    children = parents.copy()
+    n_pairs, horizon = len(parents) // 2, parents.shape[1]
+    if horizon < 2 or n_pairs == 0:
+        return children
+    crossing = rng.random(n_pairs) < rate
+    cuts = rng.integers(1, horizon, size=n_pairs)
+    tail = (np.arange(horizon)[None, :] >= cuts[:, None]) & crossing[:, None]
+    first, second = children[0 : 2 * n_pairs : 2], children[1 : 2 * n_pairs : 2]
+    first[tail], second[tail] = parents[1 : 2 * n_pairs : 2][tail], parents[0 : 2 * n_pairs : 2][tail]
+    return children
+
+
+def mutate(population: np.ndarray, rate: float, kind: str, rng: np.random.Generator) -> np.ndarray:
+    """Per-gene mutation: 'resample' redraws a chosen gene from {0, 1}; 'flip' inverts it."""
+    chosen = rng.random(population.shape) < rate
+    if kind == "flip":
+        return np.where(chosen, 1 - population, population).astype(population.dtype)
+    fresh = rng.integers(0, 2, size=population.shape, dtype=population.dtype)
+    return np.where(chosen, fresh, population)
+
+
+def run_ga(
+    scenario_seed: int,
+    config: GAConfig = GAConfig(),
+    *,
+    horizon: int = HORIZON,
+    seed: int = 0,
+    params: PlantParams | None = None,
+    rule_based_actions: np.ndarray | None = None,
+) -> GAResult:
+    """Run the GA on scenario `scenario_seed` with its own generator seeded by (seed, scenario_seed).
+
+    `rule_based_actions` (T,) is required when config.seed_with_rule_based is set.
+    """
+    started = time.perf_counter()
+    rng = np.random.default_rng([seed, scenario_seed])
+    size = config.population_size
+
+    def evaluate(population: np.ndarray) -> np.ndarray:
+        return simulate(scenario_seed, population, params=params).returns
+
+    population = rng.integers(0, 2, size=(size, horizon), dtype=np.int8)
+    if config.seed_with_rule_based:
+        if rule_based_actions is None or len(rule_based_actions) != horizon:
+            raise ValueError("seed_with_rule_based needs the rule-based action sequence of the same horizon")
+        population[0] = rule_based_actions
+    fitness = evaluate(population)
+    history = np.empty((config.generations + 1, 3))
+    history[0] = fitness.max(), fitness.mean(), fitness.min()
+    best = int(np.argmax(fitness))
+    best_actions, best_return = population[best].copy(), float(fitness[best])
+    evaluations = size
+
+    for generation in range(1, config.generations + 1):
+        parents = population[tournament(fitness, size, config.tournament_size, rng)]
+        offspring = mutate(
+            single_point_crossover(parents, config.crossover_rate, rng), config.mutation_rate, config.mutation, rng
+        )
+        offspring_fitness = evaluate(offspring)
+        evaluations += size
+        if config.elitism:
+            elite = np.argsort(-fitness, kind="stable")[: config.elitism]
+            worst = np.argsort(offspring_fitness, kind="stable")[: config.elitism]
+            offspring[worst], offspring_fitness[worst] = population[elite], fitness[elite]
+        population, fitness = offspring, offspring_fitness
+        history[generation] = fitness.max(), fitness.mean(), fitness.min()
+        leader = int(np.argmax(fitness))
+        if fitness[leader] > best_return:
+            best_actions, best_return = population[leader].copy(), float(fitness[leader])
+
+    return GAResult(
+        best_actions=best_actions,
+        best_return=best_return,
+        history=history,
+        evaluations=evaluations,
+        wall_s=time.perf_counter() - started,
+    )
