@@ -25,3 +25,16 @@ demos:
   min_margin: 0.15
   ga_seed: 0
   random_seed: 0
+train:
+  timesteps: 1000000
+  eval_freq: 10000
+  final_eval_episodes: 10
+  seed: 0
+  bc:
+    epochs: 100
+    batch_size: 256
+  dqn: {}          # stable-baselines3 2.2 defaults
+  ppo:
+    ent_coef: 0.01
+    pi_arch: [32, 32]
+    vf_arch: [32, 32]

@@ -11,3 +11,15 @@ ga:
   generations: 25
 demos:
   min_margin: 0.15
+train:
+  timesteps: 20000
+  eval_freq: 5000
+  final_eval_episodes: 5
+  bc:
+    epochs: 100
+  dqn:
+    learning_starts: 1000
+    buffer_size: 100000
+    target_update_interval: 1000
+  ppo:
+    n_steps: 1024

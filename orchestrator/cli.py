@@ -278,12 +278,53 @@ def _search_ga(args) -> int:
     return 0
 
 
+def _add_train_command(commands) -> None:
+    train = commands.add_parser("train", help="train learners from the demonstration store")
+    _add_config_option(train)
+    train.add_argument("--algo", default="all", help="bc, dqn, dqnrb, ppo, ppobc, a comma list, or all (default)")
+    train.add_argument("--store", help="demonstration store (default: demos.store, else runs/<name>/demos)")
+    train.add_argument("--timesteps", type=_positive_int, help="RL budget per learner (overrides train.timesteps)")
+    train.add_argument("--out", help="directory of the learners' run directories (default runs/<name>/models)")
+    _add_cluster_options(train)
+    train.set_defaults(handler=_train)
+
+
+def _train(args) -> int:
+    from orchestrator.train_runs import parse_algos, train
+
+    config = _load_config(args)
+    algos = parse_algos(args.algo)
+    out = args.out or f"runs/{config.name}/models"
+    report = train(
+        config,
+        algos,
+        out,
+        _store_location(args, config),
+        timesteps=args.timesteps,
+        address=args.address,
+        workers=args.workers,
+        use_ray=not args.no_ray,
+    )
+    for name in report.skipped:
+        print(f"{name:>6}: already trained with this config, skipped ({out}/{name})")
+    for name, metrics in report.metrics.items():
+        print(
+            f"{name:>6}: eval return {metrics.get('kept_eval_return', float('nan')):.2f} "
+            f"(kept the {metrics.get('kept')} model), {metrics['wall_s']:.0f} s -> {out}/{name}"
+        )
+    for name, error in report.failed.items():
+        print(f"{name:>6}: FAILED: {error}", file=sys.stderr)
+    print(f"training took {report.wall_s:.0f} s")
+    return 1 if report.failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_env_commands(commands)
     _add_demo_commands(commands)
     _add_search_commands(commands)
+    _add_train_command(commands)
     return parser
 
 

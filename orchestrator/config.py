@@ -20,6 +20,7 @@ from envs.params import PlantParams
 from orchestrator.errors import UserError
 from orchestrator.seeds import format_seeds, parse_seeds
 from workloads.ga import GAConfig
+from workloads.training import TrainSettings
 
 SEED_SETS = ("demo_seeds", "train_seeds", "eval_seeds", "benchmark_seeds", "tuning_seeds")
 
@@ -52,7 +53,7 @@ class DemoSettings:
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """One experiment: seed sets, plant, GA and demonstration settings."""
+    """One experiment: seed sets, plant, GA, demonstration and training settings."""
 
     name: str = "experiment"
     """Name of the experiment; the default run directory is runs/<name>."""
@@ -71,6 +72,7 @@ class ExperimentConfig:
     plant: PlantParams = field(default_factory=PlantParams)
     ga: GAConfig = field(default_factory=GAConfig)
     demos: DemoSettings = field(default_factory=DemoSettings)
+    train: TrainSettings = field(default_factory=TrainSettings)
 
     def __post_init__(self) -> None:
         if not 1 <= self.horizon <= 10_000:

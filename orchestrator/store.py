@@ -256,23 +256,27 @@ class DemoStore:
         table = table.sort_by([("seed", "ascending"), ("step", "ascending")])
         return table if columns is None else table.select(columns)
 
-    def to_imitation(self, seeds=None, min_margin: float | None = None, settings_id: str | None = None):
-        """The selected transitions as `imitation.data.types.Transitions` (dones = terminated or truncated)."""
-        from imitation.data.types import Transitions
+    def demonstrations(self, seeds=None, min_margin: float | None = None, settings_id: str | None = None):
+        """The selected transitions as `workloads.demos.Transitions` arrays."""
+        from workloads.demos import Transitions
 
         table = self.transitions(seeds=seeds, min_margin=min_margin, settings_id=settings_id)
         if table.num_rows == 0:
             raise StoreError(f"store {self.location!r} has no accepted transitions for this selection")
-        obs = _matrix(table["obs"])
-        next_obs = _matrix(table["next_obs"])
-        dones = np.logical_or(table["terminated"].to_numpy(), table["truncated"].to_numpy())
         return Transitions(
-            obs=obs,
-            acts=table["action"].to_numpy().astype(np.int64),
-            infos=np.array([{}] * table.num_rows),
-            next_obs=next_obs,
-            dones=dones,
+            step=table["step"].to_numpy(),
+            obs=_matrix(table["obs"]),
+            action=table["action"].to_numpy(),
+            reward=table["reward"].to_numpy(),
+            next_obs=_matrix(table["next_obs"]),
+            terminated=table["terminated"].to_numpy(),
+            truncated=table["truncated"].to_numpy(),
+            seed=table["seed"].to_numpy(),
         )
+
+    def to_imitation(self, seeds=None, min_margin: float | None = None, settings_id: str | None = None):
+        """The selected transitions as `imitation.data.types.Transitions` (dones = terminated or truncated)."""
+        return self.demonstrations(seeds, min_margin, settings_id).to_imitation()
 
     def stored_seeds(self, settings_id: str) -> set[int]:
         """Scenario seeds already stored for a settings id."""
@@ -318,9 +322,9 @@ class DemoStore:
             "transitions": transitions,
         }
 
-    def fingerprint(self, seeds=None, min_margin: float | None = None) -> dict:
+    def fingerprint(self, seeds=None, min_margin: float | None = None, settings_id: str | None = None) -> dict:
         """What a consumer read: location, seeds, row count and a content hash of the transitions."""
-        table = self.transitions(seeds=seeds, min_margin=min_margin)
+        table = self.transitions(seeds=seeds, min_margin=min_margin, settings_id=settings_id)
         digest = hashlib.sha256()
         for column in ("seed", "step", "action", "reward"):
             digest.update(np.ascontiguousarray(table[column].to_numpy()).tobytes())

@@ -23,8 +23,9 @@ class ReplayMismatchError(RuntimeError):
 
 @dataclass(frozen=True)
 class Transitions:
-    """One demonstration, step by step: obs and next_obs (T, 33) float32, action (T,) int8,
-    reward (T,) float64, terminated and truncated (T,) bool, step (T,) int32 (0-based)."""
+    """Demonstration steps, of one episode or many: obs and next_obs (n, 33) float32, action
+    (n,) int8, reward (n,) float64, terminated and truncated (n,) bool, step (n,) int32
+    (0-based within its episode), and seed (n,) int64, the scenario of each step, when known."""
 
     step: np.ndarray
     obs: np.ndarray
@@ -33,14 +34,33 @@ class Transitions:
     next_obs: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    seed: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.step)
-        for name in ("obs", "action", "reward", "next_obs", "terminated", "truncated"):
-            if len(getattr(self, name)) != n:
-                raise ValueError(f"Transitions.{name} has {len(getattr(self, name))} rows, step has {n}")
+        for name in ("obs", "action", "reward", "next_obs", "terminated", "truncated", "seed"):
+            column = getattr(self, name)
+            if column is not None and len(column) != n:
+                raise ValueError(f"Transitions.{name} has {len(column)} rows, step has {n}")
         if self.obs.shape[1:] != (33,) or self.next_obs.shape[1:] != (33,):
-            raise ValueError(f"observations must be (T, 33), got {self.obs.shape} and {self.next_obs.shape}")
+            raise ValueError(f"observations must be (n, 33), got {self.obs.shape} and {self.next_obs.shape}")
+        if n and not np.isin(self.action, (0, 1)).all():
+            raise ValueError("Transitions.action holds a value other than the sensor modes 0 and 1")
+
+    def __len__(self) -> int:
+        return len(self.step)
+
+    def to_imitation(self):
+        """As `imitation.data.types.Transitions`; dones marks the last step of each episode."""
+        from imitation.data.types import Transitions as ImitationTransitions
+
+        return ImitationTransitions(
+            obs=self.obs,
+            acts=self.action.astype(np.int64),
+            infos=np.array([{}] * len(self)),
+            next_obs=self.next_obs,
+            dones=self.terminated | self.truncated,
+        )
 
 
 @dataclass(frozen=True)

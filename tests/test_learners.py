@@ -1,0 +1,191 @@
+"""The five learners: mechanisms, artifacts, and training as Ray tasks."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from orchestrator.config import load_config
+from orchestrator.demo_sweep import generate
+from orchestrator.errors import UserError
+from orchestrator.store import DemoStore
+from orchestrator.train_runs import load_demonstrations, parse_algos, train
+from workloads.agents import AgentLoadError, load_agent, load_bc_state
+from workloads.episodes import play
+from workloads.learners import (
+    LEARNERS,
+    MissingDemonstrationsError,
+    bc_policy_for,
+    copy_bc_into_ppo,
+    preload_replay_buffer,
+    train_bc,
+)
+from workloads.training import BCSettings, PPOSettings, TrainingJob
+
+CONFIGS = ["configs/quick.yaml", "tests/tiny.yaml"]
+TINY = load_config(CONFIGS)
+
+
+@pytest.fixture(scope="module")
+def demo_store(tmp_path_factory):
+    location = str(tmp_path_factory.mktemp("learners") / "demos")
+    generate(TINY, DemoStore(location, create=True), use_ray=False, progress=False)
+    return location
+
+
+@pytest.fixture(scope="module")
+def demonstrations(demo_store):
+    return load_demonstrations(TINY, demo_store)[0]
+
+
+def job(tmp_path, name, demonstrations=None, **changes):
+    fields = {
+        "run_dir": tmp_path / name,
+        "settings": TINY.train,
+        "train_seeds": TINY.train_seeds,
+        "eval_seeds": TINY.eval_seeds,
+        "demonstrations": demonstrations,
+    }
+    return TrainingJob(**(fields | changes))
+
+
+@pytest.fixture(scope="module")
+def trained_bc(tmp_path_factory, demonstrations):
+    root = tmp_path_factory.mktemp("bc")
+    metrics = train_bc(job(root, "bc", demonstrations))
+    return root / "bc", metrics
+
+
+def test_bc_learns_the_demonstrations_well_above_chance(tmp_path, demonstrations):
+    from dataclasses import replace
+
+    settings = replace(TINY.train, bc=BCSettings(epochs=200, learning_rate=5e-3))
+    metrics = train_bc(job(tmp_path, "bc", demonstrations, settings=settings))
+    majority = max(np.mean(demonstrations.action), 1 - np.mean(demonstrations.action))
+    print(f"BC training accuracy {metrics['training_accuracy']:.3f}, majority action share {majority:.3f}")
+    assert metrics["training_accuracy"] > majority + 0.05
+
+
+def test_ppobc_starts_with_the_bc_policy(trained_bc):
+    from stable_baselines3 import PPO
+
+    import envs
+
+    env = envs.SortingPlantEnv()
+    bc_policy = bc_policy_for(env, seed=0)
+    state = load_bc_state(trained_bc[0])
+    bc_policy.load_state_dict(state)
+    ppo = PPO("MlpPolicy", env, device="cpu", **PPOSettings().sb3_kwargs())
+    copied = copy_bc_into_ppo(state, ppo.policy)
+    assert copied == sorted(state)
+    obs = torch.as_tensor(envs.simulate(3, np.zeros((1, 60), int), observations=True).observations[0])
+    with torch.no_grad():
+        bc_probs = bc_policy.get_distribution(obs).distribution.probs
+        ppo_probs = ppo.policy.get_distribution(obs).distribution.probs
+    torch.testing.assert_close(ppo_probs, bc_probs, rtol=0, atol=0)
+
+
+def test_a_bc_parameter_without_a_ppo_counterpart_is_an_error(trained_bc):
+    from stable_baselines3 import PPO
+
+    import envs
+
+    ppo = PPO("MlpPolicy", envs.SortingPlantEnv(), device="cpu", **PPOSettings(pi_arch=(64, 64)).sb3_kwargs())
+    with pytest.raises(ValueError, match="mlp_extractor.policy_net.0.weight' has shape"):
+        copy_bc_into_ppo(load_bc_state(trained_bc[0]), ppo.policy)
+    with pytest.raises(ValueError, match="has no counterpart"):
+        copy_bc_into_ppo({"extra.weight": torch.zeros(1)}, ppo.policy)
+
+
+def test_dqnrb_buffer_holds_the_demonstrations_with_truncation_flags(demonstrations):
+    from stable_baselines3 import DQN
+
+    import envs
+
+    model = DQN("MlpPolicy", envs.SortingPlantEnv(), device="cpu", buffer_size=5000, learning_starts=10)
+    added = preload_replay_buffer(model, demonstrations)
+    buffer = model.replay_buffer
+    n = len(demonstrations)
+    assert added == n == buffer.pos
+    np.testing.assert_array_equal(buffer.observations[:n, 0], demonstrations.obs)
+    np.testing.assert_array_equal(buffer.next_observations[:n, 0], demonstrations.next_obs)
+    np.testing.assert_array_equal(buffer.actions[:n, 0, 0], demonstrations.action)
+    np.testing.assert_array_equal(buffer.timeouts[:n, 0], demonstrations.truncated)
+    np.testing.assert_array_equal(buffer.dones[:n, 0], demonstrations.truncated)
+    assert buffer.timeouts[:n, 0].sum() == len(set(demonstrations.seed.tolist()))
+    # SB3 bootstraps through a time-limit truncation: done * (1 - timeout) is 0 for every demo step.
+    assert (buffer.dones[:n, 0] * (1 - buffer.timeouts[:n, 0])).sum() == 0
+
+
+@pytest.mark.parametrize("name", ["dqn", "dqnrb", "ppo", "ppobc"])
+def test_each_learner_trains_and_its_artifact_loads_and_predicts(name, tmp_path, demonstrations, trained_bc):
+    extra = {"bc_policy": trained_bc[0]} if name == "ppobc" else {}
+    metrics = LEARNERS[name](job(tmp_path, name, demonstrations, **extra))
+    run_dir = tmp_path / name
+    for artifact in ("model.zip", "agent.json", "metrics.json", "learning_curve.csv", "learning_curve.parquet"):
+        assert (run_dir / artifact).is_file(), artifact
+    assert (run_dir / "tb").is_dir()
+    assert metrics["kept"] in ("final", "best") and metrics["timesteps"] == 600
+    assert json.loads((run_dir / "metrics.json").read_text())["learner"] == name
+    if name == "dqnrb":
+        assert metrics["preloaded_transitions"] == len(demonstrations)
+    agent = load_agent(run_dir, expected_learner=name)
+    episode = play(agent, 5)
+    assert set(np.unique(episode.actions)) <= {0, 1}
+    assert episode.episode_return == play(agent, 5).episode_return  # deterministic
+
+
+def test_bc_artifact_loads_as_an_agent(trained_bc):
+    run_dir, metrics = trained_bc
+    agent = load_agent(run_dir)
+    assert agent.name == "bc" and (run_dir / "bc_policy.pt").is_file()
+    assert metrics["demonstration_transitions"] > 0 and 0 <= metrics["training_accuracy"] <= 1
+    assert play(agent, 2).episode_return == play(agent, 2).episode_return
+
+
+def test_loading_checks_the_learner_and_the_spaces(trained_bc, tmp_path):
+    run_dir = trained_bc[0]
+    with pytest.raises(AgentLoadError, match="of learner 'bc', expected 'ppo'"):
+        load_agent(run_dir, expected_learner="ppo")
+    meta = json.loads((run_dir / "agent.json").read_text())
+    meta["observation_space"]["shape"] = [34]
+    (tmp_path / "agent.json").write_text(json.dumps(meta))
+    with pytest.raises(AgentLoadError, match="observation_space differs"):
+        load_agent(tmp_path)
+    with pytest.raises(AgentLoadError, match="not a trained learner"):
+        load_agent(tmp_path / "nothing")
+
+
+def test_learners_that_need_demonstrations_refuse_to_start_without(tmp_path):
+    with pytest.raises(MissingDemonstrationsError, match="generate them first"):
+        train_bc(job(tmp_path, "bc", None))
+
+
+def test_training_with_a_missing_or_mismatched_store_explains_what_to_do(tmp_path, demo_store):
+    with pytest.raises(UserError, match="generate demonstrations first"):
+        train(TINY, ["bc"], tmp_path / "out", str(tmp_path / "none"), use_ray=False, progress=False)
+    other = load_config([*CONFIGS, "configs/quick.yaml"])
+    from dataclasses import replace
+
+    other = replace(other, ga=replace(other.ga, generations=3))
+    with pytest.raises(UserError, match="no accepted demonstrations for this config"):
+        train(other, ["bc"], tmp_path / "out", demo_store, use_ray=False, progress=False)
+
+
+def test_algo_names_are_checked():
+    assert parse_algos("all") == ["bc", "dqn", "dqnrb", "ppo", "ppobc"]
+    assert parse_algos("ppo,bc") == ["bc", "ppo"]
+    with pytest.raises(UserError, match="unknown learner 'sac'"):
+        parse_algos("sac")
+
+
+def test_train_all_on_a_two_cpu_ray_runs_every_learner_and_skips_them_on_rerun(ray_local, tmp_path, demo_store):
+    report = train(TINY, parse_algos("all"), tmp_path / "models", demo_store, progress=False)
+    assert not report.failed, report.failed
+    assert sorted(report.metrics) == ["bc", "dqn", "dqnrb", "ppo", "ppobc"]
+    assert report.metrics["ppobc"]["bc_run"] == str((tmp_path / "models" / "bc").resolve())
+    for name in report.metrics:
+        load_agent(tmp_path / "models" / name, expected_learner=name)
+    again = train(TINY, parse_algos("all"), tmp_path / "models", demo_store, progress=False)
+    assert sorted(again.skipped) == sorted(report.metrics) and not again.metrics
