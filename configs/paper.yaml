@@ -38,3 +38,8 @@ train:
     ent_coef: 0.01
     pi_arch: [32, 32]
     vf_arch: [32, 32]
+benchmark:
+  short_horizon_steps: 15
+  short_horizon_seeds: 50
+  bootstrap_samples: 10000
+  confidence: 0.95

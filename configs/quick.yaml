@@ -23,3 +23,6 @@ train:
     target_update_interval: 1000
   ppo:
     n_steps: 1024
+benchmark:
+  short_horizon_seeds: 20
+  bootstrap_samples: 5000

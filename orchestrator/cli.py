@@ -318,6 +318,71 @@ def _train(args) -> int:
     return 1 if report.failed else 0
 
 
+def _add_study_commands(commands) -> None:
+    benchmark = commands.add_parser("benchmark", help="every agent on the held-out benchmark seeds")
+    _add_config_option(benchmark)
+    benchmark.add_argument("--models", required=True, help="directory of trained learners (e.g. runs/quick/models)")
+    benchmark.add_argument("--seeds", type=_seed_spec, help="benchmark seeds (default: benchmark_seeds)")
+    benchmark.add_argument("--out", help="results directory (default: <models>/../benchmark)")
+    _add_cluster_options(benchmark)
+    benchmark.set_defaults(handler=_benchmark)
+
+    run = commands.add_parser("run", help="the whole study: demonstrations, training, benchmark, report")
+    _add_config_option(run)
+    run.add_argument("--out", help="run directory (default runs/<name>)")
+    _add_cluster_options(run)
+    run.set_defaults(handler=_run)
+
+    report = commands.add_parser("report", help="rebuild report.md and report.html of a run directory")
+    report.add_argument("run_dir", help="run directory made by evodemo run")
+    report.add_argument("--config", action="append", metavar="YAML", help="config (default: RUN_DIR/config.yaml)")
+    report.set_defaults(handler=_report)
+
+
+def _benchmark(args) -> int:
+    from pathlib import Path
+
+    from orchestrator.benchmark_runs import run_benchmark
+
+    config = _load_config(args)
+    models = Path(args.models)
+    out = args.out or str(models.resolve().parent / "benchmark")
+    report = run_benchmark(
+        config, models, out, args.seeds, address=args.address, workers=args.workers, use_ray=not args.no_ray
+    )
+    print(f"{report.rows_written} rows written, {report.rows_skipped} already stored, {report.wall_s:.0f} s -> {out}")
+    for what, error in report.failed.items():
+        print(f"  {what} failed: {error}", file=sys.stderr)
+    return 1 if report.failed else 0
+
+
+def _run(args) -> int:
+    from orchestrator.pipeline import run_study
+
+    outcome = run_study(
+        _load_config(args), args.out, address=args.address, workers=args.workers, use_ray=not args.no_ray
+    )
+    timings = outcome["timings"]
+    failures = {**outcome["demonstrations"].failed, **outcome["training"].failed, **outcome["benchmark"].failed}
+    print(
+        f"done in {timings['total_s']:.0f} s (demonstrations {timings['demonstrations_s']:.0f} s, training "
+        f"{timings['training_s']:.0f} s, benchmark {timings['benchmark_s']:.0f} s, report {timings['report_s']:.0f} s)"
+    )
+    print(f"report: {outcome['report']} (and report.html beside it)")
+    for what, error in failures.items():
+        print(f"  {what} failed: {error}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+def _report(args) -> int:
+    from orchestrator.pipeline import config_of_run
+    from orchestrator.report import build_report
+
+    path = build_report(args.run_dir, config_of_run(args.run_dir, args.config))
+    print(f"report: {path} (and report.html beside it)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -325,6 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo_commands(commands)
     _add_search_commands(commands)
     _add_train_command(commands)
+    _add_study_commands(commands)
     return parser
 
 

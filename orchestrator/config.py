@@ -52,6 +52,40 @@ class DemoSettings:
 
 
 @dataclass(frozen=True)
+class BenchmarkSettings:
+    """The final comparison on held-out seeds and its statistics."""
+
+    short_horizon_steps: int = 15
+    """Horizon of the short-horizon study, where the exhaustive optimum is known."""
+    short_horizon_seeds: int = 50
+    """Seeds of the short-horizon study, taken from the start of benchmark_seeds."""
+    bootstrap_samples: int = 10_000
+    """Resamples of every bootstrap confidence interval."""
+    confidence: float = 0.95
+    """Level of the confidence intervals; 1 - confidence is the test's significance level."""
+    ga_seed: int = 1
+    """Seed of the GA re-run on each benchmark seed (the oracle upper bound)."""
+    random_seed: int = 0
+    """Seed of the random agent's generators (combined with each seed)."""
+    chunk_size: int = 25
+    """Seeds per Ray task."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.short_horizon_steps <= 22:
+            raise ValueError(
+                f"short_horizon_steps must be in 1..22 (exhaustive search), got {self.short_horizon_steps}"
+            )
+        if self.short_horizon_seeds < 1:
+            raise ValueError(f"short_horizon_seeds must be at least 1, got {self.short_horizon_seeds}")
+        if self.bootstrap_samples < 100:
+            raise ValueError(f"bootstrap_samples must be at least 100, got {self.bootstrap_samples}")
+        if not 0.5 < self.confidence < 1:
+            raise ValueError(f"confidence must be in (0.5, 1), got {self.confidence}")
+        if self.chunk_size < 1:
+            raise ValueError(f"chunk_size must be at least 1, got {self.chunk_size}")
+
+
+@dataclass(frozen=True)
 class ExperimentConfig:
     """One experiment: seed sets, plant, GA, demonstration and training settings."""
 
@@ -73,6 +107,7 @@ class ExperimentConfig:
     ga: GAConfig = field(default_factory=GAConfig)
     demos: DemoSettings = field(default_factory=DemoSettings)
     train: TrainSettings = field(default_factory=TrainSettings)
+    benchmark: BenchmarkSettings = field(default_factory=BenchmarkSettings)
 
     def __post_init__(self) -> None:
         if not 1 <= self.horizon <= 10_000:

@@ -100,7 +100,75 @@ def _filesystem(location: str) -> tuple[pafs.FileSystem, str, bool]:
     return pafs.LocalFileSystem(), str(Path(location).expanduser().resolve()), True
 
 
-class DemoStore:
+class ParquetDirectory:
+    """Tables as directories of Parquet part files, each published whole by a rename."""
+
+    def __init__(self, location: str | os.PathLike) -> None:
+        self.location = str(location)
+        self.fs, self.root, self.local = _filesystem(self.location)
+        if self.fs.get_file_info(self.root).type == pafs.FileType.File:
+            raise StoreError(f"store {self.location!r} is a file; a store is a directory, give another path")
+
+    def _write_atomic(self, path: str, payload: bytes) -> None:
+        directory, name = path.rsplit("/", 1)
+        temporary = f"{directory}/.tmp-{uuid.uuid4().hex}-{name}"
+        with self.fs.open_output_stream(temporary) as stream:
+            stream.write(payload)
+        self._rename(temporary, path)
+
+    def _write_table_atomic(self, table: pa.Table, path: str) -> None:
+        directory, name = path.rsplit("/", 1)
+        self.fs.create_dir(directory, recursive=True)
+        temporary = f"{directory}/.tmp-{uuid.uuid4().hex}-{name}"
+        pq.write_table(table, temporary, filesystem=self.fs, compression="zstd")
+        self._rename(temporary, path)
+
+    def _rename(self, source: str, target: str) -> None:
+        """Publish a complete file (atomic on local and POSIX filesystems)."""
+        self.fs.move(source, target)
+
+    def part_files(self, table: str) -> dict[str, str]:
+        """{part id: file path} of the visible files of a table."""
+        selector = pafs.FileSelector(f"{self.root}/{table}", allow_not_found=True)
+        files = {}
+        for info in self.fs.get_file_info(selector):
+            name = Path(info.path).name
+            if info.type == pafs.FileType.File and name.startswith("part-") and name.endswith(".parquet"):
+                files[name[len("part-") : -len(".parquet")]] = info.path
+        return files
+
+    @staticmethod
+    def new_part_id() -> str:
+        return f"{np.datetime64('now', 's').astype(int):010d}-{uuid.uuid4().hex[:12]}"
+
+
+class ResultsStore(ParquetDirectory):
+    """Benchmark rows and tuning trials: tables of appended parts under one directory."""
+
+    def __init__(self, location: str | os.PathLike) -> None:
+        super().__init__(location)
+        self.fs.create_dir(self.root, recursive=True)
+
+    def append(self, table_name: str, table: pa.Table) -> str:
+        """Write `table` as a new part of `table_name`; returns the part id."""
+        part_id = self.new_part_id()
+        self._write_table_atomic(table, f"{self.root}/{table_name}/part-{part_id}.parquet")
+        return part_id
+
+    def read(self, table_name: str, filter: pc.Expression | None = None) -> pa.Table | None:
+        """All parts of a table (None when it has none); StoreError naming a damaged file."""
+        files = sorted(self.part_files(table_name).values())
+        if not files:
+            return None
+        try:
+            return ds.dataset(files, format="parquet", filesystem=self.fs).to_table(filter=filter)
+        except (pa.ArrowInvalid, OSError) as error:
+            raise StoreError(
+                f"{self.location}/{table_name}: a part cannot be read: {str(error).splitlines()[0]}"
+            ) from None
+
+
+class DemoStore(ParquetDirectory):
     """A demonstration store at `location` (a local path or a pyarrow filesystem URI).
 
     Opening a location that does not exist creates the store when `create` is true and
@@ -109,11 +177,8 @@ class DemoStore:
     """
 
     def __init__(self, location: str | os.PathLike, create: bool = False) -> None:
-        self.location = str(location)
-        self.fs, self.root, self.local = _filesystem(self.location)
+        super().__init__(location)
         info = self.fs.get_file_info(self.root)
-        if info.type == pafs.FileType.File:
-            raise StoreError(f"store {self.location!r} is a file; a store is a directory, give another path")
         marker = f"{self.root}/_store.json"
         if self.fs.get_file_info(marker).type == pafs.FileType.NotFound:
             if info.type == pafs.FileType.Directory and self._has_entries(self.root):
@@ -150,34 +215,6 @@ class DemoStore:
 
     def _has_entries(self, path: str) -> bool:
         return bool(self.fs.get_file_info(pafs.FileSelector(path)))
-
-    def _write_atomic(self, path: str, payload: bytes) -> None:
-        directory, name = path.rsplit("/", 1)
-        temporary = f"{directory}/.tmp-{uuid.uuid4().hex}-{name}"
-        with self.fs.open_output_stream(temporary) as stream:
-            stream.write(payload)
-        self._rename(temporary, path)
-
-    def _write_table_atomic(self, table: pa.Table, path: str) -> None:
-        directory, name = path.rsplit("/", 1)
-        temporary = f"{directory}/.tmp-{uuid.uuid4().hex}-{name}"
-        pq.write_table(table, temporary, filesystem=self.fs, compression="zstd")
-        self._rename(temporary, path)
-
-    def _rename(self, source: str, target: str) -> None:
-        """Publish a complete file (atomic on local and POSIX filesystems)."""
-        self.fs.move(source, target)
-
-    # ---- files
-    def part_files(self, table: str) -> dict[str, str]:
-        """{part id: file path} of the visible files of `table` ('episodes' or 'transitions')."""
-        selector = pafs.FileSelector(f"{self.root}/{table}", allow_not_found=True)
-        files = {}
-        for info in self.fs.get_file_info(selector):
-            name = Path(info.path).name
-            if info.type == pafs.FileType.File and name.startswith("part-") and name.endswith(".parquet"):
-                files[name[len("part-") : -len(".parquet")]] = info.path
-        return files
 
     def _dataset(self, table: str, parts: set[str] | None = None) -> ds.Dataset | None:
         files = self.part_files(table)
@@ -357,7 +394,7 @@ class DemoStore:
             fresh = [k not in self._known_keys for k in keys]
             if not any(fresh):
                 return []
-            part_id = f"{np.datetime64('now', 's').astype(int):010d}-{uuid.uuid4().hex[:12]}"
+            part_id = self.new_part_id()
             episodes = part.episodes.filter(pa.array(fresh))
             seeds = set(episodes["seed"].to_pylist())
             episodes = episodes.set_column(

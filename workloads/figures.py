@@ -126,3 +126,134 @@ def ga_fitness_figure(history: np.ndarray, title: str = "") -> Figure:
     ax.set_title(title)
     ax.legend()
     return figure
+
+
+AGENT_ORDER = ["random", "rule_based", "bc", "dqn", "dqnrb", "ppo", "ppobc", "ga", "optimum"]
+
+
+def agent_order(names) -> list[str]:
+    """Agents in the report's order: baselines, the paper's learners, others, then the oracles."""
+    names = list(dict.fromkeys(names))
+    known = [n for n in AGENT_ORDER if n in names and n not in ("ga", "optimum")]
+    others = sorted(n for n in names if n not in AGENT_ORDER)
+    oracles = [n for n in ("ga", "optimum") if n in names]
+    return known + others + oracles
+
+
+def returns_boxplot_figure(returns_by_agent: dict[str, np.ndarray], title: str = "") -> Figure:
+    """Boxplots of per-seed returns per agent, means marked (the paper's Figure 3, right)."""
+    names = agent_order(returns_by_agent)
+    figure, ax = plt.subplots(figsize=(1.6 * len(names) + 2, 4.5), constrained_layout=True)
+    data = [np.asarray(returns_by_agent[n]) for n in names]
+    ax.boxplot(data, showmeans=True, meanprops={"marker": "D", "markerfacecolor": "white", "markeredgecolor": "black"})
+    ax.set_xticks(range(1, len(names) + 1), names)
+    ax.set_ylabel("return")
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    return figure
+
+
+def demonstration_study_figure(seeds, returns_by_agent: dict[str, np.ndarray], title: str = "") -> Figure:
+    """Per-seed returns of random, rule-based and GA on the demonstration seeds, and their
+    boxplots (the paper's Figure 4)."""
+    order = np.argsort(seeds)
+    seeds = np.asarray(seeds)[order]
+    figure, (lines, boxes) = plt.subplots(
+        1, 2, figsize=(13, 4.5), gridspec_kw={"width_ratios": [3, 1]}, constrained_layout=True
+    )
+    colours = {"random": "tab:gray", "rule_based": "tab:orange", "ga": "tab:green"}
+    names = agent_order(returns_by_agent)
+    for name in names:
+        lines.plot(
+            seeds, np.asarray(returns_by_agent[name])[order], marker=".", lw=0.8, label=name, color=colours.get(name)
+        )
+    lines.set_xlabel("demonstration seed")
+    lines.set_ylabel("return")
+    lines.legend()
+    lines.grid(alpha=0.3)
+    boxes.boxplot([np.asarray(returns_by_agent[n]) for n in names], showmeans=True)
+    boxes.set_xticks(range(1, len(names) + 1), names)
+    figure.suptitle(title)
+    return figure
+
+
+def agent_comparison_figure(table: list[dict], confidence: float = 0.95, title: str = "") -> Figure:
+    """Mean return per agent with standard-deviation error bars (the paper's Figure 5), and
+    beside it the interquartile mean with its bootstrap confidence interval. `table` rows
+    carry agent, mean, std, iqm, iqm_ci_low, iqm_ci_high."""
+    rows = {r["agent"]: r for r in table}
+    names = agent_order(rows)
+    x = np.arange(len(names))
+    figure, (mean_ax, iqm_ax) = plt.subplots(
+        1, 2, figsize=(min(16, max(10, 1.3 * len(names))), 4.5), constrained_layout=True
+    )
+    means = [rows[n]["mean"] for n in names]
+    mean_ax.bar(x, means, yerr=[rows[n]["std"] for n in names], capsize=4, color="tab:blue", alpha=0.75)
+    mean_ax.set_title("mean return ± std over seeds")
+    iqms = np.array([rows[n]["iqm"] for n in names])
+    low = iqms - np.array([rows[n]["iqm_ci_low"] for n in names])
+    high = np.array([rows[n]["iqm_ci_high"] for n in names]) - iqms
+    iqm_ax.errorbar(x, iqms, yerr=[low, high], fmt="o", capsize=5, color="tab:red")
+    iqm_ax.set_title(f"interquartile mean, {confidence:.0%} bootstrap CI")
+    for ax in (mean_ax, iqm_ax):
+        ax.set_xticks(x, names, rotation=30)
+        ax.axhline(0, color="black", lw=0.6)
+        ax.grid(axis="y", alpha=0.3)
+    mean_ax.set_ylabel("return")
+    figure.suptitle(title)
+    return figure
+
+
+def learning_curves_figure(curves: dict[str, dict[str, np.ndarray]], title: str = "") -> Figure:
+    """Eval return over timesteps per learner, mean ± std over the evaluation episodes.
+    curves: learner -> {"timesteps", "eval_mean", "eval_std"} (BC's x axis: samples seen)."""
+    figure, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
+    for name in agent_order(curves):
+        curve = curves[name]
+        t, mean, std = (np.asarray(curve[k], dtype=float) for k in ("timesteps", "eval_mean", "eval_std"))
+        ax.plot(t, mean, label=name)
+        ax.fill_between(t, mean - std, mean + std, alpha=0.15)
+    ax.set_xlabel("environment steps (bc: demonstration samples seen)")
+    ax.set_ylabel("eval return")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return figure
+
+
+def agent_episodes_figure(
+    scenario_seed: int, episodes: dict[str, tuple[np.ndarray, Trace, np.ndarray]], params: PlantParams | None = None
+) -> Figure:
+    """One episode of each agent on the same scenario: purities against thresholds, sensor
+    mode, container levels with bales. episodes: agent -> (observations, trace, actions)."""
+    params = params if params is not None else PlantParams()
+    names = agent_order(episodes)
+    figure, axes = plt.subplots(
+        len(names), 3, figsize=(16, 2.4 * len(names)), sharex=True, squeeze=False, constrained_layout=True
+    )
+    for row, name in enumerate(names):
+        observations, trace, actions = episodes[name]
+        steps = np.arange(1, len(actions) + 1)
+        purity_ax, mode_ax, level_ax = axes[row]
+        for k, m in enumerate(MATERIALS):
+            purity_ax.plot(steps, observations[1:, 20 + k] + params.thresholds[k], color=MATERIAL_COLOURS[m], label=m)
+            purity_ax.axhline(params.thresholds[k], color=MATERIAL_COLOURS[m], ls="--", lw=0.6)
+        purity_ax.set_ylabel(name, fontsize="large")
+        mode_ax.step(steps, actions, where="mid", color="black")
+        mode_ax.set_yticks([0, 1], ["A+C", "B+D"])
+        levels = trace.containers[0]
+        for k, c in enumerate(CONTAINERS):
+            level_ax.plot(steps, levels[:, k], color=MATERIAL_COLOURS[c], label=c)
+        finished = trace.events[0, :, :2, 0] >= 0
+        bale_steps = np.nonzero(finished.any(axis=1))[0] + 1
+        level_ax.plot(bale_steps, np.zeros_like(bale_steps), "ks", ms=4, label="bales out")
+        if row == 0:
+            purity_ax.set_title("purity (dashed: threshold)")
+            mode_ax.set_title("sensor mode")
+            level_ax.set_title("container levels")
+            purity_ax.legend(ncol=4, fontsize="x-small")
+            level_ax.legend(ncol=6, fontsize="x-small")
+    for ax in axes[-1]:
+        ax.set_xlabel("step")
+    figure.suptitle(f"one episode of each agent on scenario {scenario_seed}")
+    return figure

@@ -327,6 +327,7 @@ def train_bc(job: TrainingJob) -> dict:
         curve,
         started,
         {
+            "timesteps": None,
             "epochs": settings.epochs,
             "demonstration_transitions": len(demonstrations),
             "training_accuracy": accuracy,

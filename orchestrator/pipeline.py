@@ -1,0 +1,90 @@
+"""`evodemo run`: demonstrations, training, benchmark and report in one resumable command."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from orchestrator.benchmark_runs import run_benchmark
+from orchestrator.config import ExperimentConfig, load_config
+from orchestrator.demo_sweep import generate
+from orchestrator.errors import UserError
+from orchestrator.report import build_report
+from orchestrator.store import DemoStore
+from orchestrator.train_runs import ORDER, train
+
+CONFIG_FILE = "config.yaml"
+
+
+def _stage(number: int, title: str) -> None:
+    print(f"[{number}/4] {title}", file=sys.stderr, flush=True)
+
+
+def run_study(
+    config: ExperimentConfig,
+    out: str | Path | None = None,
+    *,
+    address: str | None = None,
+    workers: int | None = None,
+    use_ray: bool = True,
+    progress: bool = True,
+) -> dict:
+    """Run every stage into the run directory; each stage skips the work already there."""
+    started = time.perf_counter()
+    run_dir = Path(out or f"runs/{config.name}").resolve()
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UserError(f"--out {str(run_dir)!r} is a file; give a directory")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    resolved = run_dir / CONFIG_FILE
+    temporary = resolved.with_name(f".{CONFIG_FILE}.tmp")
+    temporary.write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+    temporary.replace(resolved)
+
+    if use_ray:
+        from orchestrator.ray_session import ray_session
+
+        session = ray_session(address, workers)
+    else:
+        session = contextlib.nullcontext()
+    timings = {}
+    with session:
+        _stage(1, "demonstrations")
+        t = time.perf_counter()
+        store = DemoStore(run_dir / "demos", create=True)
+        demos = generate(config, store, use_ray=use_ray, progress=progress)
+        timings["demonstrations_s"] = time.perf_counter() - t
+        _stage(2, "training")
+        t = time.perf_counter()
+        trained = train(config, ORDER, run_dir / "models", str(run_dir / "demos"), use_ray=use_ray, progress=progress)
+        timings["training_s"] = time.perf_counter() - t
+        _stage(3, "benchmark")
+        t = time.perf_counter()
+        bench = run_benchmark(config, run_dir / "models", run_dir / "benchmark", use_ray=use_ray, progress=progress)
+        timings["benchmark_s"] = time.perf_counter() - t
+    _stage(4, "report")
+    t = time.perf_counter()
+    report = build_report(run_dir, config)
+    timings["report_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - started
+    return {
+        "run_dir": run_dir,
+        "report": report,
+        "demonstrations": demos,
+        "training": trained,
+        "benchmark": bench,
+        "timings": timings,
+    }
+
+
+def config_of_run(run_dir: str | Path, configs: list[str] | None = None) -> ExperimentConfig:
+    """The config a run directory was made with (or the configs given)."""
+    if configs:
+        return load_config(configs)
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        raise UserError(f"{run_dir}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")
+    return load_config(path)

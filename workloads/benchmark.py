@@ -1,0 +1,113 @@
+"""One agent on benchmark seeds: returns, per-step rewards and actions, wall time.
+
+Agents: `random`, `rule_based`, `ga` (the GA re-run on each seed with oracle knowledge of
+it, the upper bound), `optimum` (exhaustive search, short horizons only), and trained
+learners by run directory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from envs.params import PlantParams
+from workloads.agents import AGENT_FILE, load_agent
+from workloads.baselines import RandomPolicy, RuleBasedPolicy
+from workloads.episodes import play
+from workloads.exhaustive import best_sequence
+from workloads.ga import GAConfig, run_ga
+
+BASELINES = ("random", "rule_based", "ga", "optimum")
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """How to build an agent: its name, and its run directory for learners."""
+
+    name: str
+    run_dir: str | None = None
+
+    def fingerprint(self, ga: GAConfig, seed: int) -> str:
+        """Identity of the agent's behaviour: artifact hash for learners, settings for the rest."""
+        if self.run_dir is not None:
+            digest = hashlib.sha256()
+            for name in sorted(p.name for p in Path(self.run_dir).iterdir() if p.suffix in (".zip", ".pt")):
+                if name.startswith("model") or name.startswith("bc_policy"):
+                    digest.update((Path(self.run_dir) / name).read_bytes())
+            return digest.hexdigest()[:16]
+        key = {"agent": self.name, "seed": seed}
+        if self.name == "ga":
+            key["ga"] = ga.to_dict()
+        return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def find_learners(models_dir: Path) -> list[AgentSpec]:
+    """Trained learners in a directory of run directories (each with agent.json)."""
+    specs = []
+    for candidate in sorted(Path(models_dir).iterdir()) if Path(models_dir).is_dir() else []:
+        meta_path = candidate / AGENT_FILE
+        if meta_path.is_file():
+            learner = json.loads(meta_path.read_text())["learner"]
+            specs.append(AgentSpec(learner, str(candidate)))
+    return specs
+
+
+def benchmark_rows(
+    spec: AgentSpec,
+    seeds,
+    *,
+    horizon: int = 100,
+    ga: GAConfig = GAConfig(),
+    ga_seed: int = 0,
+    random_seed: int = 0,
+    params: PlantParams | None = None,
+) -> list[dict]:
+    """One row per seed: agent, seed, return, rewards, actions, wall_s, agent fingerprint."""
+    fingerprint = spec.fingerprint(ga, ga_seed if spec.name == "ga" else random_seed)
+    learner = load_agent(spec.run_dir, spec.name) if spec.run_dir is not None else None
+    if learner is None and spec.name not in BASELINES:
+        raise ValueError(f"unknown agent {spec.name!r}; known: {', '.join(BASELINES)} and trained learners")
+    rows = []
+    for seed in (int(s) for s in seeds):
+        started = time.perf_counter()
+        if learner is not None:
+            rewards, actions = _played(learner, seed, horizon, params)
+        elif spec.name == "ga":
+            actions = run_ga(seed, ga, horizon=horizon, seed=ga_seed, params=params).best_actions
+            rewards = _replayed_rewards(seed, actions, params)
+        elif spec.name == "optimum":
+            actions = best_sequence(seed, horizon, params, progress=False).best_actions
+            rewards = _replayed_rewards(seed, actions, params)
+        elif spec.name == "random":
+            rewards, actions = _played(RandomPolicy([random_seed, seed]), seed, horizon, params)
+        else:
+            rewards, actions = _played(RuleBasedPolicy(), seed, horizon, params)
+        rows.append(
+            {
+                "agent": spec.name,
+                "seed": seed,
+                "return": float(sum(rewards.tolist())),
+                "rewards": rewards.tolist(),
+                "actions": np.asarray(actions, dtype=np.int8).tolist(),
+                "horizon": horizon,
+                "wall_s": time.perf_counter() - started,
+                "agent_fingerprint": fingerprint,
+            }
+        )
+    return rows
+
+
+def _played(agent, seed: int, horizon: int, params: PlantParams | None):
+    episode = play(agent, seed, horizon, params)
+    return episode.rewards, episode.actions
+
+
+def _replayed_rewards(seed: int, actions: np.ndarray, params: PlantParams | None) -> np.ndarray:
+    from envs import simulate
+
+    return simulate(seed, actions[None, :], params=params).rewards[0]
