@@ -141,6 +141,16 @@ def _add_demo_commands(commands) -> None:
     query.add_argument("-o", "--output", help="file to write (required for parquet)")
     query.set_defaults(handler=_demos_query)
 
+    verify = sub.add_parser("verify", help="check every file of a store; --repair moves bad files aside")
+    verify.add_argument("--store", required=True, help="store path or URI")
+    verify.add_argument("--repair", action="store_true", help="move damaged and orphaned files to STORE/_quarantine")
+    verify.set_defaults(handler=_demos_verify)
+
+    compact = sub.add_parser("compact", help="rewrite many small parts as few large ones")
+    compact.add_argument("--store", required=True, help="store path or URI")
+    compact.add_argument("--rows-per-file", type=_positive_int, default=250_000, help="transitions per file")
+    compact.set_defaults(handler=_demos_compact)
+
     summary = sub.add_parser("summary", help="seeds tried and accepted, mean returns and margin")
     summary.add_argument("--store", required=True, help="store path or URI")
     summary.add_argument("--json", action="store_true", help="print JSON")
@@ -202,6 +212,37 @@ def _demos_query(args) -> int:
         print(f"wrote {table.num_rows} rows to {args.output}")
     else:
         print(text)
+    return 0
+
+
+def _demos_verify(args) -> int:
+    from orchestrator.store import DemoStore
+
+    store = DemoStore(args.store)
+    problems = store.verify()
+    if not problems:
+        print(f"store {args.store}: every file is complete and readable")
+        return 0
+    for problem in problems:
+        print(f"{problem['file']}: {problem['problem']} (repair: {problem['repair']})")
+    if args.repair:
+        for source, target in store.repair(problems):
+            print(f"moved {source} -> {target}")
+        remaining = [p for p in store.verify() if p["repair"] == "move aside"]
+        print(f"{len(problems) - len(remaining)} problem(s) repaired; nothing was deleted")
+        return 1 if remaining else 0
+    print(f"{len(problems)} problem(s); rerun with --repair to move the bad files aside (nothing is deleted)")
+    return 1
+
+
+def _demos_compact(args) -> int:
+    from orchestrator.store import DemoStore
+
+    outcome = DemoStore(args.store).compact(args.rows_per_file)
+    print(
+        f"{outcome['files_before']} files rewritten as {outcome['files_after']}; "
+        f"the old files are in {args.store}/_compacted (delete them when you no longer need them)"
+    )
     return 0
 
 

@@ -18,6 +18,7 @@ import contextlib
 import hashlib
 import json
 import os
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -210,8 +211,9 @@ class DemoStore(ParquetDirectory):
                 )
             for sub in ("/episodes", "/transitions"):
                 self.fs.create_dir(self.root + sub, recursive=True)
+        # (seed, settings id) -> part ids holding it, for the parts seen so far.
+        self._keys: dict[tuple[int, str], list[str]] = {}
         self._known_parts: set[str] = set()
-        self._known_keys: set[tuple[int, str]] = set()
 
     def _has_entries(self, path: str) -> bool:
         return bool(self.fs.get_file_info(pafs.FileSelector(path)))
@@ -234,6 +236,9 @@ class DemoStore(ParquetDirectory):
         dataset = self._dataset(table, parts)
         if dataset is None:
             return schema.empty_table() if columns is None else schema.empty_table().select(columns)
+        hidden = self._losers()
+        if hidden is not None:
+            filter = ~hidden if filter is None else filter & ~hidden
         try:
             return dataset.to_table(filter=filter, columns=columns)
         except (pa.ArrowInvalid, OSError) as error:
@@ -318,20 +323,37 @@ class DemoStore(ParquetDirectory):
     def stored_seeds(self, settings_id: str) -> set[int]:
         """Scenario seeds already stored for a settings id."""
         self._refresh_keys()
-        return {seed for seed, sid in self._known_keys if sid == settings_id}
+        return {seed for seed, sid in self._keys if sid == settings_id}
 
     def _refresh_keys(self) -> None:
         files = self.part_files("episodes")
-        new = set(files) - self._known_parts
+        gone = self._known_parts - set(files)
+        if gone:  # parts moved aside (compaction, repair): start over
+            self._keys, self._known_parts = {}, set()
+        new = sorted(set(files) - self._known_parts)
         if not new:
             return
-        dataset = ds.dataset([files[p] for p in sorted(new)], schema=EPISODES_SCHEMA, filesystem=self.fs)
+        dataset = ds.dataset([files[p] for p in new], schema=EPISODES_SCHEMA, filesystem=self.fs)
         try:
-            keys = dataset.to_table(columns=["seed", "settings_id"])
+            keys = dataset.to_table(columns=["seed", "settings_id", "part_id"])
         except (pa.ArrowInvalid, OSError) as error:
             raise self._locate_damage("episodes", error) from None
-        self._known_keys.update(zip(keys["seed"].to_pylist(), keys["settings_id"].to_pylist(), strict=True))
-        self._known_parts |= new
+        for seed, sid, part in zip(*(keys[c].to_pylist() for c in ("seed", "settings_id", "part_id")), strict=True):
+            self._keys.setdefault((seed, sid), []).append(part)
+        self._known_parts |= set(new)
+
+    def _losers(self) -> pc.Expression | None:
+        """Rows to hide: a (seed, settings) stored by several parts is read from its earliest part."""
+        self._refresh_keys()
+        hidden = None
+        for (seed, sid), parts in self._keys.items():
+            if len(parts) > 1:
+                winner = min(parts)
+                condition = (
+                    (pc.field("seed") == seed) & (pc.field("settings_id") == sid) & (pc.field("part_id") != winner)
+                )
+                hidden = condition if hidden is None else hidden | condition
+        return hidden
 
     def summary(self, settings_id: str | None = None) -> dict:
         """Seeds tried and accepted, acceptance rate, mean returns and margin."""
@@ -391,7 +413,7 @@ class DemoStore(ParquetDirectory):
         with self._commit_lock():
             self._refresh_keys()
             keys = list(zip(part.episodes["seed"].to_pylist(), part.episodes["settings_id"].to_pylist(), strict=True))
-            fresh = [k not in self._known_keys for k in keys]
+            fresh = [k not in self._keys for k in keys]
             if not any(fresh):
                 return []
             part_id = self.new_part_id()
@@ -410,8 +432,116 @@ class DemoStore(ParquetDirectory):
                 )
             self._write_table_atomic(episodes.cast(EPISODES_SCHEMA), f"{self.root}/episodes/part-{part_id}.parquet")
             self._known_parts.add(part_id)
-            self._known_keys.update(zip(episodes["seed"].to_pylist(), episodes["settings_id"].to_pylist(), strict=True))
+            for key in zip(episodes["seed"].to_pylist(), episodes["settings_id"].to_pylist(), strict=True):
+                self._keys.setdefault(key, []).append(part_id)
             return sorted(seeds)
+
+    # ---- upkeep
+    def _move_aside(self, path: str, area: str) -> str:
+        """Move a file under STORE/<area>/<table>/ (never deleted); returns where it went."""
+        table = path.rsplit("/", 2)[-2]
+        target_dir = f"{self.root}/{area}/{table}"
+        self.fs.create_dir(target_dir, recursive=True)
+        target = f"{target_dir}/{path.rsplit('/', 1)[-1]}"
+        self.fs.move(path, target)
+        return target
+
+    def verify(self, min_temp_age_s: float = 600.0) -> list[dict]:
+        """Problems of the store's files: unreadable or foreign Parquet, transitions without
+        their episodes file, seeds stored twice, temporary files left by a crashed writer.
+        Each problem names the file, what is wrong, and what repair() does about it."""
+        problems = []
+        for table, schema in (("episodes", EPISODES_SCHEMA), ("transitions", TRANSITIONS_SCHEMA)):
+            for path in sorted(self.part_files(table).values()):
+                issue = self._check_file(path, schema)
+                if issue:
+                    problems.append({"file": path, "problem": issue, "repair": "move aside"})
+            selector = pafs.FileSelector(f"{self.root}/{table}", allow_not_found=True)
+            for info in self.fs.get_file_info(selector):
+                if Path(info.path).name.startswith(".tmp-"):
+                    age = time.time() - info.mtime.timestamp() if info.mtime else float("inf")
+                    problems.append(
+                        {
+                            "file": info.path,
+                            "problem": f"temporary file of an unfinished write, {age:.0f} s old",
+                            "repair": "move aside" if age >= min_temp_age_s else "none: a writer may still be running",
+                        }
+                    )
+        damaged = {p["file"] for p in problems}
+        committed = {part for part, path in self.part_files("episodes").items() if path not in damaged}
+        for part, path in sorted(self.part_files("transitions").items()):
+            if part not in committed and path not in damaged:
+                problems.append(
+                    {"file": path, "problem": "transitions without their episodes file", "repair": "move aside"}
+                )
+        if not damaged:
+            self._refresh_keys()
+            for (seed, sid), parts in sorted(self._keys.items()):
+                if len(parts) > 1:
+                    problems.append(
+                        {
+                            "file": f"{self.root}/episodes",
+                            "problem": f"seed {seed} (settings {sid}) is in {len(parts)} parts; readers use one",
+                            "repair": "none: run evodemo demos compact",
+                        }
+                    )
+        return problems
+
+    def repair(self, problems: list[dict] | None = None) -> list[tuple[str, str]]:
+        """Move the files verify() marks 'move aside' into STORE/_quarantine/; returns (from, to)."""
+        problems = self.verify() if problems is None else problems
+        moved = []
+        with self._commit_lock():
+            for problem in problems:
+                if problem["repair"] == "move aside":
+                    moved.append((problem["file"], self._move_aside(problem["file"], "_quarantine")))
+        self._keys, self._known_parts = {}, set()
+        return moved
+
+    def compact(self, rows_per_file: int = 250_000) -> dict:
+        """Rewrite all parts as few large ones (seeds stored twice kept once); the old files go
+        to STORE/_compacted/. Safe to interrupt: readers use the old parts until they are moved."""
+        with self._commit_lock():
+            old_files = sorted(self.part_files("episodes").values()) + sorted(self.part_files("transitions").values())
+            episodes = self.episodes(columns=["seed", "settings_id"])
+            counts = self._read("transitions", None, ["seed", "settings_id"], parts=self._committed_parts())
+            per_key: dict[tuple[int, str], int] = {}
+            for key in zip(counts["seed"].to_pylist(), counts["settings_id"].to_pylist(), strict=True):
+                per_key[key] = per_key.get(key, 0) + 1
+            groups, current, size = [], [], 0
+            for key in sorted(zip(episodes["seed"].to_pylist(), episodes["settings_id"].to_pylist(), strict=True)):
+                current.append(key)
+                size += per_key.get(key, 0)
+                if size >= rows_per_file:
+                    groups.append(current)
+                    current, size = [], 0
+            if current:
+                groups.append(current)
+            for group in groups:
+                self._rewrite_group(group)
+            for path in old_files:
+                self._move_aside(path, "_compacted")
+            self._keys, self._known_parts = {}, set()
+        after = len(self.part_files("episodes")) + len(self.part_files("transitions"))
+        return {"files_before": len(old_files), "files_after": after}
+
+    def _rewrite_group(self, group: list[tuple[int, str]]) -> None:
+        part_id = self.new_part_id()
+        seeds = pa.array(sorted({seed for seed, _ in group}), pa.int64())
+        chosen = pc.field("seed").isin(seeds) & pc.field("settings_id").isin(sorted({sid for _, sid in group}))
+        wanted = set(group)
+        for table_name, schema in (("transitions", TRANSITIONS_SCHEMA), ("episodes", EPISODES_SCHEMA)):
+            rows = self._read(table_name, chosen, None, parts=self._committed_parts())
+            keys = zip(rows["seed"].to_pylist(), rows["settings_id"].to_pylist(), strict=True)
+            rows = rows.filter(pa.array([k in wanted for k in keys], pa.bool_()))
+            if rows.num_rows == 0:
+                continue
+            order = [("seed", "ascending"), ("settings_id", "ascending")]
+            rows = rows.sort_by(order + ([("step", "ascending")] if table_name == "transitions" else []))
+            rows = rows.set_column(
+                rows.schema.get_field_index("part_id"), "part_id", pa.array([part_id] * rows.num_rows)
+            )
+            self._write_table_atomic(rows.cast(schema), f"{self.root}/{table_name}/part-{part_id}.parquet")
 
 
 def _matrix(column: pa.ChunkedArray) -> np.ndarray:
