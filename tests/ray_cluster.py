@@ -24,8 +24,11 @@ class LocalCluster:
     """`ray start --block` processes, each in its own process group, with their own token and
     temporary directory; `stop()` ends exactly these processes."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, multi_node: bool = False) -> None:
+        """One node binds 127.0.0.1 (Ray's single-node mode); several nodes each get their own
+        loopback alias, the head 127.0.0.2, since Ray rewrites 127.0.0.1 in multi-node mode."""
         self.root = root
+        self.head_ip = "127.0.0.2" if multi_node else "127.0.0.1"
         # Ray's socket paths must stay under 107 bytes, so its files go to a short directory.
         self.ray_dir = Path(tempfile.mkdtemp(prefix="rc-", dir="/tmp"))
         self.token_path = root / "auth_token"
@@ -33,7 +36,7 @@ class LocalCluster:
         self.env = dict(
             os.environ,
             RAY_AUTH_TOKEN_PATH=str(self.token_path),
-            RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0",
+            RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="1" if multi_node else "0",
             RAY_USAGE_STATS_ENABLED="0",
         )
         self.env.pop("RAY_ADDRESS", None)
@@ -46,6 +49,16 @@ class LocalCluster:
         return f"http://127.0.0.1:{self.dashboard_port}"
 
     def _start(self, args: list[str], log_name: str) -> None:
+        # Ports of their own, so that no node collides with another Ray on this machine.
+        args = [
+            *args,
+            f"--dashboard-agent-listen-port={free_port()}",
+            f"--dashboard-agent-grpc-port={free_port()}",
+            f"--metrics-export-port={free_port()}",
+            f"--runtime-env-agent-port={free_port()}",
+            f"--node-manager-port={free_port()}",
+            f"--object-manager-port={free_port()}",
+        ]
         with open(self.root / log_name, "w") as log:
             self.processes.append(
                 subprocess.Popen(
@@ -60,7 +73,7 @@ class LocalCluster:
     def start_head(self, num_cpus: int = 2, resources: str | None = None) -> None:
         args = [
             "--head",
-            "--node-ip-address=127.0.0.1",
+            f"--node-ip-address={self.head_ip}",
             f"--port={self.gcs_port}",
             f"--num-cpus={num_cpus}",
             f"--temp-dir={self.ray_dir}",
@@ -76,7 +89,7 @@ class LocalCluster:
     def add_worker(self, ip: str, num_cpus: int = 1) -> None:
         self._start(
             [
-                f"--address=127.0.0.1:{self.gcs_port}",
+                f"--address={self.head_ip}:{self.gcs_port}",
                 f"--node-ip-address={ip}",
                 f"--num-cpus={num_cpus}",
                 "--dashboard-host=127.0.0.1",
@@ -87,10 +100,22 @@ class LocalCluster:
     def run(self, args: list[str], timeout: float = 300, cwd: str | None = None) -> subprocess.CompletedProcess:
         return subprocess.run(args, env=self.env, capture_output=True, text=True, timeout=timeout, cwd=cwd)
 
+    def submit(self, entrypoint: list[str], timeout: float = 600) -> subprocess.CompletedProcess:
+        """`ray job submit --working-dir .` of an entrypoint, waiting for it to finish; retried
+        while the head's job agent is still starting."""
+        command = ["ray", "job", "submit", "--address", self.dashboard_url, "--working-dir", ".", "--", *entrypoint]
+        deadline = time.time() + 60
+        while True:
+            result = self.run(command, timeout=timeout)
+            starting = "No available agent to submit job" in result.stdout + result.stderr
+            if not starting or time.time() > deadline:
+                return result
+            time.sleep(2)
+
     def wait_for_nodes(self, count: int, timeout: float = 90) -> None:
         deadline = time.time() + timeout
         script = (
-            f"import ray; ray.init(address='127.0.0.1:{self.gcs_port}', _node_ip_address='127.0.0.1', "
+            f"import ray; ray.init(address='{self.head_ip}:{self.gcs_port}', _node_ip_address='{self.head_ip}', "
             "log_to_driver=False); print(sum(1 for n in ray.nodes() if n['Alive']))"
         )
         while time.time() < deadline:

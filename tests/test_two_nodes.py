@@ -1,0 +1,42 @@
+"""A head and a second worker node on this machine (loopback aliases): a sweep submitted with
+`ray job submit` runs tasks on both nodes and stores every seed."""
+
+import pytest
+from ray_cluster import LocalCluster
+
+from orchestrator.store import DemoStore
+
+
+@pytest.mark.slow
+def test_a_submitted_sweep_runs_on_both_nodes(tmp_path):
+    cluster = LocalCluster(tmp_path, multi_node=True)
+    try:
+        cluster.start_head(num_cpus=1)
+        cluster.add_worker("127.0.0.3", num_cpus=1)
+        cluster.wait_for_nodes(2)
+        store = tmp_path / "store"
+        result = cluster.submit(
+            [
+                "evodemo",
+                "demos",
+                "generate",
+                "--config",
+                "configs/quick.yaml",
+                "--config",
+                "tests/slow-ga.yaml",
+                "--seeds",
+                "10108-10123",
+                "--store",
+                str(store),
+                "--address",
+                "auto",
+            ],
+            timeout=600,
+        )
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+        episodes = DemoStore(store).episodes()
+        assert sorted(episodes["seed"].to_pylist()) == list(range(10108, 10124))
+        nodes = set(episodes["node_id"].to_pylist())
+        assert len(nodes) == 2, nodes
+    finally:
+        cluster.stop()
