@@ -424,6 +424,57 @@ def _report(args) -> int:
     return 0
 
 
+def _add_tune_command(commands) -> None:
+    tune = commands.add_parser("tune", help="hyperparameter study with Ray Tune and Optuna")
+    tune.add_argument("target", choices=["ga", "bc", "dqn", "dqnrb", "ppo", "ppobc"])
+    _add_config_option(tune)
+    tune.add_argument("--trials", type=_positive_int, help="trials (default: tune.trials)")
+    tune.add_argument("--concurrency", type=_positive_int, help="trials at once (default: tune.concurrency)")
+    tune.add_argument("--out", help="study directory (default runs/<name>/tune-<target>)")
+    tune.add_argument("--resume", action="store_true", help="continue an interrupted study in --out")
+    tune.add_argument("--store", help="demonstration store for bc, dqnrb, ppobc")
+    tune.add_argument("--address", help="Ray cluster to join")
+    tune.set_defaults(handler=_tune)
+
+
+def _tune(args) -> int:
+    from orchestrator.tuning import compare_ga_on_held_out, parse_space, run_study
+
+    config = _load_config(args)
+    parse_space(args.target, config.tune.space, f"{' + '.join(args.config)}: tune.space")
+    demonstrations = None
+    if args.target in ("bc", "dqnrb", "ppobc"):
+        from orchestrator.train_runs import load_demonstrations
+
+        demonstrations = load_demonstrations(config, _store_location(args, config))[0]
+    out = args.out or f"runs/{config.name}/tune-{args.target}"
+    summary = run_study(
+        args.target,
+        config,
+        out,
+        trials=args.trials,
+        concurrency=args.concurrency,
+        resume=args.resume,
+        address=args.address,
+        demonstrations=demonstrations,
+    )
+    print(f"{summary['trials']} trials {summary['statuses']}; best score {summary['best_score']:.3f}")
+    print(f"best settings: {summary['best']} -> {out}/best.yaml")
+    if args.target == "ga":
+        comparison = compare_ga_on_held_out(config, summary["best"], config.benchmark_seeds)
+        import json
+        from pathlib import Path
+
+        (Path(out) / "held_out.json").write_text(json.dumps(comparison, indent=2) + "\n")
+        print(
+            f"held-out {comparison['seeds']} seeds at {comparison['budget']} evaluations: tuned GA "
+            f"{comparison['tuned_mean']:.2f} vs paper GA {comparison['paper_mean']:.2f}, difference "
+            f"{comparison['mean_difference']:.2f} [{comparison['ci_low']:.2f}, {comparison['ci_high']:.2f}] "
+            f"(p={comparison['p_value']:.2g}, {comparison['verdict']})"
+        )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -432,6 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_search_commands(commands)
     _add_train_command(commands)
     _add_study_commands(commands)
+    _add_tune_command(commands)
     return parser
 
 

@@ -86,6 +86,37 @@ class BenchmarkSettings:
 
 
 @dataclass(frozen=True)
+class TuneSettings:
+    """A hyperparameter study (evodemo tune): its size, budgets and search space."""
+
+    trials: int = 40
+    """Trials of the study."""
+    concurrency: int = 2
+    """Trials running at once (OptunaSearch behind a ConcurrencyLimiter)."""
+    seed: int = 0
+    """Seed of Optuna's TPE sampler."""
+    evaluations_per_seed: int = 2600
+    """GA target: fitness evaluations per tuning seed (population x (generations + 1) is capped to it)."""
+    timesteps: int = 100_000
+    """Learner targets: environment steps per trial."""
+    eval_freq: int = 10_000
+    """Learner targets: steps between the evaluations reported to Ray Tune."""
+    grace_period: int = 20_000
+    """ASHA: steps every trial gets before it may be stopped."""
+    reduction_factor: int = 3
+    """ASHA: one in this many trials goes on at each rung."""
+    space: dict[str, typing.Any] = field(default_factory=dict)
+    """Parameter -> {distribution: uniform|loguniform|int|int_log|categorical, low, high | choices}."""
+
+    def __post_init__(self) -> None:
+        for name in ("trials", "concurrency", "evaluations_per_seed", "timesteps", "eval_freq", "grace_period"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.reduction_factor < 2:
+            raise ValueError(f"reduction_factor must be at least 2, got {self.reduction_factor}")
+
+
+@dataclass(frozen=True)
 class ExperimentConfig:
     """One experiment: seed sets, plant, GA, demonstration and training settings."""
 
@@ -108,6 +139,7 @@ class ExperimentConfig:
     demos: DemoSettings = field(default_factory=DemoSettings)
     train: TrainSettings = field(default_factory=TrainSettings)
     benchmark: BenchmarkSettings = field(default_factory=BenchmarkSettings)
+    tune: TuneSettings = field(default_factory=TuneSettings)
 
     def __post_init__(self) -> None:
         if not 1 <= self.horizon <= 10_000:

@@ -257,3 +257,29 @@ def agent_episodes_figure(
         ax.set_xlabel("step")
     figure.suptitle(f"one episode of each agent on scenario {scenario_seed}")
     return figure
+
+
+def optimisation_history_figure(scores, title: str = "") -> Figure:
+    """Score of each trial in the order trials finished, and the best so far."""
+    scores = np.asarray(scores, dtype=float)
+    figure, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+    trials = np.arange(1, len(scores) + 1)
+    ax.plot(trials, scores, "o", color="tab:blue", alpha=0.7, label="trial")
+    best = np.fmax.accumulate(np.where(np.isnan(scores), -np.inf, scores))
+    ax.step(trials, best, where="post", color="tab:red", label="best so far")
+    ax.set_xlabel("trial (in order of completion)")
+    ax.set_ylabel("objective")
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return figure
+
+
+def parameter_importance_figure(importances: dict[str, float], title: str = "") -> Figure:
+    """Horizontal bars of each parameter's importance to the objective (Optuna's estimate)."""
+    names = sorted(importances, key=importances.get)
+    figure, ax = plt.subplots(figsize=(7, 0.5 * len(names) + 1.5), constrained_layout=True)
+    ax.barh(names, [importances[n] for n in names], color="tab:green")
+    ax.set_xlabel("importance")
+    ax.set_title(title)
+    return figure

@@ -1,0 +1,382 @@
+"""Hyperparameter studies: search spaces as data, Optuna's TPE through Ray Tune, ASHA early
+stopping for learners, resumable studies, and the best settings written back as a config."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from orchestrator.config import ExperimentConfig
+from orchestrator.errors import UserError
+from workloads.ga import GAConfig
+from workloads.training import BCSettings, DQNSettings, PPOSettings
+
+DISTRIBUTIONS = ("uniform", "loguniform", "int", "int_log", "categorical")
+TARGETS = {
+    "ga": GAConfig,
+    "bc": BCSettings,
+    "dqn": DQNSettings,
+    "dqnrb": DQNSettings,
+    "ppo": PPOSettings,
+    "ppobc": PPOSettings,
+}
+# Where a target's best settings go in a config.
+SECTION = {
+    "ga": ("ga",),
+    "bc": ("train", "bc"),
+    "dqn": ("train", "dqn"),
+    "dqnrb": ("train", "dqn"),
+    "ppo": ("train", "ppo"),
+    "ppobc": ("train", "ppo"),
+}
+UNTUNABLE = {"net_arch", "pi_arch", "vf_arch"}
+STUDY_NAME = "study"
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One searched parameter: a distribution with bounds (or choices for 'categorical')."""
+
+    name: str
+    distribution: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple | None = None
+
+    def to_tune(self):
+        from ray import tune
+
+        if self.distribution == "uniform":
+            return tune.uniform(self.low, self.high)
+        if self.distribution == "loguniform":
+            return tune.loguniform(self.low, self.high)
+        if self.distribution == "int":
+            return tune.randint(int(self.low), int(self.high) + 1)
+        if self.distribution == "int_log":
+            return tune.lograndint(int(self.low), int(self.high) + 1)
+        return tune.choice(list(self.choices))
+
+
+def parse_space(target: str, space: dict, where: str = "tune.space") -> list[Parameter]:
+    """The parameters of a space for `target`; UserError naming the field on bad input."""
+    if target not in TARGETS:
+        raise UserError(f"unknown tuning target {target!r}; choose from {', '.join(TARGETS)}")
+    if not space:
+        raise UserError(f"{where}: the search space is empty; declare at least one parameter")
+    known = [f.name for f in dataclasses.fields(TARGETS[target]) if f.name not in UNTUNABLE]
+    parameters = []
+    for name, spec in space.items():
+        field_where = f"{where}.{name}"
+        if name not in known:
+            raise UserError(f"{field_where}: not a parameter of {target} (tunable: {', '.join(known)})")
+        if not isinstance(spec, dict) or "distribution" not in spec:
+            raise UserError(f"{field_where}: expected a mapping with a distribution ({', '.join(DISTRIBUTIONS)})")
+        unknown = set(spec) - {"distribution", "low", "high", "choices"}
+        if unknown:
+            raise UserError(f"{field_where}: unknown key(s) {sorted(unknown)}; use distribution, low, high, choices")
+        kind = spec["distribution"]
+        if kind not in DISTRIBUTIONS:
+            raise UserError(f"{field_where}.distribution: {kind!r} is not one of {', '.join(DISTRIBUTIONS)}")
+        if kind == "categorical":
+            choices = spec.get("choices")
+            if not isinstance(choices, list) or not choices:
+                raise UserError(f"{field_where}.choices: a categorical parameter needs a non-empty list of choices")
+            parameters.append(Parameter(name, kind, choices=tuple(choices)))
+            continue
+        low, high = spec.get("low"), spec.get("high")
+        numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (low, high))
+        if not numbers or not low < high:
+            raise UserError(f"{field_where}: needs numbers low < high, got low={low!r} high={high!r}")
+        if kind in ("int", "int_log") and not (float(low).is_integer() and float(high).is_integer()):
+            raise UserError(f"{field_where}: an {kind} parameter needs whole-number bounds, got {low} and {high}")
+        if kind in ("loguniform", "int_log") and low <= 0:
+            raise UserError(f"{field_where}: a {kind} parameter needs low > 0, got {low}")
+        parameters.append(Parameter(name, kind, float(low), float(high)))
+    return parameters
+
+
+def _fragment(target: str, values: dict) -> dict:
+    """A config fragment that puts `values` where the target's settings live."""
+    fragment: dict = values
+    for key in reversed(SECTION[target]):
+        fragment = {key: fragment}
+    return fragment
+
+
+def _plain(value):
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    return value
+
+
+def _ga_trial(params: dict, config: ExperimentConfig) -> None:
+    from ray import tune
+
+    from workloads.objectives import ga_objective
+
+    started = time.perf_counter()
+    outcome = ga_objective(
+        params,
+        config.tuning_seeds,
+        base=config.ga,
+        evaluations_per_seed=config.tune.evaluations_per_seed,
+        horizon=config.horizon,
+        ga_seed=config.demos.ga_seed,
+        plant=config.plant,
+    )
+    tune.report({**outcome, "trial_wall_s": time.perf_counter() - started, "timesteps": 1})
+
+
+def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstrations) -> None:
+    from ray import tune
+
+    from workloads.learners import LEARNERS, train_bc
+    from workloads.objectives import apply_params
+    from workloads.training import TrainingJob
+
+    trial_dir = Path(tune.get_context().get_trial_dir())
+    section = SECTION[target][-1]
+    settings = replace(
+        config.train,
+        timesteps=config.tune.timesteps,
+        eval_freq=config.tune.eval_freq,
+        **{section: apply_params(getattr(config.train, section), params)},
+    )
+    started = time.perf_counter()
+
+    def report(update: dict) -> None:
+        if update.get("eval_return") is not None and not update.get("done"):
+            tune.report(
+                {
+                    "score": update["eval_return"],
+                    "timesteps": int(update["timesteps"]),
+                    "trial_wall_s": time.perf_counter() - started,
+                }
+            )
+
+    def job(name: str, progress) -> TrainingJob:
+        return TrainingJob(
+            run_dir=trial_dir / name,
+            settings=settings,
+            train_seeds=config.train_seeds,
+            eval_seeds=config.eval_seeds,
+            plant=config.plant,
+            demonstrations=demonstrations,
+            bc_policy=trial_dir / "bc" if name == "ppobc" else None,
+            progress=progress,
+        )
+
+    if target == "ppobc":
+        train_bc(job("bc", None))
+    metrics = LEARNERS[target](job(target, report))
+    tune.report(
+        {
+            "score": metrics["kept_eval_return"],
+            "timesteps": config.tune.timesteps + 1,
+            "trial_wall_s": time.perf_counter() - started,
+        }
+    )
+
+
+def run_study(
+    target: str,
+    config: ExperimentConfig,
+    out_dir: str | Path,
+    *,
+    trials: int | None = None,
+    concurrency: int | None = None,
+    resume: bool = False,
+    address: str | None = None,
+    demonstrations=None,
+) -> dict:
+    """Run (or resume) a study; write trials.parquet, best.yaml, figures and summary.json."""
+    from ray import tune
+    from ray.tune.schedulers import ASHAScheduler
+    from ray.tune.search import ConcurrencyLimiter
+    from ray.tune.search.optuna import OptunaSearch
+
+    from orchestrator.ray_session import ray_session
+
+    parameters = parse_space(target, config.tune.space)
+    out_dir = Path(out_dir).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    storage = out_dir / "ray_tune"
+    trials = trials or config.tune.trials
+    concurrency = concurrency or config.tune.concurrency
+    if target == "ga":
+        trainable = tune.with_parameters(_ga_trial, config=config)
+        scheduler = None
+    else:
+        trainable = tune.with_parameters(_learner_trial, target=target, config=config, demonstrations=demonstrations)
+        scheduler = ASHAScheduler(
+            time_attr="timesteps",
+            max_t=config.tune.timesteps + 1,
+            grace_period=config.tune.grace_period,
+            reduction_factor=config.tune.reduction_factor,
+        )
+    trainable = tune.with_resources(trainable, {"cpu": 1})
+    with ray_session(address, None):
+        study_path = storage / STUDY_NAME
+        if resume:
+            if not tune.Tuner.can_restore(str(study_path)):
+                raise UserError(f"--resume: no study to resume in {study_path}; start one without --resume")
+            tuner = tune.Tuner.restore(
+                str(study_path), trainable=trainable, resume_unfinished=True, resume_errored=True
+            )
+        else:
+            if study_path.exists():
+                raise UserError(f"{study_path} holds a study already; pass --resume to continue it, or another --out")
+            searcher = ConcurrencyLimiter(
+                OptunaSearch(metric="score", mode="max", seed=config.tune.seed), max_concurrent=concurrency
+            )
+            tuner = tune.Tuner(
+                trainable,
+                param_space={p.name: p.to_tune() for p in parameters},
+                tune_config=tune.TuneConfig(
+                    search_alg=searcher, scheduler=scheduler, num_samples=trials, metric="score", mode="max"
+                ),
+                run_config=tune.RunConfig(storage_path=str(storage), name=STUDY_NAME, verbose=1),
+            )
+        results = tuner.fit()
+    return write_outputs(target, config, out_dir, results, [p.name for p in parameters])
+
+
+def write_outputs(target: str, config: ExperimentConfig, out_dir: Path, results, names: list[str]) -> dict:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from workloads import figures
+
+    rows = []
+    for result in results:
+        metrics = result.metrics or {}
+        rows.append(
+            {
+                "trial_id": metrics.get("trial_id", str(result.path).rsplit("/", 1)[-1]),
+                **{f"param_{n}": _plain(result.config.get(n)) for n in names},
+                "score": float(metrics["score"]) if "score" in metrics else math.nan,
+                "timesteps": int(metrics.get("timesteps", 0)),
+                "status": "error"
+                if result.error
+                else ("stopped early" if _stopped_early(result, config, target) else "finished"),
+                "wall_s": float(metrics.get("time_total_s", math.nan)),
+                "finished_at": float(metrics.get("timestamp", math.nan)),
+            }
+        )
+    rows.sort(key=lambda r: (math.isnan(r["finished_at"]), r["finished_at"]))
+    pq.write_table(pa.Table.from_pylist(rows), out_dir / "trials.parquet")
+    scored = [r for r in rows if not math.isnan(r["score"]) and r["status"] != "error"]
+    if not scored:
+        raise UserError(f"no trial of the {target} study produced a score; see {out_dir / 'ray_tune'}")
+    best = max(scored, key=lambda r: r["score"])
+    values = {n: best[f"param_{n}"] for n in names}
+    if target == "ga":
+        from workloads.objectives import ga_config_within_budget
+
+        tuned = ga_config_within_budget(config.ga, values, config.tune.evaluations_per_seed)
+        values = {**values, "generations": tuned.generations}
+    (out_dir / "best.yaml").write_text(
+        f"# Best {target} settings of the study in {out_dir} (score {best['score']:.4f}).\n"
+        + yaml.safe_dump(_fragment(target, values), sort_keys=False)
+    )
+    figures.save_figure(
+        figures.optimisation_history_figure([r["score"] for r in rows], f"{target} study"),
+        out_dir / "optimisation_history",
+    )
+    importances = parameter_importance(rows, names)
+    if importances:
+        figures.save_figure(
+            figures.parameter_importance_figure(importances, f"{target} study"), out_dir / "parameter_importance"
+        )
+    summary = {
+        "target": target,
+        "trials": len(rows),
+        "best_score": best["score"],
+        "best": values,
+        "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
+        "parameter_importance": importances,
+    }
+    if target == "ga":
+        summary["rule_based_score"] = next(
+            (float(r.metrics["rule_based_score"]) for r in results if r.metrics and "rule_based_score" in r.metrics),
+            None,
+        )
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _stopped_early(result, config: ExperimentConfig, target: str) -> bool:
+    if target == "ga" or not result.metrics:
+        return False
+    return int(result.metrics.get("timesteps", 0)) <= config.tune.timesteps
+
+
+def parameter_importance(rows: list[dict], names: list[str]) -> dict[str, float]:
+    """fANOVA-style importances from Optuna over the finished trials (empty when too few)."""
+    import optuna
+
+    scored = [r for r in rows if not math.isnan(r["score"])]
+    if len(scored) < 3 or len(names) < 2:
+        return {}
+    study = optuna.create_study(direction="maximize")
+    for row in scored:
+        params = {n: row[f"param_{n}"] for n in names}
+        distributions = {}
+        for n, v in params.items():
+            values = [r[f"param_{n}"] for r in scored]
+            if isinstance(v, (bool, str)):
+                distributions[n] = optuna.distributions.CategoricalDistribution(sorted(set(values), key=str))
+            else:
+                low, high = min(values), max(values)
+                if low == high:
+                    high = low + 1
+                distributions[n] = optuna.distributions.FloatDistribution(float(low), float(high))
+                params[n] = float(v)
+        study.add_trial(optuna.trial.create_trial(params=params, distributions=distributions, value=row["score"]))
+    try:
+        evaluator = optuna.importance.FanovaImportanceEvaluator(seed=0)
+        return {k: float(v) for k, v in optuna.importance.get_param_importances(study, evaluator=evaluator).items()}
+    except (RuntimeError, ValueError):
+        return {}
+
+
+def compare_ga_on_held_out(config: ExperimentConfig, tuned: dict, seeds) -> dict:
+    """Tuned GA against the paper's GA at the same evaluation budget on held-out seeds (paired)."""
+    from workloads.ga import run_ga
+    from workloads.objectives import ga_config_within_budget
+    from workloads.statistics import paired_comparison
+
+    budget = config.tune.evaluations_per_seed
+    tuned_config = ga_config_within_budget(config.ga, tuned, budget)
+    paper_config = ga_config_within_budget(GAConfig(), {}, budget)
+    tuned_returns = [
+        run_ga(int(s), tuned_config, horizon=config.horizon, params=config.plant).best_return for s in seeds
+    ]
+    paper_returns = [
+        run_ga(int(s), paper_config, horizon=config.horizon, params=config.plant).best_return for s in seeds
+    ]
+    comparison = paired_comparison(
+        "tuned GA > paper GA",
+        "tuned",
+        "paper",
+        tuned_returns,
+        paper_returns,
+        config.benchmark.bootstrap_samples,
+        config.benchmark.confidence,
+    )
+    return {
+        "seeds": len(seeds),
+        "budget": budget,
+        "tuned_mean": float(np.mean(tuned_returns)),
+        "paper_mean": float(np.mean(paper_returns)),
+        **dataclasses.asdict(comparison),
+    }

@@ -1,0 +1,12 @@
+# A learner study small enough for a test (merged over configs/quick.yaml and tests/tiny.yaml).
+eval_seeds: "30000-30001"
+tune:
+  trials: 5
+  concurrency: 1
+  timesteps: 2400
+  eval_freq: 400
+  grace_period: 400
+  reduction_factor: 2
+  space:
+    learning_rate: {distribution: loguniform, low: 0.00001, high: 0.01}
+    exploration_fraction: {distribution: uniform, low: 0.05, high: 0.9}
