@@ -13,8 +13,8 @@ import yaml
 from orchestrator.config import load_config
 from orchestrator.errors import UserError
 from orchestrator.tuning import parse_space, run_study
-from workloads.objectives import ga_config_within_budget
 from workloads.ga import GAConfig
+from workloads.objectives import ga_config_within_budget
 
 GA_QUICK = ["configs/tune-ga-quick.yaml"]
 
