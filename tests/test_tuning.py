@@ -120,10 +120,10 @@ def test_an_interrupted_study_resumes_without_rerunning_finished_trials(tmp_path
         first = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     study = out / "ray_tune" / "study"
     deadline = time.time() + 300
-    while time.time() < deadline and len(list(study.glob("*/result.json"))) < 2 or not _finished(study) >= 2:
-        assert first.poll() is None, (tmp_path / "first.log").read_text()[-2000:]
-        assert time.time() < deadline
-        time.sleep(0.5)
+    while len(_finished_results(study)) < 2:
+        assert first.poll() is None, "the study ended before it could be interrupted"
+        assert time.time() < deadline, (tmp_path / "first.log").read_text()[-2000:]
+        time.sleep(0.2)
     os.killpg(first.pid, signal.SIGKILL)
     first.wait(timeout=30)
     finished_before = _finished_results(study)
@@ -138,15 +138,12 @@ def test_an_interrupted_study_resumes_without_rerunning_finished_trials(tmp_path
 
 
 def _finished_results(study) -> dict:
+    """Trial directory -> (result lines, score) of the GA trials that reported (each reports once)."""
     import json
 
     results = {}
     for path in study.glob("*/result.json"):
         lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-        if lines and lines[-1].get("done") is not False:
+        if lines:
             results[path.parent.name] = (len(lines), lines[-1].get("score"))
     return results
-
-
-def _finished(study) -> int:
-    return len(_finished_results(study))
