@@ -8,7 +8,9 @@ import platform
 import time
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results"
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results"
+PAPER_CONFIG = ROOT / "configs" / "paper.yaml"
 
 
 def machine() -> dict:

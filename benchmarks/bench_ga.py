@@ -13,7 +13,7 @@ import statistics
 import tempfile
 import time
 
-from _common import best_of, write_results
+from _common import PAPER_CONFIG, best_of, write_results
 
 from orchestrator.config import load_config
 from orchestrator.store import DemoStore
@@ -42,7 +42,7 @@ def sweep_seeds_per_second(workers: int) -> float:
 
     from orchestrator.demo_sweep import generate
 
-    config = load_config("configs/paper.yaml")
+    config = load_config(PAPER_CONFIG)
     ray_dir = tempfile.mkdtemp(prefix="rb-", dir="/tmp")
     ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, _temp_dir=ray_dir)
     try:

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pyarrow.dataset as ds
-from _common import write_results
+from _common import PAPER_CONFIG, write_results
 
 from orchestrator.config import load_config
 from orchestrator.demo_sweep import generate
@@ -87,7 +87,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, default=10_000)
     args = parser.parse_args()
-    config = load_config("configs/paper.yaml")
+    config = load_config(PAPER_CONFIG)
     scratch = Path(tempfile.mkdtemp(prefix="bench-scale-"))
     try:
         single = range(FIRST_SEED, FIRST_SEED + max(200, args.seeds // 20))

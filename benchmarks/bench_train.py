@@ -16,7 +16,7 @@ import time
 
 import gymnasium as gym
 import torch
-from _common import write_results
+from _common import PAPER_CONFIG, ROOT, write_results
 
 import envs
 
@@ -68,8 +68,9 @@ def measure(algorithm: str) -> dict:
 
 def paper_wall_time() -> float:
     started = time.perf_counter()
-    subprocess.run(["evodemo", "demos", "generate", "--config", "configs/paper.yaml"], check=True)
-    subprocess.run(["evodemo", "train", "--config", "configs/paper.yaml", "--algo", "all"], check=True)
+    config = str(PAPER_CONFIG)
+    subprocess.run(["evodemo", "demos", "generate", "--config", config], check=True, cwd=ROOT)
+    subprocess.run(["evodemo", "train", "--config", config, "--algo", "all"], check=True, cwd=ROOT)
     return time.perf_counter() - started
 
 

@@ -222,7 +222,7 @@ class Scenario:
 
 _CACHE: OrderedDict[tuple[int, float], Scenario] = OrderedDict()
 _CACHE_LOCK = threading.Lock()
-CACHE_SIZE = 512
+CACHE_SIZE = 2048
 
 
 def get_scenario(scenario_seed: int, sorting_noise: float, steps: int) -> Scenario:

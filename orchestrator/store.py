@@ -500,48 +500,47 @@ class DemoStore(ParquetDirectory):
 
     def compact(self, rows_per_file: int = 250_000) -> dict:
         """Rewrite all parts as few large ones (seeds stored twice kept once); the old files go
-        to STORE/_compacted/. Safe to interrupt: readers use the old parts until they are moved."""
+        to STORE/_compacted/. Each old file is read once. Safe to interrupt: readers use the old
+        parts until they are moved."""
         with self._commit_lock():
-            old_files = sorted(self.part_files("episodes").values()) + sorted(self.part_files("transitions").values())
-            episodes = self.episodes(columns=["seed", "settings_id"])
-            counts = self._read("transitions", None, ["seed", "settings_id"], parts=self._committed_parts())
-            per_key: dict[tuple[int, str], int] = {}
-            for key in zip(counts["seed"].to_pylist(), counts["settings_id"].to_pylist(), strict=True):
-                per_key[key] = per_key.get(key, 0) + 1
-            groups, current, size = [], [], 0
-            for key in sorted(zip(episodes["seed"].to_pylist(), episodes["settings_id"].to_pylist(), strict=True)):
-                current.append(key)
-                size += per_key.get(key, 0)
+            episodes_files = self.part_files("episodes")
+            transitions_files = self.part_files("transitions")
+            old_files = sorted(episodes_files.values()) + sorted(transitions_files.values())
+            hidden = self._losers()
+            batches, current, size = [], [], 0
+            for part in sorted(episodes_files):
+                current.append(part)
+                path = transitions_files.get(part)
+                if path is not None:
+                    with self.fs.open_input_file(path) as handle:
+                        size += pq.ParquetFile(handle).metadata.num_rows
                 if size >= rows_per_file:
-                    groups.append(current)
+                    batches.append(current)
                     current, size = [], 0
             if current:
-                groups.append(current)
-            for group in groups:
-                self._rewrite_group(group)
+                batches.append(current)
+            for batch in batches:
+                part_id = self.new_part_id()
+                for table_name, schema, files in (
+                    ("transitions", TRANSITIONS_SCHEMA, transitions_files),
+                    ("episodes", EPISODES_SCHEMA, episodes_files),
+                ):
+                    paths = [files[p] for p in batch if p in files]
+                    if not paths:
+                        continue
+                    dataset = ds.dataset(paths, schema=schema, format="parquet", filesystem=self.fs)
+                    rows = dataset.to_table(filter=None if hidden is None else ~hidden)
+                    if rows.num_rows == 0:
+                        continue
+                    rows = rows.set_column(
+                        rows.schema.get_field_index("part_id"), "part_id", pa.array([part_id] * rows.num_rows)
+                    )
+                    self._write_table_atomic(rows, f"{self.root}/{table_name}/part-{part_id}.parquet")
             for path in old_files:
                 self._move_aside(path, "_compacted")
             self._keys, self._known_parts = {}, set()
         after = len(self.part_files("episodes")) + len(self.part_files("transitions"))
         return {"files_before": len(old_files), "files_after": after}
-
-    def _rewrite_group(self, group: list[tuple[int, str]]) -> None:
-        part_id = self.new_part_id()
-        seeds = pa.array(sorted({seed for seed, _ in group}), pa.int64())
-        chosen = pc.field("seed").isin(seeds) & pc.field("settings_id").isin(sorted({sid for _, sid in group}))
-        wanted = set(group)
-        for table_name, schema in (("transitions", TRANSITIONS_SCHEMA), ("episodes", EPISODES_SCHEMA)):
-            rows = self._read(table_name, chosen, None, parts=self._committed_parts())
-            keys = zip(rows["seed"].to_pylist(), rows["settings_id"].to_pylist(), strict=True)
-            rows = rows.filter(pa.array([k in wanted for k in keys], pa.bool_()))
-            if rows.num_rows == 0:
-                continue
-            order = [("seed", "ascending"), ("settings_id", "ascending")]
-            rows = rows.sort_by(order + ([("step", "ascending")] if table_name == "transitions" else []))
-            rows = rows.set_column(
-                rows.schema.get_field_index("part_id"), "part_id", pa.array([part_id] * rows.num_rows)
-            )
-            self._write_table_atomic(rows.cast(schema), f"{self.root}/{table_name}/part-{part_id}.parquet")
 
 
 def _matrix(column: pa.ChunkedArray) -> np.ndarray:

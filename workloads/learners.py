@@ -149,31 +149,19 @@ def _train_sb3(job: TrainingJob, learner: str, model, model_class, extra: dict |
     return _finish(job, learner, curve, started, {"env_steps": job.budget, **outcome, **(extra or {})})
 
 
-def _dqn(job: TrainingJob):
-    from stable_baselines3 import DQN
+def _sb3_model(job: TrainingJob, algorithm: str):
+    """A fresh stable-baselines3 DQN or PPO on the training environment, with the job's settings."""
+    import stable_baselines3
 
-    return DQN(
+    settings = job.settings.dqn if algorithm == "DQN" else job.settings.ppo
+    return getattr(stable_baselines3, algorithm)(
         "MlpPolicy",
         make_training_env(job),
         seed=job.settings.seed,
         device="cpu",
         verbose=0,
         tensorboard_log=str(job.run_dir / "tb"),
-        **job.settings.dqn.sb3_kwargs(),
-    )
-
-
-def _ppo(job: TrainingJob):
-    from stable_baselines3 import PPO
-
-    return PPO(
-        "MlpPolicy",
-        make_training_env(job),
-        seed=job.settings.seed,
-        device="cpu",
-        verbose=0,
-        tensorboard_log=str(job.run_dir / "tb"),
-        **job.settings.ppo.sb3_kwargs(),
+        **settings.sb3_kwargs(),
     )
 
 
@@ -182,7 +170,7 @@ def train_dqn(job: TrainingJob) -> dict:
     _prepare(job)
     from stable_baselines3 import DQN
 
-    return _train_sb3(job, "dqn", _dqn(job), DQN)
+    return _train_sb3(job, "dqn", _sb3_model(job, "DQN"), DQN)
 
 
 def preload_replay_buffer(model, demonstrations: Transitions) -> int:
@@ -214,7 +202,7 @@ def train_dqnrb(job: TrainingJob) -> dict:
     from stable_baselines3 import DQN
 
     demonstrations = _require_demonstrations(job, "dqnrb")
-    model = _dqn(job)
+    model = _sb3_model(job, "DQN")
     preloaded = preload_replay_buffer(model, demonstrations)
     return _train_sb3(job, "dqnrb", model, DQN, {"preloaded_transitions": preloaded})
 
@@ -224,7 +212,7 @@ def train_ppo(job: TrainingJob) -> dict:
     _prepare(job)
     from stable_baselines3 import PPO
 
-    return _train_sb3(job, "ppo", _ppo(job), PPO)
+    return _train_sb3(job, "ppo", _sb3_model(job, "PPO"), PPO)
 
 
 def copy_bc_into_ppo(bc_state: dict[str, torch.Tensor], ppo_policy) -> list[str]:
@@ -251,7 +239,7 @@ def train_ppobc(job: TrainingJob) -> dict:
 
     if job.bc_policy is None:
         raise ValueError("ppobc needs the run directory of a trained bc learner (bc_policy)")
-    model = _ppo(job)
+    model = _sb3_model(job, "PPO")
     copied = copy_bc_into_ppo(load_bc_state(Path(job.bc_policy)), model.policy)
     return _train_sb3(job, "ppobc", model, PPO, {"warm_start_parameters": len(copied), "bc_run": str(job.bc_policy)})
 
