@@ -475,6 +475,54 @@ def _tune(args) -> int:
     return 0
 
 
+def _add_teachers_command(commands) -> None:
+    teachers = commands.add_parser("teachers", help="GA variants against the optimum (or a long GA run)")
+    _add_config_option(teachers)
+    teachers.add_argument("--steps", type=_positive_int, default=20, help="horizon; up to 22 the optimum is exact")
+    teachers.add_argument("--seeds", type=_seed_spec, help="scenario seeds (default: the first 50 benchmark seeds)")
+    teachers.add_argument("--tuned", metavar="YAML", help="best.yaml of a GA study, compared as 'tuned'")
+    teachers.add_argument("--out", help="directory for teachers-T<steps>.json and the figure")
+    teachers.set_defaults(handler=_teachers)
+
+
+def _teachers(args) -> int:
+    import json
+    from pathlib import Path
+
+    from orchestrator.config import read_yaml
+    from workloads.figures import returns_boxplot_figure, save_figure
+    from workloads.teachers import compare_teachers, ga_variants, summarise_teachers
+
+    config = _load_config(args)
+    tuned = None
+    if args.tuned:
+        tuned = read_yaml(args.tuned).get("ga")
+        if not isinstance(tuned, dict):
+            raise UserError(f"{args.tuned}: expected a 'ga' section of settings (a best.yaml of evodemo tune ga)")
+    seeds = args.seeds or config.benchmark_seeds[:50]
+    variants = ga_variants(config.tune.evaluations_per_seed, tuned)
+    rows = compare_teachers(seeds, args.steps, variants, ga_seed=config.demos.ga_seed, plant=config.plant)
+    summary = summarise_teachers(rows)
+    reference = rows[0]["reference_kind"]
+    print(f"{len(seeds)} seeds, {args.steps} steps, reference: {reference}")
+    print(f"{'teacher':>18} {'evals':>6} {'mean return':>12} {'mean gap':>9} {'median gap':>11} {'at reference':>13}")
+    for row in summary:
+        print(
+            f"{row['teacher']:>18} {row['evaluations_per_seed']:>6} {row['mean_return']:>12.3f} "
+            f"{row['mean_gap']:>9.3f} {row['median_gap']:>11.3f} {row['share_at_reference']:>13.0%}"
+        )
+    out = Path(args.out or f"runs/{config.name}/teachers")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"teachers-T{args.steps}.json").write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
+    gaps = {name: np.array([r["gap"] for r in rows if r["teacher"] == name]) for name in variants}
+    save_figure(
+        returns_boxplot_figure(gaps, f"gap to the {reference}, {args.steps} steps", "gap"),
+        out / f"teachers-T{args.steps}",
+    )
+    print(f"wrote {out}/teachers-T{args.steps}.json and .png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -484,6 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train_command(commands)
     _add_study_commands(commands)
     _add_tune_command(commands)
+    _add_teachers_command(commands)
     return parser
 
 

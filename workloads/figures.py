@@ -140,14 +140,14 @@ def agent_order(names) -> list[str]:
     return known + others + oracles
 
 
-def returns_boxplot_figure(returns_by_agent: dict[str, np.ndarray], title: str = "") -> Figure:
-    """Boxplots of per-seed returns per agent, means marked (the paper's Figure 3, right)."""
+def returns_boxplot_figure(returns_by_agent: dict[str, np.ndarray], title: str = "", ylabel: str = "return") -> Figure:
+    """Boxplots of per-seed values per agent, means marked (the paper's Figure 3, right)."""
     names = agent_order(returns_by_agent)
     figure, ax = plt.subplots(figsize=(1.6 * len(names) + 2, 4.5), constrained_layout=True)
     data = [np.asarray(returns_by_agent[n]) for n in names]
     ax.boxplot(data, showmeans=True, meanprops={"marker": "D", "markerfacecolor": "white", "markeredgecolor": "black"})
     ax.set_xticks(range(1, len(names) + 1), names)
-    ax.set_ylabel("return")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(axis="y", alpha=0.3)
     return figure
