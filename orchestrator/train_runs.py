@@ -18,6 +18,7 @@ from orchestrator.store import DemoStore, StoreError
 from workloads.learners import LEARNERS, NEEDS_DEMONSTRATIONS
 from workloads.training import TrainingJob, write_json
 
+# The paper's learners: what --algo all trains. Others (dqn_sym, dqfd) are trained by name.
 ORDER = ["bc", "dqn", "dqnrb", "ppo", "ppobc"]
 
 
@@ -36,7 +37,7 @@ def parse_algos(text: str) -> list[str]:
     unknown = [a for a in names if a not in LEARNERS]
     if unknown or not names:
         raise UserError(
-            f"--algo: unknown learner {unknown[0] if unknown else text!r}; choose from {', '.join(ORDER)} or all"
+            f"--algo: unknown learner {unknown[0] if unknown else text!r}; choose from {', '.join(LEARNERS)} or all"
         )
     return [a for a in ORDER if a in names] + [a for a in names if a not in ORDER]
 

@@ -334,5 +334,51 @@ def training_accuracy(policy, demonstrations: Transitions) -> float:
     return float(np.mean(np.asarray(actions) == demonstrations.action))
 
 
-LEARNERS = {"bc": train_bc, "dqn": train_dqn, "dqnrb": train_dqnrb, "ppo": train_ppo, "ppobc": train_ppobc}
-NEEDS_DEMONSTRATIONS = {"bc", "dqnrb", "ppobc"}
+def _demo_dqn(job: TrainingJob, learner: str) -> dict:
+    from stable_baselines3 import DQN
+
+    from workloads.demo_dqn import DemoDQN
+
+    demonstrations = _require_demonstrations(job, learner)
+    settings = job.settings.demo_dqn
+    model = DemoDQN(
+        "MlpPolicy",
+        make_training_env(job),
+        demonstrations=demonstrations,
+        demo=settings,
+        dqfd=learner == "dqfd",
+        seed=job.settings.seed,
+        device="cpu",
+        verbose=0,
+        tensorboard_log=str(job.run_dir / "tb"),
+        **job.settings.dqn.sb3_kwargs(),
+    )
+    extra = {"demonstration_transitions": len(demonstrations), "demo_share": settings.demo_share}
+    if learner == "dqfd" and settings.pretrain_steps:
+        history = model.pretrain(settings.pretrain_steps)
+        extra |= {"pretrain_steps": settings.pretrain_steps, "pretrain_final_losses": history[-1]}
+    return _train_sb3(job, learner, model, DQN, extra)
+
+
+def train_dqn_sym(job: TrainingJob) -> dict:
+    """DQN with symmetric sampling: demo_share of each batch from the demonstrations (beyond the paper)."""
+    _prepare(job)
+    return _demo_dqn(job, "dqn_sym")
+
+
+def train_dqfd(job: TrainingJob) -> dict:
+    """Deep Q-learning from Demonstrations: pre-training, n-step and large-margin losses (beyond the paper)."""
+    _prepare(job)
+    return _demo_dqn(job, "dqfd")
+
+
+LEARNERS = {
+    "bc": train_bc,
+    "dqn": train_dqn,
+    "dqnrb": train_dqnrb,
+    "ppo": train_ppo,
+    "ppobc": train_ppobc,
+    "dqn_sym": train_dqn_sym,
+    "dqfd": train_dqfd,
+}
+NEEDS_DEMONSTRATIONS = {"bc", "dqnrb", "ppobc", "dqn_sym", "dqfd"}

@@ -111,6 +111,34 @@ class PPOSettings:
 
 
 @dataclass(frozen=True)
+class DemoDQNSettings:
+    """How the demonstrations enter DQN's updates."""
+
+    demo_share: float = 0.5
+    """Share of every batch drawn from the demonstrations (0.5: symmetric sampling)."""
+    margin: float = 0.8
+    """dqfd: margin of the supervised loss for actions other than the demonstrated one."""
+    margin_weight: float = 1.0
+    """dqfd: weight of the large-margin loss."""
+    n_step: int = 10
+    """dqfd: steps of the n-step return."""
+    n_step_weight: float = 1.0
+    """dqfd: weight of the n-step TD loss."""
+    l2: float = 1e-5
+    """dqfd: weight decay of the Q-network."""
+    pretrain_steps: int = 10_000
+    """dqfd: gradient steps on the demonstrations alone before any interaction."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.demo_share <= 1.0:
+            raise ValueError(f"demo_share must be in (0, 1], got {self.demo_share}")
+        if self.margin < 0 or self.margin_weight < 0 or self.n_step_weight < 0 or self.l2 < 0:
+            raise ValueError("margin, margin_weight, n_step_weight and l2 must be at least 0")
+        if self.n_step < 1 or self.pretrain_steps < 0:
+            raise ValueError("n_step must be at least 1 and pretrain_steps at least 0")
+
+
+@dataclass(frozen=True)
 class TrainSettings:
     """Budgets, evaluation and the learners' hyperparameters."""
 
@@ -127,6 +155,8 @@ class TrainSettings:
     bc: BCSettings = field(default_factory=BCSettings)
     dqn: DQNSettings = field(default_factory=DQNSettings)
     ppo: PPOSettings = field(default_factory=PPOSettings)
+    demo_dqn: DemoDQNSettings = field(default_factory=DemoDQNSettings)
+    """dqn_sym and dqfd (beyond the paper); their DQN knobs are those of `dqn`."""
 
     def __post_init__(self) -> None:
         _positive(self, "timesteps", "eval_freq", "final_eval_episodes", "torch_threads")
