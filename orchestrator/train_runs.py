@@ -20,6 +20,7 @@ from workloads.training import TrainingJob, write_json
 
 # The paper's learners: what --algo all trains. Others (dqn_sym, dqfd) are trained by name.
 ORDER = ["bc", "dqn", "dqnrb", "ppo", "ppobc"]
+NEEDS_BC = {"ppobc", "ppobc_kl"}
 
 
 @dataclass
@@ -160,7 +161,7 @@ def train(
         raise UserError(f"--out {str(out_dir)!r} is a file; give a directory")
     if timesteps is not None and timesteps < 1:
         raise UserError(f"--timesteps must be at least 1, got {timesteps}")
-    if "ppobc" in algos and "bc" not in algos and not (out_dir / "bc" / "metrics.json").is_file():
+    if NEEDS_BC & set(algos) and "bc" not in algos and not (out_dir / "bc" / "metrics.json").is_file():
         algos = ["bc", *algos]
     report = TrainReport()
     job_config = _job_config(config, timesteps)
@@ -186,7 +187,7 @@ def train(
             plant=config.plant,
             demonstrations=demonstrations if name in NEEDS_DEMONSTRATIONS else None,
             demo_fingerprint=fingerprint if name in NEEDS_DEMONSTRATIONS else None,
-            bc_policy=out_dir / "bc" if name == "ppobc" else None,
+            bc_policy=out_dir / "bc" if name in NEEDS_BC else None,
             progress=progress_hook,
             timesteps=timesteps,
         )
@@ -228,7 +229,7 @@ def _train_on_ray(todo, job_for, job_config, report: TrainReport, display: _Disp
         task = ray.remote(num_cpus=1, max_retries=1)(_run_after)
         refs = {}
         for name in todo:
-            after = refs.get("bc") if name == "ppobc" else None
+            after = refs.get("bc") if name in NEEDS_BC else None
             refs[name] = task.remote(name, job_for(name, hook), job_config, after)
         pending = {ref: name for name, ref in refs.items()}
         while pending:

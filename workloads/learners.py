@@ -140,22 +140,25 @@ def _keep_better_sb3(job: TrainingJob, model, model_class) -> dict:
     }
 
 
-def _train_sb3(job: TrainingJob, learner: str, model, model_class, extra: dict | None = None) -> dict:
+def _train_sb3(
+    job: TrainingJob, learner: str, model, model_class, extra: dict | None = None, callbacks: list | None = None
+) -> dict:
     started = time.perf_counter()
     curve = LearningCurve()
-    model.learn(total_timesteps=job.budget, callback=_sb3_eval_callback(job, learner, curve), tb_log_name=learner)
+    callback = [_sb3_eval_callback(job, learner, curve), *(callbacks or [])]
+    model.learn(total_timesteps=job.budget, callback=callback, tb_log_name=learner)
     outcome = _keep_better_sb3(job, model, model_class)
     _write_agent_metadata(job, learner, model.get_env(), SB3_MODEL_FILE, {"algorithm": model_class.__name__})
     return _finish(job, learner, curve, started, {"env_steps": job.budget, **outcome, **(extra or {})})
 
 
-def _sb3_model(job: TrainingJob, algorithm: str):
+def _sb3_model(job: TrainingJob, algorithm: str, policy="MlpPolicy"):
     """A fresh stable-baselines3 DQN or PPO on the training environment, with the job's settings."""
     import stable_baselines3
 
     settings = job.settings.dqn if algorithm == "DQN" else job.settings.ppo
     return getattr(stable_baselines3, algorithm)(
-        "MlpPolicy",
+        policy,
         make_training_env(job),
         seed=job.settings.seed,
         device="cpu",
@@ -242,6 +245,33 @@ def train_ppobc(job: TrainingJob) -> dict:
     model = _sb3_model(job, "PPO")
     copied = copy_bc_into_ppo(load_bc_state(Path(job.bc_policy)), model.policy)
     return _train_sb3(job, "ppobc", model, PPO, {"warm_start_parameters": len(copied), "bc_run": str(job.bc_policy)})
+
+
+def train_ppobc_kl(job: TrainingJob) -> dict:
+    """PPO warm-started from BC with a KL penalty towards BC that decays to 0 (beyond the paper)."""
+    _prepare(job)
+    from stable_baselines3 import PPO
+
+    from workloads.agents import load_bc_state
+    from workloads.ppo_kl import DecayKLCoefficient, KLToBCPolicy
+
+    if job.bc_policy is None:
+        raise ValueError("ppobc_kl needs the run directory of a trained bc learner (bc_policy)")
+    model = _sb3_model(job, "PPO", policy=KLToBCPolicy)
+    bc_state = load_bc_state(Path(job.bc_policy))
+    copied = copy_bc_into_ppo(bc_state, model.policy)
+    reference = bc_policy_for(model.get_env(), job.settings.seed)
+    reference.load_state_dict(bc_state)
+    model.policy.set_reference(reference, job.settings.ppo.ent_coef)
+    kl = job.settings.ppo_kl
+    decay = DecayKLCoefficient(kl.kl_coef, kl.kl_decay_fraction, job.budget)
+    extra = {
+        "warm_start_parameters": len(copied),
+        "bc_run": str(job.bc_policy),
+        "kl_coef": kl.kl_coef,
+        "kl_decay_fraction": kl.kl_decay_fraction,
+    }
+    return _train_sb3(job, "ppobc_kl", model, PPO, extra, callbacks=[decay])
 
 
 def bc_policy_for(env, seed: int):
@@ -380,5 +410,6 @@ LEARNERS = {
     "ppobc": train_ppobc,
     "dqn_sym": train_dqn_sym,
     "dqfd": train_dqfd,
+    "ppobc_kl": train_ppobc_kl,
 }
 NEEDS_DEMONSTRATIONS = {"bc", "dqnrb", "ppobc", "dqn_sym", "dqfd"}

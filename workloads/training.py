@@ -139,6 +139,21 @@ class DemoDQNSettings:
 
 
 @dataclass(frozen=True)
+class PPOKLSettings:
+    """ppobc_kl: the KL penalty towards the BC policy (its PPO knobs are those of `ppo`)."""
+
+    kl_coef: float = 0.5
+    """Initial weight of KL(pi || pi_BC) in PPO's loss."""
+    kl_decay_fraction: float = 0.25
+    """Share of the budget over which the weight falls linearly to 0."""
+
+    def __post_init__(self) -> None:
+        if self.kl_coef < 0:
+            raise ValueError(f"kl_coef must be at least 0, got {self.kl_coef}")
+        _probability(self, "kl_decay_fraction")
+
+
+@dataclass(frozen=True)
 class TrainSettings:
     """Budgets, evaluation and the learners' hyperparameters."""
 
@@ -157,6 +172,8 @@ class TrainSettings:
     ppo: PPOSettings = field(default_factory=PPOSettings)
     demo_dqn: DemoDQNSettings = field(default_factory=DemoDQNSettings)
     """dqn_sym and dqfd (beyond the paper); their DQN knobs are those of `dqn`."""
+    ppo_kl: PPOKLSettings = field(default_factory=PPOKLSettings)
+    """ppobc_kl (beyond the paper)."""
 
     def __post_init__(self) -> None:
         _positive(self, "timesteps", "eval_freq", "final_eval_episodes", "torch_threads")

@@ -1,0 +1,83 @@
+"""`ppobc_kl`: PPO warm-started from BC with a decaying KL penalty towards the BC policy, so the
+warm start is not forgotten in the first updates.
+
+The penalty enters PPO's loss through the entropy term: SB3 adds -ent_coef * mean(entropy),
+and this policy reports entropy - (beta / ent_coef) * KL(pi || pi_BC) as its entropy, so the
+loss gains exactly + beta * mean(KL). beta falls linearly from `kl_coef` to 0 over the first
+`kl_decay_fraction` of the budget (updated after every rollout). SB3's logged entropy_loss
+therefore includes the KL term; `train/kl_to_bc` and `train/kl_coef` are logged beside it.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import ActorCriticPolicy
+
+
+def kl_coefficient(initial: float, decay_fraction: float, progress: float) -> float:
+    """beta after `progress` (0..1) of the budget: linear from `initial` to 0 at decay_fraction."""
+    if decay_fraction <= 0:
+        return 0.0
+    return initial * max(0.0, 1.0 - progress / decay_fraction)
+
+
+class KLToBCPolicy(ActorCriticPolicy):
+    """ActorCriticPolicy whose reported entropy carries a KL penalty towards a frozen BC policy."""
+
+    kl_coef: float = 0.0
+    ent_coef: float = 0.01
+    last_kl: float = 0.0
+    # Held in a list so that torch does not register it: the saved state dict stays PPO's own.
+    _reference: list = []
+
+    def set_reference(self, reference: ActorCriticPolicy, ent_coef: float) -> None:
+        if ent_coef <= 0:
+            raise ValueError("ppobc_kl carries its KL penalty in the entropy term; it needs ent_coef > 0")
+        frozen = copy.deepcopy(reference).eval()
+        for parameter in frozen.parameters():
+            parameter.requires_grad_(False)
+        self._reference = [frozen]
+        self.ent_coef = ent_coef
+
+    def kl_to_reference(self, obs: torch.Tensor) -> torch.Tensor:
+        """Per-observation KL(pi || pi_BC) of the action distributions."""
+        own = self.get_distribution(obs).distribution
+        with torch.no_grad():
+            reference = self._reference[0].get_distribution(obs).distribution
+        return torch.distributions.kl_divergence(own, reference)
+
+    def evaluate_actions(self, obs, actions):
+        values, log_prob, entropy = super().evaluate_actions(obs, actions)
+        if not self._reference or self.kl_coef == 0.0:
+            return values, log_prob, entropy
+        kl = self.kl_to_reference(obs)
+        self.last_kl = float(kl.mean().detach())
+        return values, log_prob, entropy - (self.kl_coef / self.ent_coef) * kl
+
+
+class DecayKLCoefficient(BaseCallback):
+    """Sets the policy's KL coefficient from the share of the budget done, after each rollout."""
+
+    def __init__(self, initial: float, decay_fraction: float, budget: int) -> None:
+        super().__init__()
+        self.initial, self.decay_fraction, self.budget = initial, decay_fraction, budget
+        self.history: list[tuple[int, float]] = []
+
+    def _set(self) -> None:
+        beta = kl_coefficient(self.initial, self.decay_fraction, self.num_timesteps / self.budget)
+        self.model.policy.kl_coef = beta
+        self.history.append((self.num_timesteps, beta))
+        self.logger.record("train/kl_coef", beta)
+        self.logger.record("train/kl_to_bc", self.model.policy.last_kl)
+
+    def _on_training_start(self) -> None:
+        self._set()
+
+    def _on_rollout_end(self) -> None:
+        self._set()
+
+    def _on_step(self) -> bool:
+        return True
