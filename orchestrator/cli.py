@@ -523,6 +523,35 @@ def _teachers(args) -> int:
     return 0
 
 
+def _add_compare_command(commands) -> None:
+    compare = commands.add_parser("compare", help="the same agents in two run directories, paired over seeds")
+    compare.add_argument("run_a", help="run directory (e.g. demonstrations from the paper's GA)")
+    compare.add_argument("run_b", help="run directory (e.g. demonstrations from the tuned GA)")
+    compare.add_argument("--agents", help="comma-separated agents (default: every agent in both)")
+    compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
+    compare.set_defaults(handler=_compare)
+
+
+def _compare(args) -> int:
+    import json
+
+    from orchestrator.report import compare_runs
+
+    agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
+    rows = compare_runs(args.run_a, args.run_b, agents)
+    print(f"b - a per agent over the seeds both benchmarked (a = {args.run_a}, b = {args.run_b})")
+    for row in rows:
+        print(
+            f"{row['agent']:>10}: {row['mean_a']:.2f} -> {row['mean_b']:.2f}, difference {row['mean_difference']:+.2f} "
+            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}], p={row['p_value']:.2g}, b > a {row['verdict']} "
+            f"({row['n']} seeds)"
+        )
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(rows, handle, indent=2)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -533,6 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_study_commands(commands)
     _add_tune_command(commands)
     _add_teachers_command(commands)
+    _add_compare_command(commands)
     return parser
 
 

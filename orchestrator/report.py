@@ -347,3 +347,40 @@ def _learning_curves_section(report: Report, run_dir: Path) -> None:
         "fig_learning_curves",
         "Learning curves: eval return (mean ± std over the eval seeds) during training.",
     )
+
+
+def compare_runs(run_a: str | Path, run_b: str | Path, agents: list[str] | None = None) -> list[dict]:
+    """Per agent benchmarked in both runs: paired b - a over their common seeds (the claim b > a)."""
+    tables = []
+    for run in (run_a, run_b):
+        results = Path(run) / "benchmark"
+        table = latest_results(ResultsStore(results), BENCHMARK) if results.is_dir() else None
+        if table is None:
+            raise UserError(f"{run}: no benchmark results; run evodemo run or evodemo benchmark there first")
+        tables.append(_returns_by_agent(table))
+    by_a, by_b = tables
+    common = [a for a in figures.agent_order(by_a) if a in by_b]
+    chosen = agents or common
+    missing = [a for a in chosen if a not in common]
+    if missing:
+        raise UserError(f"agent(s) {missing} are not benchmarked in both runs; both have: {', '.join(common)}")
+    config = config_for_statistics(run_a)
+    rows = []
+    for agent in chosen:
+        seeds = sorted(set(by_a[agent]) & set(by_b[agent]))
+        a_values, b_values = [by_a[agent][s] for s in seeds], [by_b[agent][s] for s in seeds]
+        c = paired_comparison(
+            f"{agent}: b > a", "b", "a", b_values, a_values, config.bootstrap_samples, config.confidence
+        )
+        rows.append(
+            {"agent": agent, "mean_a": float(np.mean(a_values)), "mean_b": float(np.mean(b_values)), **c.__dict__}
+        )
+    return rows
+
+
+def config_for_statistics(run_dir: str | Path):
+    """The benchmark settings of a run directory (defaults when it has no config.yaml)."""
+    from orchestrator.config import BenchmarkSettings, load_config
+
+    path = Path(run_dir) / "config.yaml"
+    return load_config(path).benchmark if path.is_file() else BenchmarkSettings()

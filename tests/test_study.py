@@ -128,3 +128,17 @@ def test_benchmark_command_on_ray(ray_local, study, tmp_path, capsys):
     assert code == 0
     table = latest_results(ResultsStore(out), BENCHMARK)
     assert set(table["seed"].to_pylist()) == {1, 2, 3} and len(set(table["agent"].to_pylist())) == 8
+
+
+def test_compare_pairs_the_agents_of_two_runs(study, tmp_path, capsys):
+    _, run_dir, _ = study
+    out = tmp_path / "compare.json"
+    assert main(["compare", str(run_dir), str(run_dir), "--agents", "ppobc,ga", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["agent"] for r in rows] == ["ppobc", "ga"]
+    assert all(r["mean_difference"] == 0 and r["verdict"] == "inconclusive" for r in rows)
+    assert "ppobc:" in capsys.readouterr().out
+    assert main(["compare", str(run_dir), str(tmp_path)]) == 2
+    assert "no benchmark results" in capsys.readouterr().err
+    assert main(["compare", str(run_dir), str(run_dir), "--agents", "sac"]) == 2
+    assert "not benchmarked in both runs" in capsys.readouterr().err
