@@ -258,6 +258,15 @@ def _benchmark_section(report: Report, run_dir: Path, config: ExperimentConfig, 
                         bench.confidence,
                     )
                 )
+    beyond = [a for a in by_agent if a not in (*LEARNERS_OF_THE_PAPER, "random", "rule_based", "ga", "optimum")]
+    for learner in beyond:
+        if "ppobc" in by_agent:
+            x, y = _paired(by_agent, learner, "ppobc")
+            comparisons.append(
+                paired_comparison(
+                    f"{learner} > ppobc", learner, "ppobc", x, y, bench.bootstrap_samples, bench.confidence
+                )
+            )
     summary["comparisons"] = [c.__dict__ for c in comparisons]
     report.heading("Paired comparisons across seeds")
     report.paragraph(
