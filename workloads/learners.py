@@ -152,12 +152,13 @@ def _train_sb3(
     return _finish(job, learner, curve, started, {"env_steps": job.budget, **outcome, **(extra or {})})
 
 
-def _sb3_model(job: TrainingJob, algorithm: str, policy="MlpPolicy"):
-    """A fresh stable-baselines3 DQN or PPO on the training environment, with the job's settings."""
+def _sb3_model(job: TrainingJob, algorithm: str, policy="MlpPolicy", model_class=None, **extra):
+    """A fresh stable-baselines3 DQN or PPO (or `model_class`, a subclass) on the training
+    environment, with the job's settings and `extra` constructor arguments."""
     import stable_baselines3
 
     settings = job.settings.dqn if algorithm == "DQN" else job.settings.ppo
-    return getattr(stable_baselines3, algorithm)(
+    return (model_class or getattr(stable_baselines3, algorithm))(
         policy,
         make_training_env(job),
         seed=job.settings.seed,
@@ -165,6 +166,7 @@ def _sb3_model(job: TrainingJob, algorithm: str, policy="MlpPolicy"):
         verbose=0,
         tensorboard_log=str(job.run_dir / "tb"),
         **settings.sb3_kwargs(),
+        **extra,
     )
 
 
@@ -371,17 +373,8 @@ def _demo_dqn(job: TrainingJob, learner: str) -> dict:
 
     demonstrations = _require_demonstrations(job, learner)
     settings = job.settings.demo_dqn
-    model = DemoDQN(
-        "MlpPolicy",
-        make_training_env(job),
-        demonstrations=demonstrations,
-        demo=settings,
-        dqfd=learner == "dqfd",
-        seed=job.settings.seed,
-        device="cpu",
-        verbose=0,
-        tensorboard_log=str(job.run_dir / "tb"),
-        **job.settings.dqn.sb3_kwargs(),
+    model = _sb3_model(
+        job, "DQN", model_class=DemoDQN, demonstrations=demonstrations, demo=settings, dqfd=learner == "dqfd"
     )
     extra = {"demonstration_transitions": len(demonstrations), "demo_share": settings.demo_share}
     if learner == "dqfd" and settings.pretrain_steps:
