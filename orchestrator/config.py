@@ -276,14 +276,12 @@ def read_yaml(path: str | Path) -> dict:
     return data
 
 
-def load_config(paths, overrides: dict | None = None) -> ExperimentConfig:
-    """Load and merge config files (later ones win), apply overrides, validate; UserError on bad input."""
+def load_config(paths) -> ExperimentConfig:
+    """Load and merge config files (later ones win) and validate; UserError on bad input."""
     paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
     merged: dict = {}
     for path in paths:
         merged = merge(merged, read_yaml(path))
-    if overrides:
-        merged = merge(merged, overrides)
     source = " + ".join(str(p) for p in paths) or "config"
     try:
         config = build(ExperimentConfig, merged)

@@ -212,8 +212,7 @@ class DemoStore(ParquetDirectory):
             for sub in ("/episodes", "/transitions"):
                 self.fs.create_dir(self.root + sub, recursive=True)
         # (seed, settings id) -> part ids holding it, for the parts seen so far.
-        self._keys: dict[tuple[int, str], list[str]] = {}
-        self._known_parts: set[str] = set()
+        self._forget_keys()
 
     def _has_entries(self, path: str) -> bool:
         return bool(self.fs.get_file_info(pafs.FileSelector(path)))
@@ -325,11 +324,24 @@ class DemoStore(ParquetDirectory):
         self._refresh_keys()
         return {seed for seed, sid in self._keys if sid == settings_id}
 
+    def _forget_keys(self) -> None:
+        """Drop the key bookkeeping (after parts were moved aside); it is rebuilt on the next read."""
+        # (seed, settings id) -> part ids holding it, for the parts seen so far; keys in several parts.
+        self._keys: dict[tuple[int, str], list[str]] = {}
+        self._shared: set[tuple[int, str]] = set()
+        self._known_parts: set[str] = set()
+
+    def _record_key(self, key: tuple[int, str], part: str) -> None:
+        parts = self._keys.setdefault(key, [])
+        parts.append(part)
+        if len(parts) > 1:
+            self._shared.add(key)
+
     def _refresh_keys(self) -> None:
         files = self.part_files("episodes")
         gone = self._known_parts - set(files)
         if gone:  # parts moved aside (compaction, repair): start over
-            self._keys, self._known_parts = {}, set()
+            self._forget_keys()
         new = sorted(set(files) - self._known_parts)
         if not new:
             return
@@ -339,20 +351,17 @@ class DemoStore(ParquetDirectory):
         except (pa.ArrowInvalid, OSError) as error:
             raise self._locate_damage("episodes", error) from None
         for seed, sid, part in zip(*(keys[c].to_pylist() for c in ("seed", "settings_id", "part_id")), strict=True):
-            self._keys.setdefault((seed, sid), []).append(part)
+            self._record_key((seed, sid), part)
         self._known_parts |= set(new)
 
     def _losers(self) -> pc.Expression | None:
         """Rows to hide: a (seed, settings) stored by several parts is read from its earliest part."""
         self._refresh_keys()
         hidden = None
-        for (seed, sid), parts in self._keys.items():
-            if len(parts) > 1:
-                winner = min(parts)
-                condition = (
-                    (pc.field("seed") == seed) & (pc.field("settings_id") == sid) & (pc.field("part_id") != winner)
-                )
-                hidden = condition if hidden is None else hidden | condition
+        for seed, sid in sorted(self._shared):
+            winner = min(self._keys[(seed, sid)])
+            condition = (pc.field("seed") == seed) & (pc.field("settings_id") == sid) & (pc.field("part_id") != winner)
+            hidden = condition if hidden is None else hidden | condition
         return hidden
 
     def summary(self, settings_id: str | None = None) -> dict:
@@ -433,7 +442,7 @@ class DemoStore(ParquetDirectory):
             self._write_table_atomic(episodes.cast(EPISODES_SCHEMA), f"{self.root}/episodes/part-{part_id}.parquet")
             self._known_parts.add(part_id)
             for key in zip(episodes["seed"].to_pylist(), episodes["settings_id"].to_pylist(), strict=True):
-                self._keys.setdefault(key, []).append(part_id)
+                self._record_key(key, part_id)
             return sorted(seeds)
 
     # ---- upkeep
@@ -476,15 +485,15 @@ class DemoStore(ParquetDirectory):
                 )
         if not damaged:
             self._refresh_keys()
-            for (seed, sid), parts in sorted(self._keys.items()):
-                if len(parts) > 1:
-                    problems.append(
-                        {
-                            "file": f"{self.root}/episodes",
-                            "problem": f"seed {seed} (settings {sid}) is in {len(parts)} parts; readers use one",
-                            "repair": "none: run evodemo demos compact",
-                        }
-                    )
+            for seed, sid in sorted(self._shared):
+                problems.append(
+                    {
+                        "file": f"{self.root}/episodes",
+                        "problem": f"seed {seed} (settings {sid}) is in {len(self._keys[(seed, sid)])} parts; "
+                        "readers use one",
+                        "repair": "none: run evodemo demos compact",
+                    }
+                )
         return problems
 
     def repair(self, problems: list[dict] | None = None) -> list[tuple[str, str]]:
@@ -495,7 +504,7 @@ class DemoStore(ParquetDirectory):
             for problem in problems:
                 if problem["repair"] == "move aside":
                     moved.append((problem["file"], self._move_aside(problem["file"], "_quarantine")))
-        self._keys, self._known_parts = {}, set()
+        self._forget_keys()
         return moved
 
     def compact(self, rows_per_file: int = 250_000) -> dict:
@@ -538,7 +547,7 @@ class DemoStore(ParquetDirectory):
                     self._write_table_atomic(rows, f"{self.root}/{table_name}/part-{part_id}.parquet")
             for path in old_files:
                 self._move_aside(path, "_compacted")
-            self._keys, self._known_parts = {}, set()
+            self._forget_keys()
         after = len(self.part_files("episodes")) + len(self.part_files("transitions"))
         return {"files_before": len(old_files), "files_after": after}
 
