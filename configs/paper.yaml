@@ -38,6 +38,8 @@ train:
     ent_coef: 0.01
     pi_arch: [32, 32]
     vf_arch: [32, 32]
+  bcpi:                       # beyond the paper: plant steps it may simulate, branches included,
+    simulator_steps: 10000000 # ten times the others' budget in a tenth of their wall time
 benchmark:
   short_horizon_steps: 15
   short_horizon_seeds: 50

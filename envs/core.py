@@ -402,6 +402,43 @@ def simulate(
     )
 
 
+def advance(
+    scenario: Scenario,
+    t_start: int,
+    actions: np.ndarray,
+    states: np.ndarray,
+    qualities: np.ndarray,
+    returns: np.ndarray,
+    observations: np.ndarray,
+    params: PlantParams,
+) -> None:
+    """Advance plants in place from step t_start through actions (N, k) int64 on `scenario`
+    (built for at least t_start + k steps): states (N, STATE_SIZE) and qualities (N, 2) are
+    the plants' state rows (see `initial_state`), rewards are added to returns (N,), and
+    observations (N, k + 1, 33) float32 receive the observation before and after each step.
+    Rows of views work, so a caller can advance a slice of its plants."""
+    n_plants, steps = actions.shape
+    _simulate_batch(
+        scenario.sort_true,
+        scenario.sort_false,
+        scenario.sort_residue,
+        scenario.batches,
+        scenario.acc,
+        t_start,
+        actions,
+        states,
+        qualities,
+        np.asarray(params.thresholds),
+        params.bale_size,
+        params.press_time,
+        np.empty((n_plants, steps)),
+        returns,
+        observations,
+        _NO_TRACE_STATES,
+        _NO_TRACE_EVENTS,
+    )
+
+
 _NO_OBS = np.empty((0, 1, OBS_SIZE), dtype=np.float32)
 _NO_TRACE_STATES = np.empty((0, 1, STATE_SIZE), dtype=np.int64)
 _NO_TRACE_EVENTS = np.empty((0, 1, 3, 3))

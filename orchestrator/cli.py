@@ -322,7 +322,12 @@ def _search_ga(args) -> int:
 def _add_train_command(commands) -> None:
     train = commands.add_parser("train", help="train learners from the demonstration store")
     _add_config_option(train)
-    train.add_argument("--algo", default="all", help="bc, dqn, dqnrb, ppo, ppobc, a comma list, or all (default)")
+    train.add_argument(
+        "--algo",
+        default="all",
+        help="bc, dqn, dqnrb, ppo, ppobc (the paper), dqn_sym, dqfd, ppobc_kl, bcpi (beyond it), a comma list, "
+        "or all (the paper's five, default)",
+    )
     train.add_argument("--store", help="demonstration store (default: demos.store, else runs/<name>/demos)")
     train.add_argument("--timesteps", type=_positive_int, help="RL budget per learner (overrides train.timesteps)")
     train.add_argument("--out", help="directory of the learners' run directories (default runs/<name>/models)")

@@ -16,11 +16,12 @@ from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
 from orchestrator.store import DemoStore, StoreError
 from workloads.learners import LEARNERS, NEEDS_DEMONSTRATIONS
-from workloads.training import TrainingJob, write_json
+from workloads.training import TrainingJob, bcpi_budget, write_json
 
-# The paper's learners: what --algo all trains. Others (dqn_sym, dqfd) are trained by name.
+# The paper's learners: what --algo all trains. Those beyond it (dqn_sym, dqfd, ppobc_kl,
+# bcpi) are trained by name.
 ORDER = ["bc", "dqn", "dqnrb", "ppo", "ppobc"]
-NEEDS_BC = {"ppobc", "ppobc_kl"}
+NEEDS_BC = {"ppobc", "ppobc_kl", "bcpi"}
 
 
 @dataclass
@@ -193,7 +194,11 @@ def train(
         )
 
     budget = timesteps or config.train.timesteps
-    budgets = {name: (config.train.bc.epochs if name == "bc" else budget) for name in todo}
+    budgets = {name: budget for name in todo}
+    if "bc" in budgets:
+        budgets["bc"] = config.train.bc.epochs
+    if "bcpi" in budgets:
+        budgets["bcpi"] = bcpi_budget(config.train, timesteps)
     display = _Display(todo, budgets, progress)
     try:
         if use_ray:

@@ -3,7 +3,7 @@
 A run directory holds `agent.json` (learner, environment id, observation and action spaces,
 package version, artifact file) next to the artifact: `model.zip` for stable-baselines3
 learners (it contains pickled objects: load only artifacts you trust), `bc_policy.pt` for
-BC (a torch state dict of imitation's FeedForward32Policy, loaded with weights_only). The
+BC and bcpi (a torch state dict of imitation's FeedForward32Policy, loaded with weights_only). The
 metadata is checked before anything is unpickled.
 """
 
@@ -21,6 +21,8 @@ AGENT_FILE = "agent.json"
 SB3_MODEL_FILE = "model.zip"
 BC_POLICY_FILE = "bc_policy.pt"
 SB3_ALGORITHMS = ("DQN", "PPO")
+# Learners whose artifact is a state dict of imitation's FeedForward32Policy.
+POLICY_STATE_LEARNERS = ("bc", "bcpi")
 
 
 class AgentLoadError(ValueError):
@@ -71,11 +73,12 @@ class LoadedAgent:
         return (actions[0] if single else actions), state
 
 
-def load_bc_state(run_dir: Path) -> dict:
-    """The BC policy's state dict from a bc run directory (metadata checked first)."""
+def load_bc_state(run_dir: Path, learner: str = "bc") -> dict:
+    """The policy state dict from a run directory of `learner` (bc, or bcpi, which keeps BC's
+    network); the metadata is checked first."""
     import torch
 
-    read_metadata(run_dir, "bc")
+    read_metadata(run_dir, learner)
     return torch.load(Path(run_dir) / BC_POLICY_FILE, map_location="cpu", weights_only=True)
 
 
@@ -84,11 +87,11 @@ def load_agent(run_dir, expected_learner: str | None = None) -> LoadedAgent:
     run_dir = Path(run_dir)
     meta = read_metadata(run_dir, expected_learner)
     learner = meta["learner"]
-    if learner == "bc":
+    if learner in POLICY_STATE_LEARNERS:
         from workloads.learners import bc_policy_for
 
         policy = bc_policy_for(SortingPlantEnv(), seed=0)
-        policy.load_state_dict(load_bc_state(run_dir))
+        policy.load_state_dict(load_bc_state(run_dir, learner))
         policy.eval()
         return LoadedAgent(learner, policy, run_dir)
     algorithm = meta.get("algorithm")

@@ -1,4 +1,5 @@
-"""The paper's five learners: bc, dqn, dqnrb, ppo, ppobc.
+"""The paper's five learners (bc, dqn, dqnrb, ppo, ppobc) and those beyond it (dqn_sym, dqfd,
+ppobc_kl, bcpi).
 
 Each `train_<name>(job)` trains on SortingPlant-v0 (scenario seeds from the train seeds),
 evaluates every `eval_freq` steps on the eval seeds keeping the best model, compares the
@@ -15,12 +16,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from envs import ENV_ID
+from envs import ENV_ID, HORIZON
 from workloads.agents import AGENT_FILE, BC_POLICY_FILE, SB3_MODEL_FILE
 from workloads.demos import Transitions
 from workloads.training import (
     LearningCurve,
     TrainingJob,
+    bcpi_budget,
     evaluate,
     make_training_env,
     package_version,
@@ -328,19 +330,7 @@ def train_bc(job: TrainingJob) -> dict:
             _report(job, "bc", timesteps=epoch, eval_return=row["eval_mean"])
 
     trainer.train(n_epochs=settings.epochs, on_epoch_end=after_epoch, progress_bar=False, log_interval=10**9)
-    seeds = eval_seeds[: job.settings.final_eval_episodes]
-    final_state = copy.deepcopy(trainer.policy.state_dict())
-    final_return = float(np.mean(evaluate(trainer.policy, seeds, job.plant)))
-    kept, kept_state, kept_return, best_return = "final", final_state, final_return, None
-    if state["best_state"] is not None:
-        trainer.policy.load_state_dict(state["best_state"])
-        best_return = float(np.mean(evaluate(trainer.policy, seeds, job.plant)))
-        if best_return > final_return:
-            kept, kept_state, kept_return = "best", state["best_state"], best_return
-    trainer.policy.load_state_dict(kept_state)
-    torch.save(kept_state, job.run_dir / BC_POLICY_FILE)
-    accuracy = training_accuracy(trainer.policy, demonstrations)
-    _write_agent_metadata(job, "bc", env, BC_POLICY_FILE, {"policy": "imitation FeedForward32Policy state dict"})
+    choice = _keep_better_policy_state(job, "bc", trainer.policy, state["best_state"], env)
     return _finish(
         job,
         "bc",
@@ -350,12 +340,111 @@ def train_bc(job: TrainingJob) -> dict:
             "timesteps": None,
             "epochs": settings.epochs,
             "demonstration_transitions": len(demonstrations),
-            "training_accuracy": accuracy,
-            "final_eval_return": final_return,
-            "best_eval_return": best_return,
-            "kept": kept,
-            "kept_eval_return": kept_return,
-            "final_eval_seeds": seeds,
+            "training_accuracy": training_accuracy(trainer.policy, demonstrations),
+            **choice,
+        },
+    )
+
+
+def _keep_better_policy_state(job: TrainingJob, learner: str, policy, best_state: dict | None, env) -> dict:
+    """Compare the final and the best-during-training policy on the final evaluation episodes,
+    load the better one into `policy` and save it as the run's artifact (a state dict)."""
+    seeds = list(job.eval_seeds)[: job.settings.final_eval_episodes]
+    final_state = copy.deepcopy(policy.state_dict())
+    final_return = float(np.mean(evaluate(policy, seeds, job.plant)))
+    kept, kept_state, kept_return, best_return = "final", final_state, final_return, None
+    if best_state is not None:
+        policy.load_state_dict(best_state)
+        best_return = float(np.mean(evaluate(policy, seeds, job.plant)))
+        if best_return > final_return:
+            kept, kept_state, kept_return = "best", best_state, best_return
+    policy.load_state_dict(kept_state)
+    torch.save(kept_state, job.run_dir / BC_POLICY_FILE)
+    _write_agent_metadata(job, learner, env, BC_POLICY_FILE, {"policy": "imitation FeedForward32Policy state dict"})
+    return {
+        "final_eval_return": final_return,
+        "best_eval_return": best_return,
+        "kept": kept,
+        "kept_eval_return": kept_return,
+        "final_eval_seeds": seeds,
+    }
+
+
+def train_bcpi(job: TrainingJob) -> dict:
+    """BC's policy improved by approximate policy iteration on branched rollouts (beyond the
+    paper; see workloads.bcpi). Evaluates the BC start and every iteration, keeping the best."""
+    _prepare(job)
+    from workloads.agents import load_bc_state
+    from workloads.bcpi import branch_rollout, fit_weighted, greedy_actor, plant_steps_per_episode
+
+    if job.bc_policy is None:
+        raise ValueError("bcpi needs the run directory of a trained bc learner (bc_policy)")
+    started = time.perf_counter()
+    settings = job.settings.bcpi
+    budget = bcpi_budget(job.settings, job.timesteps)
+    episode_cost = plant_steps_per_episode(HORIZON)
+    if budget < episode_cost:
+        raise ValueError(
+            f"bcpi needs at least {episode_cost} simulator steps (one branched episode); the budget is {budget}"
+        )
+    env = make_training_env(job)
+    policy = bc_policy_for(env, job.settings.seed)
+    policy.load_state_dict(load_bc_state(Path(job.bc_policy)))
+    optimizer = torch.optim.Adam(policy.parameters(), lr=settings.learning_rate)
+    generator = torch.Generator().manual_seed(job.settings.seed)
+    seed_rng = np.random.default_rng([job.settings.seed, len(job.train_seeds)])
+    train_seeds = np.asarray(list(job.train_seeds))
+    act = greedy_actor(policy)
+    curve = LearningCurve()
+    observations, labels, weights, iterations = [], [], [], []
+    used = 0
+    # The BC start is a candidate too: if no iteration beats it, it is what is kept.
+    best_mean = curve.add(0, evaluate(policy, job.eval_seeds, job.plant))["eval_mean"]
+    best_state = copy.deepcopy(policy.state_dict())
+    while (episodes := min(settings.seeds_per_iteration, (budget - used) // episode_cost)) > 0:
+        seeds = seed_rng.choice(train_seeds, episodes, replace=episodes > len(train_seeds))
+        rollouts = [branch_rollout(act, int(seed), HORIZON, job.plant) for seed in seeds]
+        used += sum(r.plant_steps for r in rollouts)
+        observations += [r.observations for r in rollouts]
+        labels += [r.better_actions for r in rollouts]
+        weights += [np.abs(r.advantages) for r in rollouts]
+        loss = fit_weighted(
+            policy,
+            optimizer,
+            np.concatenate(observations),
+            np.concatenate(labels),
+            np.concatenate(weights),
+            epochs=settings.epochs,
+            batch_size=settings.batch_size,
+            generator=generator,
+        )
+        row = curve.add(used, evaluate(policy, job.eval_seeds, job.plant))
+        if row["eval_mean"] > best_mean:
+            best_mean, best_state = row["eval_mean"], copy.deepcopy(policy.state_dict())
+        iterations.append(
+            {
+                "simulator_steps": used,
+                "episodes": episodes,
+                "rollout_return": float(np.mean([r.episode_return for r in rollouts])),
+                "improvable_share": float(np.mean([np.mean(r.advantages > 0) for r in rollouts])),
+                "loss": loss,
+                "eval_mean": row["eval_mean"],
+            }
+        )
+        _report(job, "bcpi", timesteps=used, eval_return=row["eval_mean"])
+    choice = _keep_better_policy_state(job, "bcpi", policy, best_state, env)
+    return _finish(
+        job,
+        "bcpi",
+        curve,
+        started,
+        {
+            "timesteps": budget,
+            "simulator_steps": used,
+            "bc_run": str(job.bc_policy),
+            "labelled_states": int(sum(len(x) for x in labels)),
+            "iterations": iterations,
+            **choice,
         },
     )
 
@@ -404,5 +493,6 @@ LEARNERS = {
     "dqn_sym": train_dqn_sym,
     "dqfd": train_dqfd,
     "ppobc_kl": train_ppobc_kl,
+    "bcpi": train_bcpi,
 }
 NEEDS_DEMONSTRATIONS = {"bc", "dqnrb", "ppobc", "dqn_sym", "dqfd"}

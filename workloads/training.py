@@ -154,6 +154,29 @@ class PPOKLSettings:
 
 
 @dataclass(frozen=True)
+class BCPISettings:
+    """bcpi: BC, then approximate policy iteration on branched rollouts (beyond the paper)."""
+
+    simulator_steps: int = 0
+    """Plant steps bcpi may simulate, branches included; 0 means train.timesteps, the budget
+    of the other learners (--timesteps overrides both)."""
+    seeds_per_iteration: int = 100
+    """Episodes (fresh train seeds, each branched at every step) per policy-iteration step."""
+    epochs: int = 20
+    """Passes over all labelled states after each iteration."""
+    batch_size: int = 256
+    """States per gradient step."""
+    learning_rate: float = 1e-3
+    """Adam learning rate of the classifier (BC's default)."""
+
+    def __post_init__(self) -> None:
+        if self.simulator_steps < 0:
+            raise ValueError(f"simulator_steps must be at least 0, got {self.simulator_steps}")
+        _positive(self, "seeds_per_iteration", "epochs", "batch_size")
+        _positive_float(self, "learning_rate")
+
+
+@dataclass(frozen=True)
 class TrainSettings:
     """Budgets, evaluation and the learners' hyperparameters."""
 
@@ -174,6 +197,8 @@ class TrainSettings:
     """dqn_sym and dqfd (beyond the paper); their DQN knobs are those of `dqn`."""
     ppo_kl: PPOKLSettings = field(default_factory=PPOKLSettings)
     """ppobc_kl (beyond the paper)."""
+    bcpi: BCPISettings = field(default_factory=BCPISettings)
+    """bcpi (beyond the paper)."""
 
     def __post_init__(self) -> None:
         _positive(self, "timesteps", "eval_freq", "final_eval_episodes", "torch_threads")
@@ -219,6 +244,14 @@ class TrainingJob:
     @property
     def budget(self) -> int:
         return self.timesteps if self.timesteps is not None else self.settings.timesteps
+
+
+def bcpi_budget(settings: TrainSettings, timesteps: int | None = None) -> int:
+    """Plant steps bcpi may simulate: the --timesteps override, else bcpi.simulator_steps,
+    else train.timesteps."""
+    if timesteps is not None:
+        return timesteps
+    return settings.bcpi.simulator_steps or settings.timesteps
 
 
 def make_training_env(job: TrainingJob) -> gym.Env:
