@@ -10,6 +10,9 @@ import numpy as np
 
 from orchestrator.errors import UserError
 
+# The targets of orchestrator.tuning.TARGETS, named here so that the parser does not import it.
+TUNING_TARGETS = ("ga", "bc", "dqn", "dqnrb", "ppo", "ppobc", "bcpi")
+
 
 class _Parser(argparse.ArgumentParser):
     """argparse that reports a bad argument in one line instead of usage plus error."""
@@ -431,24 +434,24 @@ def _report(args) -> int:
 
 def _add_tune_command(commands) -> None:
     tune = commands.add_parser("tune", help="hyperparameter study with Ray Tune and Optuna")
-    tune.add_argument("target", choices=["ga", "bc", "dqn", "dqnrb", "ppo", "ppobc"])
+    tune.add_argument("target", choices=list(TUNING_TARGETS))
     _add_config_option(tune)
     tune.add_argument("--trials", type=_positive_int, help="trials (default: tune.trials)")
     tune.add_argument("--concurrency", type=_positive_int, help="trials at once (default: tune.concurrency)")
     tune.add_argument("--out", help="study directory (default runs/<name>/tune-<target>)")
     tune.add_argument("--resume", action="store_true", help="continue an interrupted study in --out")
-    tune.add_argument("--store", help="demonstration store for bc, dqnrb, ppobc")
+    tune.add_argument("--store", help="demonstration store for bc, dqnrb, ppobc, bcpi")
     tune.add_argument("--address", help="Ray cluster to join")
     tune.set_defaults(handler=_tune)
 
 
 def _tune(args) -> int:
-    from orchestrator.tuning import compare_ga_on_held_out, parse_space, run_study
+    from orchestrator.tuning import NEEDS_DEMONSTRATIONS, compare_ga_on_held_out, parse_space, run_study
 
     config = _load_config(args)
     parse_space(args.target, config.tune.space, f"{' + '.join(args.config)}: tune.space")
     demonstrations = None
-    if args.target in ("bc", "dqnrb", "ppobc"):
+    if args.target in NEEDS_DEMONSTRATIONS:
         from orchestrator.train_runs import load_demonstrations
 
         demonstrations = load_demonstrations(config, _store_location(args, config))[0]

@@ -16,7 +16,7 @@ import yaml
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
 from workloads.ga import GAConfig
-from workloads.training import BCSettings, DQNSettings, PPOSettings
+from workloads.training import BCPISettings, BCSettings, DQNSettings, PPOSettings
 
 DISTRIBUTIONS = ("uniform", "loguniform", "int", "int_log", "categorical")
 TARGETS = {
@@ -26,6 +26,7 @@ TARGETS = {
     "dqnrb": DQNSettings,
     "ppo": PPOSettings,
     "ppobc": PPOSettings,
+    "bcpi": BCPISettings,
 }
 # Where a target's best settings go in a config.
 SECTION = {
@@ -35,7 +36,13 @@ SECTION = {
     "dqnrb": ("train", "dqn"),
     "ppo": ("train", "ppo"),
     "ppobc": ("train", "ppo"),
+    "bcpi": ("train", "bcpi"),
 }
+# Targets that start from a BC policy; it does not depend on their parameters, so a study
+# trains it once, in its own directory, for all its trials.
+FROM_BC = {"ppobc", "bcpi"}
+# Targets that read the demonstration store (directly, or through their BC policy).
+NEEDS_DEMONSTRATIONS = {"bc", "dqnrb", *FROM_BC}
 UNTUNABLE = {"net_arch", "pi_arch", "vf_arch"}
 STUDY_NAME = "study"
 
@@ -136,10 +143,10 @@ def _ga_trial(params: dict, config: ExperimentConfig) -> None:
     tune.report({**outcome, "trial_wall_s": time.perf_counter() - started, "timesteps": 1})
 
 
-def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstrations) -> None:
+def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstrations, bc_run) -> None:
     from ray import tune
 
-    from workloads.learners import LEARNERS, train_bc
+    from workloads.learners import LEARNERS
     from workloads.objectives import apply_params
     from workloads.training import TrainingJob
 
@@ -163,21 +170,19 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
                 }
             )
 
-    def job(name: str, progress) -> TrainingJob:
-        return TrainingJob(
-            run_dir=trial_dir / name,
+    metrics = LEARNERS[target](
+        TrainingJob(
+            run_dir=trial_dir / target,
             settings=settings,
             train_seeds=config.train_seeds,
             eval_seeds=config.eval_seeds,
             plant=config.plant,
             demonstrations=demonstrations,
-            bc_policy=trial_dir / "bc" if name == "ppobc" else None,
-            progress=progress,
+            bc_policy=bc_run,
+            progress=report,
+            timesteps=config.tune.timesteps,
         )
-
-    if target == "ppobc":
-        train_bc(job("bc", None))
-    metrics = LEARNERS[target](job(target, report))
+    )
     tune.report(
         {
             "score": metrics["kept_eval_return"],
@@ -185,6 +190,26 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
             "trial_wall_s": time.perf_counter() - started,
         }
     )
+
+
+def study_bc_run(config: ExperimentConfig, out_dir: Path, demonstrations) -> Path:
+    """The BC policy the trials of a study start from, trained once into out_dir/bc."""
+    from workloads.learners import train_bc
+    from workloads.training import TrainingJob
+
+    run_dir = out_dir / "bc"
+    if not (run_dir / "metrics.json").is_file():
+        train_bc(
+            TrainingJob(
+                run_dir=run_dir,
+                settings=config.train,
+                train_seeds=config.train_seeds,
+                eval_seeds=config.eval_seeds,
+                plant=config.plant,
+                demonstrations=demonstrations,
+            )
+        )
+    return run_dir
 
 
 def run_study(
@@ -216,7 +241,10 @@ def run_study(
         trainable = tune.with_parameters(_ga_trial, config=config)
         scheduler = None
     else:
-        trainable = tune.with_parameters(_learner_trial, target=target, config=config, demonstrations=demonstrations)
+        bc_run = study_bc_run(config, out_dir, demonstrations) if target in FROM_BC else None
+        trainable = tune.with_parameters(
+            _learner_trial, target=target, config=config, demonstrations=demonstrations, bc_run=bc_run
+        )
         scheduler = ASHAScheduler(
             time_attr="timesteps",
             max_t=config.tune.timesteps + 1,

@@ -46,6 +46,20 @@ def test_every_branch_returns_what_the_environment_returns_for_that_flip():
         assert branches.branch_returns[t] == env_return(7, horizon, t)
 
 
+def test_branches_at_some_steps_return_what_the_environment_returns_for_those_flips():
+    branches = branch_rollout(rule_based, 5, 40, PLANT, np.array([33, 2, 17]))
+    np.testing.assert_array_equal(branches.branch_steps, [2, 17, 33])
+    assert [float(r) for r in branches.branch_returns] == [env_return(5, 40, t) for t in (2, 17, 33)]
+    assert branches.plant_steps == 40 + (40 - 2) + (40 - 17) + (40 - 33)
+    assert branches.plant_steps <= plant_steps_per_episode(40, 3)
+    np.testing.assert_array_equal(branches.branched_observations, branches.observations[[2, 17, 33]])
+
+
+def test_branch_steps_outside_the_horizon_are_refused():
+    with pytest.raises(ValueError, match="branch steps must lie in 0..39"):
+        branch_rollout(rule_based, 5, 40, PLANT, np.array([3, 40]))
+
+
 def test_the_episode_is_the_policy_s_own_and_its_cost_is_counted():
     horizon = 30
     branches = branch_rollout(rule_based, 3, horizon, PLANT)
@@ -134,6 +148,24 @@ def test_bcpi_spends_its_simulator_budget_and_its_artifact_loads(bc_run, tmp_pat
     assert metrics["kept_eval_return"] >= metrics["final_eval_return"]
     agent = load_agent(tmp_path / "bcpi", expected_learner="bcpi")
     assert agent.predict(np.zeros(33))[0] in (0, 1)
+
+
+def test_bcpi_with_fewer_branches_runs_more_episodes_in_the_same_budget(bc_run, tmp_path):
+    budget = plant_steps_per_episode(100)
+    settings = replace(TINY.train, bcpi=BCPISettings(simulator_steps=budget, branches_per_episode=5, epochs=1))
+    job = TrainingJob(
+        run_dir=tmp_path / "bcpi",
+        settings=settings,
+        train_seeds=TINY.train_seeds,
+        eval_seeds=TINY.eval_seeds,
+        bc_policy=bc_run / "models" / "bc",
+    )
+    metrics = train_bcpi(job)
+    dearest = plant_steps_per_episode(100, 5)
+    episodes = sum(it["episodes"] for it in metrics["iterations"])
+    assert episodes >= budget // dearest > 1
+    assert metrics["labelled_states"] == 5 * episodes
+    assert budget - dearest < metrics["simulator_steps"] <= budget
 
 
 def test_bcpi_refuses_a_budget_below_one_branched_episode(bc_run, tmp_path):

@@ -5,14 +5,19 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from orchestrator.cli import TUNING_TARGETS
 from orchestrator.config import load_config
+from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
-from orchestrator.tuning import parse_space, run_study
+from orchestrator.store import DemoStore
+from orchestrator.train_runs import load_demonstrations
+from orchestrator.tuning import TARGETS, parse_space, run_study
 from workloads.ga import GAConfig
 from workloads.objectives import ga_config_within_budget
 
@@ -27,6 +32,8 @@ def test_shipped_study_configs_have_valid_spaces():
         ("ppo", "configs/tune-ppo-quick.yaml"),
         ("dqn", "configs/tune-dqn.yaml"),
         ("dqn", "configs/tune-dqn-quick.yaml"),
+        ("bcpi", "configs/tune-bcpi.yaml"),
+        ("bcpi", "configs/tune-bcpi-quick.yaml"),
     ]:
         parameters = parse_space(target, load_config(path).tune.space)
         assert parameters and {p.distribution for p in parameters} <= {
@@ -96,6 +103,27 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
         "learning_rate",
         "exploration_fraction",
     }
+
+
+def test_the_command_line_offers_every_tuning_target():
+    assert tuple(TARGETS) == TUNING_TARGETS
+
+
+def test_a_bcpi_study_trains_its_bc_policy_once_and_tunes_bcpi_settings(ray_local, tmp_path):
+    config = load_config(["configs/quick.yaml", "tests/tiny.yaml", "configs/tune-bcpi-quick.yaml"])
+    config = replace(config, tune=replace(config.tune, trials=2, timesteps=6000, grace_period=6000))
+    store = tmp_path / "demos"
+    generate(config, DemoStore(store, create=True), use_ray=False, progress=False)
+    demonstrations = load_demonstrations(config, str(store))[0]
+    summary = run_study("bcpi", config, tmp_path / "study", demonstrations=demonstrations)
+    assert summary["statuses"] == {"finished": 2}
+    assert (tmp_path / "study" / "bc" / "metrics.json").is_file()
+    trained = [p.parent.name for p in (tmp_path / "study" / "ray_tune").rglob("metrics.json")]
+    assert trained == ["bcpi", "bcpi"]
+    best = yaml.safe_load((tmp_path / "study" / "best.yaml").read_text())
+    assert set(best["train"]["bcpi"]) == {"seeds_per_iteration", "branches_per_episode", "learning_rate"}
+    merged = load_config(["configs/quick.yaml", tmp_path / "study" / "best.yaml"])
+    assert merged.train.bcpi.seeds_per_iteration == summary["best"]["seeds_per_iteration"]
 
 
 @pytest.mark.slow

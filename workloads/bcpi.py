@@ -2,20 +2,20 @@
 (beyond the paper).
 
 The policy starts from BC's weights. Each iteration plays the current policy (deterministic
-actions) on fresh train seeds and, at every step t of every episode, branches a copy of the
-plant that takes the other sensor mode at t and follows the policy afterwards. A scenario is
-frozen, so both copies see the same world from t on, and the difference of their returns is
-the exact advantage of the other mode at that state, under the current policy, on that seed.
-The policy network is then fitted as a classifier on every state visited so far: the label is
-the better mode, the weight the size of the advantage (a state where both modes return the
-same teaches nothing). This is classification-based approximate policy iteration (Lagoudakis
-and Parr, 2003) warm-started from the demonstrations, with DAgger-style aggregation of the
-labelled states.
+actions) on fresh train seeds and, at every step t of every episode (or at a random subset of
+its steps, for more episodes per budget), branches a copy of the plant that takes the other
+sensor mode at t and follows the policy afterwards. A scenario is frozen, so both copies see
+the same world from t on, and the difference of their returns is the exact advantage of the
+other mode at that state, under the current policy, on that seed. The policy network is then
+fitted as a classifier on every branched state so far: the label is the better mode, the
+weight the size of the advantage (a state where both modes return the same teaches nothing).
+This is classification-based approximate policy iteration (Lagoudakis and Parr, 2003)
+warm-started from the demonstrations, with DAgger-style aggregation of the labelled states.
 
 It needs what the GA needs and the model-free learners do not: a simulator that can take a
 plant's state and replay its scenario from there. Its budget counts every simulated plant
-step, branches included; an episode with all its branches costs T (T + 3) / 2 plant steps
-(5,150 for T = 100).
+step, branches included; an episode with a branch at every step costs T (T + 3) / 2 plant
+steps (5,150 for T = 100).
 """
 
 from __future__ import annotations
@@ -33,47 +33,63 @@ Actor = Callable[[np.ndarray], np.ndarray]
 """Deterministic sensor modes (n,) int for observations (n, 33) float32."""
 
 
-def plant_steps_per_episode(horizon: int) -> int:
-    """Plant steps of one episode with a branch at every step: the episode itself plus
-    the branch from step t, which runs horizon - t steps."""
-    return horizon * (horizon + 3) // 2
+def plant_steps_per_episode(horizon: int, branches: int | None = None) -> int:
+    """Most plant steps one episode can cost with `branches` branch points (default: every
+    step): the episode itself plus the branch from step t, which runs horizon - t steps;
+    the earliest branch points are the dearest."""
+    branches = horizon if branches is None else branches
+    return horizon + sum(horizon - t for t in range(branches))
 
 
 @dataclass(frozen=True)
 class Branches:
-    """One episode of the policy with a branch at each step.
+    """One episode of the policy with branches at some of its steps.
 
     observations (T, 33) float32 and actions (T,) int64 of the policy's own episode;
-    branch_returns (T,) float64: the return of taking the other mode at step t and the
-    policy after it; episode_return of the policy; plant_steps simulated.
+    branch_steps (k,) int64, increasing; branch_returns (k,) float64: the return of taking
+    the other mode at that step and the policy after it; episode_return of the policy;
+    plant_steps simulated.
     """
 
     observations: np.ndarray
     actions: np.ndarray
+    branch_steps: np.ndarray
     branch_returns: np.ndarray
     episode_return: float
     plant_steps: int
 
     @property
+    def branched_observations(self) -> np.ndarray:
+        """(k, 33): the observations at the branch steps."""
+        return self.observations[self.branch_steps]
+
+    @property
     def advantages(self) -> np.ndarray:
-        """What taking the other mode at each step gains over the policy's own episode."""
+        """(k,): what taking the other mode at each branch step gains over the policy's episode."""
         return self.branch_returns - self.episode_return
 
     @property
     def better_actions(self) -> np.ndarray:
-        """The mode with the higher return at each step (the policy's own on ties)."""
-        return np.where(self.advantages > 0, 1 - self.actions, self.actions)
+        """(k,): the mode with the higher return at each branch step (the policy's own on ties)."""
+        own = self.actions[self.branch_steps]
+        return np.where(self.advantages > 0, 1 - own, own)
 
 
-def branch_rollout(act: Actor, scenario_seed: int, horizon: int, params: PlantParams) -> Branches:
-    """Play `act` on scenario `scenario_seed` for `horizon` steps, branching at every step.
+def branch_rollout(
+    act: Actor, scenario_seed: int, horizon: int, params: PlantParams, branch_steps: np.ndarray | None = None
+) -> Branches:
+    """Play `act` on scenario `scenario_seed` for `horizon` steps, branching at `branch_steps`
+    (distinct steps in 0..horizon-1, default every step).
 
-    Plant 0 is the policy's episode; plant t + 1 is copied from plant 0 just before step t,
-    takes the other mode there, and follows the policy from step t + 1 on. Before step t the
-    plants 0..t + 1 are live, and they are advanced together, one batched step at a time.
+    Plant 0 is the policy's episode; plant i + 1 is copied from plant 0 just before the i-th
+    branch step, takes the other mode there, and follows the policy afterwards. The plants
+    started so far are advanced together, one batched step at a time.
     """
+    steps = np.arange(horizon) if branch_steps is None else np.unique(np.asarray(branch_steps, dtype=np.int64))
+    if len(steps) and not 0 <= steps[0] <= steps[-1] < horizon:
+        raise ValueError(f"branch steps must lie in 0..{horizon - 1}, got {steps[0]}..{steps[-1]}")
     scenario = scenario_for(scenario_seed, params, horizon)
-    n_plants = horizon + 1
+    n_plants = len(steps) + 1
     states, qualities = initial_state(n_plants)
     returns = np.zeros(n_plants)
     step_obs = np.empty((n_plants, 2, OBS_SIZE), dtype=np.float32)
@@ -82,21 +98,24 @@ def branch_rollout(act: Actor, scenario_seed: int, horizon: int, params: PlantPa
     current[0] = step_obs[0, 0]
     observations = np.empty((horizon, OBS_SIZE), dtype=np.float32)
     actions = np.empty(horizon, dtype=np.int64)
-    plant_steps = 0
+    live, plant_steps = 1, 0
     for t in range(horizon):
-        live = t + 2
-        branch = t + 1
-        for plant_array in (states, qualities, returns, current):
-            plant_array[branch] = plant_array[0]
+        branching = live <= len(steps) and steps[live - 1] == t
+        if branching:
+            for plant_array in (states, qualities, returns, current):
+                plant_array[live] = plant_array[0]
+            live += 1
         modes = np.asarray(act(current[:live]), dtype=np.int64).reshape(live)
         observations[t], actions[t] = current[0], modes[0]
-        modes[branch] = 1 - modes[branch]
+        if branching:
+            modes[live - 1] = 1 - modes[live - 1]
         advance(scenario, t, modes[:, None], states[:live], qualities[:live], returns[:live], step_obs[:live], params)
         current[:live] = step_obs[:live, 1]
         plant_steps += live
     return Branches(
         observations=observations,
         actions=actions,
+        branch_steps=steps,
         branch_returns=returns[1:].copy(),
         episode_return=float(returns[0]),
         plant_steps=plant_steps,

@@ -382,7 +382,8 @@ def train_bcpi(job: TrainingJob) -> dict:
     started = time.perf_counter()
     settings = job.settings.bcpi
     budget = bcpi_budget(job.settings, job.timesteps)
-    episode_cost = plant_steps_per_episode(HORIZON)
+    branches = min(settings.branches_per_episode or HORIZON, HORIZON)
+    episode_cost = plant_steps_per_episode(HORIZON, branches)
     if budget < episode_cost:
         raise ValueError(
             f"bcpi needs at least {episode_cost} simulator steps (one branched episode); the budget is {budget}"
@@ -401,11 +402,16 @@ def train_bcpi(job: TrainingJob) -> dict:
     # The BC start is a candidate too: if no iteration beats it, it is what is kept.
     best_mean = curve.add(0, evaluate(policy, job.eval_seeds, job.plant))["eval_mean"]
     best_state = copy.deepcopy(policy.state_dict())
+
+    def branch_steps() -> np.ndarray | None:
+        return None if branches == HORIZON else seed_rng.choice(HORIZON, branches, replace=False)
+
+    # Episodes are planned at their dearest cost, so the budget is never overrun.
     while (episodes := min(settings.seeds_per_iteration, (budget - used) // episode_cost)) > 0:
         seeds = seed_rng.choice(train_seeds, episodes, replace=episodes > len(train_seeds))
-        rollouts = [branch_rollout(act, int(seed), HORIZON, job.plant) for seed in seeds]
+        rollouts = [branch_rollout(act, int(seed), HORIZON, job.plant, branch_steps()) for seed in seeds]
         used += sum(r.plant_steps for r in rollouts)
-        observations += [r.observations for r in rollouts]
+        observations += [r.branched_observations for r in rollouts]
         labels += [r.better_actions for r in rollouts]
         weights += [np.abs(r.advantages) for r in rollouts]
         loss = fit_weighted(

@@ -161,7 +161,10 @@ class BCPISettings:
     """Plant steps bcpi may simulate, branches included; 0 means train.timesteps, the budget
     of the other learners (--timesteps overrides both)."""
     seeds_per_iteration: int = 100
-    """Episodes (fresh train seeds, each branched at every step) per policy-iteration step."""
+    """Episodes (fresh train seeds) per policy-iteration step."""
+    branches_per_episode: int = 0
+    """Steps of each episode where a branch takes the other mode (drawn at random); 0 means
+    every step."""
     epochs: int = 20
     """Passes over all labelled states after each iteration."""
     batch_size: int = 256
@@ -174,6 +177,8 @@ class BCPISettings:
             raise ValueError(f"simulator_steps must be at least 0, got {self.simulator_steps}")
         _positive(self, "seeds_per_iteration", "epochs", "batch_size")
         _positive_float(self, "learning_rate")
+        if self.branches_per_episode < 0:
+            raise ValueError(f"branches_per_episode must be at least 0, got {self.branches_per_episode}")
 
 
 @dataclass(frozen=True)

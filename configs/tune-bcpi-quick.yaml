@@ -1,0 +1,13 @@
+# A bcpi study that finishes in about a minute on two CPUs (merged over configs/quick.yaml).
+name: tune-bcpi-quick
+eval_seeds: "30000-30004"
+tune:
+  trials: 6
+  concurrency: 2
+  timesteps: 60000
+  grace_period: 20000
+  reduction_factor: 2
+  space:
+    seeds_per_iteration: {distribution: int_log, low: 2, high: 20}
+    branches_per_episode: {distribution: int_log, low: 1, high: 100}
+    learning_rate: {distribution: loguniform, low: 0.0001, high: 0.003}
