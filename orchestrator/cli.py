@@ -535,7 +535,11 @@ def _add_compare_command(commands) -> None:
     compare = commands.add_parser("compare", help="the same agents in two run directories, paired over seeds")
     compare.add_argument("run_a", help="run directory (e.g. demonstrations from the paper's GA)")
     compare.add_argument("run_b", help="run directory (e.g. demonstrations from the tuned GA)")
-    compare.add_argument("--agents", help="comma-separated agents (default: every agent in both)")
+    compare.add_argument(
+        "--agents",
+        help="comma-separated agents of both runs, or A:B for agent A of run_a against agent B of run_b "
+        "(default: every agent in both)",
+    )
     compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
     compare.set_defaults(handler=_compare)
 

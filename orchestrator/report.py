@@ -359,7 +359,10 @@ def _learning_curves_section(report: Report, run_dir: Path) -> None:
 
 
 def compare_runs(run_a: str | Path, run_b: str | Path, agents: list[str] | None = None) -> list[dict]:
-    """Per agent benchmarked in both runs: paired b - a over their common seeds (the claim b > a)."""
+    """Per agent benchmarked in both runs: paired b - a over their common seeds (the claim b > a).
+
+    An entry of `agents` is an agent of both runs, or "x:y" for agent x of run A against agent
+    y of run B (e.g. ppobc:bcpi); by default every agent both runs have."""
     tables = []
     for run in (run_a, run_b):
         results = Path(run) / "benchmark"
@@ -369,20 +372,26 @@ def compare_runs(run_a: str | Path, run_b: str | Path, agents: list[str] | None 
         tables.append(_returns_by_agent(table))
     by_a, by_b = tables
     common = [a for a in figures.agent_order(by_a) if a in by_b]
-    chosen = agents or common
-    missing = [a for a in chosen if a not in common]
-    if missing:
-        raise UserError(f"agent(s) {missing} are not benchmarked in both runs; both have: {', '.join(common)}")
+    pairs = [tuple(entry.split(":", 1)) if ":" in entry else (entry, entry) for entry in (agents or common)]
+    for in_a, in_b in pairs:
+        for agent, run, present in ((in_a, run_a, by_a), (in_b, run_b, by_b)):
+            if agent not in present:
+                raise UserError(
+                    f"agent {agent!r} is not benchmarked in {run}; it has: {', '.join(figures.agent_order(present))}"
+                )
     config = config_for_statistics(run_a)
     rows = []
-    for agent in chosen:
-        seeds = sorted(set(by_a[agent]) & set(by_b[agent]))
-        a_values, b_values = [by_a[agent][s] for s in seeds], [by_b[agent][s] for s in seeds]
+    for in_a, in_b in pairs:
+        name = in_a if in_a == in_b else f"{in_a}:{in_b}"
+        seeds = sorted(set(by_a[in_a]) & set(by_b[in_b]))
+        if not seeds:
+            raise UserError(f"{name}: the two runs share no benchmark seed")
+        a_values, b_values = [by_a[in_a][s] for s in seeds], [by_b[in_b][s] for s in seeds]
         c = paired_comparison(
-            f"{agent}: b > a", "b", "a", b_values, a_values, config.bootstrap_samples, config.confidence
+            f"{name}: b > a", "b", "a", b_values, a_values, config.bootstrap_samples, config.confidence
         )
         rows.append(
-            {"agent": agent, "mean_a": float(np.mean(a_values)), "mean_b": float(np.mean(b_values)), **c.__dict__}
+            {"agent": name, "mean_a": float(np.mean(a_values)), "mean_b": float(np.mean(b_values)), **c.__dict__}
         )
     return rows
 

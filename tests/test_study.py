@@ -141,4 +141,14 @@ def test_compare_pairs_the_agents_of_two_runs(study, tmp_path, capsys):
     assert main(["compare", str(run_dir), str(tmp_path)]) == 2
     assert "no benchmark results" in capsys.readouterr().err
     assert main(["compare", str(run_dir), str(run_dir), "--agents", "sac"]) == 2
-    assert "not benchmarked in both runs" in capsys.readouterr().err
+    assert "agent 'sac' is not benchmarked in" in capsys.readouterr().err
+
+
+def test_compare_pairs_different_agents_of_two_runs(study, tmp_path):
+    _, run_dir, _ = study
+    out = tmp_path / "compare.json"
+    assert main(["compare", str(run_dir), str(run_dir), "--agents", "rule_based:ga", "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())
+    assert row["agent"] == "rule_based:ga"
+    assert row["mean_b"] == pytest.approx(row["mean_a"] + row["mean_difference"])
+    assert row["mean_b"] > row["mean_a"] and row["ci_low"] > 0
