@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -199,6 +200,7 @@ def study_bc_run(config: ExperimentConfig, out_dir: Path, demonstrations) -> Pat
 
     run_dir = out_dir / "bc"
     if not (run_dir / "metrics.json").is_file():
+        print(f"training the BC policy every trial starts from, once -> {run_dir}", file=sys.stderr, flush=True)
         train_bc(
             TrainingJob(
                 run_dir=run_dir,
