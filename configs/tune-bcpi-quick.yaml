@@ -5,6 +5,7 @@ tune:
   trials: 6
   concurrency: 2
   timesteps: 60000
+  eval_freq: 10000
   grace_period: 20000
   reduction_factor: 2
   space:

@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import torch
 
@@ -152,7 +153,8 @@ def test_bcpi_spends_its_simulator_budget_and_its_artifact_loads(bc_run, tmp_pat
 
 def test_bcpi_with_fewer_branches_runs_more_episodes_in_the_same_budget(bc_run, tmp_path):
     budget = plant_steps_per_episode(100)
-    settings = replace(TINY.train, bcpi=BCPISettings(simulator_steps=budget, branches_per_episode=5, epochs=1))
+    bcpi = BCPISettings(simulator_steps=budget, branches_per_episode=5, seeds_per_iteration=2, epochs=1)
+    settings = replace(TINY.train, eval_freq=10 * budget, bcpi=bcpi)
     job = TrainingJob(
         run_dir=tmp_path / "bcpi",
         settings=settings,
@@ -166,6 +168,9 @@ def test_bcpi_with_fewer_branches_runs_more_episodes_in_the_same_budget(bc_run, 
     assert episodes >= budget // dearest > 1
     assert metrics["labelled_states"] == 5 * episodes
     assert budget - dearest < metrics["simulator_steps"] <= budget
+    evaluated = [it["eval_mean"] is not None for it in metrics["iterations"]]
+    assert evaluated == [False] * (len(evaluated) - 1) + [True], "only the BC start and the last iteration"
+    assert len(pq.read_table(tmp_path / "bcpi" / "learning_curve.parquet")) == 2
 
 
 def test_bcpi_refuses_a_budget_below_one_branched_episode(bc_run, tmp_path):

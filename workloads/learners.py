@@ -85,7 +85,13 @@ def _finish(job: TrainingJob, learner: str, curve: LearningCurve, started: float
     if metrics.get("env_steps") and metrics["wall_s"] > 0:
         metrics["env_steps_per_s"] = metrics["env_steps"] / metrics["wall_s"]
     write_json(job.run_dir / "metrics.json", metrics)
-    _report(job, learner, timesteps=job.budget, done=True, eval_return=metrics.get("kept_eval_return"))
+    _report(
+        job,
+        learner,
+        timesteps=metrics["timesteps"] or job.budget,
+        done=True,
+        eval_return=metrics.get("kept_eval_return"),
+    )
     return metrics
 
 
@@ -372,7 +378,8 @@ def _keep_better_policy_state(job: TrainingJob, learner: str, policy, best_state
 
 def train_bcpi(job: TrainingJob) -> dict:
     """BC's policy improved by approximate policy iteration on branched rollouts (beyond the
-    paper; see workloads.bcpi). Evaluates the BC start and every iteration, keeping the best."""
+    paper; see workloads.bcpi). Evaluates the BC start, then after the iteration that crosses
+    each eval_freq simulator steps and after the last one, keeping the best."""
     _prepare(job)
     from workloads.agents import load_bc_state
     from workloads.bcpi import branch_rollout, fit_weighted, greedy_actor, plant_steps_per_episode
@@ -398,7 +405,7 @@ def train_bcpi(job: TrainingJob) -> dict:
     act = greedy_actor(policy)
     curve = LearningCurve()
     observations, labels, weights, iterations = [], [], [], []
-    used = 0
+    used = evaluated = 0
     # The BC start is a candidate too: if no iteration beats it, it is what is kept.
     best_mean = curve.add(0, evaluate(policy, job.eval_seeds, job.plant))["eval_mean"]
     best_state = copy.deepcopy(policy.state_dict())
@@ -424,9 +431,13 @@ def train_bcpi(job: TrainingJob) -> dict:
             batch_size=settings.batch_size,
             generator=generator,
         )
-        row = curve.add(used, evaluate(policy, job.eval_seeds, job.plant))
-        if row["eval_mean"] > best_mean:
-            best_mean, best_state = row["eval_mean"], copy.deepcopy(policy.state_dict())
+        eval_mean = None
+        last_iteration = (budget - used) // episode_cost == 0
+        if used // job.settings.eval_freq > evaluated // job.settings.eval_freq or last_iteration:
+            evaluated = used
+            eval_mean = curve.add(used, evaluate(policy, job.eval_seeds, job.plant))["eval_mean"]
+            if eval_mean > best_mean:
+                best_mean, best_state = eval_mean, copy.deepcopy(policy.state_dict())
         iterations.append(
             {
                 "simulator_steps": used,
@@ -434,10 +445,10 @@ def train_bcpi(job: TrainingJob) -> dict:
                 "rollout_return": float(np.mean([r.episode_return for r in rollouts])),
                 "improvable_share": float(np.mean([np.mean(r.advantages > 0) for r in rollouts])),
                 "loss": loss,
-                "eval_mean": row["eval_mean"],
+                "eval_mean": eval_mean,
             }
         )
-        _report(job, "bcpi", timesteps=used, eval_return=row["eval_mean"])
+        _report(job, "bcpi", timesteps=used, **({} if eval_mean is None else {"eval_return": eval_mean}))
     choice = _keep_better_policy_state(job, "bcpi", policy, best_state, env)
     return _finish(
         job,
