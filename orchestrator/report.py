@@ -334,7 +334,8 @@ def _learning_curves_section(report: Report, run_dir: Path) -> None:
     for curve_path in sorted((run_dir / "models").glob("*/learning_curve.parquet")):
         table = pq.read_table(curve_path)
         if table.num_rows:
-            curves[curve_path.parent.name] = {c: table[c].to_numpy() for c in ("timesteps", "eval_mean", "eval_std")}
+            columns = [c for c in ("timesteps", "eval_mean", "eval_std", "wall_s") if c in table.column_names]
+            curves[curve_path.parent.name] = {c: table[c].to_numpy() for c in columns}
         metrics_path = curve_path.parent / "metrics.json"
         if metrics_path.is_file():
             m = json.loads(metrics_path.read_text())
@@ -354,7 +355,8 @@ def _learning_curves_section(report: Report, run_dir: Path) -> None:
     report.figure(
         figures.learning_curves_figure(curves, "learning curves"),
         "fig_learning_curves",
-        "Learning curves: eval return (mean ± std over the eval seeds) during training.",
+        "Learning curves: eval return (mean ± std over the eval seeds) during training, against "
+        "simulated steps and against wall-clock seconds.",
     )
 
 

@@ -56,6 +56,18 @@ def test_learning_curves_figure(tmp_path):
     render(figures.learning_curves_figure(curves), tmp_path, "curves")
 
 
+def test_learning_curves_figure_against_wall_clock(tmp_path):
+    t = np.array([0, 1_000, 10_000, 100_000])
+    curves = {
+        "ppo": {"timesteps": t, "eval_mean": np.arange(4.0), "eval_std": np.ones(4), "wall_s": t / 100},
+        "bcpi": {"timesteps": 10 * t, "eval_mean": np.arange(4.0) + 1, "eval_std": np.ones(4), "wall_s": t / 1000},
+    }
+    figure = figures.learning_curves_figure(curves, "two axes")
+    assert [ax.get_xscale() for ax in figure.axes] == ["log", "log"]
+    assert [len(ax.lines) for ax in figure.axes] == [2, 2]
+    render(figure, tmp_path, "curves-wall")
+
+
 def test_agent_episodes_figure(tmp_path, rng):
     episodes = {}
     for name in ("rule_based", "ppo"):

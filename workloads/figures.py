@@ -205,19 +205,31 @@ def agent_comparison_figure(table: list[dict], confidence: float = 0.95, title: 
 
 
 def learning_curves_figure(curves: dict[str, dict[str, np.ndarray]], title: str = "") -> Figure:
-    """Eval return over timesteps per learner, mean ± std over the evaluation episodes.
-    curves: learner -> {"timesteps", "eval_mean", "eval_std"} (BC's x axis: samples seen)."""
-    figure, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
-    for name in agent_order(curves):
-        curve = curves[name]
-        t, mean, std = (np.asarray(curve[k], dtype=float) for k in ("timesteps", "eval_mean", "eval_std"))
-        ax.plot(t, mean, label=name)
-        ax.fill_between(t, mean - std, mean + std, alpha=0.15)
-    ax.set_xlabel("environment steps (bc: demonstration samples seen)")
-    ax.set_ylabel("eval return")
-    ax.set_title(title)
-    ax.legend()
-    ax.grid(alpha=0.3)
+    """Eval return per learner, mean ± std over the evaluation episodes, against simulated
+    steps and, when the curves carry "wall_s", against wall-clock seconds (both log scale, as
+    the learners' budgets differ by orders of magnitude). curves: learner -> {"timesteps",
+    "eval_mean", "eval_std"[, "wall_s"]}; BC's steps are demonstration samples seen."""
+    with_wall = any("wall_s" in curve for curve in curves.values())
+    figure, axes = plt.subplots(1, 2 if with_wall else 1, figsize=(15 if with_wall else 9, 4.5), squeeze=False)
+    panels = [("timesteps", "simulated steps (bc: demonstration samples seen)")]
+    if with_wall:
+        panels.append(("wall_s", "wall-clock seconds of training"))
+    for ax, (x_key, label) in zip(axes[0], panels, strict=True):
+        for name in agent_order(curves):
+            curve = curves[name]
+            if x_key not in curve:
+                continue
+            x, mean, std = (np.asarray(curve[k], dtype=float) for k in (x_key, "eval_mean", "eval_std"))
+            shown = x > 0  # a log axis has no place for an evaluation before any step
+            ax.plot(x[shown], mean[shown], label=name)
+            ax.fill_between(x[shown], (mean - std)[shown], (mean + std)[shown], alpha=0.12)
+        ax.set_xscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("eval return")
+        ax.grid(alpha=0.3)
+    axes[0, -1].legend(loc="lower right", fontsize=8, ncol=2)
+    figure.suptitle(title)
+    figure.set_layout_engine("constrained")
     return figure
 
 
