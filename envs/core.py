@@ -343,6 +343,45 @@ def validate_actions(actions) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.int64)
 
 
+_NO_OBS = np.empty((0, 1, OBS_SIZE), dtype=np.float32)
+_NO_TRACE_STATES = np.empty((0, 1, STATE_SIZE), dtype=np.int64)
+_NO_TRACE_EVENTS = np.empty((0, 1, 3, 3))
+
+
+def _run_batch(
+    scenario: Scenario,
+    t_start: int,
+    actions: np.ndarray,
+    states: np.ndarray,
+    qualities: np.ndarray,
+    params: PlantParams,
+    rewards: np.ndarray,
+    returns: np.ndarray,
+    observations: np.ndarray = _NO_OBS,
+    trace_states: np.ndarray = _NO_TRACE_STATES,
+    trace_events: np.ndarray = _NO_TRACE_EVENTS,
+) -> None:
+    _simulate_batch(
+        scenario.sort_true,
+        scenario.sort_false,
+        scenario.sort_residue,
+        scenario.batches,
+        scenario.acc,
+        t_start,
+        actions,
+        states,
+        qualities,
+        np.asarray(params.thresholds),
+        params.bale_size,
+        params.press_time,
+        rewards,
+        returns,
+        observations,
+        trace_states,
+        trace_events,
+    )
+
+
 def scenario_for(scenario_seed: int, params: PlantParams, steps: int) -> Scenario:
     return get_scenario(scenario_seed, params.sorting_noise, steps)
 
@@ -375,25 +414,7 @@ def simulate(
         trace_events = np.empty((n_plants, horizon, 3, 3))
     else:
         trace_states, trace_events = _NO_TRACE_STATES, _NO_TRACE_EVENTS
-    _simulate_batch(
-        scenario.sort_true,
-        scenario.sort_false,
-        scenario.sort_residue,
-        scenario.batches,
-        scenario.acc,
-        0,
-        actions,
-        states,
-        qualities,
-        np.asarray(params.thresholds),
-        params.bale_size,
-        params.press_time,
-        rewards,
-        returns,
-        obs,
-        trace_states,
-        trace_events,
-    )
+    _run_batch(scenario, 0, actions, states, qualities, params, rewards, returns, obs, trace_states, trace_events)
     return Rollout(
         rewards=rewards,
         returns=returns,
@@ -418,27 +439,6 @@ def advance(
     observations (N, k + 1, 33) float32 receive the observation before and after each step.
     Rows of views work, so a caller can advance a slice of its plants."""
     n_plants, steps = actions.shape
-    _simulate_batch(
-        scenario.sort_true,
-        scenario.sort_false,
-        scenario.sort_residue,
-        scenario.batches,
-        scenario.acc,
-        t_start,
-        actions,
-        states,
-        qualities,
-        np.asarray(params.thresholds),
-        params.bale_size,
-        params.press_time,
-        np.empty((n_plants, steps)),
-        returns,
-        observations,
-        _NO_TRACE_STATES,
-        _NO_TRACE_EVENTS,
+    _run_batch(
+        scenario, t_start, actions, states, qualities, params, np.empty((n_plants, steps)), returns, observations
     )
-
-
-_NO_OBS = np.empty((0, 1, OBS_SIZE), dtype=np.float32)
-_NO_TRACE_STATES = np.empty((0, 1, STATE_SIZE), dtype=np.int64)
-_NO_TRACE_EVENTS = np.empty((0, 1, 3, 3))

@@ -21,3 +21,29 @@ def ray_local():
     yield ray
     ray.shutdown()
     shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def tiny_bc_run(tmp_path_factory):
+    """Demonstrations of the tiny config in ROOT/demos and a BC policy trained on them in
+    ROOT/models/bc, for the learners that start from BC."""
+    from orchestrator.config import load_config
+    from orchestrator.demo_sweep import generate
+    from orchestrator.store import DemoStore
+    from orchestrator.train_runs import load_demonstrations
+    from workloads.learners import train_bc
+    from workloads.training import TrainingJob
+
+    config = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
+    root = tmp_path_factory.mktemp("bc-run")
+    generate(config, DemoStore(root / "demos", create=True), use_ray=False, progress=False)
+    train_bc(
+        TrainingJob(
+            run_dir=root / "models" / "bc",
+            settings=config.train,
+            train_seeds=config.train_seeds,
+            eval_seeds=config.eval_seeds,
+            demonstrations=load_demonstrations(config, str(root / "demos"))[0],
+        )
+    )
+    return root

@@ -10,13 +10,11 @@ import torch
 import envs
 from envs.params import PlantParams
 from orchestrator.config import load_config
-from orchestrator.demo_sweep import generate
-from orchestrator.store import DemoStore
-from orchestrator.train_runs import load_demonstrations, train
+from orchestrator.train_runs import train
 from workloads.agents import load_agent
 from workloads.baselines import RuleBasedPolicy
 from workloads.bcpi import branch_rollout, fit_weighted, greedy_actor, plant_steps_per_episode
-from workloads.learners import bc_policy_for, train_bc, train_bcpi
+from workloads.learners import bc_policy_for, train_bcpi
 from workloads.training import BCPISettings, TrainingJob
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
@@ -116,33 +114,25 @@ def test_fitting_to_the_branch_advantages_improves_the_policy_on_those_seeds():
     assert final > returns[0] + 5.0, (returns, final)
 
 
-@pytest.fixture(scope="module")
-def bc_run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("bcpi")
-    generate(TINY, DemoStore(root / "demos", create=True), use_ray=False, progress=False)
-    demonstrations = load_demonstrations(TINY, str(root / "demos"))[0]
-    train_bc(
-        TrainingJob(
-            run_dir=root / "models" / "bc",
-            settings=TINY.train,
-            train_seeds=TINY.train_seeds,
-            eval_seeds=TINY.eval_seeds,
-            demonstrations=demonstrations,
-        )
-    )
-    return root
+@pytest.fixture()
+def bc_run(tiny_bc_run):
+    return tiny_bc_run
 
 
-def test_bcpi_spends_its_simulator_budget_and_its_artifact_loads(bc_run, tmp_path):
-    settings = replace(TINY.train, bcpi=BCPISettings(simulator_steps=5 * 5150, seeds_per_iteration=2, epochs=2))
-    job = TrainingJob(
-        run_dir=tmp_path / "bcpi",
-        settings=settings,
+def bcpi_job(bc_run, run_dir, bcpi: BCPISettings | None = None, **fields) -> TrainingJob:
+    settings = TINY.train if bcpi is None else replace(TINY.train, bcpi=bcpi)
+    return TrainingJob(
+        run_dir=run_dir,
+        settings=replace(settings, **fields),
         train_seeds=TINY.train_seeds,
         eval_seeds=TINY.eval_seeds,
         bc_policy=bc_run / "models" / "bc",
     )
-    metrics = train_bcpi(job)
+
+
+def test_bcpi_spends_its_simulator_budget_and_its_artifact_loads(bc_run, tmp_path):
+    bcpi = BCPISettings(simulator_steps=5 * 5150, seeds_per_iteration=2, epochs=2)
+    metrics = train_bcpi(bcpi_job(bc_run, tmp_path / "bcpi", bcpi))
     assert [it["episodes"] for it in metrics["iterations"]] == [2, 2, 1]
     assert metrics["simulator_steps"] == metrics["timesteps"] == 5 * 5150
     assert metrics["labelled_states"] == 500
@@ -154,15 +144,7 @@ def test_bcpi_spends_its_simulator_budget_and_its_artifact_loads(bc_run, tmp_pat
 def test_bcpi_with_fewer_branches_runs_more_episodes_in_the_same_budget(bc_run, tmp_path):
     budget = plant_steps_per_episode(100)
     bcpi = BCPISettings(simulator_steps=budget, branches_per_episode=5, seeds_per_iteration=2, epochs=1)
-    settings = replace(TINY.train, eval_freq=10 * budget, bcpi=bcpi)
-    job = TrainingJob(
-        run_dir=tmp_path / "bcpi",
-        settings=settings,
-        train_seeds=TINY.train_seeds,
-        eval_seeds=TINY.eval_seeds,
-        bc_policy=bc_run / "models" / "bc",
-    )
-    metrics = train_bcpi(job)
+    metrics = train_bcpi(bcpi_job(bc_run, tmp_path / "bcpi", bcpi, eval_freq=10 * budget))
     dearest = plant_steps_per_episode(100, 5)
     episodes = sum(it["episodes"] for it in metrics["iterations"])
     assert episodes >= budget // dearest > 1
@@ -174,14 +156,7 @@ def test_bcpi_with_fewer_branches_runs_more_episodes_in_the_same_budget(bc_run, 
 
 
 def test_bcpi_refuses_a_budget_below_one_branched_episode(bc_run, tmp_path):
-    job = TrainingJob(
-        run_dir=tmp_path / "bcpi",
-        settings=TINY.train,
-        train_seeds=TINY.train_seeds,
-        eval_seeds=TINY.eval_seeds,
-        bc_policy=bc_run / "models" / "bc",
-        timesteps=5000,
-    )
+    job = replace(bcpi_job(bc_run, tmp_path / "bcpi"), timesteps=5000)
     with pytest.raises(ValueError, match="bcpi needs at least 5150 simulator steps"):
         train_bcpi(job)
 

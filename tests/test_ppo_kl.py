@@ -9,32 +9,17 @@ from stable_baselines3 import PPO
 
 import envs
 from orchestrator.config import load_config
-from orchestrator.demo_sweep import generate
-from orchestrator.store import DemoStore
-from orchestrator.train_runs import load_demonstrations
 from workloads.agents import load_agent, load_bc_state
-from workloads.learners import bc_policy_for, copy_bc_into_ppo, train_bc, train_ppobc_kl
+from workloads.learners import bc_policy_for, copy_bc_into_ppo, train_ppobc_kl
 from workloads.ppo_kl import DecayKLCoefficient, KLToBCPolicy, kl_coefficient
 from workloads.training import PPOKLSettings, PPOSettings, TrainingJob
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 
 
-@pytest.fixture(scope="module")
-def bc_run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ppo-kl")
-    generate(TINY, DemoStore(root / "demos", create=True), use_ray=False, progress=False)
-    demonstrations = load_demonstrations(TINY, str(root / "demos"))[0]
-    train_bc(
-        TrainingJob(
-            run_dir=root / "bc",
-            settings=TINY.train,
-            train_seeds=TINY.train_seeds,
-            eval_seeds=TINY.eval_seeds,
-            demonstrations=demonstrations,
-        )
-    )
-    return root
+@pytest.fixture()
+def bc_run(tiny_bc_run):
+    return tiny_bc_run / "models"
 
 
 def test_kl_coefficient_falls_linearly_to_zero():

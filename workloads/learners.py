@@ -123,6 +123,17 @@ def _sb3_eval_callback(job: TrainingJob, learner: str, curve: LearningCurve):
     return EvaluateAndKeepBest()
 
 
+def _kept_record(final_return: float, best_return: float | None, kept: str, kept_return: float, seeds) -> dict:
+    """The final-versus-best choice as metrics.json records it."""
+    return {
+        "final_eval_return": final_return,
+        "best_eval_return": best_return,
+        "kept": kept,
+        "kept_eval_return": kept_return,
+        "final_eval_seeds": seeds,
+    }
+
+
 def _keep_better_sb3(job: TrainingJob, model, model_class) -> dict:
     """The paper's last step: final and best model on the final evaluation episodes, the better kept."""
     seeds = list(job.eval_seeds)[: job.settings.final_eval_episodes]
@@ -139,13 +150,7 @@ def _keep_better_sb3(job: TrainingJob, model, model_class) -> dict:
         best_return = None
     if kept == "final":
         model.save(job.run_dir / SB3_MODEL_FILE)
-    return {
-        "final_eval_return": final_return,
-        "best_eval_return": best_return,
-        "kept": kept,
-        "kept_eval_return": kept_return,
-        "final_eval_seeds": seeds,
-    }
+    return _kept_record(final_return, best_return, kept, kept_return, seeds)
 
 
 def _train_sb3(
@@ -367,13 +372,7 @@ def _keep_better_policy_state(job: TrainingJob, learner: str, policy, best_state
     policy.load_state_dict(kept_state)
     torch.save(kept_state, job.run_dir / BC_POLICY_FILE)
     _write_agent_metadata(job, learner, env, BC_POLICY_FILE, {"policy": "imitation FeedForward32Policy state dict"})
-    return {
-        "final_eval_return": final_return,
-        "best_eval_return": best_return,
-        "kept": kept,
-        "kept_eval_return": kept_return,
-        "final_eval_seeds": seeds,
-    }
+    return _kept_record(final_return, best_return, kept, kept_return, seeds)
 
 
 def train_bcpi(job: TrainingJob) -> dict:
