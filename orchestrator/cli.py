@@ -180,7 +180,7 @@ def _demos_generate(args) -> int:
 def _demos_query(args) -> int:
     import pyarrow.compute as pc
 
-    from orchestrator.store import DemoStore
+    from orchestrator.store import DemoStore, seed_filter
 
     store = DemoStore(args.store)
     columns = [c.strip() for c in args.columns.split(",")] if args.columns else None
@@ -190,7 +190,7 @@ def _demos_query(args) -> int:
         expression = None
         conditions = []
         if args.seeds is not None:
-            conditions.append(pc.field("seed").isin(list(args.seeds)))
+            conditions.append(seed_filter(args.seeds))
         if args.min_margin is not None:
             conditions.append(pc.field("margin") >= args.min_margin)
         if args.accepted:

@@ -35,6 +35,8 @@ from orchestrator.errors import UserError
 SCHEMA_VERSION = 1
 FORMAT = "evodemo-demo-store"
 OBS_SIZE = 33
+# Rows per row group of a compacted part: about 100 episodes of 100 steps.
+COMPACT_ROW_GROUP_ROWS = 10_000
 
 EPISODES_SCHEMA = pa.schema(
     [
@@ -117,11 +119,11 @@ class ParquetDirectory:
             stream.write(payload)
         self._rename(temporary, path)
 
-    def _write_table_atomic(self, table: pa.Table, path: str) -> None:
+    def _write_table_atomic(self, table: pa.Table, path: str, row_group_size: int | None = None) -> None:
         directory, name = path.rsplit("/", 1)
         self.fs.create_dir(directory, recursive=True)
         temporary = f"{directory}/.tmp-{uuid.uuid4().hex}-{name}"
-        pq.write_table(table, temporary, filesystem=self.fs, compression="zstd")
+        pq.write_table(table, temporary, filesystem=self.fs, compression="zstd", row_group_size=row_group_size)
         self._rename(temporary, path)
 
     def _rename(self, source: str, target: str) -> None:
@@ -289,7 +291,7 @@ class DemoStore(ParquetDirectory):
             selected = {int(s) for s in seeds}
         expression = None
         if selected is not None:
-            expression = pc.field("seed").isin(pa.array(sorted(selected), pa.int64()))
+            expression = seed_filter(selected)
         if settings_id is not None:
             by_settings = pc.field("settings_id") == settings_id
             expression = by_settings if expression is None else expression & by_settings
@@ -544,12 +546,29 @@ class DemoStore(ParquetDirectory):
                     rows = rows.set_column(
                         rows.schema.get_field_index("part_id"), "part_id", pa.array([part_id] * rows.num_rows)
                     )
-                    self._write_table_atomic(rows, f"{self.root}/{table_name}/part-{part_id}.parquet")
+                    # Rows in seed order, in row groups of about 100 episodes: a query for some
+                    # seeds then reads only the row groups whose seed range can hold them.
+                    order = [("seed", "ascending"), ("step", "ascending")] if table_name == "transitions" else "seed"
+                    self._write_table_atomic(
+                        rows.sort_by(order),
+                        f"{self.root}/{table_name}/part-{part_id}.parquet",
+                        row_group_size=COMPACT_ROW_GROUP_ROWS,
+                    )
             for path in old_files:
                 self._move_aside(path, "_compacted")
             self._forget_keys()
         after = len(self.part_files("episodes")) + len(self.part_files("transitions"))
         return {"files_before": len(old_files), "files_after": after}
+
+
+def seed_filter(seeds) -> pc.Expression:
+    """Rows of the given scenario seeds. The range bounds are redundant with the set, but they
+    let Parquet readers skip row groups by their seed statistics, which a set alone does not."""
+    chosen = sorted({int(s) for s in seeds})
+    expression = pc.field("seed").isin(pa.array(chosen, pa.int64()))
+    if not chosen:
+        return expression
+    return (pc.field("seed") >= chosen[0]) & (pc.field("seed") <= chosen[-1]) & expression
 
 
 def _matrix(column: pa.ChunkedArray) -> np.ndarray:

@@ -109,6 +109,9 @@ def test_compaction_merges_parts_keeps_content_and_drops_duplicates(tmp_path, ca
     after = DemoStore(location)
     assert after.fingerprint() == before and after.verify() == []
     assert len(list((location / "_compacted").rglob("*.parquet"))) == 14
+    (compacted,) = (location / "transitions").glob("part-*.parquet")
+    rows = pq.read_table(compacted, columns=["seed", "step"]).to_pandas()
+    assert rows.equals(rows.sort_values(["seed", "step"], kind="stable"))  # seed order, for row-group skipping
 
 
 def _ray_task_pids(title: str) -> list[int]:

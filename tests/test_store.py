@@ -62,6 +62,8 @@ def test_filters_select_seeds_and_margins(filled_store):
     wanted = {s for s, m in margins.items() if m >= cut}
     assert set(filled_store.transitions(min_margin=cut)["seed"].to_pylist()) == wanted
     assert set(filled_store.transitions(seeds=[10109])["seed"].to_pylist()) == {10109}
+    assert set(filled_store.transitions(seeds=[10111, 10108])["seed"].to_pylist()) == {10108, 10111}
+    assert filled_store.transitions(seeds=[]).num_rows == 0
     assert filled_store.episodes(pc.field("seed") > 10110).num_rows == len([s for s in margins if s > 10110])
 
 
