@@ -66,18 +66,37 @@ def load_demonstrations(config: ExperimentConfig, location: str):
     return demonstrations, fingerprint
 
 
-def _job_config(config: ExperimentConfig, timesteps: int | None) -> dict:
-    """What decides a training run: a learner trained with the same is not trained again."""
+# The sections of the train settings each learner reads, besides the shared budget,
+# evaluation and seed. A learner that starts from BC reads BC's too: a new BC is a new start.
+SETTINGS_SECTIONS = {
+    "bc": ("bc",),
+    "dqn": ("dqn",),
+    "dqnrb": ("dqn",),
+    "ppo": ("ppo",),
+    "ppobc": ("ppo", "bc"),
+    "dqn_sym": ("dqn", "demo_dqn"),
+    "dqfd": ("dqn", "demo_dqn"),
+    "ppobc_kl": ("ppo", "ppo_kl", "bc"),
+    "bcpi": ("bcpi", "bc"),
+}
+
+
+def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str) -> dict:
+    """What decides a learner's training run: one trained with the same is not trained again,
+    and settings it does not read (another learner's, demonstrations it never sees) do not count."""
     plain = config.to_dict()
-    return {
-        "train": plain["train"],
+    train = plain["train"]
+    shared = {key: value for key, value in train.items() if not isinstance(value, dict)}
+    decided = {
+        "train": {**shared, **{section: train[section] for section in SETTINGS_SECTIONS[learner]}},
         "train_seeds": plain["train_seeds"],
         "eval_seeds": plain["eval_seeds"],
         "plant": plain["plant"],
-        "demo_seeds": plain["demo_seeds"],
-        "demo_settings_id": config.demo_settings_id(),
         "timesteps_override": timesteps,
     }
+    if learner in NEEDS_DEMONSTRATIONS or learner in NEEDS_BC:
+        decided |= {"demo_seeds": plain["demo_seeds"], "demo_settings_id": config.demo_settings_id()}
+    return decided
 
 
 def _already_trained(run_dir: Path, job_config: dict) -> bool:
@@ -165,10 +184,10 @@ def train(
     if NEEDS_BC & set(algos) and "bc" not in algos and not (out_dir / "bc" / "metrics.json").is_file():
         algos = ["bc", *algos]
     report = TrainReport()
-    job_config = _job_config(config, timesteps)
+    job_configs = {name: _job_config(config, timesteps, name) for name in algos}
     todo = []
     for name in algos:
-        if _already_trained(out_dir / name, job_config):
+        if _already_trained(out_dir / name, job_configs[name]):
             report.skipped.append(name)
         else:
             todo.append(name)
@@ -202,7 +221,7 @@ def train(
     display = _Display(todo, budgets, progress)
     try:
         if use_ray:
-            _train_on_ray(todo, job_for, job_config, report, display, address, workers)
+            _train_on_ray(todo, job_for, job_configs, report, display, address, workers)
         else:
             board = _ProgressBoard()
 
@@ -212,7 +231,7 @@ def train(
 
             for name in todo:
                 try:
-                    report.metrics[name] = run_learner(name, job_for(name, hook), job_config)
+                    report.metrics[name] = run_learner(name, job_for(name, hook), job_configs[name])
                 except Exception as error:  # one learner failing must not stop the others
                     report.failed[name] = f"{type(error).__name__}: {error}"
                     traceback.print_exc(file=sys.stderr)
@@ -222,7 +241,7 @@ def train(
     return report
 
 
-def _train_on_ray(todo, job_for, job_config, report: TrainReport, display: _Display, address, workers) -> None:
+def _train_on_ray(todo, job_for, job_configs, report: TrainReport, display: _Display, address, workers) -> None:
     from orchestrator.ray_session import ray_session
 
     with ray_session(address, workers) as ray:
@@ -235,7 +254,7 @@ def _train_on_ray(todo, job_for, job_config, report: TrainReport, display: _Disp
         refs = {}
         for name in todo:
             after = refs.get("bc") if name in NEEDS_BC else None
-            refs[name] = task.remote(name, job_for(name, hook), job_config, after)
+            refs[name] = task.remote(name, job_for(name, hook), job_configs[name], after)
         pending = {ref: name for name, ref in refs.items()}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)

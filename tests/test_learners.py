@@ -1,6 +1,7 @@
-"""The five learners: mechanisms, artifacts, and training as Ray tasks."""
+"""The learners: mechanisms, artifacts, and training as Ray tasks."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from orchestrator.config import load_config
 from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.store import DemoStore
-from orchestrator.train_runs import load_demonstrations, parse_algos, train
+from orchestrator.train_runs import SETTINGS_SECTIONS, load_demonstrations, parse_algos, train
 from workloads.agents import AgentLoadError, load_agent, load_bc_state
 from workloads.episodes import play
 from workloads.learners import (
@@ -21,7 +22,7 @@ from workloads.learners import (
     preload_replay_buffer,
     train_bc,
 )
-from workloads.training import BCSettings, PPOSettings, TrainingJob
+from workloads.training import BCPISettings, BCSettings, PPOSettings, TrainingJob
 
 CONFIGS = ["configs/quick.yaml", "tests/tiny.yaml"]
 TINY = load_config(CONFIGS)
@@ -58,8 +59,6 @@ def trained_bc(tmp_path_factory, demonstrations):
 
 
 def test_bc_learns_the_demonstrations_well_above_chance(tmp_path, demonstrations):
-    from dataclasses import replace
-
     settings = replace(TINY.train, bc=BCSettings(epochs=200, learning_rate=5e-3))
     metrics = train_bc(job(tmp_path, "bc", demonstrations, settings=settings))
     majority = max(np.mean(demonstrations.action), 1 - np.mean(demonstrations.action))
@@ -166,8 +165,6 @@ def test_training_with_a_missing_or_mismatched_store_explains_what_to_do(tmp_pat
     with pytest.raises(UserError, match="generate demonstrations first"):
         train(TINY, ["bc"], tmp_path / "out", str(tmp_path / "none"), use_ray=False, progress=False)
     other = load_config([*CONFIGS, "configs/quick.yaml"])
-    from dataclasses import replace
-
     other = replace(other, ga=replace(other.ga, generations=3))
     with pytest.raises(UserError, match="no accepted demonstrations for this config"):
         train(other, ["bc"], tmp_path / "out", demo_store, use_ray=False, progress=False)
@@ -189,3 +186,18 @@ def test_train_all_on_a_two_cpu_ray_runs_every_learner_and_skips_them_on_rerun(r
         load_agent(tmp_path / "models" / name, expected_learner=name)
     again = train(TINY, parse_algos("all"), tmp_path / "models", demo_store, progress=False)
     assert sorted(again.skipped) == sorted(report.metrics) and not again.metrics
+
+
+def test_every_learner_names_the_settings_it_reads():
+    nested = {name for name, value in TINY.to_dict()["train"].items() if isinstance(value, dict)}
+    assert set(SETTINGS_SECTIONS) == set(LEARNERS)
+    assert {s for used in SETTINGS_SECTIONS.values() for s in used} == nested
+
+
+def test_a_learner_is_retrained_only_when_settings_it_reads_change(tmp_path, demo_store):
+    first = train(TINY, ["bc", "ppo"], tmp_path / "models", demo_store, use_ray=False, progress=False)
+    assert sorted(first.metrics) == ["bc", "ppo"]
+    bc_changed = replace(TINY.train.bc, epochs=TINY.train.bc.epochs + 1)
+    changed = replace(TINY, train=replace(TINY.train, bc=bc_changed, bcpi=BCPISettings(epochs=3)))
+    again = train(changed, ["bc", "ppo"], tmp_path / "models", demo_store, use_ray=False, progress=False)
+    assert again.skipped == ["ppo"] and sorted(again.metrics) == ["bc"]
