@@ -12,7 +12,7 @@ import yaml
 from orchestrator.benchmark_runs import run_benchmark
 from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.demo_sweep import generate
-from orchestrator.errors import UserError
+from orchestrator.errors import UserError, output_directory
 from orchestrator.report import build_report
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import ORDER, train
@@ -35,9 +35,7 @@ def run_study(
 ) -> dict:
     """Run every stage into the run directory; each stage skips the work already there."""
     started = time.perf_counter()
-    run_dir = Path(out or f"runs/{config.name}").resolve()
-    if run_dir.exists() and not run_dir.is_dir():
-        raise UserError(f"--out {str(run_dir)!r} is a file; give a directory")
+    run_dir = output_directory(out or f"runs/{config.name}")
     run_dir.mkdir(parents=True, exist_ok=True)
     resolved = run_dir / CONFIG_FILE
     temporary = resolved.with_name(f".{CONFIG_FILE}.tmp")

@@ -13,7 +13,7 @@ import yaml
 from tqdm import tqdm
 
 from orchestrator.config import ExperimentConfig
-from orchestrator.errors import UserError
+from orchestrator.errors import UserError, output_directory
 from orchestrator.store import DemoStore, StoreError
 from workloads.learners import LEARNERS, NEEDS_DEMONSTRATIONS
 from workloads.training import TrainingJob, bcpi_budget, write_json
@@ -99,6 +99,19 @@ def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str) -
     return decided
 
 
+def job_from_config(config: ExperimentConfig, run_dir: Path, settings=None, **fields) -> TrainingJob:
+    """A learner's job on the config's train and eval seeds and plant, with the config's train
+    settings (or `settings`); `fields` are the job's other fields (demonstrations, bc_policy...)."""
+    return TrainingJob(
+        run_dir=run_dir,
+        settings=settings or config.train,
+        train_seeds=config.train_seeds,
+        eval_seeds=config.eval_seeds,
+        plant=config.plant,
+        **fields,
+    )
+
+
 def _already_trained(run_dir: Path, job_config: dict) -> bool:
     resolved = run_dir / "config.yaml"
     return (
@@ -176,9 +189,7 @@ def train(
 ) -> TrainReport:
     """Train `algos` into out_dir/<learner>/; learners already trained with the same config are skipped."""
     started = time.perf_counter()
-    out_dir = Path(out_dir).resolve()
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--out {str(out_dir)!r} is a file; give a directory")
+    out_dir = output_directory(out_dir)
     if timesteps is not None and timesteps < 1:
         raise UserError(f"--timesteps must be at least 1, got {timesteps}")
     if NEEDS_BC & set(algos) and "bc" not in algos and not (out_dir / "bc" / "metrics.json").is_file():
@@ -199,12 +210,9 @@ def train(
         demonstrations, fingerprint = load_demonstrations(config, store_location)
 
     def job_for(name: str, progress_hook) -> TrainingJob:
-        return TrainingJob(
-            run_dir=out_dir / name,
-            settings=config.train,
-            train_seeds=config.train_seeds,
-            eval_seeds=config.eval_seeds,
-            plant=config.plant,
+        return job_from_config(
+            config,
+            out_dir / name,
             demonstrations=demonstrations if name in NEEDS_DEMONSTRATIONS else None,
             demo_fingerprint=fingerprint if name in NEEDS_DEMONSTRATIONS else None,
             bc_policy=out_dir / "bc" if name in NEEDS_BC else None,

@@ -147,9 +147,9 @@ def _ga_trial(params: dict, config: ExperimentConfig) -> None:
 def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstrations, bc_run) -> None:
     from ray import tune
 
+    from orchestrator.train_runs import job_from_config
     from workloads.learners import LEARNERS
     from workloads.objectives import apply_params
-    from workloads.training import TrainingJob
 
     trial_dir = Path(tune.get_context().get_trial_dir())
     section = SECTION[target][-1]
@@ -172,12 +172,10 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
             )
 
     metrics = LEARNERS[target](
-        TrainingJob(
-            run_dir=trial_dir / target,
-            settings=settings,
-            train_seeds=config.train_seeds,
-            eval_seeds=config.eval_seeds,
-            plant=config.plant,
+        job_from_config(
+            config,
+            trial_dir / target,
+            settings,
             demonstrations=demonstrations,
             bc_policy=bc_run,
             progress=report,
@@ -195,22 +193,13 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
 
 def study_bc_run(config: ExperimentConfig, out_dir: Path, demonstrations) -> Path:
     """The BC policy the trials of a study start from, trained once into out_dir/bc."""
+    from orchestrator.train_runs import job_from_config
     from workloads.learners import train_bc
-    from workloads.training import TrainingJob
 
     run_dir = out_dir / "bc"
     if not (run_dir / "metrics.json").is_file():
         print(f"training the BC policy every trial starts from, once -> {run_dir}", file=sys.stderr, flush=True)
-        train_bc(
-            TrainingJob(
-                run_dir=run_dir,
-                settings=config.train,
-                train_seeds=config.train_seeds,
-                eval_seeds=config.eval_seeds,
-                plant=config.plant,
-                demonstrations=demonstrations,
-            )
-        )
+        train_bc(job_from_config(config, run_dir, demonstrations=demonstrations))
     return run_dir
 
 
