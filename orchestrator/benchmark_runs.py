@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -17,6 +17,7 @@ from tqdm import tqdm
 from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig, check_bootstrap_draws
 from orchestrator.errors import UserError
+from orchestrator.run_storage import CHECKPOINTS, LOCAL_CHECKPOINT, RemoteDir, run_location
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
 from workloads.evaluation.benchmark import AgentSpec, benchmark_rows, find_learners
@@ -48,7 +49,13 @@ class BenchmarkReport:
     wall_s: float = 0.0
 
 
-def _task(study: str, spec: AgentSpec, seeds: list[int], horizon: int, config: ExperimentConfig) -> pa.Table:
+def _task(
+    study: str, spec: AgentSpec, seeds: list[int], horizon: int, config: ExperimentConfig, source: str | None = None
+) -> pa.Table:
+    """Rows of one agent on a chunk of seeds; a learner whose run directory is on object storage
+    (`source`) is pulled into this node's cache first (files it holds unchanged are kept)."""
+    if source is not None:
+        spec = replace(spec, run_dir=str(RemoteDir(source).pull(skip=(CHECKPOINTS, LOCAL_CHECKPOINT))))
     rows = benchmark_rows(
         spec,
         seeds,
@@ -90,11 +97,14 @@ def _refuse_overlapping_models(learners: list[AgentSpec], seeds: list[int], stud
                 )
 
 
-def _results_directory(models_dir, out_dir) -> Path:
+def _results_directory(models_dir, out_dir) -> Path | RemoteDir:
     """Where results go: `out_dir`, or RUN/benchmark when models_dir is RUN/models of a run
     directory; never a parent of another path it was given (UserError asking for --out)."""
     if out_dir is not None:
-        return Path(out_dir)
+        return run_location(out_dir)
+    remote = RemoteDir.parse(models_dir) if models_dir is not None else None
+    if remote is not None and remote.name == "models" and remote.parent().path.strip("/"):
+        return remote.parent().child("benchmark")
     models = Path(models_dir).resolve() if models_dir is not None else None
     if models is not None and models.name == "models" and models.parent != Path(models.anchor):
         return models.parent / "benchmark"
@@ -103,7 +113,13 @@ def _results_directory(models_dir, out_dir) -> Path:
 
 
 def check_models_directory(models_dir: str | Path) -> Path:
-    """`models_dir` as a Path; UserError when it is not a directory."""
+    """`models_dir` as a Path (this node's copy of one on object storage, its checkpoints
+    left out); UserError when it is not a directory."""
+    remote = RemoteDir.parse(models_dir)
+    if remote is not None:
+        if not remote.exists():
+            raise UserError(f"--models {remote.text!r} does not exist; run evodemo train --out there first")
+        return remote.pull(skip=(CHECKPOINTS, LOCAL_CHECKPOINT), exact=True)
     if not Path(models_dir).is_dir():
         raise UserError(f"--models {str(models_dir)!r} is not a directory of trained learners; run evodemo train first")
     return Path(models_dir)
@@ -147,9 +163,14 @@ def run_benchmark(
         check_bootstrap_draws(config.benchmark.bootstrap_samples, len(seeds), "--seeds")
     except SettingError as error:
         raise UserError(f"{error.field}: {error.reason}") from None
-    if models_dir is not None:
-        check_models_directory(models_dir)
-    learners = find_learners(Path(models_dir), runs) if models_dir is not None else []
+    models = check_models_directory(models_dir) if models_dir is not None else None
+    learners = find_learners(models, runs) if models is not None else []
+    remote_models = RemoteDir.parse(models_dir) if models_dir is not None else None
+    sources = {
+        (spec.name, spec.run): remote_models.child(*Path(spec.run_dir).relative_to(models).parts).text
+        for spec in learners
+        if remote_models is not None
+    }
     if models_dir is not None and not learners:
         raise UserError(
             f"--models {str(models_dir)!r} holds no trained learner (no <learner>/run-<k>/agent.json); "
@@ -157,7 +178,7 @@ def run_benchmark(
         )
     _refuse_overlapping_models(learners, seeds, f"{study} ({len(seeds)} seeds)")
     out_dir = _results_directory(models_dir, out_dir)
-    store = ResultsStore(out_dir)
+    store = ResultsStore(str(out_dir))
     done = _done(store)
     baselines = [AgentSpec("random"), AgentSpec("rule_based"), AgentSpec("ga")]
     studies = [(study, [*baselines, *learners], seeds, config.horizon)]
@@ -174,14 +195,15 @@ def run_benchmark(
             )
             todo = [s for s in study_seeds if (study_name, spec.name, spec.run, s, fingerprint) not in done]
             size = config.benchmark.chunk_size
-            work += [(study_name, spec, todo[i : i + size], horizon) for i in range(0, len(todo), size)]
+            source = sources.get((spec.name, spec.run)) if spec.run_dir is not None else None
+            work += [(study_name, spec, todo[i : i + size], horizon, source) for i in range(0, len(todo), size)]
     report = BenchmarkReport(out=str(out_dir), rows_skipped=len(done))
     bar = tqdm(
         total=sum(len(w[2]) for w in work), desc="benchmark", unit="episode", disable=not progress, file=sys.stderr
     )
 
     def record(item, outcome) -> None:
-        study_name, spec, chunk, _ = item
+        study_name, spec, chunk = item[:3]
         who = spec.name if spec.run is None else f"{spec.name}/run-{spec.run}"
         if isinstance(outcome, BaseException):
             report.failed[f"{study_name}/{who}"] = f"{type(outcome).__name__}: {str(outcome).splitlines()[0]}"
@@ -198,13 +220,13 @@ def run_benchmark(
                 task = ray.remote(num_cpus=1, max_retries=2)(_task)
                 config_ref = ray.put(config)
                 for item, outcome in stream_results(
-                    ray, lambda w: task.remote(*w[:4], config_ref), work, max_in_flight=2 * cluster_cpus(ray)
+                    ray, lambda w: task.remote(*w[:4], config_ref, w[4]), work, max_in_flight=2 * cluster_cpus(ray)
                 ):
                     record(item, outcome)
         else:
             for item in work:
                 try:
-                    outcome = _task(*item, config)
+                    outcome = _task(*item[:4], config, item[4])
                 except Exception as error:  # reported; the other agents go on
                     outcome = error
                 record(item, outcome)

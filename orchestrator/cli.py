@@ -11,6 +11,7 @@ import numpy as np
 
 from envs.settings import EvodemoError
 from orchestrator.errors import UserError
+from orchestrator.run_storage import shown_below
 
 INTERNAL_ERROR = 3
 USER_ERROR = 2
@@ -513,7 +514,7 @@ def _train(args) -> int:
     for key, metrics in report.metrics.items():
         print(
             f"{key:>14}: eval return {metrics.get('kept_eval_return', float('nan')):.2f} "
-            f"(kept the {metrics.get('kept')} model), {metrics['wall_s']:.0f} s -> {out}/{key}"
+            f"(kept the {metrics.get('kept')} model), {metrics['wall_s']:.0f} s -> {shown_below(out, *key.split('/'))}"
         )
     for key, error in report.failed.items():
         print(f"{key:>14}: FAILED: {error}", file=sys.stderr)
@@ -654,14 +655,14 @@ def _tune(args) -> int:
         demonstrations=demonstrations,
     )
     print(f"{summary['trials']} trials {summary['statuses']}; best score {summary['best_score']:.3f}")
-    print(f"best settings: {summary['best']} -> {out}/best.yaml")
+    print(f"best settings: {summary['best']} -> {shown_below(out, 'best.yaml')}")
     if args.target == "ga":
         comparison = compare_ga_on_held_out(config, summary["best"], config.benchmark_seeds, out)
         print(
             f"held-out {comparison['seeds']} seeds at {comparison['budget']} evaluations: tuned GA "
             f"{comparison['tuned_mean']:.2f} vs paper GA {comparison['paper_mean']:.2f}, difference "
             f"{comparison['mean_difference']:.2f} [{comparison['ci_low']:.2f}, {comparison['ci_high']:.2f}] "
-            f"(p={comparison['p_value']:.2g}, {comparison['verdict']}) -> {out}/held_out.json"
+            f"(p={comparison['p_value']:.2g}, {comparison['verdict']}) -> {shown_below(out, 'held_out.json')}"
         )
     return 0
 

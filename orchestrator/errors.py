@@ -11,16 +11,17 @@ class UserError(EvodemoError):
     """Bad input from the user (arguments, config, store); the CLI prints it as one line."""
 
 
-def output_directory(path: str | Path) -> Path:
-    """`path` resolved, for an --out directory; UserError if it names an existing file, or a
-    URI: a run directory must be a path (local or a shared filesystem), and a location this
-    command cannot write to as given is refused, never reinterpreted as a local folder."""
+def output_directory(path: str | Path, option: str = "--out") -> Path:
+    """`path` resolved, for a local --out directory; UserError if it names an existing file,
+    or a URI: a location a command cannot write to as given is refused, never reinterpreted as a
+    local folder (the commands that write run directories accept URIs through
+    orchestrator.run_storage.run_location instead)."""
     if "://" in str(path):
         raise UserError(
-            f"--out {str(path)!r}: run directories on object storage are not supported yet (demonstration "
-            "stores are: --store s3://...); give a local path or a shared filesystem every node mounts"
+            f"{option} {str(path)!r}: this command writes to a local directory; give a path (run directories "
+            "of evodemo run, train, benchmark, report and tune may be on object storage)"
         )
     directory = Path(path).resolve()
     if directory.exists() and not directory.is_dir():
-        raise UserError(f"--out {str(directory)!r} is a file; give a directory")
+        raise UserError(f"{option} {str(directory)!r} is a file; give a directory")
     return directory

@@ -13,8 +13,9 @@ import yaml
 from orchestrator.benchmark_runs import run_benchmark
 from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.demo_sweep import generate
-from orchestrator.errors import UserError, output_directory
+from orchestrator.errors import UserError
 from orchestrator.report import build_report
+from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import train
 from workloads.learners import registry
@@ -40,12 +41,20 @@ def run_study(
     started = time.perf_counter()
     if runs is not None:
         config = replace(config, train=replace(config.train, runs=runs))
-    run_dir = output_directory(out or f"runs/{config.name}")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    resolved = run_dir / CONFIG_FILE
-    temporary = resolved.with_name(f".{CONFIG_FILE}.tmp")
-    temporary.write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
-    temporary.replace(resolved)
+    run_dir = run_location(out or f"runs/{config.name}")
+    resolved_config = yaml.safe_dump(config.to_dict(), sort_keys=False)
+    if isinstance(run_dir, RemoteDir):  # one whole upload: the object appears complete
+        run_dir.write_text(CONFIG_FILE, resolved_config)
+    else:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        resolved = run_dir / CONFIG_FILE
+        temporary = resolved.with_name(f".{CONFIG_FILE}.tmp")
+        temporary.write_text(resolved_config)
+        temporary.replace(resolved)
+
+    def below(name: str) -> str | Path:
+        """A sub-directory of the run directory, as a path or a URI."""
+        return run_dir.child(name).text if isinstance(run_dir, RemoteDir) else run_dir / name
 
     if use_ray:
         from orchestrator.ray_session import ray_session
@@ -57,22 +66,20 @@ def run_study(
     with session:
         _stage(1, "demonstrations")
         t = time.perf_counter()
-        store = DemoStore(run_dir / "demos", create=True)
+        store = DemoStore(below("demos"), create=True)
         demos = generate(config, store, use_ray=use_ray, progress=progress)
         timings["demonstrations_s"] = time.perf_counter() - t
         _stage(2, "training")
         t = time.perf_counter()
         learners = registry.paper_learners()
-        trained = train(
-            config, learners, run_dir / "models", str(run_dir / "demos"), use_ray=use_ray, progress=progress
-        )
+        trained = train(config, learners, below("models"), str(below("demos")), use_ray=use_ray, progress=progress)
         timings["training_s"] = time.perf_counter() - t
         _stage(3, "benchmark")
         t = time.perf_counter()
         bench = run_benchmark(
             config,
-            run_dir / "models",
-            run_dir / "benchmark",
+            below("models"),
+            below("benchmark"),
             runs=config.train.runs,
             use_ray=use_ray,
             progress=progress,
@@ -97,6 +104,13 @@ def config_of_run(run_dir: str | Path, configs: list[str] | None = None) -> Expe
     """The config a run directory was made with (or the configs given)."""
     if configs:
         return load_config(configs)
+    remote = RemoteDir.parse(run_dir)
+    if remote is not None:
+        if not remote.is_file(CONFIG_FILE):
+            raise UserError(f"{remote.text}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")
+        local = remote.local / CONFIG_FILE
+        remote.download(CONFIG_FILE, local)
+        return load_config(local)
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():
         raise UserError(f"{run_dir}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ import pyarrow.parquet as pq
 from orchestrator.benchmark_runs import BENCHMARK, FINAL, SHORT_HORIZON, current_fingerprints, latest_results
 from orchestrator.config import BenchmarkSettings, ExperimentConfig, load_config
 from orchestrator.errors import UserError, output_directory
+from orchestrator.run_storage import CHECKPOINTS, LOCAL_CHECKPOINT, RemoteDir
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.baselines import RuleBasedPolicy
 from workloads.evaluation import figures, run_figures
@@ -159,24 +161,50 @@ def score_matrices(table) -> tuple[dict[str, np.ndarray], list[int]]:
     return matrices, order
 
 
-def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path:
-    """(Re)build report.md, report.html, summary.json and figures/ of a run directory."""
-    run_dir = output_directory(run_dir)
-    if not run_dir.is_dir():
-        raise UserError(f"run directory {str(run_dir)!r} does not exist; run evodemo run --config ... first")
+REPORT_FILES = ["report.md", "report.html", "summary.json", "figures"]
+
+
+def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path | str:
+    """(Re)build report.md, report.html, summary.json and figures/ of a run directory; its
+    report.md. A run directory on object storage is read there (its models pulled into this
+    node's cache, its stores read in place) and the report is pushed back to it."""
+    remote = RemoteDir.parse(run_dir)
+    if remote is None:
+        run_dir = output_directory(run_dir)
+        if not run_dir.is_dir():
+            raise UserError(f"run directory {str(run_dir)!r} does not exist; run evodemo run --config ... first")
+        return _build_report(run_dir, config, run_dir / "demos", run_dir / "benchmark", str(run_dir))
+    if not remote.exists():
+        raise UserError(f"run directory {remote.text!r} does not exist; run evodemo run --config ... --out there first")
+    local = remote.local
+    shutil.rmtree(local / "figures", ignore_errors=True)
+    local.mkdir(parents=True, exist_ok=True)
+    if remote.exists("models"):
+        remote.child("models").pull(skip=(CHECKPOINTS, LOCAL_CHECKPOINT), exact=True)
+    results = remote.child("benchmark").text if remote.exists("benchmark") else None
+    _build_report(local, config, remote.child("demos").text, results, remote.text)
+    remote.push(REPORT_FILES)
+    return remote.child("report.md").text
+
+
+def _build_report(run_dir: Path, config: ExperimentConfig, demos, results_location, shown: str) -> Path:
+    """The report of a run directory on this node's disk, with its stores at `demos` and
+    `results_location` (paths or URIs; a missing results store is no results)."""
     (run_dir / "figures").mkdir(exist_ok=True)
     bench = config.benchmark
     report = Report(run_dir)
     summary: dict = {"config": config.name}
     report.heading(f"evodemo report: {config.name}", 1)
     report.paragraph(
-        f"Run directory {run_dir}. Horizon {config.horizon}; GA population {config.ga.population_size} x "
+        f"Run directory {shown}. Horizon {config.horizon}; GA population {config.ga.population_size} x "
         f"{config.ga.generations} generations; {config.train.runs} training run(s) per learner. The benchmark "
         f"seeds served as a validation set during development; the final seeds decided nothing."
     )
 
-    _demonstration_section(report, run_dir, config, summary)
-    results = ResultsStore(run_dir / "benchmark") if (run_dir / "benchmark").is_dir() else None
+    _demonstration_section(report, demos, config, summary)
+    local_results = results_location is not None and "://" not in str(results_location)
+    missing = results_location is None or (local_results and not Path(results_location).is_dir())
+    results = None if missing else ResultsStore(str(results_location))
     # Only rows of the agents as they are now: an older model's rows are never mixed in.
     fingerprints = current_fingerprints(config, run_dir / "models")
     short = latest_results(results, SHORT_HORIZON, fingerprints) if results else None
@@ -214,9 +242,9 @@ def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path:
     return run_dir / "report.md"
 
 
-def _demonstration_section(report: Report, run_dir: Path, config: ExperimentConfig, summary: dict) -> None:
+def _demonstration_section(report: Report, demos, config: ExperimentConfig, summary: dict) -> None:
     try:
-        store = DemoStore(run_dir / "demos")
+        store = DemoStore(demos)
     except StoreError:
         return
     import pyarrow.compute as pc

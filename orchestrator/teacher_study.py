@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.config import ExperimentConfig, read_yaml
-from orchestrator.errors import UserError
+from orchestrator.errors import UserError, output_directory
 from workloads.evaluation.figures import returns_boxplot_figure, save_figure
 from workloads.search.teachers import compare_teachers, ga_variants, summarise_teachers
 
@@ -28,13 +28,13 @@ def run_teachers(
     """Compare the GA variants on `seeds` (default: the first 50 benchmark seeds) at `steps`;
     writes OUT/teachers-T<steps>.json and the figure of the gaps. Returns the summary rows,
     the reference kind, the seed count and the written paths."""
+    out = output_directory(out or f"runs/{config.name}/teachers")
     tuned_settings = tuned_ga_settings(tuned) if tuned else None
     seeds = list(seeds or config.benchmark_seeds[:50])
     variants = ga_variants(config.tune.evaluations_per_seed, tuned_settings)
     rows = compare_teachers(seeds, steps, variants, ga_seed=config.demos.ga_seed, plant=config.plant)
     summary = summarise_teachers(rows)
     reference = rows[0]["reference_kind"]
-    out = Path(out or f"runs/{config.name}/teachers")
     out.mkdir(parents=True, exist_ok=True)
     json_path = out / f"teachers-T{steps}.json"
     json_path.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))

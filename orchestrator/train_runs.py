@@ -15,8 +15,9 @@ from tqdm import tqdm
 
 from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig
-from orchestrator.errors import UserError, output_directory
+from orchestrator.errors import UserError
 from orchestrator.ray_session import node_id
+from orchestrator.run_storage import RemoteDir, RemoteRun, run_location
 from orchestrator.store import DemoStore, StoreError
 from workloads.artifacts import write_json
 from workloads.learners import registry
@@ -31,6 +32,11 @@ NOT_DECIDING = ("runs", "checkpoint_every")
 def run_directory(models_dir: Path, learner: str, run: int) -> Path:
     """Where run `run` of `learner` lives: MODELS/<learner>/run-<run>/."""
     return Path(models_dir) / learner / f"{RUN_PREFIX}{run}"
+
+
+def remote_run(models: RemoteDir, learner: str, run: int) -> RemoteRun:
+    """Run `run` of `learner` in a models directory on object storage."""
+    return RemoteRun(models.child(learner, f"{RUN_PREFIX}{run}"))
 
 
 def run_key(learner: str, run: int) -> str:
@@ -121,7 +127,12 @@ def job_from_config(config: ExperimentConfig, run_dir: Path, settings=None, run:
     )
 
 
-def _already_trained(run_dir: Path, job_config: dict) -> bool:
+def _already_trained(run_dir: Path | RemoteRun, job_config: dict) -> bool:
+    """A finished run (metrics.json) trained with `job_config`."""
+    if isinstance(run_dir, RemoteRun):
+        remote = run_dir.remote
+        resolved = remote.read_text("config.yaml") if remote.is_file("metrics.json") else None
+        return resolved is not None and yaml.safe_load(resolved) == job_config
     resolved = run_dir / "config.yaml"
     return (
         (run_dir / "metrics.json").is_file()
@@ -130,8 +141,24 @@ def _already_trained(run_dir: Path, job_config: dict) -> bool:
     )
 
 
-def run_learner(name: str, job: TrainingJob, job_config: dict) -> dict:
-    """Train one learner and write its resolved config; the unit a Ray task runs."""
+def run_learner(
+    name: str,
+    job: TrainingJob,
+    job_config: dict,
+    remote: RemoteRun | None = None,
+    bc_remote: RemoteRun | None = None,
+) -> dict:
+    """Train one learner and write its resolved config; the unit a Ray task runs. With
+    `remote`, the run directory is on object storage: it is pulled into this node's cache
+    (with its last checkpoint, and the BC run `bc_remote` it starts from), each checkpoint is
+    uploaded as it is made, and the finished run is pushed back."""
+    if remote is not None:
+        job = replace(
+            job,
+            run_dir=remote.pull(),
+            bc_policy=bc_remote.remote.pull() if bc_remote is not None else job.bc_policy,
+            checkpoint_published=remote.checkpoint_published,
+        )
     job.run_dir.mkdir(parents=True, exist_ok=True)
     (job.run_dir / "config.yaml").write_text(yaml.safe_dump(job_config, sort_keys=False))
     if job.demo_fingerprint is not None:
@@ -140,6 +167,8 @@ def run_learner(name: str, job: TrainingJob, job_config: dict) -> dict:
     # Which node trained it: on a cluster, runs of one learner spread over the nodes.
     metrics["node_id"] = node_id()
     write_json(job.run_dir / "metrics.json", metrics)
+    if remote is not None:
+        remote.push_finished()
     return metrics
 
 
@@ -252,7 +281,16 @@ def train(
     more runs later train only the new ones. Run k of a learner that starts from BC starts
     from BC run k."""
     started = time.perf_counter()
-    out_dir = output_directory(out_dir)
+    out_dir = run_location(out_dir)
+    remote = out_dir if isinstance(out_dir, RemoteDir) else None
+
+    def where(name: str, k: int) -> Path | RemoteRun:
+        return remote_run(remote, name, k) if remote is not None else run_directory(out_dir, name, k)
+
+    def finished(name: str, k: int) -> bool:
+        place = where(name, k)
+        return place.remote.is_file("metrics.json") if remote is not None else (place / "metrics.json").is_file()
+
     if timesteps is not None:
         try:  # the override meets the limits of train.timesteps (and of the evaluations it implies)
             replace(config.train, timesteps=timesteps)
@@ -261,7 +299,7 @@ def train(
     runs = config.train.runs if runs is None else runs
     if not 1 <= runs <= MAX_RUNS:
         raise UserError(f"--runs must be in 1..{MAX_RUNS}, got {runs}")
-    missing_bc = any(not (run_directory(out_dir, "bc", k) / "metrics.json").is_file() for k in range(runs))
+    missing_bc = any(not finished("bc", k) for k in range(runs))
     if "bc" not in algos and missing_bc and any(registry.get(name).starts_from_bc for name in algos):
         algos = ["bc", *algos]
     report = TrainReport()
@@ -269,7 +307,7 @@ def train(
     job_configs = {(name, k): _job_config(config, timesteps, name, k) for name, k in pairs}
     todo = []
     for name, k in pairs:
-        if _already_trained(run_directory(out_dir, name, k), job_configs[(name, k)]):
+        if _already_trained(where(name, k), job_configs[(name, k)]):
             report.skipped.append(run_key(name, k))
         else:
             todo.append((name, k))
@@ -282,16 +320,24 @@ def train(
 
     def job_for(name: str, k: int, progress_hook) -> TrainingJob:
         spec = registry.get(name)
+        # On object storage these are this node's cache paths; the task pulls into its own.
+        local = (lambda n: where(n, k).remote.local) if remote is not None else (lambda n: run_directory(out_dir, n, k))
         return job_from_config(
             config,
-            run_directory(out_dir, name, k),
+            local(name),
             run=k,
             demonstrations=demonstrations if spec.reads_demonstrations else None,
             demo_fingerprint=fingerprint if spec.depends_on_demonstrations else None,
-            bc_policy=run_directory(out_dir, "bc", k) if spec.starts_from_bc else None,
+            bc_policy=local("bc") if spec.starts_from_bc else None,
             progress=progress_hook,
             timesteps=timesteps,
         )
+
+    def places(name: str, k: int) -> tuple[RemoteRun | None, RemoteRun | None]:
+        """The run and its BC start on object storage (None, None on a local disk)."""
+        if remote is None:
+            return None, None
+        return where(name, k), where("bc", k) if registry.get(name).starts_from_bc else None
 
     keys = {pair: run_key(*pair) for pair in todo}
     display = _Display(
@@ -301,14 +347,14 @@ def train(
     )
     try:
         if use_ray:
-            _train_on_ray(todo, keys, job_for, job_configs, report, display, address, workers)
+            _train_on_ray(todo, keys, job_for, places, job_configs, report, display, address, workers)
         else:
             board = _ShownBoard(display)
             for name, k in todo:
                 key = keys[(name, k)]
                 try:
                     job = job_for(name, k, _RunProgress(key, board))
-                    report.metrics[key] = run_learner(name, job, job_configs[(name, k)])
+                    report.metrics[key] = run_learner(name, job, job_configs[(name, k)], *places(name, k))
                 except Exception as error:  # one run failing must not stop the others
                     report.failed[key] = f"{type(error).__name__}: {error}"
                     traceback.print_exc(file=sys.stderr)
@@ -318,7 +364,9 @@ def train(
     return report
 
 
-def _train_on_ray(todo, keys, job_for, job_configs, report: TrainReport, display: _Display, address, workers) -> None:
+def _train_on_ray(
+    todo, keys, job_for, places, job_configs, report: TrainReport, display: _Display, address, workers
+) -> None:
     from orchestrator.ray_session import ray_session
 
     with ray_session(address, workers) as ray:
@@ -328,7 +376,7 @@ def _train_on_ray(todo, keys, job_for, job_configs, report: TrainReport, display
         for name, k in todo:
             after = refs.get(("bc", k)) if registry.get(name).starts_from_bc else None
             job = job_for(name, k, _RunProgress(keys[(name, k)], board))
-            refs[(name, k)] = task.remote(name, job, job_configs[(name, k)], after)
+            refs[(name, k)] = task.remote(name, job, job_configs[(name, k)], after, *places(name, k))
         pending = {ref: keys[pair] for pair, ref in refs.items()}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
@@ -343,6 +391,6 @@ def _train_on_ray(todo, keys, job_for, job_configs, report: TrainReport, display
         display.update(ray.get(board.snapshot.remote()))
 
 
-def _run_after(name: str, job: TrainingJob, job_config: dict, dependency) -> dict:
+def _run_after(name: str, job: TrainingJob, job_config: dict, dependency, remote=None, bc_remote=None) -> dict:
     """A (learner, run) task; `dependency` (bc's run for ppobc's) is resolved by Ray before it runs."""
-    return run_learner(name, job, job_config)
+    return run_learner(name, job, job_config, remote, bc_remote)

@@ -16,7 +16,8 @@ import yaml
 
 from envs.settings import InputError, SettingError
 from orchestrator.config import ExperimentConfig
-from orchestrator.errors import UserError, output_directory
+from orchestrator.errors import UserError
+from orchestrator.run_storage import RemoteDir, RemoteRun, run_location
 from orchestrator.train_runs import job_from_config, run_directory
 from workloads.evaluation import figures
 from workloads.evaluation.statistics import paired_comparison
@@ -178,6 +179,8 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
     from ray import tune
 
     trial_dir = Path(tune.get_context().get_trial_dir())
+    # BC runs of a study on object storage are pulled into this node's cache.
+    bc_runs = [run.pull() if isinstance(run, RemoteRun) else run for run in bc_runs] if bc_runs else bc_runs
     spec = registry.get(target)
     runs = config.tune.runs_per_trial
     budget = config.tune.timesteps
@@ -226,11 +229,21 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
         )
 
 
-def study_bc_runs(config: ExperimentConfig, out_dir: Path, demonstrations) -> list[Path]:
+def study_bc_runs(config: ExperimentConfig, out_dir: Path | RemoteDir, demonstrations) -> list[Path | RemoteRun]:
     """The BC policies the trials of a study start from (run k of a trial from BC run k),
-    trained once into out_dir/bc/run-<k>/ for all trials."""
+    trained once into out_dir/bc/run-<k>/ for all trials (on object storage: pushed there,
+    and each trial pulls them)."""
     dirs = []
     for k in range(config.tune.runs_per_trial):
+        if isinstance(out_dir, RemoteDir):
+            remote = RemoteRun(out_dir.child("bc", f"run-{k}"))
+            if not remote.remote.is_file("metrics.json"):
+                print(f"training the BC policy trials start from, once -> {remote.remote}", file=sys.stderr, flush=True)
+                job = job_from_config(config, remote.pull(), run=k, demonstrations=demonstrations)
+                registry.get("bc").train(replace(job, checkpoint_published=remote.checkpoint_published))
+                remote.push_finished()
+            dirs.append(remote)
+            continue
         run_dir = run_directory(out_dir, "bc", k)
         if not (run_dir / "metrics.json").is_file():
             print(f"training the BC policy trials start from, once -> {run_dir}", file=sys.stderr, flush=True)
@@ -260,9 +273,17 @@ def run_study(
 
     parameters = parse_space(target, config.tune.space)
     check_space_limits(target, config, parameters, "tune.space")
-    out_dir = output_directory(out_dir)
+    place = run_location(out_dir)
+    remote = place if isinstance(place, RemoteDir) else None
+    # On object storage, Ray Tune keeps the study on the bucket (each trial's files synced
+    # there) and the study's outputs are written in this node's cache, then pushed.
+    out_dir = remote.local if remote is not None else place
     out_dir.mkdir(parents=True, exist_ok=True)
-    storage = out_dir / "ray_tune"
+    storage = remote.child("ray_tune") if remote is not None else out_dir / "ray_tune"
+    storage_options = (
+        {"storage_filesystem": remote.fs, "sync_config": tune.SyncConfig(sync_artifacts=True)} if remote else {}
+    )
+    study_location = f"{storage.path}/{STUDY_NAME}" if remote is not None else str(storage / STUDY_NAME)
     trials = trials or config.tune.trials
     concurrency = concurrency or config.tune.concurrency
     if target == "ga":
@@ -271,7 +292,7 @@ def run_study(
     else:
         # The BC start does not depend on the target's parameters: trained once for all trials.
         from_bc = registry.get(target).starts_from_bc
-        bc_runs = study_bc_runs(config, out_dir, demonstrations) if from_bc else None
+        bc_runs = study_bc_runs(config, place, demonstrations) if from_bc else None
         trainable = tune.with_parameters(
             _learner_trial, target=target, config=config, demonstrations=demonstrations, bc_runs=bc_runs
         )
@@ -283,16 +304,18 @@ def run_study(
         )
     trainable = tune.with_resources(trainable, {"cpu": 1})
     with ray_session(address, None):
-        study_path = storage / STUDY_NAME
+        filesystem = {"storage_filesystem": remote.fs} if remote is not None else {}
+        shown = storage.child(STUDY_NAME).text if remote is not None else study_location
         if resume:
-            if not tune.Tuner.can_restore(str(study_path)):
-                raise UserError(f"--resume: no study to resume in {study_path}; start one without --resume")
+            if not tune.Tuner.can_restore(study_location, **filesystem):
+                raise UserError(f"--resume: no study to resume in {shown}; start one without --resume")
             tuner = tune.Tuner.restore(
-                str(study_path), trainable=trainable, resume_unfinished=True, resume_errored=True
+                study_location, trainable=trainable, resume_unfinished=True, resume_errored=True, **filesystem
             )
         else:
-            if study_path.exists():
-                raise UserError(f"{study_path} holds a study already; pass --resume to continue it, or another --out")
+            exists = remote.exists(f"ray_tune/{STUDY_NAME}") if remote is not None else Path(study_location).exists()
+            if exists:
+                raise UserError(f"{shown} holds a study already; pass --resume to continue it, or another --out")
             searcher = ConcurrencyLimiter(
                 OptunaSearch(metric="score", mode="max", seed=config.tune.seed), max_concurrent=concurrency
             )
@@ -302,10 +325,18 @@ def run_study(
                 tune_config=tune.TuneConfig(
                     search_alg=searcher, scheduler=scheduler, num_samples=trials, metric="score", mode="max"
                 ),
-                run_config=tune.RunConfig(storage_path=str(storage), name=STUDY_NAME, verbose=1),
+                run_config=tune.RunConfig(
+                    storage_path=storage.path if remote is not None else str(storage),
+                    name=STUDY_NAME,
+                    verbose=1,
+                    **storage_options,
+                ),
             )
         results = tuner.fit()
-    return write_outputs(target, config, out_dir, results, [p.name for p in parameters])
+    summary = write_outputs(target, config, out_dir, results, [p.name for p in parameters])
+    if remote is not None:
+        remote.push(skip=("ray_tune", "bc"))
+    return summary
 
 
 def write_outputs(target: str, config: ExperimentConfig, out_dir: Path, results, names: list[str]) -> dict:
@@ -437,5 +468,10 @@ def compare_ga_on_held_out(config: ExperimentConfig, tuned: dict, seeds, out_dir
         **dataclasses.asdict(comparison),
     }
     if out_dir is not None:
-        (Path(out_dir) / "held_out.json").write_text(json.dumps(outcome, indent=2) + "\n")
+        place = run_location(out_dir)
+        text = json.dumps(outcome, indent=2) + "\n"
+        if isinstance(place, RemoteDir):
+            place.write_text("held_out.json", text)
+        else:
+            (place / "held_out.json").write_text(text)
     return outcome

@@ -134,12 +134,23 @@ def test_a_models_directory_without_learners_is_refused_and_nothing_is_written(t
     [
         ["train", "--config", QUICK, "--algo", "bc", "--no-ray"],
         ["run", "--config", QUICK, "--no-ray"],
-        ["tune", "ga", "--config", QUICK, "--config", str(ROOT / "configs" / "tune-ga-quick.yaml")],
     ],
 )
-def test_an_out_uri_is_refused_not_written_as_a_local_folder(argv, tmp_path, monkeypatch, capsys):
+def test_an_out_uri_nothing_answers_at_is_refused_in_one_line_not_written_as_a_local_folder(
+    argv, tmp_path, monkeypatch, capsys
+):
     monkeypatch.chdir(tmp_path)
     uri = "s3://bucket/run?endpoint_override=http://127.0.0.1:9&scheme=http"
     assert main([*argv, "--out", uri]) == 2
-    assert "run directories on object storage are not supported yet" in capsys.readouterr().err
+    error = capsys.readouterr().err.strip()
+    assert error.startswith(f"error: --out {uri!r}: cannot reach it") and "check the endpoint" in error
+    assert len(error.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_commands_that_write_only_locally_refuse_a_uri_before_any_work(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    uri = "s3://bucket/teachers?endpoint_override=http://127.0.0.1:9&scheme=http"
+    assert main(["teachers", "--config", QUICK, "--steps", "4", "--out", uri]) == 2
+    assert "this command writes to a local directory" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []

@@ -207,6 +207,10 @@ class TrainingJob:
     """Overrides settings.timesteps when given."""
     run: int = 0
     """Which independent run of the learner this is (its seed is settings.seed)."""
+    checkpoint_published: Callable[..., None] | None = None
+    """Called as (directory, names) after a checkpoint is published in run_dir/checkpoint
+    (names: the files that changed, None for all), so that a run directory kept on object
+    storage gets it at once (orchestrator.run_storage.RemoteRun)."""
 
     @property
     def budget(self) -> int:
@@ -466,6 +470,8 @@ class Checkpoints:
         # Counted in the checkpoint itself, so that a run killed twice before its next
         # checkpoint still counts both resumes.
         write_json(found / CHECKPOINT_MANIFEST, {**manifest, "resumes": self.resumes})
+        if self.job.checkpoint_published is not None:
+            self.job.checkpoint_published(found, [CHECKPOINT_MANIFEST])
         self._manifest = manifest
         return Resumed(step=manifest["step"], directory=found, state=state, extra=manifest["extra"])
 
@@ -519,6 +525,8 @@ class Checkpoints:
             write_json(directory / CHECKPOINT_MANIFEST, manifest)
 
         publish_directory(self.directory, fill)
+        if self.job.checkpoint_published is not None:
+            self.job.checkpoint_published(self.directory, None)
         self.last_step = int(step)
 
     def restore_keeper(self, keeper: KeepBest, progress_steps: int | None = None) -> None:

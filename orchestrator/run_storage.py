@@ -1,0 +1,330 @@
+"""Run directories on object storage, worked on through a node-local cache.
+
+A run directory given as a URI (`--out s3://bucket/study?endpoint_override=...`) is the truth;
+each node works on a copy of the part it needs under its cache (`$EVODEMO_CACHE_DIR`, default
+`~/.cache/evodemo`), pulled before the work and pushed after it, so that a cluster needs no
+shared filesystem, only the bucket:
+
+- a training run pulls its own run directory (and the BC run it starts from), publishes each
+  checkpoint to `RUN/checkpoints/step-<N>/` (its `checkpoint.json` last, so a checkpoint
+  counts only when complete), and at the end pushes its artifacts with `metrics.json` last,
+  then deletes its checkpoints: a run on the bucket is finished exactly when its metrics.json
+  is there. A run lost with its node resumes on another node from the last complete checkpoint.
+- the benchmark pulls the models (never their checkpoints) to fingerprint them; each task
+  pulls the run it plays, skipping files its node already holds unchanged;
+- the demonstration store and the results store are opened at their URIs directly (they are
+  written whole-file by design, see orchestrator/store/files.py);
+- the report pulls the models, reads both stores, and pushes report.md, report.html,
+  summary.json and figures/.
+
+Every object is written whole (one upload; it appears when complete) and every cached file is
+written under a temporary name and renamed, so two tasks of one node pulling the same run at
+once both see whole files. Local paths are used in place, as before.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import uuid
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from urllib.parse import urlsplit, urlunsplit
+
+import pyarrow.fs as pafs
+
+from orchestrator.errors import UserError, output_directory
+from orchestrator.store.files import Location, StoreError, first_line
+
+CACHE_ENV = "EVODEMO_CACHE_DIR"
+CHECKPOINTS = "checkpoints"
+"""Where a run's checkpoints live on object storage: RUN/checkpoints/step-<N>/."""
+LOCAL_CHECKPOINT = "checkpoint"
+"""The local checkpoint directory the learners publish (workloads.learners.common.CHECKPOINT_DIR)."""
+MANIFEST = "checkpoint.json"
+COMPLETION_MARK = "metrics.json"
+
+
+def cache_root() -> Path:
+    """This node's cache of remote run directories."""
+    return Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "evodemo").expanduser()
+
+
+@dataclass(frozen=True)
+class RemoteDir:
+    """A directory on a remote filesystem (object storage), as the user wrote its URI."""
+
+    text: str
+
+    @classmethod
+    def parse(cls, location: str | os.PathLike) -> RemoteDir | None:
+        """The remote directory a URI names; None for a local path (or a file:// URI, which is
+        a local path too); UserError when the URI cannot be opened."""
+        text = str(location)
+        if "://" not in text:
+            return None
+        try:
+            place = Location.parse(text)
+        except StoreError as error:
+            raise UserError(str(error).replace("store ", "", 1)) from None
+        if place.local:
+            return None
+        return cls(text)
+
+    @cached_property
+    def place(self) -> Location:
+        return Location.parse(self.text)
+
+    def __getstate__(self) -> dict:  # the filesystem is opened again where it is unpickled
+        return {"text": self.text}
+
+    def __setstate__(self, state: dict) -> None:
+        object.__setattr__(self, "text", state["text"])
+
+    @property
+    def fs(self) -> pafs.FileSystem:
+        return self.place.fs
+
+    @property
+    def path(self) -> str:
+        return self.place.path
+
+    def child(self, *names: str) -> RemoteDir:
+        return RemoteDir(self.place.child(*names).text)
+
+    @property
+    def name(self) -> str:
+        return self.path.rstrip("/").rsplit("/", 1)[-1]
+
+    def parent(self) -> RemoteDir:
+        parts = urlsplit(self.text)
+        return RemoteDir(urlunsplit(parts._replace(path=parts.path.rstrip("/").rsplit("/", 1)[0])))
+
+    @property
+    def local(self) -> Path:
+        """Where this node keeps its copy: CACHE/remote/<digest of the filesystem>/<path>."""
+        parts = urlsplit(self.text)
+        filesystem = f"{parts.scheme}://{parts.netloc}?{parts.query}"
+        digest = hashlib.sha256(filesystem.encode()).hexdigest()[:12]
+        return cache_root() / "remote" / digest / self.path.lstrip("/")
+
+    def __str__(self) -> str:
+        return self.text
+
+    # Reading and writing single objects.
+
+    def _key(self, relative: str) -> str:
+        return f"{self.path}/{relative}" if relative else self.path
+
+    def exists(self, relative: str = "") -> bool:
+        try:
+            return self.fs.get_file_info(self._key(relative)).type != pafs.FileType.NotFound
+        except OSError as error:
+            raise UserError(f"{self.text}: cannot reach it: {first_line(error)}") from None
+
+    def is_file(self, relative: str) -> bool:
+        return self.fs.get_file_info(self._key(relative)).type == pafs.FileType.File
+
+    def read_bytes(self, relative: str) -> bytes | None:
+        """The object's bytes, or None when there is none."""
+        try:
+            with self.fs.open_input_stream(self._key(relative)) as stream:
+                return stream.read()
+        except FileNotFoundError:
+            return None
+
+    def read_text(self, relative: str) -> str | None:
+        data = self.read_bytes(relative)
+        return None if data is None else data.decode()
+
+    def write_bytes(self, relative: str, data: bytes) -> None:
+        """Upload `data` whole: the object appears when the upload completes, or not at all."""
+        stream = self.fs.open_output_stream(self._key(relative))
+        stream.write(data)
+        stream.close()
+
+    def write_text(self, relative: str, text: str) -> None:
+        self.write_bytes(relative, text.encode())
+
+    def files(self, relative: str = "") -> dict[str, pafs.FileInfo]:
+        """{path relative to `relative`: info} of every object below it."""
+        root = self._key(relative)
+        try:
+            infos = self.fs.get_file_info(pafs.FileSelector(root, recursive=True, allow_not_found=True))
+        except OSError as error:
+            raise UserError(f"{self.text}: cannot list it: {first_line(error)}") from None
+        return {info.path[len(root) + 1 :]: info for info in infos if info.type == pafs.FileType.File}
+
+    def delete(self, relative: str) -> None:
+        """Remove an object or everything below a prefix (nothing there is no error)."""
+        key = self._key(relative)
+        kind = self.fs.get_file_info(key).type
+        if kind == pafs.FileType.File:
+            self.fs.delete_file(key)
+        elif kind == pafs.FileType.Directory:
+            self.fs.delete_dir(key)
+
+    # Mirroring between the bucket and this node's cache.
+
+    def download(self, relative: str, target: Path) -> None:
+        """Copy one object to a local file, published by rename (whole or not at all)."""
+        data = self.read_bytes(relative)
+        if data is None:
+            raise FileNotFoundError(self.place.child(*relative.split("/")).text)
+        _write_local(target, data)
+
+    def pull(self, skip: tuple[str, ...] = (CHECKPOINTS,), exact: bool = False) -> Path:
+        """Bring this node's copy up to date with the bucket and return it: objects missing or
+        different (size, or newer than the copy) are downloaded; with `exact`, every object is
+        downloaded and local files the bucket does not hold are removed. Paths with a part
+        named in `skip` (at any depth: a models directory holds RUN/checkpoints/ of every run)
+        are left alone."""
+        local = self.local
+        remote = {name: info for name, info in self.files().items() if not _skipped(name, skip)}
+        for name, info in remote.items():
+            target = local / name
+            if not exact and target.is_file() and target.stat().st_size == info.size and not _newer(info, target):
+                continue
+            self.download(name, target)
+        if exact and local.is_dir():
+            for path in sorted(local.rglob("*"), reverse=True):
+                relative = path.relative_to(local).as_posix()
+                if _skipped(relative, skip):
+                    continue
+                if path.is_file() and relative not in remote:
+                    path.unlink()
+                elif path.is_dir() and not any(path.iterdir()):
+                    path.rmdir()
+        local.mkdir(parents=True, exist_ok=True)
+        return local
+
+    def push(self, names: list[str] | None = None, skip: tuple[str, ...] = (), last: tuple[str, ...] = ()) -> None:
+        """Upload this node's copy (or only the top-level `names` in it) to the bucket, the
+        files of `last` after every other; entries of `skip` are not uploaded."""
+        local = self.local
+        entries = [local / n for n in names] if names is not None else sorted(local.iterdir())
+        files = []
+        for entry in entries:
+            if entry.name in skip or entry.name.startswith("."):
+                continue
+            files += sorted(p for p in entry.rglob("*") if p.is_file()) if entry.is_dir() else [entry]
+        files.sort(key=lambda p: p.relative_to(local).as_posix() in last)
+        for path in files:
+            if path.is_file():
+                self.write_bytes(path.relative_to(local).as_posix(), path.read_bytes())
+
+
+def _skipped(relative: str, skip: tuple[str, ...]) -> bool:
+    """A path below one named in `skip`, or a learner's temporary checkpoint (.checkpoint.*)."""
+    return any(part in skip or part.startswith(f".{LOCAL_CHECKPOINT}.") for part in relative.split("/"))
+
+
+def _newer(info: pafs.FileInfo, target: Path) -> bool:
+    return info.mtime is not None and info.mtime.timestamp() > target.stat().st_mtime
+
+
+def _write_local(target: Path, data: bytes) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    temporary = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.tmp")
+    temporary.write_bytes(data)
+    temporary.replace(target)
+
+
+def run_location(location: str | os.PathLike, option: str = "--out") -> Path | RemoteDir:
+    """Where a command writes: a local directory (resolved, as output_directory) or a remote
+    one; a URI pyarrow cannot open is refused, never read as a local folder."""
+    remote = RemoteDir.parse(location)
+    if remote is not None:
+        return _reachable(remote, option)
+    text = str(location)
+    if "://" in text:  # file:// and other local URIs: their path
+        return output_directory(Location.parse(text).path, option)
+    return output_directory(location, option)
+
+
+def shown_below(location: str | os.PathLike, *names: str) -> str:
+    """A path below a local directory or a URI, written so that it works when pasted."""
+    remote = RemoteDir.parse(location)
+    return remote.child(*names).text if remote is not None else os.path.join(str(location), *names)
+
+
+def _reachable(remote: RemoteDir, option: str) -> RemoteDir:
+    """`remote`, once its filesystem answered and its bucket (first path part) exists."""
+    bucket = remote.path.lstrip("/").split("/", 1)[0]
+    try:
+        bucket_kind = remote.fs.get_file_info(bucket).type
+        kind = remote.fs.get_file_info(remote.path).type
+    except OSError as error:
+        raise UserError(
+            f"{option} {remote.text!r}: cannot reach it ({first_line(error)}); check the endpoint and the credentials"
+        ) from None
+    if bucket_kind == pafs.FileType.NotFound:
+        raise UserError(f"{option} {remote.text!r}: bucket {bucket!r} does not exist; create it first")
+    if kind == pafs.FileType.File:
+        raise UserError(f"{option} {remote.text!r} is a file; give a directory")
+    return remote
+
+
+class RemoteRun:
+    """One (learner, run) directory on the bucket, trained in this node's cache.
+
+    `pull()` mirrors the bucket's run directory into the cache exactly (a stale local copy of
+    an earlier attempt on this node is dropped) and puts the last complete checkpoint of the
+    bucket where the learner looks for it; `checkpoint_published` uploads each new checkpoint;
+    `push_finished` uploads the finished run, metrics.json last, and deletes the checkpoints.
+    """
+
+    def __init__(self, remote: RemoteDir) -> None:
+        self.remote = remote
+
+    def __repr__(self) -> str:
+        return f"RemoteRun({self.remote.text!r})"
+
+    def pull(self) -> Path:
+        from workloads.artifacts import publish_directory, remove_published
+
+        local = self.remote.pull(skip=(CHECKPOINTS, LOCAL_CHECKPOINT), exact=True)
+        remove_published(local / LOCAL_CHECKPOINT)
+        step = self.latest_checkpoint()
+        if step is not None:
+            prefix = f"{CHECKPOINTS}/{step}"
+            names = list(self.remote.files(prefix))
+
+            def fill(directory: Path) -> None:
+                for name in names:
+                    self.remote.download(f"{prefix}/{name}", directory / name)
+
+            publish_directory(local / LOCAL_CHECKPOINT, fill)
+        return local
+
+    def latest_checkpoint(self) -> str | None:
+        """The newest complete checkpoint on the bucket (`step-<N>`), or None."""
+        complete = [
+            name.split("/", 1)[0] for name in self.remote.files(CHECKPOINTS) if name.split("/", 1)[-1] == MANIFEST
+        ]
+        return max(complete, key=lambda name: int(name.removeprefix("step-")), default=None)
+
+    def checkpoint_published(self, directory: Path, names: list[str] | None = None) -> None:
+        """Upload the checkpoint just published in `directory` (or only its files `names`):
+        every file, then checkpoint.json, which makes it count; then remove older ones."""
+        manifest = json.loads((directory / MANIFEST).read_text())
+        step = f"step-{int(manifest['step']):012d}"
+        files = names if names is not None else sorted(p.name for p in directory.iterdir() if p.is_file())
+        for name in sorted(files, key=lambda n: n == MANIFEST):
+            self.remote.write_bytes(f"{CHECKPOINTS}/{step}/{name}", (directory / name).read_bytes())
+        for older in {name.split("/", 1)[0] for name in self.remote.files(CHECKPOINTS)} - {step}:
+            self.remote.delete(f"{CHECKPOINTS}/{older}")
+
+    def push_finished(self) -> None:
+        """Upload the finished run (metrics.json last), drop what the bucket holds of an earlier
+        training that this one no longer has, then its checkpoints."""
+        local = self.remote.local
+        kept = {p.relative_to(local).as_posix() for p in local.rglob("*") if p.is_file()}
+        skip = (LOCAL_CHECKPOINT, CHECKPOINTS)
+        for name in self.remote.files():
+            if name.split("/", 1)[0] not in skip and name not in kept and name != COMPLETION_MARK:
+                self.remote.delete(name)
+        self.remote.push(skip=skip, last=(COMPLETION_MARK,))
+        self.remote.delete(CHECKPOINTS)
