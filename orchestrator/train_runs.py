@@ -370,7 +370,25 @@ def _train_on_ray(
     from orchestrator.ray_session import ray_session
 
     with ray_session(address, workers) as ray:
-        board = ray.remote(num_cpus=0)(_ProgressBoard).remote()
+        from ray.exceptions import RayActorError
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        # The board lives on the driver's node: a node lost mid-training takes its runs (Ray
+        # retries them elsewhere), never the progress display, and so never the training.
+        here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
+        board = ray.remote(num_cpus=0, scheduling_strategy=here)(_ProgressBoard).remote()
+
+        lost: list[str] = []
+
+        def show_progress() -> None:
+            if lost:
+                return
+            try:
+                display.update(ray.get(board.snapshot.remote(), timeout=30))
+            except (RayActorError, ray.exceptions.GetTimeoutError) as error:  # the display only
+                lost.append(type(error).__name__)
+                print(f"progress display lost ({lost[0]}); the training goes on", file=sys.stderr)
+
         task = ray.remote(num_cpus=1, max_retries=1)(_run_after)
         refs = {}
         for name, k in todo:
@@ -380,7 +398,7 @@ def _train_on_ray(
         pending = {ref: keys[pair] for pair, ref in refs.items()}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-            display.update(ray.get(board.snapshot.remote()))
+            show_progress()
             for ref in done:
                 key = pending.pop(ref)
                 try:
@@ -388,7 +406,7 @@ def _train_on_ray(
                 except Exception as error:  # reported; the other runs finish
                     cause = getattr(error, "cause", None) or error
                     report.failed[key] = f"{type(cause).__name__}: {str(cause).splitlines()[-1] if str(cause) else ''}"
-        display.update(ray.get(board.snapshot.remote()))
+        show_progress()
 
 
 def _run_after(name: str, job: TrainingJob, job_config: dict, dependency, remote=None, bc_remote=None) -> dict:
