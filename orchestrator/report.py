@@ -565,8 +565,12 @@ def compare_runs(run_a: str | Path, run_b: str | Path, agents: list[str] | None 
     y of run B (e.g. ppobc:bcpi); by default every agent both runs have."""
     tables = []
     for run in (run_a, run_b):
-        results = Path(run) / "benchmark"
-        table = latest_results(ResultsStore(results), BENCHMARK) if results.is_dir() else None
+        remote = RemoteDir.parse(run)
+        if remote is not None:
+            results = remote.child("benchmark").text if remote.exists("benchmark") else None
+        else:
+            results = Path(run) / "benchmark" if (Path(run) / "benchmark").is_dir() else None
+        table = latest_results(ResultsStore(str(results)), BENCHMARK) if results is not None else None
         if table is None:
             raise UserError(f"{run}: no benchmark results; run evodemo run or evodemo benchmark there first")
         tables.append(_returns_by_agent(table))
@@ -598,5 +602,12 @@ def compare_runs(run_a: str | Path, run_b: str | Path, agents: list[str] | None 
 
 def config_for_statistics(run_dir: str | Path):
     """The benchmark settings of a run directory (defaults when it has no config.yaml)."""
+    remote = RemoteDir.parse(run_dir)
+    if remote is not None:
+        if not remote.is_file("config.yaml"):
+            return BenchmarkSettings()
+        path = remote.local / "config.yaml"
+        remote.download("config.yaml", path)
+        return load_config(path).benchmark
     path = Path(run_dir) / "config.yaml"
     return load_config(path).benchmark if path.is_file() else BenchmarkSettings()

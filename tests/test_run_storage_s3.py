@@ -252,3 +252,18 @@ def test_a_tuning_study_keeps_its_ray_tune_storage_and_outputs_on_the_bucket(
 
     study = RemoteDir(out).child("ray_tune", "study")
     assert tune.Tuner.can_restore(study.path, storage_filesystem=study.fs)  # what --resume restores from
+
+
+def test_compare_reads_two_run_directories_on_the_bucket(s3_server, node, capsys):  # noqa: F811
+    bucket = s3_server.create_bucket()
+    demos = s3_server.s3_uri(bucket, "demos")
+    assert main(["demos", "generate", *TINY, "--store", demos, "--no-ray"]) == 0
+    runs = [s3_server.s3_uri(bucket, name) for name in ("a", "b")]
+    for run, seeds in zip(runs, ("1-3", "1-4"), strict=True):
+        results = RemoteDir(run).child("benchmark").text
+        assert main(["benchmark", *TINY, "--seeds", seeds, "--out", results, "--no-ray"]) == 0
+    capsys.readouterr()
+    assert main(["compare", *runs, "--agents", "rule_based,ga"]) == 0
+    printed = capsys.readouterr().out
+    assert "rule_based" in printed and "ga" in printed
+    assert list(Path.cwd().iterdir()) == []
