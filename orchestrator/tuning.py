@@ -303,6 +303,8 @@ def run_study(
             reduction_factor=config.tune.reduction_factor,
         )
     trainable = tune.with_resources(trainable, {"cpu": 1})
+    if resume:  # before Ray starts: a study that cannot be restored is said in one line
+        _check_state_complete(remote.child("ray_tune", STUDY_NAME) if remote is not None else Path(study_location))
     with ray_session(address, None):
         filesystem = {"storage_filesystem": remote.fs} if remote is not None else {}
         shown = storage.child(STUDY_NAME).text if remote is not None else study_location
@@ -337,6 +339,30 @@ def run_study(
     if remote is not None:
         remote.push(skip=("ray_tune", "bc"))
     return summary
+
+
+def _check_state_complete(study) -> None:
+    """UserError when the newest of Ray Tune's experiment_state-*.json files of a study (a
+    local directory or a RemoteDir) is not whole JSON: Ray writes it in place, so a study
+    killed during that write cannot be restored."""
+    if isinstance(study, RemoteDir):
+        names = [name for name in study.files() if "/" not in name]
+        read, shown = study.read_bytes, (lambda name: study.child(name).text)
+    else:
+        names = [path.name for path in study.glob("*")] if study.is_dir() else []
+        read, shown = (lambda name: (study / name).read_bytes()), (lambda name: str(study / name))
+    states = sorted(name for name in names if name.startswith("experiment_state-") and name.endswith(".json"))
+    if not states:
+        return
+    try:
+        if isinstance(json.loads(read(states[-1]) or b"null"), dict):
+            return
+    except ValueError:
+        pass
+    raise UserError(
+        f"--resume: {shown(states[-1])} is incomplete (the study was stopped while Ray wrote it), so the study "
+        "cannot be restored; start it again with another --out, or remove that directory first"
+    )
 
 
 def write_outputs(target: str, config: ExperimentConfig, out_dir: Path, results, names: list[str]) -> dict:

@@ -252,6 +252,16 @@ def test_an_interrupted_study_resumes_without_rerunning_finished_trials(tmp_path
         assert first.poll() is None, (tmp_path / "first.log").read_text()[-2000:]
         assert time.time() < deadline, (tmp_path / "first.log").read_text()[-2000:]
         time.sleep(0.05)
+    # Ray writes experiment_state-*.json in place: a kill in the middle of that write leaves a
+    # study no resume can restore (evodemo says so in one line). Frozen first, so that the
+    # state checked complete is the state the kill leaves.
+    while True:
+        os.killpg(first.pid, signal.SIGSTOP)
+        if _complete_state(study):
+            break
+        os.killpg(first.pid, signal.SIGCONT)
+        assert time.time() < deadline, "the study's experiment state never read complete"
+        time.sleep(0.2)
     os.killpg(first.pid, signal.SIGKILL)
     first.wait(timeout=30)
     finished_before = _reported_trials(study)
@@ -276,6 +286,26 @@ def test_an_interrupted_study_resumes_without_rerunning_finished_trials(tmp_path
     assert pids_before.isdisjoint(pid for _, _, pid in runs[3:])  # in the new Ray's processes
     after = _reported_trials(study)
     assert all(after[directory] == reports for directory, reports in finished_before.items())  # nothing new
+
+
+def _complete_state(study: Path) -> bool:
+    """Ray's newest experiment state file of the study reads as JSON."""
+    states = sorted(study.glob("experiment_state-*.json"))
+    try:
+        return bool(states) and isinstance(json.loads(states[-1].read_text()), dict)
+    except (OSError, ValueError):
+        return False
+
+
+def test_a_study_whose_state_was_cut_by_a_kill_is_refused_in_one_line(tmp_path, capsys):
+    study = tmp_path / "study" / "ray_tune" / "study"
+    study.mkdir(parents=True)
+    (study / "tuner.pkl").write_bytes(b"")
+    (study / "experiment_state-2026-12-13_18-25-45.json").write_text("")
+    argv = ["tune", "ga", "--config", GA_QUICK[0], "--config", "tests/tiny.yaml", "--out", str(tmp_path / "study")]
+    assert main([*argv, "--resume"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "experiment_state-2026-12-13_18-25-45.json is incomplete" in error and len(error.splitlines()) == 1
 
 
 def _reported_trials(study) -> dict[str, list[dict]]:
