@@ -47,3 +47,21 @@ def tiny_bc_run(tmp_path_factory):
         )
     )
     return root
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """{file stem: Figure} of every figure saved while the test runs (and saved as usual)."""
+    from pathlib import Path
+
+    from workloads.evaluation import figures
+
+    saved = {}
+    real = figures.save_figure
+
+    def save(figure, path_stem):
+        saved[Path(path_stem).name] = figure
+        return real(figure, path_stem)
+
+    monkeypatch.setattr(figures, "save_figure", save)
+    return saved

@@ -19,7 +19,6 @@ from orchestrator.errors import UserError
 from orchestrator.pipeline import run_study
 from orchestrator.store import ResultsStore
 from orchestrator.train_runs import train
-from workloads.evaluation import figures
 from workloads.learners.demo_dqn import DemoDQNSettings
 
 CONFIGS = ["configs/quick.yaml", "tests/tiny.yaml", "tests/tiny-study.yaml"]
@@ -88,20 +87,6 @@ def study_copy(study, tmp_path) -> Path:
     copy = tmp_path / "run"
     shutil.copytree(study.run_dir, copy)
     return copy
-
-
-@pytest.fixture
-def saved_figures(monkeypatch):
-    """{file stem: Figure} of every figure saved while the test runs (and saved as usual)."""
-    saved = {}
-    real = figures.save_figure
-
-    def save(figure, path_stem):
-        saved[Path(path_stem).name] = figure
-        return real(figure, path_stem)
-
-    monkeypatch.setattr(figures, "save_figure", save)
-    return saved
 
 
 def test_run_from_the_command_line_reports_its_stages_and_writes_a_report_with_every_figure(study):

@@ -21,7 +21,6 @@ from orchestrator.errors import UserError
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import load_demonstrations
 from orchestrator.tuning import parse_space, run_study, targets
-from workloads.evaluation import figures
 from workloads.learners import registry
 from workloads.search.ga import GAConfig, run_ga
 from workloads.search.objectives import ga_config_within_budget
@@ -75,20 +74,6 @@ def test_a_bigger_population_is_not_a_free_win():
     assert ga_config_within_budget(GAConfig(), {"generations": 5}, 2600).generations == 5
     with pytest.raises(ValueError, match="exceeds the budget"):
         ga_config_within_budget(GAConfig(), {"population_size": 3000}, 2600)
-
-
-@pytest.fixture
-def saved_figures(monkeypatch):
-    """{file stem: Figure} of every figure saved while the test runs (and saved as usual)."""
-    saved = {}
-    real = figures.save_figure
-
-    def save(figure, path_stem):
-        saved[Path(path_stem).name] = figure
-        return real(figure, path_stem)
-
-    monkeypatch.setattr(figures, "save_figure", save)
-    return saved
 
 
 def test_tune_ga_writes_a_best_config_that_evodemo_uses_and_a_held_out_comparison(
