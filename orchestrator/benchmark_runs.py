@@ -17,7 +17,7 @@ from tqdm import tqdm
 from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig, check_bootstrap_draws
 from orchestrator.errors import UserError
-from orchestrator.run_storage import CHECKPOINTS, LOCAL_CHECKPOINT, RemoteDir, run_location
+from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
 from workloads.evaluation.benchmark import AgentSpec, benchmark_rows, find_learners
@@ -55,7 +55,7 @@ def _task(
     """Rows of one agent on a chunk of seeds; a learner whose run directory is on object storage
     (`source`) is pulled into this node's cache first (files it holds unchanged are kept)."""
     if source is not None:
-        spec = replace(spec, run_dir=str(RemoteDir(source).pull(skip=(CHECKPOINTS, LOCAL_CHECKPOINT))))
+        spec = replace(spec, run_dir=str(RemoteDir(source).pull()))
     rows = benchmark_rows(
         spec,
         seeds,
@@ -119,7 +119,7 @@ def check_models_directory(models_dir: str | Path) -> Path:
     if remote is not None:
         if not remote.exists():
             raise UserError(f"--models {remote.text!r} does not exist; run evodemo train --out there first")
-        return remote.pull(skip=(CHECKPOINTS, LOCAL_CHECKPOINT), exact=True)
+        return remote.pull(exact=True)
     if not Path(models_dir).is_dir():
         raise UserError(f"--models {str(models_dir)!r} is not a directory of trained learners; run evodemo train first")
     return Path(models_dir)

@@ -106,10 +106,9 @@ def config_of_run(run_dir: str | Path, configs: list[str] | None = None) -> Expe
         return load_config(configs)
     remote = RemoteDir.parse(run_dir)
     if remote is not None:
-        if not remote.is_file(CONFIG_FILE):
+        local = remote.fetch(CONFIG_FILE)
+        if local is None:
             raise UserError(f"{remote.text}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")
-        local = remote.local / CONFIG_FILE
-        remote.download(CONFIG_FILE, local)
         return load_config(local)
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():

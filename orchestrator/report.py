@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 from orchestrator.benchmark_runs import BENCHMARK, FINAL, SHORT_HORIZON, current_fingerprints, latest_results
 from orchestrator.config import BenchmarkSettings, ExperimentConfig, load_config
 from orchestrator.errors import UserError, output_directory
-from orchestrator.run_storage import CHECKPOINTS, LOCAL_CHECKPOINT, RemoteDir
+from orchestrator.run_storage import RemoteDir
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.baselines import RuleBasedPolicy
 from workloads.evaluation import figures, run_figures
@@ -173,14 +173,15 @@ def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path | str:
         run_dir = output_directory(run_dir)
         if not run_dir.is_dir():
             raise UserError(f"run directory {str(run_dir)!r} does not exist; run evodemo run --config ... first")
-        return _build_report(run_dir, config, run_dir / "demos", run_dir / "benchmark", str(run_dir))
+        results = run_dir / "benchmark" if (run_dir / "benchmark").is_dir() else None
+        return _build_report(run_dir, config, run_dir / "demos", results, str(run_dir))
     if not remote.exists():
         raise UserError(f"run directory {remote.text!r} does not exist; run evodemo run --config ... --out there first")
     local = remote.local
     shutil.rmtree(local / "figures", ignore_errors=True)
     local.mkdir(parents=True, exist_ok=True)
     if remote.exists("models"):
-        remote.child("models").pull(skip=(CHECKPOINTS, LOCAL_CHECKPOINT), exact=True)
+        remote.child("models").pull(exact=True)
     results = remote.child("benchmark").text if remote.exists("benchmark") else None
     _build_report(local, config, remote.child("demos").text, results, remote.text)
     remote.push(REPORT_FILES)
@@ -189,7 +190,7 @@ def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path | str:
 
 def _build_report(run_dir: Path, config: ExperimentConfig, demos, results_location, shown: str) -> Path:
     """The report of a run directory on this node's disk, with its stores at `demos` and
-    `results_location` (paths or URIs; a missing results store is no results)."""
+    `results_location` (paths or URIs; None: no benchmark results)."""
     (run_dir / "figures").mkdir(exist_ok=True)
     bench = config.benchmark
     report = Report(run_dir)
@@ -202,9 +203,7 @@ def _build_report(run_dir: Path, config: ExperimentConfig, demos, results_locati
     )
 
     _demonstration_section(report, demos, config, summary)
-    local_results = results_location is not None and "://" not in str(results_location)
-    missing = results_location is None or (local_results and not Path(results_location).is_dir())
-    results = None if missing else ResultsStore(str(results_location))
+    results = ResultsStore(str(results_location)) if results_location is not None else None
     # Only rows of the agents as they are now: an older model's rows are never mixed in.
     fingerprints = current_fingerprints(config, run_dir / "models")
     short = latest_results(results, SHORT_HORIZON, fingerprints) if results else None
@@ -604,10 +603,7 @@ def config_for_statistics(run_dir: str | Path):
     """The benchmark settings of a run directory (defaults when it has no config.yaml)."""
     remote = RemoteDir.parse(run_dir)
     if remote is not None:
-        if not remote.is_file("config.yaml"):
-            return BenchmarkSettings()
-        path = remote.local / "config.yaml"
-        remote.download("config.yaml", path)
-        return load_config(path).benchmark
+        path = remote.fetch("config.yaml")
+        return load_config(path).benchmark if path is not None else BenchmarkSettings()
     path = Path(run_dir) / "config.yaml"
     return load_config(path).benchmark if path.is_file() else BenchmarkSettings()

@@ -175,12 +175,20 @@ class RemoteDir:
             raise FileNotFoundError(self.place.child(*relative.split("/")).text)
         _write_local(target, data)
 
-    def pull(self, skip: tuple[str, ...] = (CHECKPOINTS,), exact: bool = False) -> Path:
+    def fetch(self, relative: str) -> Path | None:
+        """This node's fresh copy of one object (downloaded now), or None when there is none."""
+        if not self.is_file(relative):
+            return None
+        target = self.local / relative
+        self.download(relative, target)
+        return target
+
+    def pull(self, skip: tuple[str, ...] = (CHECKPOINTS, LOCAL_CHECKPOINT), exact: bool = False) -> Path:
         """Bring this node's copy up to date with the bucket and return it: objects missing or
         different (size, or newer than the copy) are downloaded; with `exact`, every object is
         downloaded and local files the bucket does not hold are removed. Paths with a part
-        named in `skip` (at any depth: a models directory holds RUN/checkpoints/ of every run)
-        are left alone."""
+        named in `skip` (by default a run's checkpoints, at any depth: a models directory
+        holds RUN/checkpoints/ of every run) are left alone."""
         local = self.local
         remote = {name: info for name, info in self.files().items() if not _skipped(name, skip)}
         for name, info in remote.items():
@@ -285,7 +293,7 @@ class RemoteRun:
     def pull(self) -> Path:
         from workloads.artifacts import publish_directory, remove_published
 
-        local = self.remote.pull(skip=(CHECKPOINTS, LOCAL_CHECKPOINT), exact=True)
+        local = self.remote.pull(exact=True)
         remove_published(local / LOCAL_CHECKPOINT)
         step = self.latest_checkpoint()
         if step is not None:
