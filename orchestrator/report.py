@@ -284,7 +284,8 @@ def _demonstration_section(report: Report, demos, config: ExperimentConfig, summ
 
 def _claims(names: list[str]) -> list[tuple[str, str, str]]:
     """(claim, a, b) of the paper's findings present among `names`, then every learner beyond
-    the paper against ppobc: the family the report corrects with Holm."""
+    the paper against the paper learner it extends and against ppobc: the family the report
+    corrects with Holm."""
     learners = [n for n in names if n not in ("random", "rule_based", "ga", "optimum")]
     claims = []
     for claim, a, b, _ in PAPER_FINDINGS:
@@ -294,8 +295,12 @@ def _claims(names: list[str]) -> list[tuple[str, str, str]]:
                 claims.append((claim if b is not None else f"GA > {second}", first, second))
     paper = registry.paper_learners()
     for learner in learners:
-        if learner not in paper and "ppobc" in names:
-            claims.append((f"{learner} > ppobc", learner, "ppobc"))
+        if learner in paper:
+            continue
+        extends = registry.get(learner).extends if learner in registry.names() else None
+        for other in dict.fromkeys(o for o in (extends, "ppobc") if o is not None):
+            if other in names:
+                claims.append((f"{learner} > {other}", learner, other))
     return claims
 
 

@@ -101,6 +101,12 @@ def test_a_registered_learner_is_benchmarked_and_reported(name, every_learner):
     summary = json.loads((root / "summary.json").read_text())
     assert name in [row["agent"] for row in summary["agents"]]
     assert f"| {name} |" in (root / "report.md").read_text()
+    claims = {c["claim"]: (c["a"], c["b"]) for c in summary["comparisons"]}
+    spec = registry.get(name)
+    if not spec.paper:  # beyond the paper: tested against what it extends and against PPOBC
+        assert spec.extends in registry.paper_learners()
+        assert claims[f"{name} > {spec.extends}"] == (name, spec.extends)
+        assert claims[f"{name} > ppobc"] == (name, "ppobc")
 
 
 @dataclass(frozen=True)
@@ -164,3 +170,7 @@ def test_a_registered_learner_s_settings_are_checked_with_their_field_named(tmp_
         load_config(["configs/quick.yaml", str(tmp_path / "bad.yaml")])
     with pytest.raises(SettingError, match="registered already"):
         registry.register(registry.get("bc"))
+    for extends in ("bcpi", "nope"):  # what a learner extends is one of the paper's, registered
+        with pytest.raises(SettingError, match=f"^extends of fixed_mode must be a registered paper learner .*{extends}"):
+            registry.register(replace(FIXED_MODE, extends=extends))
+    assert "fixed_mode" not in registry.names()

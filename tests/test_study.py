@@ -195,7 +195,8 @@ def test_a_learner_beyond_the_paper_appears_in_the_benchmark_the_report_and_figu
     assert main(["report", str(study_copy)]) == 0
     agents = [row["agent"] for row in json.loads((study_copy / "summary.json").read_text())["agents"]]
     assert "dqfd" in agents and "| dqfd |" in (study_copy / "report.md").read_text()
-    assert "dqfd > ppobc" in (study_copy / "report.md").read_text()
+    assert "| dqfd > dqnrb |" in (study_copy / "report.md").read_text()
+    assert "| dqfd > ppobc |" in (study_copy / "report.md").read_text()
     iqm_axes, mean_axes = saved_figures["fig5_agents"].axes
     for axes in (iqm_axes, mean_axes):
         assert [label.get_text() for label in axes.get_xticklabels()] == agents

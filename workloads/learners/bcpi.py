@@ -353,5 +353,6 @@ registry.register(
         starts_from_bc=True,
         tunable=True,
         budget=bcpi_budget,
+        extends="bc",
     )
 )

@@ -241,5 +241,6 @@ for _name, _train, _summary in (
             artifact=registry.SB3_ZIP,
             sb3_algorithm="DQN",
             reads_demonstrations=True,
+            extends="dqnrb",
         )
     )

@@ -145,5 +145,6 @@ registry.register(
         artifact=registry.SB3_ZIP,
         sb3_algorithm="PPO",
         starts_from_bc=True,
+        extends="ppobc",
     )
 )

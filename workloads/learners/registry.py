@@ -54,6 +54,9 @@ class LearnerSpec:
     budget: Callable | None = None
     """budget(train_settings, timesteps_override) -> its budget in budget_unit; default: the
     override, else train.timesteps."""
+    extends: str | None = None
+    """For a learner beyond the paper: the paper learner it builds on (registered before it);
+    the report tests it against that one as well as against ppobc."""
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
@@ -113,6 +116,11 @@ def register(spec: LearnerSpec) -> LearnerSpec:
             )
     if spec.starts_from_bc and "bc" not in _LEARNERS:
         raise SettingError("starts_from_bc", f"of {spec.name} needs a registered bc learner")
+    if spec.extends is not None and (spec.extends not in _LEARNERS or not _LEARNERS[spec.extends].paper):
+        paper = [name for name, other in _LEARNERS.items() if other.paper]
+        raise SettingError(
+            "extends", f"of {spec.name} must be a registered paper learner ({', '.join(paper)}), got {spec.extends!r}"
+        )
     _LEARNERS[spec.name] = spec
     for section, cls in spec.settings:
         _SECTIONS.setdefault(section, cls)
