@@ -20,7 +20,7 @@ from orchestrator.errors import UserError
 from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
-from workloads.evaluation.benchmark import AgentSpec, benchmark_rows, find_learners
+from workloads.evaluation.benchmark import AgentSpec, benchmark_rows, find_learners, generator_seed
 
 RESULTS_SCHEMA = pa.schema(
     [
@@ -180,19 +180,16 @@ def run_benchmark(
     out_dir = _results_directory(models_dir, out_dir)
     store = ResultsStore(str(out_dir))
     done = _done(store)
-    baselines = [AgentSpec("random"), AgentSpec("rule_based"), AgentSpec("ga")]
-    studies = [(study, [*baselines, *learners], seeds, config.horizon)]
+    studies = [(study, [*baseline_specs(config, ("random", "rule_based", "ga")), *learners], seeds, config.horizon)]
     if not final:
-        short = [AgentSpec(n) for n in ("random", "rule_based", "ga", "optimum")]
+        short = baseline_specs(config, ("random", "rule_based", "ga", "optimum"))
         studies.append(
             (SHORT_HORIZON, short, seeds[: config.benchmark.short_horizon_seeds], config.benchmark.short_horizon_steps)
         )
     work = []
     for study_name, specs, study_seeds, horizon in studies:
         for spec in specs:
-            fingerprint = spec.fingerprint(
-                config.ga, config.benchmark.ga_seed if spec.name == "ga" else config.benchmark.random_seed
-            )
+            fingerprint = _fingerprint(spec, config)
             todo = [s for s in study_seeds if (study_name, spec.name, spec.run, s, fingerprint) not in done]
             size = config.benchmark.chunk_size
             source = sources.get((spec.name, spec.run)) if spec.run_dir is not None else None
@@ -236,18 +233,29 @@ def run_benchmark(
     return report
 
 
+def baseline_specs(config: ExperimentConfig, names) -> list[AgentSpec]:
+    """The agents without training runs among `names`; the GA as benchmark.ga_runs runs (one
+    without a run number when ga_runs is 1)."""
+    runs = config.benchmark.ga_runs
+    return [
+        AgentSpec(name, run=k if runs > 1 else None)
+        for name in names
+        for k in (range(runs) if name == "ga" else [None])
+    ]
+
+
+def _fingerprint(spec: AgentSpec, config: ExperimentConfig) -> str:
+    bench = config.benchmark
+    return spec.fingerprint(config.ga, generator_seed(spec, bench.ga_seed, bench.random_seed))
+
+
 def current_fingerprints(config: ExperimentConfig, models_dir: Path | None) -> dict[tuple, str]:
-    """{(agent, run): fingerprint} of the baselines, the GA and every learner run in
+    """{(agent, run): fingerprint} of the baselines, the GA's runs and every learner run in
     models_dir as they are now: the rows the report may use."""
-    specs = [AgentSpec(n) for n in ("random", "rule_based", "ga", "optimum")]
+    specs = baseline_specs(config, ("random", "rule_based", "ga", "optimum"))
     if models_dir is not None and Path(models_dir).is_dir():
         specs += find_learners(Path(models_dir))
-    return {
-        (spec.name, spec.run): spec.fingerprint(
-            config.ga, config.benchmark.ga_seed if spec.name == "ga" else config.benchmark.random_seed
-        )
-        for spec in specs
-    }
+    return {(spec.name, spec.run): _fingerprint(spec, config) for spec in specs}
 
 
 def latest_results(store: ResultsStore, study: str, fingerprints: dict | None = None) -> pa.Table | None:

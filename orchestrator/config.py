@@ -93,6 +93,9 @@ class BenchmarkSettings:
     """Level of the confidence intervals; 1 - confidence is the test's significance level."""
     ga_seed: int = 1
     """Seed of the GA re-run on each benchmark seed (the oracle upper bound)."""
+    ga_runs: int = 1
+    """GA runs on each benchmark seed, run k searching with seed ga_seed + k: the oracle's own
+    spread over its seeds, bootstrapped like a learner's training runs (1: one GA, no run number)."""
     random_seed: int = 0
     """Seed of the random agent's generators (combined with each seed)."""
     chunk_size: int = 25
@@ -103,8 +106,9 @@ class BenchmarkSettings:
             raise SettingError(
                 "short_horizon_steps", f"must be in 1..22 (exhaustive search), got {self.short_horizon_steps}"
             )
-        at_least(self, 1, "short_horizon_seeds", "chunk_size")
+        at_least(self, 1, "short_horizon_seeds", "chunk_size", "ga_runs")
         at_most(self, MAX_BENCHMARK_CHUNK, "chunk_size")
+        at_most(self, MAX_RUNS, "ga_runs")
         at_least(self, 100, "bootstrap_samples")
         at_most(self, MAX_BOOTSTRAP_SAMPLES, "bootstrap_samples")
         at_least(self, 0, "ga_seed", "random_seed")

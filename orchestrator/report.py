@@ -223,8 +223,10 @@ def _build_report(run_dir: Path, config: ExperimentConfig, demos, results_locati
             gap = np.asarray(optimum) - np.asarray(ga)
             solved = float(np.mean(gap <= 1e-12))
             summary["short_horizon"] = {"mean_gap": float(gap.mean()), "share_solved_exactly": solved}
+            averaged = "" if bench.ga_runs == 1 else f" (a seed's return averaged over the GA's {bench.ga_runs} runs)"
             report.paragraph(
-                f"GA optimality gap: mean {gap.mean():.3f}, the GA finds the optimum on {solved:.0%} of the seeds."
+                f"GA optimality gap{averaged}: mean {gap.mean():.3f}, the GA finds the optimum on {solved:.0%} of "
+                "the seeds."
             )
 
     table = latest_results(results, BENCHMARK, fingerprints) if results else None
@@ -368,7 +370,8 @@ def _benchmark_section(report: Report, run_dir: Path, config: ExperimentConfig, 
     report.paragraph(
         "Scores form a runs x seeds matrix per agent. Means and interquartile means pool every run on "
         f"every seed; their {bench.confidence:.0%} intervals come from a bootstrap that resamples whole "
-        "training runs and, independently, seeds (rliable's estimators; baselines and the GA have one run)."
+        f"training runs and, independently, seeds (rliable's estimators; the baselines have one run, the GA "
+        f"{_ga_runs_text(bench.ga_runs)})."
     )
     _agents_table(report, rows, bench.confidence)
     report.figure(
@@ -435,6 +438,9 @@ def _benchmark_section(report: Report, run_dir: Path, config: ExperimentConfig, 
         findings.append([claim, paper_text, found])
     summary["findings"] = findings
     report.table(["finding", "the paper", "this run"], findings)
+    student = _student_section(report, matrices, config, None)
+    if student is not None:
+        summary["student"] = student
 
     seed = int(seeds[0])
     episodes = {}
@@ -462,6 +468,89 @@ def _final_section(report: Report, config: ExperimentConfig, table, summary: dic
     )
     _agents_table(report, rows, config.benchmark.confidence)
     _comparisons_table(report, comparisons)
+    validation = {row["agent"]: row["mean"] for row in summary.get("agents", [])}
+    student = _student_section(report, matrices, config, validation)
+    if student is not None:
+        summary["final"]["student"] = student
+
+
+def _ga_runs_text(runs: int) -> str:
+    return "one run" if runs == 1 else f"{runs} runs, GA seeds ga_seed + 0..{runs - 1}"
+
+
+def _student_section(
+    report: Report, matrices: dict[str, np.ndarray], config: ExperimentConfig, chosen_on: dict | None
+) -> dict | None:
+    """The best learner's gap to the GA over runs and seeds, beside the GA's own spread over
+    its seeds; the best learner is the one with the highest mean in `chosen_on` (the
+    validation set's means) when given, else on these seeds."""
+    learners = [a for a in figures.agent_order(matrices) if a not in ("random", "rule_based", "ga", "optimum")]
+    if "ga" not in matrices or not learners:
+        return None
+    bench = config.benchmark
+    ranked = [a for a in learners if chosen_on and a in chosen_on]
+    best = max(ranked, key=lambda a: chosen_on[a]) if ranked else max(learners, key=lambda a: float(matrices[a].mean()))
+    where = "chosen on the benchmark seeds" if ranked else "chosen on these seeds, so the gap is an optimistic estimate"
+    gap = compare_runs_paired(
+        f"GA > {best}",
+        "ga",
+        best,
+        matrices["ga"],
+        matrices[best],
+        samples=bench.bootstrap_samples,
+        confidence=bench.confidence,
+    )
+    ga = matrices["ga"]
+    run_means = ga.mean(axis=1)
+    student = {
+        "best_learner": best,
+        "chosen_on": "benchmark" if ranked else "these seeds",
+        "gap": gap.__dict__,
+        "ga_runs": int(ga.shape[0]),
+        "ga_run_means": [float(m) for m in run_means],
+    }
+    rows = [
+        [f"best learner: {best} ({where})", matrices[best].shape[0], float(matrices[best].mean()), ""],
+        ["GA", ga.shape[0], float(ga.mean()), ""],
+        [f"gap GA - {best}", "", gap.mean_difference, f"[{gap.ci_low:.2f}, {gap.ci_high:.2f}], p {gap.p_value:.3g}"],
+    ]
+    if ga.shape[0] > 1:
+        student |= {
+            "ga_run_mean_sd": float(run_means.std(ddof=1)),
+            "ga_per_seed_range": float((ga.max(axis=0) - ga.min(axis=0)).mean()),
+            "ga_best_of_runs_mean": float(ga.max(axis=0).mean()),
+        }
+        rows += [
+            [
+                "GA run means (min to max, sd)",
+                ga.shape[0],
+                float(run_means.mean()),
+                f"{run_means.min():.2f} to {run_means.max():.2f}, sd {student['ga_run_mean_sd']:.2f}",
+            ],
+            [
+                "GA spread on a seed: best minus worst run, mean over seeds",
+                ga.shape[0],
+                student["ga_per_seed_range"],
+                "",
+            ],
+            ["GA, best of its runs on each seed", ga.shape[0], student["ga_best_of_runs_mean"], ""],
+        ]
+    report.heading("Where the student stands", 3)
+    luck = (
+        f"The GA ran {ga.shape[0]} times per seed (GA seeds {bench.ga_seed}..{bench.ga_seed + ga.shape[0] - 1}); "
+        "the interval of the gap resamples those runs as it resamples a learner's training runs, so the GA's "
+        "luck is in it. How far one GA run's mean moves with its seed (the sd of its run means) and how much a "
+        "seed's return varies between GA runs are beside it."
+        if ga.shape[0] > 1
+        else "The GA ran once per seed (benchmark.ga_runs: 1), so this interval leaves out the GA's own luck; "
+        "set ga_runs to see it."
+    )
+    report.paragraph(
+        f"The GA plans with oracle knowledge of each scenario; the best policy of the observation lies between "
+        f"the best learner and it. {luck}"
+    )
+    report.table(["", "runs", "mean", f"{bench.confidence:.0%} CI / spread"], rows)
+    return student
 
 
 def _actions_of(table, agent: str, seed: int):

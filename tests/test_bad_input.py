@@ -42,6 +42,8 @@ LIMIT_CONFIGS = {
     "wide-network.yaml": {"train": {"dqn": {"net_arch": [100_000_000]}}},
     "huge-rollout.yaml": {"train": {"ppo": {"n_steps": 1_000_000_000}}},
     "huge-bootstrap.yaml": {"benchmark": {"bootstrap_samples": 1_000_000_000}},
+    "no-ga-runs.yaml": {"benchmark": {"ga_runs": 0}},
+    "many-ga-runs.yaml": {"benchmark": {"ga_runs": 1_000_000}},
     "huge-chunk.yaml": {"demos": {"chunk_size": 100_000}},
     "huge-bale.yaml": {"plant": {"bale_size": 10**20}},
     "negative-train-seed.yaml": {"train": {"seed": -1}},
@@ -175,6 +177,8 @@ HUGE_CASES = [
         [*GENERATE, "--config", "huge-bootstrap.yaml", "--store", "s"],
         "benchmark.bootstrap_samples: must be at most 1000000",
     ),
+    ([*GENERATE, "--config", "no-ga-runs.yaml", "--store", "s"], "benchmark.ga_runs: must be at least 1, got 0"),
+    ([*GENERATE, "--config", "many-ga-runs.yaml", "--store", "s"], "benchmark.ga_runs: must be at most 1000,"),
     (
         [*GENERATE, "--config", "huge-chunk.yaml", "--store", "s"],
         "demos.chunk_size x horizon: must be at most 1000000 transitions per task",

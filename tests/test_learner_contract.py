@@ -171,6 +171,7 @@ def test_a_registered_learner_s_settings_are_checked_with_their_field_named(tmp_
     with pytest.raises(SettingError, match="registered already"):
         registry.register(registry.get("bc"))
     for extends in ("bcpi", "nope"):  # what a learner extends is one of the paper's, registered
-        with pytest.raises(SettingError, match=f"^extends of fixed_mode must be a registered paper learner .*{extends}"):
+        message = f"^extends of fixed_mode must be a registered paper learner .*{extends}"
+        with pytest.raises(SettingError, match=message):
             registry.register(replace(FIXED_MODE, extends=extends))
     assert "fixed_mode" not in registry.names()

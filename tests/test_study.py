@@ -17,9 +17,11 @@ from orchestrator.cli import main
 from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.errors import UserError
 from orchestrator.pipeline import run_study
+from orchestrator.report import build_report
 from orchestrator.store import ResultsStore
 from orchestrator.train_runs import train
 from workloads.learners.demo_dqn import DemoDQNSettings
+from workloads.search.ga import run_ga
 
 CONFIGS = ["configs/quick.yaml", "tests/tiny.yaml", "tests/tiny-study.yaml"]
 PAPER_LEARNERS = ("bc", "dqn", "dqnrb", "ppo", "ppobc")
@@ -202,6 +204,50 @@ def test_a_learner_beyond_the_paper_appears_in_the_benchmark_the_report_and_figu
         assert [label.get_text() for label in axes.get_xticklabels()] == agents
     (run_dots,) = mean_axes.collections[-1:]
     assert len(run_dots.get_offsets()) == 2 * len(PAPER_LEARNERS) + 2 + 3  # a dot per run, and per baseline
+
+
+def test_the_ga_runs_with_several_seeds_and_the_report_puts_the_student_s_gap_beside_the_ga_s_spread(study, study_copy):
+    config = replace(study.config, benchmark=replace(study.config.benchmark, ga_runs=3))
+    first = run_benchmark(config, study_copy / "models", None, use_ray=False, progress=False)
+    seeds = list(config.benchmark_seeds)
+    short = seeds[: config.benchmark.short_horizon_seeds]
+    assert first.rows_written == 3 * (len(seeds) + len(short)) and not first.failed  # only the GA's runs are new
+    store = ResultsStore(study_copy / "benchmark")
+    table = latest_results(store, BENCHMARK)
+    ga_rows = [
+        (run, seed, value, fingerprint)
+        for agent, run, seed, value, fingerprint in zip(
+            *(table[c].to_pylist() for c in ("agent", "run", "seed", "return", "agent_fingerprint")), strict=True
+        )
+        if agent == "ga"
+    ]
+    by_run = {(run, seed): value for run, seed, value, _ in ga_rows}
+    for k in range(3):  # run k searched with GA seed ga_seed + k, exactly as the GA alone does
+        for seed in seeds:
+            expected = run_ga(
+                seed, config.ga, horizon=config.horizon, seed=config.benchmark.ga_seed + k, params=config.plant
+            )
+            assert by_run[(k, seed)] == expected.best_return
+    assert [by_run[(0, s)] for s in seeds] == [by_run[(None, s)] for s in seeds]  # the single GA is run 0
+    assert len({fingerprint for run, _, _, fingerprint in ga_rows if run is not None}) == 3
+
+    build_report(study_copy, config)
+    summary = json.loads((study_copy / "summary.json").read_text())
+    ga = next(row for row in summary["agents"] if row["agent"] == "ga")
+    assert ga["n_runs"] == 3  # the single GA's rows (run None) are not mixed in
+    assert ga["run_means"] == pytest.approx([np.mean([by_run[(k, s)] for s in seeds]) for k in range(3)])
+    student = summary["student"]
+    learners = {row["agent"]: row["mean"] for row in summary["agents"] if row["agent"] in PAPER_LEARNERS}
+    best = max(learners, key=learners.get)
+    assert student["best_learner"] == best and student["ga_runs"] == 3
+    assert student["gap"]["mean_difference"] == pytest.approx(ga["mean"] - learners[best])
+    assert student["gap"]["n_runs_a"] == 3
+    best_of_runs = np.mean([max(by_run[(k, s)] for k in range(3)) for s in seeds])
+    assert student["ga_best_of_runs_mean"] == pytest.approx(best_of_runs)
+    assert best_of_runs >= max(ga["run_means"])
+    assert "### Where the student stands" in (study_copy / "report.md").read_text()
+    again = run_benchmark(config, study_copy / "models", None, use_ray=False, progress=False)
+    assert again.rows_written == 0
 
 
 def test_benchmark_seeds_must_be_held_out(study, tmp_path):

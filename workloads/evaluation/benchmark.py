@@ -54,6 +54,12 @@ class AgentSpec:
 RUN_PREFIX = "run-"
 
 
+def generator_seed(spec: AgentSpec, ga_seed: int, random_seed: int) -> int:
+    """The seed of the generator an agent plays with: GA run k searches with ga_seed + k (a GA
+    without a run number with ga_seed); the random agent and the learners get random_seed."""
+    return ga_seed + (spec.run or 0) if spec.name == "ga" else random_seed
+
+
 def find_learners(models_dir: Path, runs: int | None = None) -> list[AgentSpec]:
     """Trained learners in a directory of learners: MODELS/<learner>/run-<k>/ (each with
     agent.json), and MODELS/<learner>/ itself as run 0 when it holds agent.json (the layout
@@ -84,7 +90,7 @@ def benchmark_rows(
     params: PlantParams | None = None,
 ) -> list[dict]:
     """One row per seed: agent, seed, return, rewards, actions, wall_s, agent fingerprint."""
-    fingerprint = spec.fingerprint(ga, ga_seed if spec.name == "ga" else random_seed)
+    fingerprint = spec.fingerprint(ga, generator_seed(spec, ga_seed, random_seed))
     learner = load_agent(spec.run_dir, spec.name) if spec.run_dir is not None else None
     if learner is None and spec.name not in BASELINES:
         raise InputError(f"unknown agent {spec.name!r}; known: {', '.join(BASELINES)} and trained learners")
@@ -94,7 +100,8 @@ def benchmark_rows(
         if learner is not None:
             rewards, actions = _played(learner, seed, horizon, params)
         elif spec.name == "ga":
-            actions = run_ga(seed, ga, horizon=horizon, seed=ga_seed, params=params).best_actions
+            search_seed = generator_seed(spec, ga_seed, random_seed)
+            actions = run_ga(seed, ga, horizon=horizon, seed=search_seed, params=params).best_actions
             rewards = _replayed_rewards(seed, actions, params)
         elif spec.name == "optimum":
             actions = best_sequence(seed, horizon, params, progress=False).best_actions
