@@ -708,8 +708,29 @@ def _add_compare_command(commands) -> None:
         help="comma-separated agents of both runs, or A:B for agent A of run_a against agent B of run_b "
         "(default: every agent in both)",
     )
+    compare.add_argument(
+        "--contrast",
+        metavar="X-Y",
+        help="comma-separated pairs of agents of both runs, e.g. dqnrb-dqn: X - Y in each run and how much "
+        "run_b changes it",
+    )
+    compare.add_argument("--final", action="store_true", help="compare on the final test seeds")
     compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
+    compare.add_argument("--figure", metavar="FILE", help="also plot the agents under both runs (.png, .svg, .pdf)")
     compare.set_defaults(handler=_compare)
+
+
+def _contrasts(text: str | None) -> list[tuple[str, str]]:
+    """'x-y,u-v' as [(x, y), (u, v)]; UserError naming --contrast otherwise."""
+    from orchestrator.errors import UserError
+
+    pairs = []
+    for entry in (text or "").split(",") if text is not None else []:
+        x, dash, y = entry.strip().partition("-")
+        if not dash or not x or not y or "-" in y:
+            raise UserError(f"--contrast: {entry.strip()!r} is not two agents X-Y (e.g. dqnrb-dqn)")
+        pairs.append((x, y))
+    return pairs
 
 
 def _compare(args) -> int:
@@ -718,18 +739,34 @@ def _compare(args) -> int:
     from orchestrator.report import compare_runs
 
     _check_output_file(args.json, "--json")
+    _check_output_file(args.figure, "--figure")
     agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
-    rows = compare_runs(args.run_a, args.run_b, agents)
-    print(f"b - a per agent over the seeds both benchmarked (a = {args.run_a}, b = {args.run_b})")
-    for row in rows:
+    contrasts = _contrasts(args.contrast)
+    result = compare_runs(args.run_a, args.run_b, agents, contrasts=contrasts, final=args.final)
+    seeds = "final seeds" if args.final else "benchmark seeds"
+    print(f"b - a per agent over the {seeds} both benchmarked, over runs (a = {args.run_a}, b = {args.run_b})")
+    for row in result["agents"]:
         print(
             f"{row['agent']:>10}: {row['mean_a']:.2f} -> {row['mean_b']:.2f}, difference {row['mean_difference']:+.2f} "
-            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}], p={row['p_value']:.2g}, b > a {row['verdict']} "
+            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}], Holm p={row['adjusted_p']:.2g}, b > a: {row['verdict']} "
+            f"({row['runs_a']} and {row['runs_b']} runs, {row['n']} seeds)"
+        )
+    for row in result["contrasts"]:
+        print(
+            f"{row['contrast'] + ' in ' + row['in']:>24}: {row['mean_difference']:+.2f} "
+            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}], Holm p={row['adjusted_p']:.2g}, > 0: {row['verdict']} "
             f"({row['n']} seeds)"
         )
     if args.json:
         with open(args.json, "w") as handle:
-            json.dump(rows, handle, indent=2)
+            json.dump(result, handle, indent=2)
+    if args.figure:
+        from workloads.evaluation.figures import save_figure_as
+        from workloads.evaluation.run_figures import conditions_figure
+
+        summaries = {f"a: {args.run_a}": result["summaries"]["a"], f"b: {args.run_b}": result["summaries"]["b"]}
+        save_figure_as(conditions_figure(summaries, title=f"the same agents in two runs, {seeds}"), args.figure)
+        print(f"wrote {args.figure}")
     return 0
 
 

@@ -24,6 +24,7 @@ from workloads.evaluation.run_statistics import (
     apply_holm,
     area_under_curve,
     compare_runs_paired,
+    contrast,
     curve_band,
     difference_of_means_ci,
     performance_profile,
@@ -31,7 +32,6 @@ from workloads.evaluation.run_statistics import (
     steps_to_reach,
     summarise_runs,
 )
-from workloads.evaluation.statistics import paired_comparison
 from workloads.learners import registry
 from workloads.learners.common import evaluate
 
@@ -133,9 +133,9 @@ def _paired(by_agent, a: str, b: str):
     return [by_agent[a][s] for s in seeds], [by_agent[b][s] for s in seeds]
 
 
-def score_matrices(table) -> tuple[dict[str, np.ndarray], list[int]]:
-    """agent -> runs x seeds matrix over the seeds every agent was benchmarked on (runs in
-    order; an agent without training runs has one row), and those seeds."""
+def _runs_of_agents(table) -> dict[str, dict[int | None, dict[int, float]]]:
+    """agent -> run -> {seed: return}; a run benchmarked on fewer seeds than the agent's other
+    runs (an interrupted benchmark) is left out, not padded."""
     cells: dict[str, dict[int | None, dict[int, float]]] = {}
     for agent, run, seed, value in zip(
         table["agent"].to_pylist(),
@@ -145,20 +145,28 @@ def score_matrices(table) -> tuple[dict[str, np.ndarray], list[int]]:
         strict=True,
     ):
         cells.setdefault(agent, {}).setdefault(run, {})[seed] = value
-    # A run benchmarked on only some seeds (an interrupted benchmark) is left out, not padded.
-    complete = {
+    return {
         agent: {run: seeds for run, seeds in runs.items() if len(seeds) == max(len(v) for v in runs.values())}
         for agent, runs in cells.items()
     }
-    common = set.intersection(*(set(seeds) for runs in complete.values() for seeds in runs.values()))
-    order = sorted(common)
-    matrices = {
-        agent: np.array(
-            [[runs[run][seed] for seed in order] for run in sorted(runs, key=lambda r: -1 if r is None else r)]
-        )
-        for agent, runs in complete.items()
-    }
-    return matrices, order
+
+
+def _matrix(runs: dict[int | None, dict[int, float]], seeds: list[int]) -> np.ndarray:
+    """runs x seeds, runs in order (None, an agent without training runs, first)."""
+    return np.array([[runs[run][seed] for seed in seeds] for run in sorted(runs, key=lambda r: -1 if r is None else r)])
+
+
+def _seeds_of(runs: dict[int | None, dict[int, float]]) -> set[int]:
+    """The seeds every run of an agent was benchmarked on."""
+    return set.intersection(*(set(seeds) for seeds in runs.values()))
+
+
+def score_matrices(table) -> tuple[dict[str, np.ndarray], list[int]]:
+    """agent -> runs x seeds matrix over the seeds every agent was benchmarked on (runs in
+    order; an agent without training runs has one row), and those seeds."""
+    complete = _runs_of_agents(table)
+    order = sorted(set.intersection(*(_seeds_of(runs) for runs in complete.values())))
+    return {agent: _matrix(runs, order) for agent, runs in complete.items()}, order
 
 
 REPORT_FILES = ["report.md", "report.html", "summary.json", "figures"]
@@ -651,46 +659,129 @@ def _learning_curves_section(report: Report, run_dir: Path, config: ExperimentCo
     )
 
 
-def compare_runs(run_a: str | Path, run_b: str | Path, agents: list[str] | None = None) -> list[dict]:
-    """Per agent benchmarked in both runs: paired b - a over their common seeds (the claim b > a).
+def compare_runs(
+    run_a: str | Path,
+    run_b: str | Path,
+    agents: list[str] | None = None,
+    *,
+    contrasts: list[tuple[str, str]] | None = None,
+    final: bool = False,
+) -> dict:
+    """Agents of two run directories paired over their common seeds, over their training runs.
 
     An entry of `agents` is an agent of both runs, or "x:y" for agent x of run A against agent
-    y of run B (e.g. ppobc:bcpi); by default every agent both runs have."""
-    tables = []
+    y of run B (e.g. ppobc:bcpi); by default every agent both runs have. Each row tests "b > a"
+    with compare_runs_paired (both agents' runs redrawn, the seeds paired). A contrast (x, y)
+    adds three rows: x - y in run A, x - y in run B, and how much B changes it, (x - y)_B -
+    (x - y)_A, the part of a difference that the condition B differs by explains. Every row of
+    one call is a family for Holm. `final` compares the final test set. Returns {"study",
+    "agents": [...], "contrasts": [...], "summaries": {"a": {...}, "b": {...}}} (summaries:
+    summarise_runs of each agent compared, for the figure)."""
+    study = FINAL if final else BENCHMARK
+    runs_by = []
     for run in (run_a, run_b):
         remote = RemoteDir.parse(run)
         if remote is not None:
             results = remote.child("benchmark").text if remote.exists("benchmark") else None
         else:
             results = Path(run) / "benchmark" if (Path(run) / "benchmark").is_dir() else None
-        table = latest_results(ResultsStore(str(results)), BENCHMARK) if results is not None else None
+        table = latest_results(ResultsStore(str(results)), study) if results is not None else None
         if table is None:
-            raise UserError(f"{run}: no benchmark results; run evodemo run or evodemo benchmark there first")
-        tables.append(_returns_by_agent(table))
-    by_a, by_b = tables
+            command = "evodemo benchmark --final" if final else "evodemo run or evodemo benchmark"
+            raise UserError(f"{run}: no {study} results; run {command} there first")
+        runs_by.append(_runs_of_agents(table))
+    by_a, by_b = runs_by
     common = [a for a in figures.agent_order(by_a) if a in by_b]
     pairs = [tuple(entry.split(":", 1)) if ":" in entry else (entry, entry) for entry in (agents or common)]
-    for in_a, in_b in pairs:
-        for agent, run, present in ((in_a, run_a, by_a), (in_b, run_b, by_b)):
-            if agent not in present:
-                raise UserError(
-                    f"agent {agent!r} is not benchmarked in {run}; it has: {', '.join(figures.agent_order(present))}"
-                )
-    config = config_for_statistics(run_a)
-    rows = []
+    wanted = [
+        (agent, run, present)
+        for in_a, in_b in pairs
+        for agent, run, present in ((in_a, run_a, by_a), (in_b, run_b, by_b))
+    ]
+    wanted += [
+        (agent, run, present)
+        for pair in contrasts or []
+        for agent in pair
+        for run, present in ((run_a, by_a), (run_b, by_b))
+    ]
+    for agent, run, present in wanted:
+        if agent not in present:
+            raise UserError(
+                f"agent {agent!r} is not benchmarked in {run}; it has: {', '.join(figures.agent_order(present))}"
+            )
+    bench = config_for_statistics(run_a)
+
+    def compared(claim: str, terms: list[tuple[float, str, dict]]):
+        """The contrast over the seeds every run of every term has, and its matrices."""
+        seeds = sorted(set.intersection(*(_seeds_of(runs) for _, _, runs in terms)))
+        if not seeds:
+            raise UserError(f"{claim}: the two runs share no {study} seed")
+        matrices = [(weight, name, _matrix(runs, seeds)) for weight, name, runs in terms]
+        return contrast(claim, matrices, samples=bench.bootstrap_samples, confidence=bench.confidence), matrices
+
+    rows, found = [], []
     for in_a, in_b in pairs:
         name = in_a if in_a == in_b else f"{in_a}:{in_b}"
-        seeds = sorted(set(by_a[in_a]) & set(by_b[in_b]))
-        if not seeds:
-            raise UserError(f"{name}: the two runs share no benchmark seed")
-        a_values, b_values = [by_a[in_a][s] for s in seeds], [by_b[in_b][s] for s in seeds]
-        c = paired_comparison(
-            f"{name}: b > a", "b", "a", b_values, a_values, config.bootstrap_samples, config.confidence
-        )
+        c, matrices = compared(f"{name}: b > a", [(1.0, "b", by_b[in_b]), (-1.0, "a", by_a[in_a])])
+        (_, _, b_matrix), (_, _, a_matrix) = matrices
         rows.append(
-            {"agent": name, "mean_a": float(np.mean(a_values)), "mean_b": float(np.mean(b_values)), **c.__dict__}
+            {
+                "agent": name,
+                "mean_a": float(a_matrix.mean()),
+                "mean_b": float(b_matrix.mean()),
+                "runs_a": int(a_matrix.shape[0]),
+                "runs_b": int(b_matrix.shape[0]),
+                "n": c.n_seeds,
+            }
         )
-    return rows
+        found.append(c)
+    for x, y in contrasts or []:
+        for label, present in (("a", by_a), ("b", by_b)):
+            c, _ = compared(
+                f"{x} - {y} in {label}",
+                [(1.0, f"{x} ({label})", present[x]), (-1.0, f"{y} ({label})", present[y])],
+            )
+            rows.append({"contrast": f"{x} - {y}", "in": label, "n": c.n_seeds})
+            found.append(c)
+        terms = [
+            (1.0, f"{x} (b)", by_b[x]),
+            (-1.0, f"{y} (b)", by_b[y]),
+            (-1.0, f"{x} (a)", by_a[x]),
+            (1.0, f"{y} (a)", by_a[y]),
+        ]
+        c, _ = compared(f"({x} - {y}) in b minus in a", terms)
+        rows.append({"contrast": f"{x} - {y}", "in": "b - a", "n": c.n_seeds})
+        found.append(c)
+    adjusted = apply_holm(found, bench.confidence) if found else []
+    stats = (
+        "estimate",
+        "ci_low",
+        "ci_high",
+        "p_value",
+        "adjusted_p",
+        "equivalence_p",
+        "adjusted_equivalence_p",
+        "verdict",
+    )
+    for row, c in zip(rows, adjusted, strict=True):
+        row |= {("mean_difference" if k == "estimate" else k): getattr(c, k) for k in stats}
+    summaries = {}
+    for label, present in (("a", by_a), ("b", by_b)):
+        names = dict.fromkeys(
+            [*(p[0 if label == "a" else 1] for p in pairs), *(n for pair in contrasts or [] for n in pair)]
+        )
+        summaries[label] = {
+            name: summarise_runs(
+                _matrix(present[name], sorted(_seeds_of(present[name]))), bench.bootstrap_samples, bench.confidence
+            )
+            for name in names
+        }
+    return {
+        "study": study,
+        "agents": [r for r in rows if "agent" in r],
+        "contrasts": [r for r in rows if "contrast" in r],
+        "summaries": summaries,
+    }
 
 
 def config_for_statistics(run_dir: str | Path):

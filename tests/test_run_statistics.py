@@ -12,6 +12,7 @@ from scipy import stats
 from workloads.evaluation import run_statistics
 from workloads.evaluation.run_figures import (
     agents_over_runs_figure,
+    conditions_figure,
     learning_curve_bands_figure,
     performance_profile_figure,
     probability_of_improvement_figure,
@@ -24,6 +25,7 @@ from workloads.evaluation.run_statistics import (
     as_score_matrix,
     bootstrap_distribution,
     compare_runs_paired,
+    contrast,
     curve_band,
     holm,
     iqm,
@@ -188,6 +190,52 @@ def test_a_learner_is_compared_with_a_single_run_baseline():
     assert result.verdict == "holds"
 
 
+def test_a_two_term_contrast_is_the_paired_comparison():
+    a, b = _synthetic_pair(np.random.default_rng(8))
+    pair = compare_runs_paired("a > b", "a", "b", a, b, samples=1500, seed=3)
+    c = contrast("a > b", [(1, "a", a), (-1, "b", b)], samples=1500, seed=3)
+    assert (c.estimate, c.ci_low, c.ci_high, c.p_value, c.equivalence_p, c.verdict) == (
+        pair.mean_difference,
+        pair.ci_low,
+        pair.ci_high,
+        pair.p_value,
+        pair.equivalence_p,
+        pair.verdict,
+    )
+    assert c.terms == ((1.0, "a", 5), (-1.0, "b", 5)) and c.n_seeds == a.shape[1]
+
+
+def _condition(rng, difficulty, shift, runs=5):
+    """One learner under one condition: shared seed difficulty, its own run luck and noise."""
+    seeds = difficulty.size
+    return difficulty + shift + rng.normal(0, 0.3, size=(runs, 1)) + rng.normal(0, 1, size=(runs, seeds))
+
+
+@pytest.mark.parametrize("effect, verdict", [(-3.0, "reversed"), (0.0, "no difference")])
+def test_an_interaction_contrast_finds_what_a_condition_changes_in_a_difference(effect, verdict):
+    # x - y is +2 under condition A; condition B adds `effect` to x only. The seeds' difficulty,
+    # shared by all four, is ten times the noise and cancels in the paired resamples.
+    rng = np.random.default_rng(9)
+    difficulty = rng.normal(0, 10, size=300)
+    x_a, y_a = _condition(rng, difficulty, 2.0), _condition(rng, difficulty, 0.0)
+    x_b, y_b = _condition(rng, difficulty, 2.0 + effect), _condition(rng, difficulty, 0.0)
+    terms = [(1, "x_b", x_b), (-1, "y_b", y_b), (-1, "x_a", x_a), (1, "y_a", y_a)]
+    c = contrast("(x - y) in b minus in a", terms, samples=2000)
+    expected = x_b.mean() - y_b.mean() - x_a.mean() + y_a.mean()
+    assert c.estimate == pytest.approx(expected) and abs(c.estimate - effect) < 0.6
+    assert c.ci_low <= c.estimate <= c.ci_high and c.ci_high - c.ci_low < 2.0  # the difficulty cancelled
+    assert c.verdict == verdict
+
+
+def test_a_contrast_refuses_no_terms_other_seeds_and_bad_weights():
+    with pytest.raises(ValueError, match="at least one term"):
+        contrast("c", [])
+    with pytest.raises(ValueError, match="same seeds"):
+        contrast("c", [(1, "x", np.zeros((2, 5))), (-1, "y", np.zeros((3, 4)))])
+    with pytest.raises(ValueError, match="weights must be finite"):
+        contrast("c", [(float("nan"), "x", np.zeros((2, 5)))])
+
+
 def test_paired_comparison_refuses_agents_scored_on_different_seeds():
     with pytest.raises(ValueError, match="same seeds"):
         compare_runs_paired("a > b", "a", "b", np.zeros((2, 5)), np.zeros((2, 4)))
@@ -347,6 +395,26 @@ def test_agents_over_runs_figure_shows_intervals_and_a_dot_per_run(tmp_path):
     assert len(dots.get_offsets()) == 1 + 3 + 5
     np.testing.assert_allclose(np.asarray(dots.get_offsets())[:, 1], [m for r in rows for m in r["run_means"]])
     figure.savefig(tmp_path / "agents.png")
+
+
+def test_conditions_figure_shows_each_agent_under_each_condition_with_its_runs(tmp_path):
+    rng = np.random.default_rng(12)
+    summaries = {
+        label: {name: summarise_runs(rng.normal(shift, size=(runs, 20)), samples=300) for name in ("dqn", "dqnrb")}
+        for label, shift, runs in (("truncation", 0.0, 5), ("termination", 3.0, 3))
+    }
+    figure = conditions_figure(summaries, 0.95, "two conditions")
+    (ax,) = figure.axes
+    assert ax.get_title() == "two conditions" and [t.get_text() for t in ax.get_xticklabels()] == ["dqn", "dqnrb"]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["truncation", "termination"]
+    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    for container, rows in zip(bars, summaries.values(), strict=True):
+        np.testing.assert_allclose(container.lines[0].get_ydata(), [rows[n]["mean"] for n in ("dqn", "dqnrb")])
+    dots = [c for c in ax.collections if isinstance(c, PathCollection)]
+    assert [len(d.get_offsets()) for d in dots] == [2 * 5, 2 * 3]
+    figure.savefig(tmp_path / "conditions.png")
+    with pytest.raises(ValueError, match="lacks"):
+        conditions_figure({"a": {"dqn": {"mean": 1.0}}})
 
 
 def test_learning_curve_bands_figure_draws_a_mean_per_learner_and_bands_over_runs(tmp_path):

@@ -284,14 +284,19 @@ def _returns(run_dir: Path, agent: str) -> dict[int, float]:
 def test_compare_pairs_the_agents_of_two_runs_over_their_common_seeds(study, other_run, tmp_path, capsys):
     out = tmp_path / "compare.json"
     assert main(["compare", str(study.run_dir), str(other_run), "--agents", "ga,rule_based", "--json", str(out)]) == 0
-    ga, rule_based = json.loads(out.read_text())
+    result = json.loads(out.read_text())
+    assert result["study"] == "benchmark" and result["contrasts"] == []
+    ga, rule_based = result["agents"]
     a, b = _returns(study.run_dir, "ga"), _returns(other_run, "ga")
     assert ga["agent"] == "ga" and ga["n"] == 3  # seeds 1-3: the ones both runs have
     assert ga["mean_a"] == pytest.approx(np.mean([a[s] for s in (1, 2, 3)]))
     assert ga["mean_b"] == pytest.approx(np.mean([b[s] for s in (1, 2, 3)]))
     assert ga["mean_difference"] == pytest.approx(ga["mean_b"] - ga["mean_a"]) != 0
     assert ga["ci_low"] <= ga["mean_difference"] <= ga["ci_high"]
-    assert rule_based["mean_difference"] == 0 and rule_based["verdict"] == "inconclusive"  # the same agent
+    # The same agent on the same seeds: a difference of exactly 0 whatever the seeds resampled.
+    assert rule_based["mean_difference"] == 0 and rule_based["ci_low"] == rule_based["ci_high"] == 0
+    assert rule_based["verdict"] == "no difference"
+    assert ga["adjusted_p"] >= ga["p_value"]  # the two rows are one Holm family
     assert "ga:" in capsys.readouterr().out
     assert main(["compare", str(study.run_dir), str(tmp_path)]) == 2
     assert "no benchmark results" in capsys.readouterr().err
@@ -302,14 +307,43 @@ def test_compare_pairs_the_agents_of_two_runs_over_their_common_seeds(study, oth
 def test_compare_pairs_an_agent_of_one_run_with_another_agent_of_the_other(study, other_run, tmp_path):
     out = tmp_path / "compare.json"
     assert main(["compare", str(study.run_dir), str(other_run), "--agents", "ppobc:ga", "--json", str(out)]) == 0
-    (row,) = json.loads(out.read_text())
-    assert row["agent"] == "ppobc:ga" and row["n"] == 3
+    (row,) = json.loads(out.read_text())["agents"]
+    assert row["agent"] == "ppobc:ga" and row["n"] == 3 and (row["runs_a"], row["runs_b"]) == (2, 1)
     ppobc = _all_runs(study.run_dir, "ppobc")
     assert len(ppobc) == 2 * 4  # two runs on the study's four seeds
     per_seed = [np.mean([value for seed, value in ppobc if seed == s]) for s in (1, 2, 3)]
     assert row["mean_a"] == pytest.approx(np.mean(per_seed))  # ppobc's runs averaged on each common seed
     ga = _returns(other_run, "ga")
     assert row["mean_b"] == pytest.approx(np.mean([ga[s] for s in (1, 2, 3)]))
+
+
+def test_compare_contrasts_a_difference_between_two_runs_and_plots_them(study, other_run, tmp_path, capsys):
+    out, figure = tmp_path / "compare.json", tmp_path / "compare.png"
+    argv = ["compare", str(study.run_dir), str(other_run), "--agents", "ga", "--contrast", "ga-rule_based"]
+    assert main([*argv, "--json", str(out), "--figure", str(figure)]) == 0
+    result = json.loads(out.read_text())
+    (ga,) = result["agents"]
+    in_a, in_b, change = result["contrasts"]
+    a, b = _returns(study.run_dir, "ga"), _returns(other_run, "ga")
+    rule_based_a, rule_based_b = _returns(study.run_dir, "rule_based"), _returns(other_run, "rule_based")
+    assert (in_a["in"], in_b["in"], change["in"]) == ("a", "b", "b - a")
+    assert in_a["n"] == 4 and in_b["n"] == change["n"] == 3  # each over the seeds its runs share
+    assert in_a["mean_difference"] == pytest.approx(np.mean([a[s] - rule_based_a[s] for s in (1, 2, 3, 4)]))
+    assert in_b["mean_difference"] == pytest.approx(np.mean([b[s] - rule_based_b[s] for s in (1, 2, 3)]))
+    # The rule-based agent is the same in both runs, so the change of GA - rule-based is the GA's change.
+    assert change["mean_difference"] == pytest.approx(ga["mean_difference"])
+    assert change["ci_low"] == pytest.approx(ga["ci_low"]) and change["ci_high"] == pytest.approx(ga["ci_high"])
+    assert [row["adjusted_p"] >= row["p_value"] for row in (ga, in_a, in_b, change)] == [True] * 4
+    assert set(result["summaries"]["a"]) == {"ga", "rule_based"} == set(result["summaries"]["b"])
+    assert figure.read_bytes().startswith(b"\x89PNG")
+    printed = capsys.readouterr().out
+    assert "ga - rule_based in b - a" in printed and f"wrote {figure}" in printed
+    assert main([*argv, "--final"]) == 2
+    assert "no final results; run evodemo benchmark --final there first" in capsys.readouterr().err
+    assert main(["compare", str(study.run_dir), str(other_run), "--contrast", "ga"]) == 2
+    assert "--contrast: 'ga' is not two agents X-Y" in capsys.readouterr().err
+    assert main(["compare", str(study.run_dir), str(other_run), "--contrast", "ga-ppobc"]) == 2
+    assert "agent 'ppobc' is not benchmarked in" in capsys.readouterr().err
 
 
 def _all_runs(run_dir: Path, agent: str) -> list[tuple[int, float]]:

@@ -124,3 +124,40 @@ def learning_curve_bands_figure(
     ax.legend(loc="lower right", fontsize=8, ncol=2)
     ax.set_title(title)
     return figure
+
+
+def conditions_figure(
+    summaries: Mapping[str, Mapping[str, Mapping]], confidence: float = 0.95, title: str = ""
+) -> Figure:
+    """The same agents under two or more conditions (e.g. two run directories): per agent, one
+    marker per condition with the mean's bootstrap interval over runs and seeds, and each run's
+    mean as a dot beside it. summaries maps a condition's label to {agent: summarise_runs row};
+    the agents are shown in the order of their first appearance. Raises ValueError for no
+    conditions or a row missing a key."""
+    if not summaries or not any(summaries.values()):
+        raise ValueError("conditions_figure needs at least one condition with an agent")
+    agents = list(dict.fromkeys(agent for rows in summaries.values() for agent in rows))
+    for label, rows in summaries.items():
+        for agent, row in rows.items():
+            missing = [k for k in ("mean", "mean_ci_low", "mean_ci_high", "run_means") if k not in row]
+            if missing:
+                raise ValueError(f"summary of {agent} under {label} lacks {missing}")
+    figure, ax = plt.subplots(figsize=(max(6, 1.6 * len(agents) + 2), 4.5), constrained_layout=True)
+    width = 0.7 / len(summaries)
+    for k, (label, rows) in enumerate(summaries.items()):
+        offset = (k - (len(summaries) - 1) / 2) * width
+        shown = [i for i, agent in enumerate(agents) if agent in rows]
+        point = np.array([rows[agents[i]]["mean"] for i in shown], dtype=float)
+        low = point - np.array([rows[agents[i]]["mean_ci_low"] for i in shown])
+        high = np.array([rows[agents[i]]["mean_ci_high"] for i in shown]) - point
+        x = np.array(shown, dtype=float) + offset
+        bars = ax.errorbar(x, point, yerr=[low, high], fmt="o", capsize=5, label=label)
+        run_means = [np.asarray(rows[agents[i]]["run_means"], dtype=float) for i in shown]
+        dots_x = np.concatenate([np.full(len(m), xi + width / 3) for m, xi in zip(run_means, x, strict=True)])
+        ax.scatter(dots_x, np.concatenate(run_means), s=12, color=bars.lines[0].get_color(), alpha=0.6)
+    ax.set_xticks(np.arange(len(agents)), agents)
+    ax.set_ylabel(f"mean return, {confidence:.0%} CI over runs and seeds (dots: runs)")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize="small")
+    ax.set_title(title)
+    return figure

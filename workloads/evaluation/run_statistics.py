@@ -268,35 +268,111 @@ def compare_runs_paired(
     (0, 1) or a margin that is not positive."""
     a_matrix, b_matrix = as_score_matrix(a_matrix, a), as_score_matrix(b_matrix, b)
     _check_paired(a_matrix, b_matrix, a, b)
-    _check_bootstrap(samples, confidence)
-    if not equivalence_margin > 0:
-        raise ValueError(f"{claim}: equivalence_margin must be a positive return, got {equivalence_margin}")
-    (runs_a, n_seeds), runs_b = a_matrix.shape, b_matrix.shape[0]
-    rng = np.random.default_rng(seed)
-    estimates = []
-    for size in _chunk_sizes(samples, n_seeds):
-        seed_counts = _counts(rng, n_seeds, size)
-        # (resamples, runs): each run's total over the resampled seeds, then weighted by the resampled runs
-        a_totals, b_totals = seed_counts @ a_matrix.T, seed_counts @ b_matrix.T
-        a_mean = np.einsum("ij,ij->i", _counts(rng, runs_a, size), a_totals) / (runs_a * n_seeds)
-        b_mean = np.einsum("ij,ij->i", _counts(rng, runs_b, size), b_totals) / (runs_b * n_seeds)
-        estimates.append(a_mean - b_mean)
-    estimates = np.concatenate(estimates)
-    observed = float(a_matrix.mean() - b_matrix.mean())
-    low, high = _percentile_interval(estimates, confidence)
-    centred = estimates - observed
-    p_value = _tail_p(np.abs(centred) >= abs(observed))
-    above_minus_margin = _tail_p(centred >= observed + equivalence_margin)  # H0: difference <= -margin
-    below_plus_margin = _tail_p(centred <= observed - equivalence_margin)  # H0: difference >= +margin
-    equivalence_p = max(above_minus_margin, below_plus_margin)
+    c = contrast(
+        claim,
+        [(1.0, a, a_matrix), (-1.0, b, b_matrix)],
+        samples=samples,
+        confidence=confidence,
+        seed=seed,
+        equivalence_margin=equivalence_margin,
+    )
     return PairedRunComparison(
         claim=claim,
         a=a,
         b=b,
-        n_runs_a=runs_a,
-        n_runs_b=runs_b,
+        n_runs_a=a_matrix.shape[0],
+        n_runs_b=b_matrix.shape[0],
+        n_seeds=c.n_seeds,
+        mean_difference=c.estimate,
+        ci_low=c.ci_low,
+        ci_high=c.ci_high,
+        confidence=confidence,
+        p_value=c.p_value,
+        equivalence_margin=c.equivalence_margin,
+        equivalence_p=c.equivalence_p,
+        adjusted_p=c.p_value,
+        adjusted_equivalence_p=c.equivalence_p,
+        verdict=c.verdict,
+    )
+
+
+@dataclass(frozen=True)
+class Contrast:
+    """The claim "sum of weight x mean > 0" over several agents' runs x seeds matrices on the
+    same seeds: e.g. (dqnrb - dqn) under one condition minus (dqnrb - dqn) under another, the
+    part of a difference that a condition changes. terms holds (weight, name, runs) of each
+    matrix; estimate the weighted sum of the matrices' means; the interval, the p-values and the
+    verdict are those of compare_runs_paired (which is the contrast a - b), with every matrix's
+    runs redrawn independently and the seeds once for all. apply_holm corrects a family of them."""
+
+    claim: str
+    terms: tuple[tuple[float, str, int], ...]
+    n_seeds: int
+    estimate: float
+    ci_low: float
+    ci_high: float
+    confidence: float
+    p_value: float
+    equivalence_margin: float
+    equivalence_p: float
+    adjusted_p: float
+    adjusted_equivalence_p: float
+    verdict: str
+
+
+def contrast(
+    claim: str,
+    terms: Sequence[tuple[float, str, ArrayLike]],
+    *,
+    samples: int = 10_000,
+    confidence: float = 0.95,
+    seed: int = 0,
+    equivalence_margin: float = 1.0,
+) -> Contrast:
+    """Test `claim`, "sum of weight x mean(matrix) > 0", for terms (weight, name, runs x seeds
+    matrix) over the same seeds. Each bootstrap resample redraws the seeds once for every
+    matrix (the seeds are paired) and each matrix's runs on their own (independent trainings);
+    the p-value and the equivalence test are as in compare_runs_paired. Raises ValueError for bad
+    matrices, different numbers of seeds, no terms, weights that are not finite, bad bootstrap
+    settings or a margin that is not positive."""
+    if not terms:
+        raise ValueError(f"{claim}: a contrast needs at least one term")
+    matrices = [as_score_matrix(matrix, name) for _, name, matrix in terms]
+    weights = [float(weight) for weight, _, _ in terms]
+    if not all(np.isfinite(weights)):
+        raise ValueError(f"{claim}: weights must be finite, got {weights}")
+    for (_, name, _), matrix in zip(terms[1:], matrices[1:], strict=True):
+        _check_paired(matrices[0], matrix, terms[0][1], name)
+    _check_bootstrap(samples, confidence)
+    if not equivalence_margin > 0:
+        raise ValueError(f"{claim}: equivalence_margin must be a positive return, got {equivalence_margin}")
+    n_seeds = matrices[0].shape[1]
+    rng = np.random.default_rng(seed)
+    estimates = []
+    for size in _chunk_sizes(samples, n_seeds):
+        seed_counts = _counts(rng, n_seeds, size)
+        estimate = np.zeros(size)
+        for weight, matrix in zip(weights, matrices, strict=True):
+            # (resamples, runs): each run's total over the resampled seeds, weighted by the resampled runs
+            totals = seed_counts @ matrix.T
+            runs = matrix.shape[0]
+            estimate = estimate + weight * (np.einsum("ij,ij->i", _counts(rng, runs, size), totals) / (runs * n_seeds))
+        estimates.append(estimate)
+    estimates = np.concatenate(estimates)
+    observed = 0.0
+    for weight, matrix in zip(weights, matrices, strict=True):
+        observed = observed + weight * float(matrix.mean())
+    low, high = _percentile_interval(estimates, confidence)
+    centred = estimates - observed
+    p_value = _tail_p(np.abs(centred) >= abs(observed))
+    above_minus_margin = _tail_p(centred >= observed + equivalence_margin)  # H0: estimate <= -margin
+    below_plus_margin = _tail_p(centred <= observed - equivalence_margin)  # H0: estimate >= +margin
+    equivalence_p = max(above_minus_margin, below_plus_margin)
+    return Contrast(
+        claim=claim,
+        terms=tuple((w, name, m.shape[0]) for w, (_, name, _), m in zip(weights, terms, matrices, strict=True)),
         n_seeds=n_seeds,
-        mean_difference=observed,
+        estimate=observed,
         ci_low=low,
         ci_high=high,
         confidence=confidence,
