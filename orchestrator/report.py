@@ -31,6 +31,7 @@ from workloads.evaluation.run_statistics import (
     probability_of_improvement,
     steps_to_reach,
     summarise_runs,
+    value_at,
 )
 from workloads.learners import registry
 from workloads.learners.common import evaluate
@@ -599,7 +600,7 @@ def _learning_curves_section(report: Report, run_dir: Path, config: ExperimentCo
     # The paper's convergence claim: how soon a learner's eval return first reaches the
     # rule-based agent's on the same eval seeds, and the area under its curve.
     threshold = float(np.mean(evaluate(RuleBasedPolicy(), config.eval_seeds, config.plant)))
-    bands, rows, per_run = {}, [], {}
+    bands, rows, per_run, timed = {}, [], {}, {}
     for learner in figures.agent_order(runs_of):
         curves, kept, walls, areas, reached = [], [], [], [], []
         for directory in runs_of[learner]:
@@ -608,6 +609,8 @@ def _learning_curves_section(report: Report, run_dir: Path, config: ExperimentCo
                 continue
             steps, values = table["timesteps"].to_numpy(), table["eval_mean"].to_numpy()
             curves.append((steps, values))
+            if "wall_s" in table.column_names:
+                timed.setdefault(learner, []).append((table["wall_s"].to_numpy(), values))
             areas.append(area_under_curve(steps, values) if len(steps) > 1 else float(values[0]))
             reached.append(steps_to_reach(steps, values, threshold))
             if (directory / "metrics.json").is_file():
@@ -657,6 +660,60 @@ def _learning_curves_section(report: Report, run_dir: Path, config: ExperimentCo
         "fig_learning_curves",
         "Learning curves: eval return during training, the mean over runs with a CI band, against simulated steps.",
     )
+    if timed:
+        _equal_wall_clock(report, timed, bench, summary)
+
+
+def _equal_wall_clock(report: Report, timed: dict[str, list], bench: BenchmarkSettings, summary: dict) -> None:
+    """Learning curves against wall-clock seconds, and each learner beyond the paper against
+    ppobc at the same training time: the shorter of the two learners' median training times."""
+    bands = {}
+    for learner, curves in timed.items():
+        try:
+            bands[learner] = curve_band(curves, bench.confidence)
+        except ValueError:  # runs whose training times do not overlap (one far slower): no band
+            continue
+    if bands:
+        report.figure(
+            run_figures.learning_curve_bands_figure(
+                bands, "learning curves over runs", "wall-clock seconds of training"
+            ),
+            "fig_learning_curves_seconds",
+            "Learning curves against the wall-clock seconds of training (the same evaluations as above; seconds "
+            "depend on the machine and on what ran beside each run).",
+        )
+    paper = registry.paper_learners()
+    rows = []
+    for learner in timed:
+        if learner in paper or "ppobc" not in timed:
+            continue
+        at = min(float(np.median([wall[-1] for wall, _ in timed[name]])) for name in (learner, "ppobc"))
+        values = {name: [value_at(wall, curve, at) for wall, curve in timed[name]] for name in (learner, "ppobc")}
+        x, y = values[learner], values["ppobc"]
+        if any(v is None for v in (*x, *y)):
+            late = sum(v is None for v in (*x, *y))
+            rows.append(
+                [
+                    f"{learner} - ppobc",
+                    at,
+                    float("nan"),
+                    float("nan"),
+                    float("nan"),
+                    f"{late} run(s) had no evaluation yet",
+                ]
+            )
+            continue
+        point, low, high = difference_of_means_ci(x, y, bench.bootstrap_samples, bench.confidence)
+        rows.append([f"{learner} - ppobc", at, float(np.mean(x)), float(np.mean(y)), point, f"[{low:.2f}, {high:.2f}]"])
+    if rows:
+        summary.setdefault("training", {})["equal_wall_clock"] = rows
+        report.paragraph(
+            "At equal wall-clock seconds: each learner beyond the paper against PPOBC at the shorter of the two "
+            "median training times, each run's eval return at its last evaluation by then; differences over runs. "
+            "Seconds are this machine's, with whatever trained beside each run; a learner that starts from BC "
+            "(ppobc, bcpi, ppobc_kl) does not count the BC run it starts from."
+        )
+        report.table(["pair", "at seconds", "learner", "ppobc", "difference", f"{bench.confidence:.0%} CI"], rows)
 
 
 def compare_runs(

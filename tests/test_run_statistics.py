@@ -352,6 +352,14 @@ def _legend_texts(ax):
     return [t.get_text() for t in ax.get_legend().get_texts()]
 
 
+def test_value_at_is_the_last_evaluation_by_then_or_none_before_the_first():
+    seconds, values = [10.0, 20.0, 40.0], [1.0, 5.0, 3.0]
+    assert run_statistics.value_at(seconds, values, 9.9) is None
+    assert [run_statistics.value_at(seconds, values, t) for t in (10.0, 39.9, 40.0, 1e9)] == [1.0, 5.0, 3.0, 3.0]
+    with pytest.raises(ValueError, match="increase strictly"):
+        run_statistics.value_at([2.0, 1.0], [0.0, 0.0], 1.5)
+
+
 def test_performance_profile_figure_shows_one_profile_and_band_per_agent(tmp_path):
     rng = np.random.default_rng(10)
     taus = np.linspace(-3, 3, 13)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from ray_cluster import is_loopback
 
@@ -198,6 +199,29 @@ def test_a_learner_beyond_the_paper_appears_in_the_benchmark_the_report_and_figu
     agents = [row["agent"] for row in json.loads((study_copy / "summary.json").read_text())["agents"]]
     assert "dqfd" in agents and "| dqfd |" in (study_copy / "report.md").read_text()
     assert "| dqfd > dqnrb |" in (study_copy / "report.md").read_text()
+    # At equal wall-clock seconds: each run's eval return at its last evaluation by the shorter
+    # of the two learners' median training times.
+    curves = {
+        name: [pq.read_table(p) for p in sorted((study_copy / "models" / name).glob("run-*/learning_curve.parquet"))]
+        for name in ("dqfd", "ppobc")
+    }
+    at = min(np.median([t["wall_s"].to_numpy()[-1] for t in tables]) for tables in curves.values())
+
+    def by_then(table):
+        wall, values = table["wall_s"].to_numpy(), table["eval_mean"].to_numpy()
+        return values[wall <= at][-1] if (wall <= at).any() else None
+
+    (row,) = json.loads((study_copy / "summary.json").read_text())["training"]["equal_wall_clock"]
+    assert row[0] == "dqfd - ppobc" and row[1] == pytest.approx(at)
+    expected = {name: [by_then(t) for t in tables] for name, tables in curves.items()}
+    late = sum(v is None for values in expected.values() for v in values)
+    if late:  # a tiny run's first evaluation can come after the other learner's median training time
+        assert row[5] == f"{late} run(s) had no evaluation yet"
+    else:
+        assert row[2] == pytest.approx(np.mean(expected["dqfd"]))
+        assert row[3] == pytest.approx(np.mean(expected["ppobc"]))
+        assert row[4] == pytest.approx(row[2] - row[3])
+    assert "fig_learning_curves_seconds" in saved_figures
     assert "| dqfd > ppobc |" in (study_copy / "report.md").read_text()
     iqm_axes, mean_axes = saved_figures["fig5_agents"].axes
     for axes in (iqm_axes, mean_axes):

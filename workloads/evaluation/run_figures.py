@@ -100,13 +100,18 @@ def agents_over_runs_figure(rows: Sequence[Mapping], confidence: float = 0.95, t
     return figure
 
 
+STEPS_LABEL = "simulated steps (bc: demonstration samples seen)"
+
+
 def learning_curve_bands_figure(
-    bands: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], title: str = ""
+    bands: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    title: str = "",
+    xlabel: str = STEPS_LABEL,
 ) -> Figure:
-    """Eval return per learner against simulated steps (log scale): the mean over training runs
-    with its confidence band (run_statistics.curve_band's grid, mean, low, high; no band for a
-    single run). Evaluations at step 0 are left out, as a log axis has no place for them. Raises
-    ValueError for no learners."""
+    """Eval return per learner against simulated steps, or whatever `xlabel` names (e.g. wall-clock
+    seconds), on a log scale: the mean over training runs with its confidence band
+    (run_statistics.curve_band's grid, mean, low, high; no band for a single run). Points at 0 are
+    left out, as a log axis has no place for them. Raises ValueError for no learners."""
     if not bands:
         raise ValueError("learning_curve_bands_figure needs at least one learner's curves")
     figure, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
@@ -118,7 +123,7 @@ def learning_curve_bands_figure(
         if banded.any():
             ax.fill_between(grid[banded], low[banded], high[banded], color=line.get_color(), alpha=0.15)
     ax.set_xscale("log")
-    ax.set_xlabel("simulated steps (bc: demonstration samples seen)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("eval return, mean over runs")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8, ncol=2)

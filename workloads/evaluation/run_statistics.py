@@ -476,6 +476,15 @@ def steps_to_reach(timesteps: ArrayLike, values: ArrayLike, threshold: float) ->
     return float(timesteps[reached[0]]) if reached.size else None
 
 
+def value_at(timesteps: ArrayLike, values: ArrayLike, at: float) -> float | None:
+    """The value of the last evaluation at or before `at` (what a run stopped there would have
+    shown), or None when its first evaluation comes later. Raises ValueError as area_under_curve
+    for a bad curve."""
+    timesteps, values = _checked_curve(timesteps, values, "curve")
+    index = int(np.searchsorted(timesteps, at, side="right")) - 1
+    return float(values[index]) if index >= 0 else None
+
+
 def _bootstrap_aggregates(matrix: np.ndarray, samples: int, rng: np.random.Generator, with_iqm: bool) -> dict:
     """Bootstrap estimates {'mean': (samples,), 'iqm': (samples,) when with_iqm} of a matrix.
 
