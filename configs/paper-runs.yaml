@@ -1,9 +1,21 @@
-# The paper's study with replicates: merge over configs/paper.yaml. Five independent training
-# runs of every learner; the statistics and verdicts are over runs and seeds.
-#   evodemo run --config configs/paper.yaml --config configs/paper-runs.yaml --workers 1
+# The paper's study with replicates (issue 15): merge over configs/paper.yaml. Five independent
+# training runs of each of the paper's five learners and of bcpi (at its paper.yaml budget,
+# 10M plant steps), three of each other learner beyond the paper; the statistics and verdicts
+# are over runs and seeds, the headline on the final seeds:
+#   evodemo run --config configs/paper.yaml --config configs/paper-runs.yaml --final --workers 1
 name: paper-runs
 train:
   runs: 5
+learners:
+  bc: 5
+  dqn: 5
+  dqnrb: 5
+  ppo: 5
+  ppobc: 5
+  dqn_sym: 3    # beyond the paper
+  dqfd: 3       # beyond the paper
+  ppobc_kl: 3   # beyond the paper
+  bcpi: 5       # beyond the paper
 benchmark:
   # The GA, the oracle, also runs five times per seed (GA seeds ga_seed + 0..4): the report puts
   # the best learner's gap to it beside the GA's own spread over its seeds.

@@ -544,7 +544,12 @@ def _add_study_commands(commands) -> None:
     run = commands.add_parser("run", help="the whole study: demonstrations, training, benchmark, report")
     _add_config_option(run)
     run.add_argument("--out", help="run directory (default runs/<name>)")
-    run.add_argument("--runs", type=_count(MAX_RUNS), help="independent runs per learner (overrides train.runs)")
+    run.add_argument(
+        "--runs", type=_count(MAX_RUNS), help="independent runs per learner (overrides train.runs and learners)"
+    )
+    run.add_argument(
+        "--final", action="store_true", help="also benchmark on the final test seeds (final_seeds), for the headline"
+    )
     _add_cluster_options(run)
     run.set_defaults(handler=_run)
 
@@ -585,6 +590,7 @@ def _run(args) -> int:
         _load_config(args),
         args.out,
         runs=args.runs,
+        final=args.final,
         address=args.address,
         workers=args.workers,
         use_ray=not args.no_ray,

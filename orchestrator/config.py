@@ -192,10 +192,20 @@ class ExperimentConfig:
     train: TrainSettings = field(default_factory=TrainSettings)
     benchmark: BenchmarkSettings = field(default_factory=BenchmarkSettings)
     tune: TuneSettings = field(default_factory=TuneSettings)
+    learners: dict[str, int] = field(default_factory=dict)
+    """What `evodemo run` trains, benchmarks and reports: learner -> its number of runs (e.g.
+    {bc: 5, dqfd: 3}); empty: the paper's five with train.runs each. A learner that starts from
+    BC gets as many BC runs as it needs. `evodemo train --algo` ignores it."""
 
     def __post_init__(self) -> None:
         """The checks that take two sections: budgets that are products of fields."""
         within(self, "horizon", 1, MAX_HORIZON)
+        known = registry.names()
+        for name, runs in self.learners.items():
+            if name not in known:
+                raise SettingError(f"learners.{name}", f"is not a learner; known: {', '.join(known)}")
+            if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS:
+                raise SettingError(f"learners.{name}", f"must be a number of runs in 1..{MAX_RUNS}, got {runs!r}")
         try:
             check_ga_budget(self.ga, self.horizon)
         except SettingError as error:
@@ -220,6 +230,12 @@ class ExperimentConfig:
             )
         for name in ("benchmark_seeds", "final_seeds"):
             check_bootstrap_draws(self.benchmark.bootstrap_samples, sizes[name], name)
+
+    def run_plan(self, runs: int | None = None) -> dict[str, int]:
+        """Learner -> runs that `evodemo run` trains, in training order: `learners`, else the
+        paper's five with train.runs each; `runs` (--runs) overrides every count."""
+        plan = self.learners or {name: self.train.runs for name in registry.paper_learners()}
+        return {name: runs if runs is not None else plan[name] for name in registry.training_order(plan)}
 
     def demo_settings_id(self) -> str:
         """Identity of everything that decides a demonstration row (not which seeds)."""

@@ -18,7 +18,6 @@ from orchestrator.report import build_report
 from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import train
-from workloads.learners import registry
 
 CONFIG_FILE = "config.yaml"
 
@@ -32,13 +31,16 @@ def run_study(
     out: str | Path | None = None,
     *,
     runs: int | None = None,
+    final: bool = False,
     address: str | None = None,
     workers: int | None = None,
     use_ray: bool = True,
     progress: bool = True,
 ) -> dict:
-    """Run every stage into the run directory; each stage skips the work already there."""
+    """Run every stage into the run directory; each stage skips the work already there. The
+    learners and their runs are config.run_plan(runs); `final` also benchmarks the final seeds."""
     started = time.perf_counter()
+    plan = config.run_plan(runs)
     if runs is not None:
         config = replace(config, train=replace(config.train, runs=runs))
     run_dir = run_location(out or f"runs/{config.name}")
@@ -71,19 +73,28 @@ def run_study(
         timings["demonstrations_s"] = time.perf_counter() - t
         _stage(2, "training")
         t = time.perf_counter()
-        learners = registry.paper_learners()
-        trained = train(config, learners, below("models"), str(below("demos")), use_ray=use_ray, progress=progress)
+        trained = train(
+            config, list(plan), below("models"), str(below("demos")), runs_of=plan, use_ray=use_ray, progress=progress
+        )
         timings["training_s"] = time.perf_counter() - t
         _stage(3, "benchmark")
         t = time.perf_counter()
+        # Every run the plan asked for; a directory holding more (an earlier, larger plan) is
+        # benchmarked only up to train.runs when the plan is the default one.
+        limit = None if config.learners else config.train.runs
         bench = run_benchmark(
-            config,
-            below("models"),
-            below("benchmark"),
-            runs=config.train.runs,
-            use_ray=use_ray,
-            progress=progress,
+            config, below("models"), below("benchmark"), runs=limit, use_ray=use_ray, progress=progress
         )
+        if final:
+            final_bench = run_benchmark(
+                config, below("models"), below("benchmark"), runs=limit, final=True, use_ray=use_ray, progress=progress
+            )
+            bench = replace(
+                bench,
+                rows_written=bench.rows_written + final_bench.rows_written,
+                rows_skipped=bench.rows_skipped + final_bench.rows_skipped,
+                failed={**bench.failed, **{f"final/{k}": v for k, v in final_bench.failed.items()}},
+            )
         timings["benchmark_s"] = time.perf_counter() - t
     _stage(4, "report")
     t = time.perf_counter()

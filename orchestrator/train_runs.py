@@ -7,6 +7,7 @@ from __future__ import annotations
 import sys
 import time
 import traceback
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -271,15 +272,16 @@ def train(
     *,
     timesteps: int | None = None,
     runs: int | None = None,
+    runs_of: Mapping[str, int] | None = None,
     address: str | None = None,
     workers: int | None = None,
     use_ray: bool = True,
     progress: bool = True,
 ) -> TrainReport:
-    """Train `runs` (default train.runs) independent runs of each of `algos` into
-    out_dir/<learner>/run-<k>/; runs already trained with the same settings are skipped, so
-    more runs later train only the new ones. Run k of a learner that starts from BC starts
-    from BC run k."""
+    """Train `runs` (default train.runs; runs_of[learner] for a learner it names) independent
+    runs of each of `algos` into out_dir/<learner>/run-<k>/; runs already trained with the same
+    settings are skipped, so more runs later train only the new ones. Run k of a learner that
+    starts from BC starts from BC run k (and BC gets the runs its dependants need)."""
     started = time.perf_counter()
     out_dir = run_location(out_dir)
     remote = out_dir if isinstance(out_dir, RemoteDir) else None
@@ -299,11 +301,15 @@ def train(
     runs = config.train.runs if runs is None else runs
     if not 1 <= runs <= MAX_RUNS:
         raise UserError(f"--runs must be in 1..{MAX_RUNS}, got {runs}")
-    missing_bc = any(not finished("bc", k) for k in range(runs))
-    if "bc" not in algos and missing_bc and any(registry.get(name).starts_from_bc for name in algos):
-        algos = ["bc", *algos]
+    counts = {name: (runs_of or {}).get(name, runs) for name in algos}
+    from_bc = [counts[name] for name in algos if registry.get(name).starts_from_bc]
+    bc_runs = max(from_bc, default=0)
+    if "bc" not in algos and any(not finished("bc", k) for k in range(bc_runs)):
+        algos, counts = ["bc", *algos], {"bc": bc_runs, **counts}
+    elif "bc" in counts:
+        counts["bc"] = max(counts["bc"], bc_runs)
     report = TrainReport()
-    pairs = [(name, k) for name in algos for k in range(runs)]
+    pairs = [(name, k) for name in algos for k in range(counts[name])]
     job_configs = {(name, k): _job_config(config, timesteps, name, k) for name, k in pairs}
     todo = []
     for name, k in pairs:

@@ -43,6 +43,8 @@ LIMIT_CONFIGS = {
     "huge-rollout.yaml": {"train": {"ppo": {"n_steps": 1_000_000_000}}},
     "huge-bootstrap.yaml": {"benchmark": {"bootstrap_samples": 1_000_000_000}},
     "no-ga-runs.yaml": {"benchmark": {"ga_runs": 0}},
+    "unknown-learner.yaml": {"learners": {"dqn": 2, "sac": 3}},
+    "no-learner-runs.yaml": {"learners": {"bc": 0}},
     "many-ga-runs.yaml": {"benchmark": {"ga_runs": 1_000_000}},
     "huge-chunk.yaml": {"demos": {"chunk_size": 100_000}},
     "huge-bale.yaml": {"plant": {"bale_size": 10**20}},
@@ -178,6 +180,11 @@ HUGE_CASES = [
         "benchmark.bootstrap_samples: must be at most 1000000",
     ),
     ([*GENERATE, "--config", "no-ga-runs.yaml", "--store", "s"], "benchmark.ga_runs: must be at least 1, got 0"),
+    ([*GENERATE, "--config", "unknown-learner.yaml", "--store", "s"], "learners.sac: is not a learner; known: bc, dqn"),
+    (
+        [*GENERATE, "--config", "no-learner-runs.yaml", "--store", "s"],
+        "learners.bc: must be a number of runs in 1..1000, got 0",
+    ),
     ([*GENERATE, "--config", "many-ga-runs.yaml", "--store", "s"], "benchmark.ga_runs: must be at most 1000,"),
     (
         [*GENERATE, "--config", "huge-chunk.yaml", "--store", "s"],

@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 from ray_cluster import is_loopback
 
-from orchestrator.benchmark_runs import BENCHMARK, SHORT_HORIZON, latest_results, run_benchmark
+from orchestrator.benchmark_runs import BENCHMARK, FINAL, SHORT_HORIZON, latest_results, run_benchmark
 from orchestrator.cli import main
 from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.errors import UserError
@@ -272,6 +272,29 @@ def test_the_ga_runs_with_several_seeds_and_the_report_puts_the_student_s_gap_be
     assert "### Where the student stands" in (study_copy / "report.md").read_text()
     again = run_benchmark(config, study_copy / "models", None, use_ray=False, progress=False)
     assert again.rows_written == 0
+
+
+def test_run_trains_the_learners_its_config_plans_and_benchmarks_the_final_seeds_when_asked(tmp_path):
+    (tmp_path / "plan.yaml").write_text("learners:\n  ppobc: 2\n  dqn: 1\nfinal_seeds: 900000-900002\n")
+    config = load_config([*CONFIGS, str(tmp_path / "plan.yaml")])
+    assert config.run_plan() == {"dqn": 1, "ppobc": 2} and list(config.run_plan()) == ["dqn", "ppobc"]
+    assert config.run_plan(runs=3) == {"dqn": 3, "ppobc": 3}
+    outcome = run_study(config, tmp_path / "run", final=True, use_ray=False, progress=False)
+    models = tmp_path / "run" / "models"
+    trained = sorted(str(p.parent.relative_to(models)) for p in models.glob("*/run-*/metrics.json"))
+    assert trained == ["bc/run-0", "bc/run-1", "dqn/run-0", "ppobc/run-0", "ppobc/run-1"]  # BC for ppobc's runs
+    store = ResultsStore(tmp_path / "run" / "benchmark")
+    for study_name, seeds in ((BENCHMARK, set(config.benchmark_seeds)), (FINAL, {900000, 900001, 900002})):
+        table = latest_results(store, study_name)
+        rows = set(zip(table["agent"].to_pylist(), table["run"].to_pylist(), table["seed"].to_pylist(), strict=True))
+        for agent, run in (("dqn", 0), ("ppobc", 0), ("ppobc", 1), ("bc", 1), ("ga", None), ("rule_based", None)):
+            assert {(agent, run, seed) for seed in seeds} <= rows, (study_name, agent, run)
+    assert not outcome["benchmark"].failed
+    report = (tmp_path / "run" / "report.md").read_text()
+    assert "## Final test set: 3 seeds that decided nothing" in report
+    again = run_study(config, tmp_path / "run", final=True, use_ray=False, progress=False)
+    assert again["benchmark"].rows_written == 0
+    assert sorted(again["training"].skipped) == ["dqn/run-0", "ppobc/run-0", "ppobc/run-1"]  # BC is there
 
 
 def test_benchmark_seeds_must_be_held_out(study, tmp_path):
