@@ -193,23 +193,13 @@ def performance_profile(
 
 
 @dataclass(frozen=True)
-class PairedRunComparison:
-    """The claim "a > b" on paired seeds, over the training runs of both agents.
-
-    mean_difference is the mean over a's runs minus the mean over b's runs, averaged over the
-    seeds; ci_low/ci_high its two-level bootstrap interval at `confidence`; p_value the two-sided
-    bootstrap test of mean_difference = 0; equivalence_p the two one-sided tests (TOST) of
-    |mean_difference| < equivalence_margin (returns). adjusted_p and adjusted_equivalence_p are
-    Holm-adjusted over the report's family (see apply_holm); for a comparison on its own they
-    equal the raw p-values. verdict is one of VERDICTS."""
+class TestedClaim:
+    """What every tested claim carries: its bootstrap interval at `confidence`, the two-sided
+    p-value of 'no difference from 0', the equivalence test (TOST) within +/-equivalence_margin,
+    both p-values Holm-adjusted over a family (apply_holm; alone, equal to the raw ones) and the
+    verdict that follows, one of VERDICTS."""
 
     claim: str
-    a: str
-    b: str
-    n_runs_a: int
-    n_runs_b: int
-    n_seeds: int
-    mean_difference: float
     ci_low: float
     ci_high: float
     confidence: float
@@ -233,6 +223,23 @@ class PairedRunComparison:
             raise ValueError(f"{self.claim}: confidence must be in (0, 1), got {self.confidence}")
         if not self.equivalence_margin > 0:
             raise ValueError(f"{self.claim}: equivalence_margin must be positive, got {self.equivalence_margin}")
+
+
+@dataclass(frozen=True)
+class PairedRunComparison(TestedClaim):
+    """The claim "a > b" on paired seeds, over the training runs of both agents.
+
+    mean_difference is the mean over a's runs minus the mean over b's runs, averaged over the
+    seeds; ci_low/ci_high its two-level bootstrap interval; p_value the two-sided bootstrap test
+    of mean_difference = 0; equivalence_p the TOST of |mean_difference| < equivalence_margin
+    (returns); the rest as in TestedClaim."""
+
+    a: str
+    b: str
+    n_runs_a: int
+    n_runs_b: int
+    n_seeds: int
+    mean_difference: float
 
 
 def compare_runs_paired(
@@ -297,27 +304,17 @@ def compare_runs_paired(
 
 
 @dataclass(frozen=True)
-class Contrast:
+class Contrast(TestedClaim):
     """The claim "sum of weight x mean > 0" over several agents' runs x seeds matrices on the
     same seeds: e.g. (dqnrb - dqn) under one condition minus (dqnrb - dqn) under another, the
     part of a difference that a condition changes. terms holds (weight, name, runs) of each
     matrix; estimate the weighted sum of the matrices' means; the interval, the p-values and the
     verdict are those of compare_runs_paired (which is the contrast a - b), with every matrix's
-    runs redrawn independently and the seeds once for all. apply_holm corrects a family of them."""
+    runs redrawn independently and the seeds once for all."""
 
-    claim: str
     terms: tuple[tuple[float, str, int], ...]
     n_seeds: int
     estimate: float
-    ci_low: float
-    ci_high: float
-    confidence: float
-    p_value: float
-    equivalence_margin: float
-    equivalence_p: float
-    adjusted_p: float
-    adjusted_equivalence_p: float
-    verdict: str
 
 
 def contrast(
