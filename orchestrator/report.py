@@ -399,19 +399,7 @@ def _benchmark_section(report: Report, run_dir: Path, config: ExperimentConfig, 
     )
 
     summary["comparisons"] = [c.__dict__ for c in comparisons]
-    improvements = []
-    for c in comparisons:
-        point, low, high = probability_of_improvement(
-            matrices[c.a], matrices[c.b], bench.bootstrap_samples, bench.confidence
-        )
-        improvements.append({"a": c.a, "b": c.b, "probability": point, "ci_low": low, "ci_high": high})
-    summary["probability_of_improvement"] = improvements
-    if improvements:
-        report.figure(
-            run_figures.probability_of_improvement_figure(improvements, "probability of improvement"),
-            "fig_probability_of_improvement",
-            "Probability of improvement P(a > b) for each claim's pair, over runs and seeds, with bootstrap CIs.",
-        )
+    summary["probability_of_improvement"] = _improvements(report, matrices, comparisons, bench, "")
     margin = comparisons[0].equivalence_margin if comparisons else 1.0
     report.heading("Paired comparisons over runs and seeds")
     report.paragraph(
@@ -475,12 +463,40 @@ def _final_section(report: Report, config: ExperimentConfig, table, summary: dic
         "These seeds (final_seeds) were used by no choice of this project: only by evodemo benchmark --final "
         "and this table. Headline claims are quoted from here."
     )
-    _agents_table(report, rows, config.benchmark.confidence)
+    bench = config.benchmark
+    _agents_table(report, rows, bench.confidence)
+    report.figure(
+        run_figures.agents_over_runs_figure(rows, bench.confidence, f"agents on the {len(seeds)} final seeds"),
+        "fig5_agents_final",
+        "Figure 5 on the final seeds: mean and IQM per agent over runs and seeds with bootstrap CIs; each dot is "
+        "one run's mean.",
+    )
     _comparisons_table(report, comparisons)
+    summary["final"]["probability_of_improvement"] = _improvements(report, matrices, comparisons, bench, "_final")
     validation = {row["agent"]: row["mean"] for row in summary.get("agents", [])}
     student = _student_section(report, matrices, config, validation)
     if student is not None:
         summary["final"]["student"] = student
+
+
+def _improvements(report: Report, matrices, comparisons: list, bench: BenchmarkSettings, suffix: str) -> list[dict]:
+    """The probability of improvement of each claim's pair, and its figure (fig_probability_of_improvement
+    + suffix); the rows, for summary.json."""
+    improvements = []
+    for c in comparisons:
+        point, low, high = probability_of_improvement(
+            matrices[c.a], matrices[c.b], bench.bootstrap_samples, bench.confidence
+        )
+        improvements.append({"a": c.a, "b": c.b, "probability": point, "ci_low": low, "ci_high": high})
+    if improvements:
+        seeds = "final seeds" if suffix else "benchmark seeds"
+        report.figure(
+            run_figures.probability_of_improvement_figure(improvements, f"probability of improvement, {seeds}"),
+            f"fig_probability_of_improvement{suffix}",
+            f"Probability of improvement P(a > b) for each claim's pair on the {seeds}, over runs and seeds, with "
+            "bootstrap CIs.",
+        )
+    return improvements
 
 
 def _ga_runs_text(runs: int) -> str:

@@ -292,6 +292,11 @@ def test_run_trains_the_learners_its_config_plans_and_benchmarks_the_final_seeds
     assert not outcome["benchmark"].failed
     report = (tmp_path / "run" / "report.md").read_text()
     assert "## Final test set: 3 seeds that decided nothing" in report
+    for name in ("fig5_agents_final", "fig_probability_of_improvement_final"):  # the headline's figures
+        assert f"](figures/{name}.png)" in report and (tmp_path / "run" / "figures" / f"{name}.svg").is_file()
+    final = json.loads((tmp_path / "run" / "summary.json").read_text())["final"]
+    pairs = [(row["a"], row["b"]) for row in final["probability_of_improvement"]]
+    assert pairs == [(c["a"], c["b"]) for c in final["comparisons"]] and ("ppobc", "ppo") not in pairs
     again = run_study(config, tmp_path / "run", final=True, use_ray=False, progress=False)
     assert again["benchmark"].rows_written == 0
     assert sorted(again["training"].skipped) == ["dqn/run-0", "ppobc/run-0", "ppobc/run-1"]  # BC is there
