@@ -360,8 +360,8 @@ def _comparisons_table(report: Report, comparisons: list) -> None:
                 c.n_seeds,
                 c.mean_difference,
                 f"[{c.ci_low:.2f}, {c.ci_high:.2f}]",
-                c.p_value,
-                c.adjusted_p,
+                f"{c.p_value:.2g}",  # p-values in two significant digits: 0.0024, not 0.00
+                f"{c.adjusted_p:.2g}",
                 c.verdict,
             ]
             for c in comparisons
