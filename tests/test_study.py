@@ -104,6 +104,7 @@ def test_run_from_the_command_line_reports_its_stages_and_writes_a_report_with_e
         "fig5_agents",
         "fig6_episodes",
         "fig_learning_curves",
+        "fig_learning_curves_seconds",
         "fig_performance_profile",
         "fig_probability_of_improvement",
     ):
@@ -111,7 +112,7 @@ def test_run_from_the_command_line_reports_its_stages_and_writes_a_report_with_e
         assert (study.run_dir / "figures" / f"{figure}.png").is_file()
         assert (study.run_dir / "figures" / f"{figure}.svg").is_file()
     html = (study.run_dir / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 8
+    assert html.count("data:image/png;base64,") == 9
     assert "The paper's findings next to this run" in text
 
 
