@@ -20,7 +20,7 @@ from orchestrator.errors import UserError
 from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
-from workloads.evaluation.benchmark import AgentSpec, benchmark_rows, find_learners, generator_seed
+from workloads.evaluation.benchmark import BASELINES, AgentSpec, benchmark_rows, find_learners, generator_seed
 
 RESULTS_SCHEMA = pa.schema(
     [
@@ -182,7 +182,7 @@ def run_benchmark(
     done = _done(store)
     studies = [(study, [*baseline_specs(config, ("random", "rule_based", "ga")), *learners], seeds, config.horizon)]
     if not final:
-        short = baseline_specs(config, ("random", "rule_based", "ga", "optimum"))
+        short = baseline_specs(config, BASELINES)
         studies.append(
             (SHORT_HORIZON, short, seeds[: config.benchmark.short_horizon_seeds], config.benchmark.short_horizon_steps)
         )
@@ -252,7 +252,7 @@ def _fingerprint(spec: AgentSpec, config: ExperimentConfig) -> str:
 def current_fingerprints(config: ExperimentConfig, models_dir: Path | None) -> dict[tuple, str]:
     """{(agent, run): fingerprint} of the baselines, the GA's runs and every learner run in
     models_dir as they are now: the rows the report may use."""
-    specs = baseline_specs(config, ("random", "rule_based", "ga", "optimum"))
+    specs = baseline_specs(config, BASELINES)
     if models_dir is not None and Path(models_dir).is_dir():
         specs += find_learners(Path(models_dir))
     return {(spec.name, spec.run): _fingerprint(spec, config) for spec in specs}

@@ -19,6 +19,7 @@ from orchestrator.run_storage import RemoteDir
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.baselines import RuleBasedPolicy
 from workloads.evaluation import figures, run_figures
+from workloads.evaluation.benchmark import BASELINES
 from workloads.evaluation.episodes import replay_trace
 from workloads.evaluation.run_statistics import (
     apply_holm,
@@ -297,7 +298,7 @@ def _claims(names: list[str]) -> list[tuple[str, str, str]]:
     """(claim, a, b) of the paper's findings present among `names`, then every learner beyond
     the paper against the paper learner it extends and against ppobc: the family the report
     corrects with Holm."""
-    learners = [n for n in names if n not in ("random", "rule_based", "ga", "optimum")]
+    learners = [n for n in names if n not in BASELINES]
     claims = []
     for claim, a, b, _ in PAPER_FINDINGS:
         pairs = [(a, learner) for learner in learners] if b is None else [(a, b)]
@@ -509,7 +510,7 @@ def _student_section(
     """The best learner's gap to the GA over runs and seeds, beside the GA's own spread over
     its seeds; the best learner is the one with the highest mean in `chosen_on` (the
     validation set's means) when given, else on these seeds."""
-    learners = [a for a in figures.agent_order(matrices) if a not in ("random", "rule_based", "ga", "optimum")]
+    learners = [a for a in figures.agent_order(matrices) if a not in BASELINES]
     if "ga" not in matrices or not learners:
         return None
     bench = config.benchmark
