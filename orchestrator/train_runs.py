@@ -22,12 +22,9 @@ from orchestrator.run_storage import RemoteDir, RemoteRun, run_location
 from orchestrator.store import DemoStore, StoreError
 from workloads.artifacts import write_json
 from workloads.learners import registry
-from workloads.learners.common import MAX_RUNS, TrainingJob, run_seed
+from workloads.learners.common import MAX_RUNS, NOT_DECIDING_A_RUN, TrainingJob, run_seed
 
 RUN_PREFIX = "run-"
-# Shared train settings that do not change what a run learns: more runs add runs, they do not
-# retrain the finished ones; how often a run checkpoints does not change its result.
-NOT_DECIDING = ("runs", "checkpoint_every")
 
 
 def run_directory(models_dir: Path, learner: str, run: int) -> Path:
@@ -97,7 +94,7 @@ def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str, r
     spec = registry.get(learner)
     plain = config.to_dict()
     train = plain["train"]
-    shared = {key: value for key, value in train.items() if not isinstance(value, dict) and key not in NOT_DECIDING}
+    shared = {k: v for k, v in train.items() if not isinstance(v, dict) and k not in NOT_DECIDING_A_RUN}
     decided = {
         "train": {**shared, **{section: train[section] for section in spec.sections_read()}},
         "train_seeds": plain["train_seeds"],

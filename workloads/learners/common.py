@@ -579,7 +579,8 @@ def _read_manifest(directory: Path) -> dict | None:
 
 
 # Shared settings that do not change what one run computes: when it checkpoints, and how
-# many runs the study has (a run's own seed is settings.seed).
+# many runs the study has (a run's own seed is settings.seed). Both the checkpoint's identity
+# and the "already trained" check of orchestrator.train_runs leave them out.
 NOT_DECIDING_A_RUN = ("checkpoint_every", "runs")
 
 
