@@ -723,6 +723,11 @@ def _add_compare_command(commands) -> None:
     compare.add_argument("--final", action="store_true", help="compare on the final test seeds")
     compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
     compare.add_argument("--figure", metavar="FILE", help="also plot the agents under both runs (.png, .svg, .pdf)")
+    compare.add_argument(
+        "--improvement-figure",
+        metavar="FILE",
+        help="also plot, per agent pair, the probability that run_b's agent scores above run_a's on a seed",
+    )
     compare.set_defaults(handler=_compare)
 
 
@@ -746,6 +751,7 @@ def _compare(args) -> int:
 
     _check_output_file(args.json, "--json")
     _check_output_file(args.figure, "--figure")
+    _check_output_file(args.improvement_figure, "--improvement-figure")
     agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
     contrasts = _contrasts(args.contrast)
     result = compare_runs(args.run_a, args.run_b, agents, contrasts=contrasts, final=args.final)
@@ -755,7 +761,9 @@ def _compare(args) -> int:
         print(
             f"{row['agent']:>10}: {row['mean_a']:.2f} -> {row['mean_b']:.2f}, difference {row['mean_difference']:+.2f} "
             f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}], Holm p={row['adjusted_p']:.2g}, b > a: {row['verdict']} "
-            f"({row['runs_a']} and {row['runs_b']} runs, {row['n']} seeds)"
+            f"({row['runs_a']} and {row['runs_b']} runs, {row['n']} seeds); "
+            f"P(b > a) {row['probability_b_above_a']:.2f} [{row['probability_ci_low']:.2f}, "
+            f"{row['probability_ci_high']:.2f}]"
         )
     for row in result["contrasts"]:
         print(
@@ -773,6 +781,23 @@ def _compare(args) -> int:
         summaries = {f"a: {args.run_a}": result["summaries"]["a"], f"b: {args.run_b}": result["summaries"]["b"]}
         save_figure_as(conditions_figure(summaries, title=f"the same agents in two runs, {seeds}"), args.figure)
         print(f"wrote {args.figure}")
+    if args.improvement_figure:
+        from workloads.evaluation.figures import save_figure_as
+        from workloads.evaluation.run_figures import probability_of_improvement_figure
+
+        pairs = [
+            {
+                "a": f"{row['agent'].split(':')[-1]} (b)",
+                "b": f"{row['agent'].split(':')[0]} (a)",
+                "probability": row["probability_b_above_a"],
+                "ci_low": row["probability_ci_low"],
+                "ci_high": row["probability_ci_high"],
+            }
+            for row in result["agents"]
+        ]
+        title = f"probability of improvement, {seeds}\na = {args.run_a}, b = {args.run_b}"
+        save_figure_as(probability_of_improvement_figure(pairs, title), args.improvement_figure)
+        print(f"wrote {args.improvement_figure}")
     return 0
 
 

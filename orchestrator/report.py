@@ -745,7 +745,8 @@ def compare_runs(
 
     An entry of `agents` is an agent of both runs, or "x:y" for agent x of run A against agent
     y of run B (e.g. ppobc:bcpi); by default every agent both runs have. Each row tests "b > a"
-    with compare_runs_paired (both agents' runs redrawn, the seeds paired). A contrast (x, y)
+    with compare_runs_paired (both agents' runs redrawn, the seeds paired) and gives the
+    probability that b scores above a on a seed, with its interval. A contrast (x, y)
     adds three rows: x - y in run A, x - y in run B, and how much B changes it, (x - y)_B -
     (x - y)_A, the part of a difference that the condition B differs by explains. Every row of
     one call is a family for Holm. `final` compares the final test set. Returns {"study",
@@ -798,6 +799,9 @@ def compare_runs(
         name = in_a if in_a == in_b else f"{in_a}:{in_b}"
         c, matrices = compared(f"{name}: b > a", [(1.0, "b", by_b[in_b]), (-1.0, "a", by_a[in_a])])
         (_, _, b_matrix), (_, _, a_matrix) = matrices
+        improvement, improvement_low, improvement_high = probability_of_improvement(
+            b_matrix, a_matrix, bench.bootstrap_samples, bench.confidence
+        )
         rows.append(
             {
                 "agent": name,
@@ -806,6 +810,9 @@ def compare_runs(
                 "runs_a": int(a_matrix.shape[0]),
                 "runs_b": int(b_matrix.shape[0]),
                 "n": c.n_seeds,
+                "probability_b_above_a": improvement,
+                "probability_ci_low": improvement_low,
+                "probability_ci_high": improvement_high,
             }
         )
         found.append(c)

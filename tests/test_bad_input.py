@@ -219,6 +219,10 @@ CASES += [
         "cannot write 'a-file/rows.csv': the directory 'a-file' is a file",
     ),
     (["compare", "nowhere", "nowhere", "--json", "missing-dir/c.json"], "cannot write 'missing-dir/c.json'"),
+    (
+        ["compare", "nowhere", "nowhere", "--improvement-figure", "missing-dir/p.png"],
+        "cannot write 'missing-dir/p.png'",
+    ),
     (["search", "ga", "--seed", "1", "--plot", "foreign"], "cannot write 'foreign': it is a directory"),
 ]
 

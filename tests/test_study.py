@@ -350,6 +350,11 @@ def test_compare_pairs_the_agents_of_two_runs_over_their_common_seeds(study, oth
     assert rule_based["mean_difference"] == 0 and rule_based["ci_low"] == rule_based["ci_high"] == 0
     assert rule_based["verdict"] == "no difference"
     assert ga["adjusted_p"] >= ga["p_value"]  # the two rows are one Holm family
+    # P(b > a) per seed, ties counting half: one run each, so the seeds' mean of 1, 0.5 or 0.
+    wins = [1.0 if b[s] > a[s] else 0.5 if b[s] == a[s] else 0.0 for s in (1, 2, 3)]
+    assert ga["probability_b_above_a"] == pytest.approx(np.mean(wins))
+    assert ga["probability_ci_low"] <= ga["probability_b_above_a"] <= ga["probability_ci_high"]
+    assert rule_based["probability_b_above_a"] == rule_based["probability_ci_low"] == 0.5
     assert "ga:" in capsys.readouterr().out
     assert main(["compare", str(study.run_dir), str(tmp_path)]) == 2
     assert "no benchmark results" in capsys.readouterr().err
@@ -373,9 +378,11 @@ def test_compare_pairs_an_agent_of_one_run_with_another_agent_of_the_other(study
 def test_compare_contrasts_a_difference_between_two_runs_and_plots_them(study, other_run, tmp_path, capsys):
     out, figure = tmp_path / "compare.json", tmp_path / "compare.png"
     argv = ["compare", str(study.run_dir), str(other_run), "--agents", "ga", "--contrast", "ga-rule_based"]
-    assert main([*argv, "--json", str(out), "--figure", str(figure)]) == 0
+    improvement = tmp_path / "improvement.svg"
+    assert main([*argv, "--json", str(out), "--figure", str(figure), "--improvement-figure", str(improvement)]) == 0
     result = json.loads(out.read_text())
     (ga,) = result["agents"]
+    assert "ga (b) &gt; ga (a)" in improvement.read_text()  # the pair's row, labelled by run
     in_a, in_b, change = result["contrasts"]
     a, b = _returns(study.run_dir, "ga"), _returns(other_run, "ga")
     rule_based_a, rule_based_b = _returns(study.run_dir, "rule_based"), _returns(other_run, "rule_based")
