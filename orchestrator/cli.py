@@ -779,7 +779,15 @@ def _compare(args) -> int:
         from workloads.evaluation.run_figures import conditions_figure
 
         summaries = {f"a: {args.run_a}": result["summaries"]["a"], f"b: {args.run_b}": result["summaries"]["b"]}
-        save_figure_as(conditions_figure(summaries, title=f"the same agents in two runs, {seeds}"), args.figure)
+        contrast_rows = [
+            {
+                "label": f"{row['contrast']} " + ("change (b - a)" if row["in"] == "b - a" else f"in {row['in']}"),
+                **{k: row[k] for k in ("mean_difference", "ci_low", "ci_high")},
+            }
+            for row in result["contrasts"]
+        ]
+        title = f"the same agents in two runs, {seeds}"
+        save_figure_as(conditions_figure(summaries, title=title, contrasts=contrast_rows), args.figure)
         print(f"wrote {args.figure}")
     if args.improvement_figure:
         from workloads.evaluation.figures import save_figure_as

@@ -425,6 +425,23 @@ def test_conditions_figure_shows_each_agent_under_each_condition_with_its_runs(t
         conditions_figure({"a": {"dqn": {"mean": 1.0}}})
 
 
+def test_conditions_figure_adds_a_panel_of_contrasts_against_zero():
+    summaries = {"a": {"dqn": summarise_runs(np.arange(20.0).reshape(2, 10), samples=100)}}
+    contrasts = [
+        {"label": "dqnrb - dqn in a", "mean_difference": -0.3, "ci_low": -1.2, "ci_high": 0.6},
+        {"label": "dqnrb - dqn change (b - a)", "mean_difference": 2.0, "ci_low": 1.0, "ci_high": 3.5},
+    ]
+    figure = conditions_figure(summaries, contrasts=contrasts)
+    _, panel = figure.axes
+    assert [t.get_text() for t in panel.get_yticklabels()] == [row["label"] for row in contrasts]
+    (bars,) = [c for c in panel.containers if isinstance(c, ErrorbarContainer)]
+    np.testing.assert_allclose(bars.lines[0].get_xdata(), [-0.3, 2.0])
+    (segments,) = bars.lines[2]  # the horizontal intervals, one per row
+    np.testing.assert_allclose([seg[:, 0] for seg in segments.get_segments()], [[-1.2, 0.6], [1.0, 3.5]])
+    with pytest.raises(ValueError, match="contrast row 0 lacks"):
+        conditions_figure(summaries, contrasts=[{"label": "x"}])
+
+
 def test_learning_curve_bands_figure_draws_a_mean_per_learner_and_bands_over_runs(tmp_path):
     steps = np.array([0, 1_000, 10_000, 100_000])
     bands = {

@@ -131,14 +131,22 @@ def learning_curve_bands_figure(
     return figure
 
 
+CONTRAST_KEYS = ("label", "mean_difference", "ci_low", "ci_high")
+
+
 def conditions_figure(
-    summaries: Mapping[str, Mapping[str, Mapping]], confidence: float = 0.95, title: str = ""
+    summaries: Mapping[str, Mapping[str, Mapping]],
+    confidence: float = 0.95,
+    title: str = "",
+    contrasts: Sequence[Mapping] = (),
 ) -> Figure:
     """The same agents under two or more conditions (e.g. two run directories): per agent, one
     marker per condition with the mean's bootstrap interval over runs and seeds, and each run's
     mean as a dot beside it. summaries maps a condition's label to {agent: summarise_runs row};
-    the agents are shown in the order of their first appearance. Raises ValueError for no
-    conditions or a row missing a key."""
+    the agents are shown in the order of their first appearance. Contrasts (rows with label,
+    mean_difference, ci_low, ci_high: a difference under each condition and how much the
+    conditions change it) get a second panel, one interval per row against zero. Raises
+    ValueError for no conditions or a row missing a key."""
     if not summaries or not any(summaries.values()):
         raise ValueError("conditions_figure needs at least one condition with an agent")
     agents = list(dict.fromkeys(agent for rows in summaries.values() for agent in rows))
@@ -147,7 +155,18 @@ def conditions_figure(
             missing = [k for k in ("mean", "mean_ci_low", "mean_ci_high", "run_means") if k not in row]
             if missing:
                 raise ValueError(f"summary of {agent} under {label} lacks {missing}")
-    figure, ax = plt.subplots(figsize=(max(6, 1.6 * len(agents) + 2), 4.5), constrained_layout=True)
+    for i, row in enumerate(contrasts):
+        missing = [k for k in CONTRAST_KEYS if k not in row]
+        if missing:
+            raise ValueError(f"contrast row {i} lacks {missing}")
+    width_agents = max(6, 1.6 * len(agents) + 2)
+    if contrasts:
+        figure, (ax, contrast_ax) = plt.subplots(
+            1, 2, figsize=(width_agents + 6, 4.5), width_ratios=(width_agents, 6), constrained_layout=True
+        )
+        _contrast_panel(contrast_ax, contrasts, confidence)
+    else:
+        figure, ax = plt.subplots(figsize=(width_agents, 4.5), constrained_layout=True)
     width = 0.7 / len(summaries)
     for k, (label, rows) in enumerate(summaries.items()):
         offset = (k - (len(summaries) - 1) / 2) * width
@@ -166,3 +185,17 @@ def conditions_figure(
     ax.legend(fontsize="small")
     ax.set_title(title)
     return figure
+
+
+def _contrast_panel(ax, contrasts: Sequence[Mapping], confidence: float) -> None:
+    """One horizontal interval per contrast row, first on top, against a dashed zero."""
+    y = np.arange(len(contrasts))
+    point = np.array([row["mean_difference"] for row in contrasts], dtype=float)
+    errors = [point - [row["ci_low"] for row in contrasts], [row["ci_high"] for row in contrasts] - point]
+    ax.errorbar(point, y, xerr=errors, fmt="o", capsize=4, color="tab:purple")
+    ax.axvline(0.0, color="black", ls="--", lw=0.8)
+    ax.set_yticks(y, [row["label"] for row in contrasts])
+    ax.invert_yaxis()
+    ax.set_xlabel(f"mean difference, {confidence:.0%} CI over runs and seeds")
+    ax.grid(axis="x", alpha=0.3)
+    ax.set_title("contrasts")
