@@ -51,19 +51,30 @@ def probability_of_improvement_figure(rows: Sequence[Mapping], title: str = "") 
         missing = [k for k in PROBABILITY_KEYS if k not in row]
         if missing:
             raise ValueError(f"probability-of-improvement row {i} lacks {missing}")
-    y = np.arange(len(rows))
-    probability = np.array([row["probability"] for row in rows], dtype=float)
-    errors = [probability - [row["ci_low"] for row in rows], [row["ci_high"] for row in rows] - probability]
     figure, ax = plt.subplots(figsize=(7, 0.45 * len(rows) + 1.5), constrained_layout=True)
-    ax.errorbar(probability, y, xerr=errors, fmt="o", capsize=4, color="tab:blue")
-    ax.axvline(0.5, color="black", ls="--", lw=0.8)
-    ax.set_yticks(y, [f"{row['a']} > {row['b']}" for row in rows])
-    ax.invert_yaxis()  # first pair on top, as in the report's table
+    _intervals(
+        ax,
+        [f"{row['a']} > {row['b']}" for row in rows],
+        [(row["probability"], row["ci_low"], row["ci_high"]) for row in rows],
+        reference=0.5,
+        color="tab:blue",
+    )
     ax.set_xlim(0, 1)
     ax.set_xlabel("probability of improvement P(a > b)")
-    ax.grid(axis="x", alpha=0.3)
     ax.set_title(title)
     return figure
+
+
+def _intervals(ax, labels: Sequence[str], intervals: Sequence[tuple], reference: float, color: str) -> None:
+    """One horizontal (point, low, high) interval per label, the first on top (as in the
+    report's tables), against a dashed line at `reference`."""
+    y = np.arange(len(labels))
+    point, low, high = (np.array(column, dtype=float) for column in zip(*intervals, strict=True))
+    ax.errorbar(point, y, xerr=[point - low, high - point], fmt="o", capsize=4, color=color)
+    ax.axvline(reference, color="black", ls="--", lw=0.8)
+    ax.set_yticks(y, labels)
+    ax.invert_yaxis()
+    ax.grid(axis="x", alpha=0.3)
 
 
 def agents_over_runs_figure(rows: Sequence[Mapping], confidence: float = 0.95, title: str = "") -> Figure:
@@ -189,13 +200,7 @@ def conditions_figure(
 
 def _contrast_panel(ax, contrasts: Sequence[Mapping], confidence: float) -> None:
     """One horizontal interval per contrast row, first on top, against a dashed zero."""
-    y = np.arange(len(contrasts))
-    point = np.array([row["mean_difference"] for row in contrasts], dtype=float)
-    errors = [point - [row["ci_low"] for row in contrasts], [row["ci_high"] for row in contrasts] - point]
-    ax.errorbar(point, y, xerr=errors, fmt="o", capsize=4, color="tab:purple")
-    ax.axvline(0.0, color="black", ls="--", lw=0.8)
-    ax.set_yticks(y, [row["label"] for row in contrasts])
-    ax.invert_yaxis()
+    intervals = [(row["mean_difference"], row["ci_low"], row["ci_high"]) for row in contrasts]
+    _intervals(ax, [row["label"] for row in contrasts], intervals, reference=0.0, color="tab:purple")
     ax.set_xlabel(f"mean difference, {confidence:.0%} CI over runs and seeds")
-    ax.grid(axis="x", alpha=0.3)
     ax.set_title("contrasts")
