@@ -795,8 +795,8 @@ def _compare(args) -> int:
 
         pairs = [
             {
-                "a": f"{row['agent'].split(':')[-1]} (b)",
-                "b": f"{row['agent'].split(':')[0]} (a)",
+                "a": f"{row['agent_b']} (b)",
+                "b": f"{row['agent_a']} (a)",
                 "probability": row["probability_b_above_a"],
                 "ci_low": row["probability_ci_low"],
                 "ci_high": row["probability_ci_high"],

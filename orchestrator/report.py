@@ -750,7 +750,8 @@ def compare_runs(
     adds three rows: x - y in run A, x - y in run B, and how much B changes it, (x - y)_B -
     (x - y)_A, the part of a difference that the condition B differs by explains. Every row of
     one call is a family for Holm. `final` compares the final test set. Returns {"study",
-    "agents": [...], "contrasts": [...], "summaries": {"a": {...}, "b": {...}}} (summaries:
+    "agents": [...], "contrasts": [...], "summaries": {"a": {...}, "b": {...}}} (an agents row
+    names its entry as "agent" and its two sides as "agent_a" and "agent_b"; summaries:
     summarise_runs of each agent compared, for the figure)."""
     study = FINAL if final else BENCHMARK
     runs_by = []
@@ -805,6 +806,8 @@ def compare_runs(
         rows.append(
             {
                 "agent": name,
+                "agent_a": in_a,
+                "agent_b": in_b,
                 "mean_a": float(a_matrix.mean()),
                 "mean_b": float(b_matrix.mean()),
                 "runs_a": int(a_matrix.shape[0]),

@@ -363,10 +363,13 @@ def test_compare_pairs_the_agents_of_two_runs_over_their_common_seeds(study, oth
 
 
 def test_compare_pairs_an_agent_of_one_run_with_another_agent_of_the_other(study, other_run, tmp_path):
-    out = tmp_path / "compare.json"
-    assert main(["compare", str(study.run_dir), str(other_run), "--agents", "ppobc:ga", "--json", str(out)]) == 0
+    out, improvement = tmp_path / "compare.json", tmp_path / "improvement.svg"
+    argv = ["compare", str(study.run_dir), str(other_run), "--agents", "ppobc:ga", "--json", str(out)]
+    assert main([*argv, "--improvement-figure", str(improvement)]) == 0
     (row,) = json.loads(out.read_text())["agents"]
-    assert row["agent"] == "ppobc:ga" and row["n"] == 3 and (row["runs_a"], row["runs_b"]) == (2, 1)
+    assert row["agent"] == "ppobc:ga" and (row["agent_a"], row["agent_b"]) == ("ppobc", "ga")
+    assert row["n"] == 3 and (row["runs_a"], row["runs_b"]) == (2, 1)
+    assert "ga (b) &gt; ppobc (a)" in improvement.read_text()  # each side named by its own agent
     ppobc = _all_runs(study.run_dir, "ppobc")
     assert len(ppobc) == 2 * 4  # two runs on the study's four seeds
     per_seed = [np.mean([value for seed, value in ppobc if seed == s]) for s in (1, 2, 3)]
