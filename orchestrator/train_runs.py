@@ -91,16 +91,18 @@ def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str, r
     and settings it does not read (another learner's, demonstrations it never sees) do not count."""
     # Besides the shared budget, evaluation and seed: the sections the learner reads (BC's
     # too for a learner that starts from BC: a new BC is a new start).
+    # Shared settings it never reads (bc: the env-step budget) do not count either.
     spec = registry.get(learner)
     plain = config.to_dict()
     train = plain["train"]
-    shared = {k: v for k, v in train.items() if not isinstance(v, dict) and k not in NOT_DECIDING_A_RUN}
+    ignored = (*NOT_DECIDING_A_RUN, *spec.ignores_shared)
+    shared = {k: v for k, v in train.items() if not isinstance(v, dict) and k not in ignored}
     decided = {
         "train": {**shared, **{section: train[section] for section in spec.sections_read()}},
         "train_seeds": plain["train_seeds"],
         "eval_seeds": plain["eval_seeds"],
         "plant": plain["plant"],
-        "timesteps_override": timesteps,
+        "timesteps_override": None if "timesteps" in spec.ignores_shared else timesteps,
         "run": run,
         "run_seed": run_seed(config.train.seed, run),
     }
@@ -125,18 +127,24 @@ def job_from_config(config: ExperimentConfig, run_dir: Path, settings=None, run:
     )
 
 
-def _already_trained(run_dir: Path | RemoteRun, job_config: dict) -> bool:
-    """A finished run (metrics.json) trained with `job_config`."""
+def _already_trained(run_dir: Path | RemoteRun, job_config: dict, learner: str) -> bool:
+    """A finished run (metrics.json) trained with `job_config`. A record that still holds the
+    shared settings the learner ignores (written before they were left out) matches too."""
     if isinstance(run_dir, RemoteRun):
         remote = run_dir.remote
-        resolved = remote.read_text("config.yaml") if remote.is_file("metrics.json") else None
-        return resolved is not None and yaml.safe_load(resolved) == job_config
-    resolved = run_dir / "config.yaml"
-    return (
-        (run_dir / "metrics.json").is_file()
-        and resolved.is_file()
-        and yaml.safe_load(resolved.read_text()) == job_config
-    )
+        text = remote.read_text("config.yaml") if remote.is_file("metrics.json") else None
+    else:
+        resolved = run_dir / "config.yaml"
+        text = resolved.read_text() if (run_dir / "metrics.json").is_file() and resolved.is_file() else None
+    if text is None:
+        return False
+    stored = yaml.safe_load(text)
+    ignored = registry.get(learner).ignores_shared
+    if isinstance(stored, dict) and isinstance(stored.get("train"), dict):
+        stored["train"] = {k: v for k, v in stored["train"].items() if k not in ignored}
+        if "timesteps" in ignored and "timesteps_override" in stored:
+            stored["timesteps_override"] = None
+    return stored == job_config
 
 
 def run_learner(
@@ -310,7 +318,7 @@ def train(
     job_configs = {(name, k): _job_config(config, timesteps, name, k) for name, k in pairs}
     todo = []
     for name, k in pairs:
-        if _already_trained(where(name, k), job_configs[(name, k)]):
+        if _already_trained(where(name, k), job_configs[(name, k)], name):
             report.skipped.append(run_key(name, k))
         else:
             todo.append((name, k))

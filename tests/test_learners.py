@@ -25,7 +25,7 @@ from workloads.evaluation.episodes import play
 from workloads.learners import registry
 from workloads.learners.bc import BCSettings, bc_policy_for, train_bc
 from workloads.learners.bcpi import BCPISettings
-from workloads.learners.common import MissingDemonstrationsError, TrainingJob
+from workloads.learners.common import NOT_DECIDING_A_RUN, MissingDemonstrationsError, TrainingJob
 from workloads.learners.loading import load_agent, load_bc_state
 from workloads.learners.sb3 import PPOSettings, copy_bc_into_ppo, preload_replay_buffer
 
@@ -265,8 +265,9 @@ FROM_DEMONSTRATIONS = {"bc", "dqnrb", "dqn_sym", "dqfd"}
 FROM_BC = {"ppobc", "ppobc_kl", "bcpi"}
 RETRAINING_RULES = [
     # (what changes in the config, the learners trained again): the README's rules, written out.
-    ("shared budget", {"train": {"timesteps": 700}}, PAPER_AND_BEYOND),
-    ("evaluation", {"train": {"eval_freq": 200}}, PAPER_AND_BEYOND),
+    # bc's budget is its epochs, and it evaluates after every tenth of them.
+    ("shared budget", {"train": {"timesteps": 700}}, PAPER_AND_BEYOND - {"bc"}),
+    ("evaluation", {"train": {"eval_freq": 200}}, PAPER_AND_BEYOND - {"bc"}),
     ("final evaluation", {"train": {"final_eval_episodes": 3}}, PAPER_AND_BEYOND),
     ("training seed", {"train": {"seed": 1}}, PAPER_AND_BEYOND),
     ("train seeds", {"train_seeds": "20000-20099"}, PAPER_AND_BEYOND),
@@ -298,8 +299,19 @@ def test_a_learner_is_trained_again_exactly_when_a_setting_that_decides_it_chang
     assert differs == retrained
 
 
-def test_a_timesteps_override_retrains_every_learner():
-    assert all(_job_config(TINY, 700, name) != _job_config(TINY, None, name) for name in registry.names())
+def test_a_timesteps_override_retrains_every_learner_that_reads_timesteps():
+    differs = {name for name in registry.names() if _job_config(TINY, 700, name) != _job_config(TINY, None, name)}
+    assert differs == PAPER_AND_BEYOND - {"bc"}
+
+
+def test_a_learner_ignores_only_shared_settings_that_decide_a_run_elsewhere():
+    deciding = set(TINY.train.shared()) - set(NOT_DECIDING_A_RUN)
+    assert {
+        name: spec.ignores_shared
+        for name, spec in ((n, registry.get(n)) for n in registry.names())
+        if spec.ignores_shared
+    } == {"bc": ("timesteps", "eval_freq")}
+    assert all(set(registry.get(name).ignores_shared) <= deciding for name in registry.names())
 
 
 def test_a_learner_is_retrained_only_when_settings_it_reads_change(tmp_path, demo_store):
@@ -311,3 +323,21 @@ def test_a_learner_is_retrained_only_when_settings_it_reads_change(tmp_path, dem
     # ppobc starts from BC: a new BC is a new start. ppo reads neither section.
     assert again.skipped == ["ppo/run-0"] and sorted(again.metrics) == ["bc/run-0", "ppobc/run-0"]
     assert again.metrics["ppobc/run-0"]["bc_run"] == str(run_directory(tmp_path / "models", "bc", 0).resolve())
+
+
+def test_a_bc_run_recorded_with_the_env_step_budget_is_not_trained_again_for_a_new_one(tmp_path, demo_store):
+    first = train(TINY, ["bc"], tmp_path / "models", demo_store, use_ray=False, progress=False)
+    record = run_directory(tmp_path / "models", "bc", 0) / "config.yaml"
+    decided = yaml.safe_load(record.read_text())
+    assert "timesteps" not in decided["train"] and "eval_freq" not in decided["train"]
+    # What older code recorded: the shared budget and evaluation interval, which bc never read.
+    decided["train"] |= {"timesteps": TINY.train.timesteps, "eval_freq": TINY.train.eval_freq}
+    record.write_text(yaml.safe_dump(decided))
+    longer = replace(TINY, train=replace(TINY.train, timesteps=2 * TINY.train.timesteps))
+    again = train(longer, ["bc"], tmp_path / "models", demo_store, use_ray=False, progress=False)
+    assert sorted(first.metrics) == again.skipped == ["bc/run-0"] and not again.metrics
+    more_epochs = replace(longer.train, bc=replace(TINY.train.bc, epochs=TINY.train.bc.epochs + 1))
+    changed = train(
+        replace(longer, train=more_epochs), ["bc"], tmp_path / "models", demo_store, use_ray=False, progress=False
+    )
+    assert sorted(changed.metrics) == ["bc/run-0"]

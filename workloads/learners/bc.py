@@ -157,5 +157,6 @@ registry.register(
         paper=True,
         tunable=True,
         budget=lambda train, timesteps: train.bc.epochs,
+        ignores_shared=("timesteps", "eval_freq"),
     )
 )

@@ -590,9 +590,11 @@ def training_identity(job: TrainingJob, learner: str) -> str:
     try:
         spec = registry.get(learner)
         sections, budget = spec.sections_read(), spec.budget_of(job.settings, job.timesteps)
-    except SettingError:  # a learner outside the registry: every section counts
+        ignored = (*NOT_DECIDING_A_RUN, *spec.ignores_shared)
+    except SettingError:  # a learner outside the registry: every section and setting counts
         sections, budget = tuple(registry.settings_sections()), job.budget
-    shared = {k: v for k, v in job.settings.shared().items() if k not in NOT_DECIDING_A_RUN}
+        ignored = NOT_DECIDING_A_RUN
+    shared = {k: v for k, v in job.settings.shared().items() if k not in ignored}
     key = {
         "learner": learner,
         "budget": budget,

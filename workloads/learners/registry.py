@@ -54,6 +54,9 @@ class LearnerSpec:
     budget: Callable | None = None
     """budget(train_settings, timesteps_override) -> its budget in budget_unit; default: the
     override, else train.timesteps."""
+    ignores_shared: tuple[str, ...] = ()
+    """Shared train settings it never reads (bc, whose budget is its epochs: timesteps and
+    eval_freq): changing them, or a --timesteps override, does not train it again."""
     extends: str | None = None
     """For a learner beyond the paper: the paper learner it builds on (registered before it);
     the report tests it against that one as well as against ppobc."""
