@@ -1,9 +1,10 @@
-# A learner study small enough for a test (merged over configs/quick.yaml and tests/tiny.yaml).
+# A learner study small enough for a test (merged over configs/quick.yaml and tests/tiny.yaml);
+# at 1,600 steps a trial has rungs at 400 and 800, and 3 of the 5 trials stop early.
 eval_seeds: "30000-30001"
 tune:
   trials: 5
   concurrency: 1
-  timesteps: 2400
+  timesteps: 1600
   eval_freq: 400
   grace_period: 400
   reduction_factor: 2
