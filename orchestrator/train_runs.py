@@ -22,7 +22,7 @@ from orchestrator.run_storage import RemoteDir, RemoteRun, run_location
 from orchestrator.store import DemoStore, StoreError
 from workloads.artifacts import write_json
 from workloads.learners import registry
-from workloads.learners.common import MAX_RUNS, NOT_DECIDING_A_RUN, TrainingJob, run_seed
+from workloads.learners.common import MAX_RUNS, TrainingJob, deciding_shared, run_seed
 
 RUN_PREFIX = "run-"
 
@@ -89,26 +89,34 @@ def load_demonstrations(config: ExperimentConfig, location: str):
 def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str, run: int = 0) -> dict:
     """What decides a learner's training run: one trained with the same is not trained again,
     and settings it does not read (another learner's, demonstrations it never sees) do not count."""
-    # Besides the shared budget, evaluation and seed: the sections the learner reads (BC's
-    # too for a learner that starts from BC: a new BC is a new start).
-    # Shared settings it never reads (bc: the env-step budget) do not count either.
+    # Besides the shared budget, evaluation and seed (those the learner reads): the sections
+    # it reads (BC's too for a learner that starts from BC: a new BC is a new start).
     spec = registry.get(learner)
     plain = config.to_dict()
     train = plain["train"]
-    ignored = (*NOT_DECIDING_A_RUN, *spec.ignores_shared)
-    shared = {k: v for k, v in train.items() if not isinstance(v, dict) and k not in ignored}
+    shared = {k: v for k, v in train.items() if not isinstance(v, dict)}
     decided = {
         "train": {**shared, **{section: train[section] for section in spec.sections_read()}},
         "train_seeds": plain["train_seeds"],
         "eval_seeds": plain["eval_seeds"],
         "plant": plain["plant"],
-        "timesteps_override": None if "timesteps" in spec.ignores_shared else timesteps,
+        "timesteps_override": timesteps,
         "run": run,
         "run_seed": run_seed(config.train.seed, run),
     }
     if spec.depends_on_demonstrations:
         decided |= {"demo_seeds": plain["demo_seeds"], "demo_settings_id": config.demo_settings_id()}
-    return decided
+    return _deciding(decided, learner)
+
+
+def _deciding(record: dict, learner: str) -> dict:
+    """A record of what decided a run of `learner` without what does not (deciding_shared;
+    a --timesteps override when it ignores timesteps): how a new record is written and how an
+    older one, which may hold them, is read."""
+    record = {**record, "train": deciding_shared(record["train"], learner)}
+    if "timesteps" in registry.get(learner).ignores_shared and "timesteps_override" in record:
+        record["timesteps_override"] = None
+    return record
 
 
 def job_from_config(config: ExperimentConfig, run_dir: Path, settings=None, run: int = 0, **fields) -> TrainingJob:
@@ -128,8 +136,8 @@ def job_from_config(config: ExperimentConfig, run_dir: Path, settings=None, run:
 
 
 def _already_trained(run_dir: Path | RemoteRun, job_config: dict, learner: str) -> bool:
-    """A finished run (metrics.json) trained with `job_config`. A record that still holds the
-    shared settings the learner ignores (written before they were left out) matches too."""
+    """A finished run (metrics.json) trained with `job_config` (its record read as _deciding
+    reads it, so one of older code that kept settings the learner ignores matches too)."""
     if isinstance(run_dir, RemoteRun):
         remote = run_dir.remote
         text = remote.read_text("config.yaml") if remote.is_file("metrics.json") else None
@@ -139,11 +147,8 @@ def _already_trained(run_dir: Path | RemoteRun, job_config: dict, learner: str) 
     if text is None:
         return False
     stored = yaml.safe_load(text)
-    ignored = registry.get(learner).ignores_shared
     if isinstance(stored, dict) and isinstance(stored.get("train"), dict):
-        stored["train"] = {k: v for k, v in stored["train"].items() if k not in ignored}
-        if "timesteps" in ignored and "timesteps_override" in stored:
-            stored["timesteps_override"] = None
+        stored = _deciding(stored, learner)
     return stored == job_config
 
 

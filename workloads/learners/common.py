@@ -584,17 +584,23 @@ def _read_manifest(directory: Path) -> dict | None:
 NOT_DECIDING_A_RUN = ("checkpoint_every", "runs")
 
 
+def deciding_shared(settings: Mapping[str, object], learner: str) -> dict:
+    """`settings` without the shared train settings that do not decide a run of `learner`:
+    NOT_DECIDING_A_RUN, and those the learner ignores (none for a learner outside the
+    registry). Other keys (a settings section) stay."""
+    ignored = registry.get(learner).ignores_shared if learner in registry.names() else ()
+    return {k: v for k, v in settings.items() if k not in NOT_DECIDING_A_RUN and k not in ignored}
+
+
 def training_identity(job: TrainingJob, learner: str) -> str:
     """A digest of everything that decides a training run: a checkpoint resumes only the run
     it was made for."""
     try:
         spec = registry.get(learner)
         sections, budget = spec.sections_read(), spec.budget_of(job.settings, job.timesteps)
-        ignored = (*NOT_DECIDING_A_RUN, *spec.ignores_shared)
-    except SettingError:  # a learner outside the registry: every section and setting counts
+    except SettingError:  # a learner outside the registry: every section counts
         sections, budget = tuple(registry.settings_sections()), job.budget
-        ignored = NOT_DECIDING_A_RUN
-    shared = {k: v for k, v in job.settings.shared().items() if k not in ignored}
+    shared = deciding_shared(job.settings.shared(), learner)
     key = {
         "learner": learner,
         "budget": budget,
