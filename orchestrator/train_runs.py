@@ -233,11 +233,14 @@ class _Display:
         self.free_positions: list[int] = []
         self.done: set[str] = set()
 
-    def _bar(self, key: str) -> tqdm:
+    def _bar(self, key: str, steps: int) -> tqdm:
+        # A run first seen part-way (its first report, or resumed from a checkpoint) starts its
+        # bar there, so that the rate counts the steps made since, not steps / ~0 s.
         if key not in self.bars:
             position = self.free_positions.pop(0) if self.free_positions else len(self.bars) + 1
             self.bars[key] = tqdm(
                 total=self.budgets[key],
+                initial=min(self.budgets[key], steps),
                 desc=f"{key:>14}",
                 unit=self.units[key],
                 position=position,
@@ -254,8 +257,9 @@ class _Display:
             if state.get("done"):
                 self.finish(key)
                 continue
-            bar = self._bar(key)
-            bar.n = min(bar.total, int(state.get("timesteps", 0)))
+            steps = int(state.get("timesteps", 0))
+            bar = self._bar(key, steps)
+            bar.n = min(bar.total, steps)
             if state.get("eval_return") is not None:
                 bar.set_postfix(eval_return=f"{state['eval_return']:.2f}", refresh=False)
             bar.refresh()

@@ -15,7 +15,7 @@ from orchestrator.cli import main
 from orchestrator.config import load_config
 from orchestrator.errors import UserError
 from orchestrator.store import ResultsStore
-from orchestrator.train_runs import run_directory, train
+from orchestrator.train_runs import _Display, run_directory, train
 from workloads.learners import registry
 from workloads.learners.bcpi import BCPISettings
 from workloads.learners.common import run_seed
@@ -154,3 +154,16 @@ def test_commands_that_write_only_locally_refuse_a_uri_before_any_work(tmp_path,
     assert main(["teachers", "--config", QUICK, "--steps", "4", "--out", uri]) == 2
     assert "this command writes to a local directory" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_first_seen_part_way_starts_its_progress_bar_there():
+    display = _Display({"bc/run-0": 100}, {"bc/run-0": "epoch"}, enabled=True)
+    display.update({"bc/run-0": {"timesteps": 20}})
+    bar = display.bars["bc/run-0"]
+    # The rate counts the steps since the bar began: 20 done before it are not 20 per ~0 s.
+    assert (bar.n, bar.format_dict["initial"]) == (20, 20)
+    display.update({"bc/run-0": {"timesteps": 40, "eval_return": 1.5}})
+    assert bar.n == 40 and bar.format_dict["initial"] == 20
+    display.update({"bc/run-0": {"done": True}})
+    assert "bc/run-0" not in display.bars and display.finished.n == 1
+    display.close()
