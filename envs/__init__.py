@@ -5,6 +5,8 @@
 
 import gymnasium
 
+# First: the shared cache of compiled code must be in place before the plant's functions are defined.
+from envs import compile_cache  # noqa: F401
 from envs.core import Rollout, Trace, simulate
 from envs.env import SortingPlantEnv, observation_bounds
 from envs.params import CONTAINERS, MATERIALS, OBS_SIZE, PlantParams
