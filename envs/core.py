@@ -200,7 +200,7 @@ def observe(batches, acc, steps_done, state, thresholds, out):
 
 
 @numba.njit(cache=True)
-def _simulate_batch(
+def simulate_batch(
     sort_true,
     sort_false,
     sort_residue,
@@ -259,7 +259,7 @@ def _simulate_batch(
 
 
 @numba.njit(cache=True)
-def _env_step(
+def env_step(
     sort_true,
     sort_false,
     sort_residue,
@@ -344,9 +344,11 @@ def validate_actions(actions) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.int64)
 
 
-_NO_OBS = np.empty((0, 1, OBS_SIZE), dtype=np.float32)
-_NO_TRACE_STATES = np.empty((0, 1, STATE_SIZE), dtype=np.int64)
-_NO_TRACE_EVENTS = np.empty((0, 1, 3, 3))
+# Empty outputs for callers of simulate_batch that record no observations or trace (the
+# exhaustive search, and simulate when it is not asked for them).
+NO_OBSERVATIONS = np.empty((0, 1, OBS_SIZE), dtype=np.float32)
+NO_TRACE_STATES = np.empty((0, 1, STATE_SIZE), dtype=np.int64)
+NO_TRACE_EVENTS = np.empty((0, 1, 3, 3))
 
 
 def _run_batch(
@@ -358,11 +360,11 @@ def _run_batch(
     params: PlantParams,
     rewards: np.ndarray,
     returns: np.ndarray,
-    observations: np.ndarray = _NO_OBS,
-    trace_states: np.ndarray = _NO_TRACE_STATES,
-    trace_events: np.ndarray = _NO_TRACE_EVENTS,
+    observations: np.ndarray = NO_OBSERVATIONS,
+    trace_states: np.ndarray = NO_TRACE_STATES,
+    trace_events: np.ndarray = NO_TRACE_EVENTS,
 ) -> None:
-    _simulate_batch(
+    simulate_batch(
         scenario.sort_true,
         scenario.sort_false,
         scenario.sort_residue,
@@ -409,12 +411,12 @@ def simulate(
     states, qualities = initial_state(n_plants)
     rewards = np.empty((n_plants, horizon))
     returns = np.zeros(n_plants)
-    obs = np.empty((n_plants, horizon + 1, OBS_SIZE), dtype=np.float32) if observations else _NO_OBS
+    obs = np.empty((n_plants, horizon + 1, OBS_SIZE), dtype=np.float32) if observations else NO_OBSERVATIONS
     if trace:
         trace_states = np.empty((n_plants, horizon, STATE_SIZE), dtype=np.int64)
         trace_events = np.empty((n_plants, horizon, 3, 3))
     else:
-        trace_states, trace_events = _NO_TRACE_STATES, _NO_TRACE_EVENTS
+        trace_states, trace_events = NO_TRACE_STATES, NO_TRACE_EVENTS
     _run_batch(scenario, 0, actions, states, qualities, params, rewards, returns, obs, trace_states, trace_events)
     return Rollout(
         rewards=rewards,

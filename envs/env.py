@@ -121,7 +121,7 @@ class SortingPlantEnv(gym.Env):
             s.ensure(self._t + SCENARIO_CHUNK)
         obs = np.empty(OBS_SIZE, dtype=np.float32)
         p = self.params
-        reward = core._env_step(
+        reward = core.env_step(
             s.sort_true,
             s.sort_false,
             s.sort_residue,

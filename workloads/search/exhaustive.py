@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from tqdm import tqdm
 
 from envs import core
 from envs.params import PlantParams
 from envs.settings import InputError
+from workloads.progress import tracked
 
 # Prefix length enumerated in Python (one progress-bar tick each) when the tree is large.
 _SPLIT_ABOVE = 16
@@ -130,11 +130,11 @@ def best_sequence(
     ).reshape(2**free, split)
     show = progress if progress is not None else horizon >= 22
     best_return, best_actions, plant_steps = -np.inf, np.zeros(horizon, dtype=np.int8), 0
-    for prefix in tqdm(prefixes, desc=f"exhaustive T={horizon}", unit="subtree", disable=not show):
+    for prefix in tracked(prefixes, f"exhaustive T={horizon}", "subtrees", enabled=show):
         states, qualities = core.initial_state(1)
         rewards = np.empty((1, split))
         returns = np.zeros(1)
-        core._simulate_batch(
+        core.simulate_batch(
             *tables,
             scenario.batches,
             scenario.acc,
@@ -147,9 +147,9 @@ def best_sequence(
             params.press_time,
             rewards,
             returns,
-            core._NO_OBS,
-            core._NO_TRACE_STATES,
-            core._NO_TRACE_EVENTS,
+            core.NO_OBSERVATIONS,
+            core.NO_TRACE_STATES,
+            core.NO_TRACE_EVENTS,
         )
         plant_steps += split
         suffix = np.zeros(horizon - split, dtype=np.int64)

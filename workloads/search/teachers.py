@@ -9,11 +9,11 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from tqdm import tqdm
 
 from envs.params import PlantParams
 from workloads.baselines import RuleBasedPolicy
 from workloads.evaluation.episodes import play
+from workloads.progress import tracked
 from workloads.search.exhaustive import best_sequence
 from workloads.search.ga import GAConfig, run_ga
 from workloads.search.objectives import ga_config_within_budget
@@ -50,7 +50,7 @@ def compare_teachers(
     steps, else the long GA's best (which a variant may beat: a negative gap)."""
     exact = horizon <= 22
     rows = []
-    for seed in tqdm([int(s) for s in seeds], desc=f"teachers T={horizon}", unit="seed", disable=not progress):
+    for seed in tracked([int(s) for s in seeds], f"teachers T={horizon}", "seeds", enabled=progress):
         rule_based = play(RuleBasedPolicy(), seed, horizon, plant)
         if exact:
             reference = best_sequence(seed, horizon, plant, progress=False).best_return
