@@ -5,22 +5,23 @@ optimum; and the final test set, benchmarked only when asked for."""
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
 import pyarrow as pa
-from tqdm import tqdm
 
 from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig, check_bootstrap_draws
 from orchestrator.errors import UserError
+from orchestrator.run_lease import hold_lease
 from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
+from orchestrator.store.files import printable
 from workloads.evaluation.benchmark import BASELINES, AgentSpec, benchmark_rows, find_learners, generator_seed
+from workloads.progress import progress_bar
 
 RESULTS_SCHEMA = pa.schema(
     [
@@ -108,7 +109,7 @@ def _results_directory(models_dir, out_dir) -> Path | RemoteDir:
     models = Path(models_dir).resolve() if models_dir is not None else None
     if models is not None and models.name == "models" and models.parent != Path(models.anchor):
         return models.parent / "benchmark"
-    given = f"--models {str(models_dir)!r} is not RUN/models of a run directory" if models else "without --models"
+    given = f"--models {printable(models_dir)!r} is not RUN/models of a run directory" if models else "without --models"
     raise UserError(f"{given}: name the results directory with --out")
 
 
@@ -118,7 +119,7 @@ def check_models_directory(models_dir: str | Path) -> Path:
     remote = RemoteDir.parse(models_dir)
     if remote is not None:
         if not remote.exists():
-            raise UserError(f"--models {remote.text!r} does not exist; run evodemo train --out there first")
+            raise UserError(f"--models {remote.shown!r} does not exist; run evodemo train --out there first")
         return remote.pull(exact=True)
     if not Path(models_dir).is_dir():
         raise UserError(f"--models {str(models_dir)!r} is not a directory of trained learners; run evodemo train first")
@@ -173,12 +174,46 @@ def run_benchmark(
     }
     if models_dir is not None and not learners:
         raise UserError(
-            f"--models {str(models_dir)!r} holds no trained learner (no <learner>/run-<k>/agent.json); "
+            f"--models {printable(models_dir)!r} holds no trained learner (no <learner>/run-<k>/agent.json); "
             "give the models directory that evodemo train wrote"
         )
     _refuse_overlapping_models(learners, seeds, f"{study} ({len(seeds)} seeds)")
     out_dir = _results_directory(models_dir, out_dir)
-    store = ResultsStore(str(out_dir))
+    with hold_lease(out_dir, command="evodemo benchmark"):
+        return _benchmark_into(
+            out_dir,
+            config,
+            study,
+            seeds,
+            learners,
+            sources,
+            final,
+            started,
+            address=address,
+            workers=workers,
+            use_ray=use_ray,
+            progress=progress,
+        )
+
+
+def _benchmark_into(
+    out_dir: Path | RemoteDir,
+    config: ExperimentConfig,
+    study: str,
+    seeds: list[int],
+    learners: list[AgentSpec],
+    sources: dict[tuple, str],
+    final: bool,
+    started: float,
+    *,
+    address: str | None,
+    workers: int | None,
+    use_ray: bool,
+    progress: bool,
+) -> BenchmarkReport:
+    """run_benchmark() of `learners` (played from `sources` on object storage) into `out_dir`,
+    whose lease the caller holds."""
+    store = ResultsStore(out_dir.text if isinstance(out_dir, RemoteDir) else out_dir)
     done = _done(store)
     studies = [(study, [*baseline_specs(config, ("random", "rule_based", "ga")), *learners], seeds, config.horizon)]
     if not final:
@@ -194,10 +229,8 @@ def run_benchmark(
             size = config.benchmark.chunk_size
             source = sources.get((spec.name, spec.run)) if spec.run_dir is not None else None
             work += [(study_name, spec, todo[i : i + size], horizon, source) for i in range(0, len(todo), size)]
-    report = BenchmarkReport(out=str(out_dir), rows_skipped=len(done))
-    bar = tqdm(
-        total=sum(len(w[2]) for w in work), desc="benchmark", unit="episode", disable=not progress, file=sys.stderr
-    )
+    report = BenchmarkReport(out=str(out_dir), rows_skipped=len(done))  # str(): credentials masked
+    bar = progress_bar(sum(len(w[2]) for w in work), "benchmark", "episodes", enabled=progress)
 
     def record(item, outcome) -> None:
         study_name, spec, chunk = item[:3]

@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import signal
 import sys
 
 import numpy as np
 
 from envs.settings import EvodemoError
-from orchestrator.errors import UserError
+from orchestrator.errors import UserError, environment_refusal
 from orchestrator.run_storage import shown_below
+from orchestrator.store.files import printable, redact
 
 INTERNAL_ERROR = 3
 USER_ERROR = 2
@@ -136,7 +138,7 @@ def _env_plot(args) -> int:
     from workloads.evaluation.episodes import play, replay_trace
     from workloads.evaluation.figures import episode_figure, save_figure_as
 
-    _check_output_file(args.output, "-o")
+    _check_output_file(args.output, "-o", figure=True)
     episode = play(make_baseline(args.policy, args.policy_seed), args.seed, steps=args.steps)
     observations, trace = replay_trace(args.seed, episode.actions)
     figure = episode_figure(
@@ -147,9 +149,10 @@ def _env_plot(args) -> int:
     return 0
 
 
-def _check_output_file(path: str | None, option: str) -> None:
+def _check_output_file(path: str | None, option: str, figure: bool = False) -> None:
     """UserError, before any work, when a file this command is to write cannot be written
-    there: its directory is missing or is a file, or the path is a directory."""
+    there: its directory is missing or is a file, or the path is a directory; for a `figure`,
+    also when its suffix names no format matplotlib writes."""
     if path is None:
         return
     from pathlib import Path
@@ -163,6 +166,15 @@ def _check_output_file(path: str | None, option: str) -> None:
         raise UserError(
             f"{option}: cannot write {path!r}: the directory {str(parent)!r} {reason}; create it or give another path"
         )
+    if figure:
+        from matplotlib.figure import Figure
+
+        formats = Figure().canvas.get_supported_filetypes()
+        if target.suffix.lower().removeprefix(".") not in formats:
+            raise UserError(
+                f"{option}: cannot write a figure to {path!r}: end its name with the format, e.g. .png, .svg or "
+                f".pdf (matplotlib writes {', '.join(sorted(formats))})"
+            )
 
 
 def _seed_spec(text: str):
@@ -281,10 +293,10 @@ def _demos_generate(args) -> int:
         )
     print(
         f"{report.requested} seeds requested: {report.skipped} already stored, {report.written} written now "
-        f"({report.accepted} accepted), {len(report.failed)} failed, {report.wall_s:.1f} s; store {location}"
+        f"({report.accepted} accepted), {len(report.failed)} failed, {report.wall_s:.1f} s; store {printable(location)}"
     )
     for seed, error in sorted(report.failed.items()):
-        print(f"  seed {seed} failed: {error}", file=sys.stderr)
+        print(f"  seed {seed} failed: {redact(error)}", file=sys.stderr)
     return 1 if report.failed else 0
 
 
@@ -341,7 +353,7 @@ def _demos_verify(args) -> int:
     store = DemoStore(args.store)
     problems = store.verify()
     if not problems:
-        print(f"store {args.store}: every file is complete and readable")
+        print(f"store {printable(args.store)}: every file is complete and readable")
         return 0
     for problem in problems:
         print(f"{problem['file']}: {problem['problem']} (repair: {problem['repair']})")
@@ -440,7 +452,7 @@ def _search_ga(args) -> int:
     from envs.settings import SettingError
     from workloads.search.ga import GAConfig, check_ga_budget, run_ga
 
-    _check_output_file(args.plot, "--plot")
+    _check_output_file(args.plot, "--plot", figure=True)
     config = _load_config(args) if args.config else None
     ga_config = config.ga if config else GAConfig()
     params = config.plant if config else None
@@ -517,7 +529,7 @@ def _train(args) -> int:
             f"(kept the {metrics.get('kept')} model), {metrics['wall_s']:.0f} s -> {shown_below(out, *key.split('/'))}"
         )
     for key, error in report.failed.items():
-        print(f"{key:>14}: FAILED: {error}", file=sys.stderr)
+        print(f"{key:>14}: FAILED: {redact(error)}", file=sys.stderr)
     print(f"training took {report.wall_s:.0f} s")
     return 1 if report.failed else 0
 
@@ -579,7 +591,7 @@ def _benchmark(args) -> int:
         f"{report.wall_s:.0f} s -> {report.out}"
     )
     for what, error in report.failed.items():
-        print(f"  {what} failed: {error}", file=sys.stderr)
+        print(f"  {what} failed: {redact(error)}", file=sys.stderr)
     return 1 if report.failed else 0
 
 
@@ -603,7 +615,7 @@ def _run(args) -> int:
     )
     print(f"report: {outcome['report']} (and report.html beside it)")
     for what, error in failures.items():
-        print(f"  {what} failed: {error}", file=sys.stderr)
+        print(f"  {what} failed: {redact(error)}", file=sys.stderr)
     return 1 if failures else 0
 
 
@@ -635,6 +647,7 @@ def _add_tune_command(commands) -> None:
 def _tune(args) -> int:
     from orchestrator.tuning import (
         check_space_limits,
+        check_study_demonstrations,
         compare_ga_on_held_out,
         needs_demonstrations,
         parse_space,
@@ -649,6 +662,7 @@ def _tune(args) -> int:
         from orchestrator.train_runs import load_demonstrations
 
         demonstrations = load_demonstrations(config, _store_location(args, config))[0]
+        check_study_demonstrations(args.target, config, len(demonstrations))
     out = args.out or f"runs/{config.name}/tune-{args.target}"
     summary = run_study(
         args.target,
@@ -750,8 +764,8 @@ def _compare(args) -> int:
     from orchestrator.report import compare_runs
 
     _check_output_file(args.json, "--json")
-    _check_output_file(args.figure, "--figure")
-    _check_output_file(args.improvement_figure, "--improvement-figure")
+    _check_output_file(args.figure, "--figure", figure=True)
+    _check_output_file(args.improvement_figure, "--improvement-figure", figure=True)
     agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
     contrasts = _contrasts(args.contrast)
     result = compare_runs(args.run_a, args.run_b, agents, contrasts=contrasts, final=args.final)
@@ -809,6 +823,31 @@ def _compare(args) -> int:
     return 0
 
 
+def _add_config_commands(commands) -> None:
+    config = commands.add_parser("config", help="describe the experiment config")
+    sub = config.add_subparsers(dest="config_command", required=True, parser_class=_Parser)
+    schema = sub.add_parser("schema", help="print the JSON Schema of a config file (for YAML editors)")
+    schema.add_argument("-o", "--output", help="write it to this file instead of printing it")
+    schema.set_defaults(handler=_config_schema)
+
+
+def _config_schema(args) -> int:
+    import json
+
+    from orchestrator.config_schema import config_schema
+
+    _check_output_file(args.output, "-o")
+    text = json.dumps(config_schema(), indent=2) + "\n"
+    if args.output is None:
+        sys.stdout.write(text)
+        return 0
+    from pathlib import Path
+
+    Path(args.output).write_text(text)
+    print(f"wrote {args.output}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -820,12 +859,89 @@ def build_parser() -> argparse.ArgumentParser:
     _add_tune_command(commands)
     _add_teachers_command(commands)
     _add_compare_command(commands)
+    _add_config_commands(commands)
     return parser
 
 
+# The options that name where each command writes, by (sub)command name.
+_WRITES_TO = {
+    "generate": ("store",),
+    "verify": ("store",),
+    "compact": ("store",),
+    "export": ("minari_root",),
+    "query": ("output",),
+    "plot": ("output",),
+    "ga": ("plot",),
+    "train": ("out",),
+    "benchmark": ("out", "models"),
+    "run": ("out",),
+    "tune": ("out",),
+    "teachers": ("out",),
+    "report": ("run_dir",),
+    "compare": ("json", "figure", "improvement_figure"),
+    "schema": ("output",),
+}
+
+
+# Options that name a file, a directory or a URI, by their argparse dest.
+_LOCATION_OPTIONS = {
+    "store": "--store",
+    "out": "--out",
+    "models": "--models",
+    "output": "-o",
+    "minari_root": "--minari-root",
+    "json": "--json",
+    "figure": "--figure",
+    "improvement_figure": "--improvement-figure",
+    "plot": "--plot",
+    "tuned": "--tuned",
+    "run_dir": "RUN_DIR",
+    "run_a": "RUN_A",
+    "run_b": "RUN_B",
+}
+
+
+def _refuse_empty_locations(args) -> None:
+    """UserError for a location given as empty text: taken for 'not given', it would send the
+    command to its default location (`run --out ''` would start the study in runs/<name>)."""
+    for dest, option in _LOCATION_OPTIONS.items():
+        value = getattr(args, dest, None)
+        if isinstance(value, str) and not value.strip():
+            raise UserError(f"{option}: expected a path or URI, got {value!r}; leave the option out for its default")
+
+
+def _location_of(error: OSError, args) -> str:
+    """What a refused read or write was about, as it may be shown (credentials masked): the
+    file the error names, else where the command writes (its option, or the config's default)."""
+    if error.filename:
+        return repr(printable(os.fsdecode(error.filename)))
+    sub = [getattr(args, f"{name}_command", None) for name in ("demos", "env", "search", "config")]
+    command = next((name for name in sub if name), getattr(args, "command", None))
+    for option in _WRITES_TO.get(command, ()):
+        if getattr(args, option, None):
+            return repr(printable(getattr(args, option)))
+    defaults = {
+        "generate": lambda config: _store_location(args, config),
+        "train": lambda config: f"runs/{config.name}/models",
+        "run": lambda config: f"runs/{config.name}",
+        "tune": lambda config: f"runs/{config.name}/tune-{args.target}",
+    }
+    if command in defaults:
+        with contextlib.suppress(Exception):  # the config loaded once already; this is only a name
+            return repr(printable(defaults[command](_load_config(args))))
+    return f"the files of 'evodemo {command}'" if command else "a file"
+
+
 def main(argv: list[str] | None = None) -> int:
+    if hasattr(signal, "SIGXFSZ"):
+        # A write past a file-size limit then fails with EFBIG, said in one line below,
+        # instead of the signal killing the process mid-command.
+        with contextlib.suppress(ValueError):  # not the main thread: signals stay as they are
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    args = None
     try:
         args = build_parser().parse_args(argv)
+        _refuse_empty_locations(args)
         if getattr(args, "address", None) and not getattr(args, "no_ray", False):
             from orchestrator.ray_session import check_cluster_address
 
@@ -838,16 +954,27 @@ def main(argv: list[str] | None = None) -> int:
         # EVODEMO_DEBUG=1 shows the traceback.
         if os.environ.get("EVODEMO_DEBUG"):
             raise
-        print(f"error: {' '.join(str(error).split())}", file=sys.stderr)
+        print(f"error: {redact(' '.join(str(error).split()))}", file=sys.stderr)
         return USER_ERROR
     except KeyboardInterrupt:
         print("interrupted; finished work is kept, rerun the same command to continue", file=sys.stderr)
         return 130
     except Exception as error:
-        # Anything else is a fault of this program or a library below it, not of the input.
         if os.environ.get("EVODEMO_DEBUG"):
             raise
-        first = " ".join(str(error).split())[:300]
+        refusal = environment_refusal(error)
+        if refusal is not None:
+            # A full disk, a file-size limit, permissions, a bucket that refuses: the machine's
+            # or the storage's doing, not a bug. Files are published whole, so a rerun continues.
+            verb, cause, remedy = refusal
+            print(
+                f"error: cannot {verb} {_location_of(error, args)}: {cause}; {remedy}, then rerun the same "
+                "command (finished work is kept)",
+                file=sys.stderr,
+            )
+            return USER_ERROR
+        # Anything else is a fault of this program or a library below it, not of the input.
+        first = redact(" ".join(str(error).split()))[:300]
         print(
             f"internal error ({type(error).__name__}: {first}); this is a bug, not your input. "
             "Rerun with EVODEMO_DEBUG=1 for the traceback and report it.",

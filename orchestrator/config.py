@@ -163,6 +163,12 @@ class TuneSettings:
         check_evaluations(self.timesteps, self.eval_freq)
         at_least(self, 0, "seed")
         at_most(self, MAX_LEARNER_SEED, "seed")
+        if self.grace_period > self.timesteps * self.runs_per_trial:
+            raise SettingError(
+                "grace_period",
+                f"must be at most timesteps x runs_per_trial ({self.timesteps} x {self.runs_per_trial} steps), got "
+                f"{self.grace_period}: a trial ends before ASHA may stop it",
+            )
 
 
 @dataclass(frozen=True)
@@ -200,6 +206,12 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         """The checks that take two sections: budgets that are products of fields."""
         within(self, "horizon", 1, MAX_HORIZON)
+        # The default run directory is runs/<name>: a name with a separator, '..' or nothing
+        # would put it elsewhere (runs/ itself, or outside runs/).
+        if self.name in ("", ".", "..") or any(c in self.name for c in "/\\\0") or self.name != self.name.strip():
+            raise SettingError(
+                "name", f"must be a plain directory name (runs/<name> is the default run directory), got {self.name!r}"
+            )
         known = registry.names()
         for name, runs in self.learners.items():
             if name not in known:

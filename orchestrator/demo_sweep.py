@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-from tqdm import tqdm
 
 from envs.params import OBS_SIZE
 from orchestrator.config import ExperimentConfig
@@ -24,6 +23,7 @@ from orchestrator.seeds import bounded_seeds
 from orchestrator.store import EPISODES_SCHEMA, TRANSITIONS_SCHEMA, DemoStore, Part
 from workloads.artifacts import package_version
 from workloads.demos import Demonstration, demonstrate
+from workloads.progress import progress_bar
 
 MAX_CHUNK = 64
 TASK_RETRIES = 3
@@ -178,7 +178,7 @@ def generate(
         report.wall_s = time.perf_counter() - started
         return report
     origin = provenance()
-    bar = tqdm(total=len(todo), unit="seed", desc="demonstrations", disable=not progress, file=sys.stderr)
+    bar = progress_bar(len(todo), "demonstrations", "seeds", enabled=progress)
 
     def record(chunk: list[int], outcome) -> None:
         if isinstance(outcome, BaseException):

@@ -31,6 +31,7 @@ import pyarrow.compute as pc
 from envs import ENV_ID, OBS_SIZE
 from orchestrator.errors import UserError
 from orchestrator.store import DemoStore, StoreError, seed_filter
+from orchestrator.store.files import store_identity
 
 ALGORITHM_NAME = "evodemo genetic algorithm (best action sequence per scenario seed)"
 EPISODE_COLUMNS = [
@@ -98,7 +99,7 @@ def export_minari(
     env = gym.make(ENV_ID, max_episode_steps=horizon, **plant_params)
     selection = f"margin over rule-based >= {min_margin}" if min_margin is not None else "every accepted seed"
     description = (
-        f"GA demonstrations on {ENV_ID} exported from the evodemo store {store.location}: "
+        f"GA demonstrations on {ENV_ID} exported from the evodemo store {store_identity(store.place.text)}: "
         f"{len(buffers)} scenario seeds ({selection}) of settings id {chosen_settings}, horizon {horizon}, "
         f"GA {json.dumps(ga_settings, sort_keys=True)}. Each episode's seed is its scenario seed: "
         "env.reset(seed=seed) starts the same scenario."
@@ -114,7 +115,7 @@ def export_minari(
         "package_versions": package_versions,
         "git_revisions": git_revisions,
         "scenario_seeds": scenario_seeds,
-        "source_store": store.location,
+        "source_store": store_identity(store.place.text),
         "exported_by": f"evodemo {_installed_version()}",
     }
     episode_metadata = [

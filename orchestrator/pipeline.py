@@ -15,9 +15,11 @@ from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.report import build_report
+from orchestrator.run_lease import hold_lease
 from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.store import DemoStore
-from orchestrator.train_runs import train
+from orchestrator.store.files import printable
+from orchestrator.train_runs import check_trainable, train
 
 CONFIG_FILE = "config.yaml"
 
@@ -43,8 +45,41 @@ def run_study(
     plan = config.run_plan(runs)
     if runs is not None:
         config = replace(config, train=replace(config.train, runs=runs))
+    # Before the demonstrations are made: a learner whose settings cannot train is said now.
+    check_trainable(config, plan)
     run_dir = run_location(out or f"runs/{config.name}")
-    resolved_config = yaml.safe_dump(config.to_dict(), sort_keys=False)
+    # Its stages' directories too, so that no train or benchmark into them starts meanwhile.
+    written = [run_dir.child(n) if isinstance(run_dir, RemoteDir) else run_dir / n for n in ("models", "benchmark")]
+    with hold_lease(run_dir, *written, command="evodemo run"):
+        return _run_stages(
+            config,
+            run_dir,
+            plan,
+            started,
+            final=final,
+            address=address,
+            workers=workers,
+            use_ray=use_ray,
+            progress=progress,
+        )
+
+
+def _run_stages(
+    config: ExperimentConfig,
+    run_dir: Path | RemoteDir,
+    plan: dict[str, int],
+    started: float,
+    *,
+    final: bool,
+    address: str | None,
+    workers: int | None,
+    use_ray: bool,
+    progress: bool,
+) -> dict:
+    """The stages of run_study into `run_dir`, whose leases the caller holds."""
+    plain = config.to_dict()
+    plain["demos"]["store"] = printable(plain["demos"]["store"])  # the run directory travels: no credentials
+    resolved_config = yaml.safe_dump(plain, sort_keys=False)
     if isinstance(run_dir, RemoteDir):  # one whole upload: the object appears complete
         run_dir.write_text(CONFIG_FILE, resolved_config)
     else:
@@ -119,7 +154,7 @@ def config_of_run(run_dir: str | Path, configs: list[str] | None = None) -> Expe
     if remote is not None:
         local = remote.fetch(CONFIG_FILE)
         if local is None:
-            raise UserError(f"{remote.text}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")
+            raise UserError(f"{remote.shown}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")
         return load_config(local)
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():

@@ -15,8 +15,10 @@ import pyarrow.parquet as pq
 from orchestrator.benchmark_runs import BENCHMARK, FINAL, SHORT_HORIZON, current_fingerprints, latest_results
 from orchestrator.config import BenchmarkSettings, ExperimentConfig, load_config
 from orchestrator.errors import UserError, output_directory
+from orchestrator.run_lease import hold_lease
 from orchestrator.run_storage import RemoteDir
 from orchestrator.store import DemoStore, ResultsStore, StoreError
+from orchestrator.store.files import printable
 from workloads.baselines import RuleBasedPolicy
 from workloads.evaluation import figures, run_figures
 from workloads.evaluation.benchmark import BASELINES
@@ -176,26 +178,31 @@ REPORT_FILES = ["report.md", "report.html", "summary.json", "figures"]
 
 def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path | str:
     """(Re)build report.md, report.html, summary.json and figures/ of a run directory; its
-    report.md. A run directory on object storage is read there (its models pulled into this
-    node's cache, its stores read in place) and the report is pushed back to it."""
+    report.md (a URI's credentials masked). A run directory on object storage is read there (its
+    models pulled into this node's cache, its stores read in place) and the report is pushed back
+    to it."""
     remote = RemoteDir.parse(run_dir)
     if remote is None:
         run_dir = output_directory(run_dir)
         if not run_dir.is_dir():
             raise UserError(f"run directory {str(run_dir)!r} does not exist; run evodemo run --config ... first")
         results = run_dir / "benchmark" if (run_dir / "benchmark").is_dir() else None
-        return _build_report(run_dir, config, run_dir / "demos", results, str(run_dir))
+        with hold_lease(run_dir, command="evodemo report"):
+            return _build_report(run_dir, config, run_dir / "demos", results, str(run_dir))
     if not remote.exists():
-        raise UserError(f"run directory {remote.text!r} does not exist; run evodemo run --config ... --out there first")
-    local = remote.local
-    shutil.rmtree(local / "figures", ignore_errors=True)
-    local.mkdir(parents=True, exist_ok=True)
-    if remote.exists("models"):
-        remote.child("models").pull(exact=True)
-    results = remote.child("benchmark").text if remote.exists("benchmark") else None
-    _build_report(local, config, remote.child("demos").text, results, remote.text)
-    remote.push(REPORT_FILES)
-    return remote.child("report.md").text
+        raise UserError(
+            f"run directory {remote.shown!r} does not exist; run evodemo run --config ... --out there first"
+        )
+    with hold_lease(remote, command="evodemo report"):
+        local = remote.local
+        shutil.rmtree(local / "figures", ignore_errors=True)
+        local.mkdir(parents=True, exist_ok=True)
+        if remote.exists("models"):
+            remote.child("models").pull(exact=True)
+        results = remote.child("benchmark").text if remote.exists("benchmark") else None
+        _build_report(local, config, remote.child("demos").text, results, remote.shown)
+        remote.push(REPORT_FILES)
+    return remote.child("report.md").shown
 
 
 def _build_report(run_dir: Path, config: ExperimentConfig, demos, results_location, shown: str) -> Path:
@@ -764,7 +771,7 @@ def compare_runs(
         table = latest_results(ResultsStore(str(results)), study) if results is not None else None
         if table is None:
             command = "evodemo benchmark --final" if final else "evodemo run or evodemo benchmark"
-            raise UserError(f"{run}: no {study} results; run {command} there first")
+            raise UserError(f"{printable(run)}: no {study} results; run {command} there first")
         runs_by.append(_runs_of_agents(table))
     by_a, by_b = runs_by
     common = [a for a in figures.agent_order(by_a) if a in by_b]

@@ -36,15 +36,15 @@ from urllib.parse import urlsplit, urlunsplit
 import pyarrow.fs as pafs
 
 from orchestrator.errors import UserError, output_directory
-from orchestrator.store.files import Location, StoreError, first_line
+from orchestrator.store.files import Location, StoreError, first_line, opening_text, printable, store_identity
 
-CACHE_ENV = "EVODEMO_CACHE_DIR"
 CHECKPOINTS = "checkpoints"
 """Where a run's checkpoints live on object storage: RUN/checkpoints/step-<N>/."""
 LOCAL_CHECKPOINT = "checkpoint"
 """The local checkpoint directory the learners publish (workloads.learners.common.CHECKPOINT_DIR)."""
 MANIFEST = "checkpoint.json"
 COMPLETION_MARK = "metrics.json"
+CACHE_ENV = "EVODEMO_CACHE_DIR"
 
 
 def cache_root() -> Path:
@@ -54,15 +54,16 @@ def cache_root() -> Path:
 
 @dataclass(frozen=True)
 class RemoteDir:
-    """A directory on a remote filesystem (object storage), as the user wrote its URI."""
+    """A directory on a remote filesystem (object storage), as the user wrote its URI (`text`,
+    credentials included: only for opening it); `shown` and `str()` are what may be shown."""
 
     text: str
 
     @classmethod
-    def parse(cls, location: str | os.PathLike) -> RemoteDir | None:
-        """The remote directory a URI names; None for a local path (or a file:// URI, which is
-        a local path too); UserError when the URI cannot be opened."""
-        text = str(location)
+    def parse(cls, location: str | os.PathLike | RemoteDir) -> RemoteDir | None:
+        """The remote directory a URI (or a RemoteDir) names; None for a local path (or a
+        file:// URI, which is a local path too); UserError when the URI cannot be opened."""
+        text = opening_text(location)
         if "://" not in text:
             return None
         try:
@@ -82,6 +83,11 @@ class RemoteDir:
 
     def __setstate__(self, state: dict) -> None:
         object.__setattr__(self, "text", state["text"])
+
+    @property
+    def shown(self) -> str:
+        """The URI as it may be printed or written (credentials masked)."""
+        return printable(self.text)
 
     @property
     def fs(self) -> pafs.FileSystem:
@@ -104,14 +110,15 @@ class RemoteDir:
 
     @property
     def local(self) -> Path:
-        """Where this node keeps its copy: CACHE/remote/<digest of the filesystem>/<path>."""
-        parts = urlsplit(self.text)
+        """Where this node keeps its copy: CACHE/remote/<digest of the filesystem>/<path>; the
+        digest is of the store's identity, so the same whatever credentials reach it."""
+        parts = urlsplit(store_identity(self.text))
         filesystem = f"{parts.scheme}://{parts.netloc}?{parts.query}"
         digest = hashlib.sha256(filesystem.encode()).hexdigest()[:12]
         return cache_root() / "remote" / digest / self.path.lstrip("/")
 
     def __str__(self) -> str:
-        return self.text
+        return self.shown
 
     # Reading and writing single objects.
 
@@ -122,7 +129,7 @@ class RemoteDir:
         try:
             return self.fs.get_file_info(self._key(relative)).type != pafs.FileType.NotFound
         except OSError as error:
-            raise UserError(f"{self.text}: cannot reach it: {first_line(error)}") from None
+            raise UserError(f"{self.shown}: cannot reach it: {first_line(error)}") from None
 
     def is_file(self, relative: str) -> bool:
         return self.fs.get_file_info(self._key(relative)).type == pafs.FileType.File
@@ -154,7 +161,7 @@ class RemoteDir:
         try:
             infos = self.fs.get_file_info(pafs.FileSelector(root, recursive=True, allow_not_found=True))
         except OSError as error:
-            raise UserError(f"{self.text}: cannot list it: {first_line(error)}") from None
+            raise UserError(f"{self.shown}: cannot list it: {first_line(error)}") from None
         return {info.path[len(root) + 1 :]: info for info in infos if info.type == pafs.FileType.File}
 
     def delete(self, relative: str) -> None:
@@ -172,7 +179,7 @@ class RemoteDir:
         """Copy one object to a local file, published by rename (whole or not at all)."""
         data = self.read_bytes(relative)
         if data is None:
-            raise FileNotFoundError(self.place.child(*relative.split("/")).text)
+            raise FileNotFoundError(self.place.child(*relative.split("/")).printable)
         _write_local(target, data)
 
     def fetch(self, relative: str) -> Path | None:
@@ -253,9 +260,10 @@ def run_location(location: str | os.PathLike, option: str = "--out") -> Path | R
 
 
 def shown_below(location: str | os.PathLike, *names: str) -> str:
-    """A path below a local directory or a URI, written so that it works when pasted."""
+    """A path below a local directory or a URI, written so that it works when pasted (a URI's
+    credentials masked: they must then come from the environment)."""
     remote = RemoteDir.parse(location)
-    return remote.child(*names).text if remote is not None else os.path.join(str(location), *names)
+    return remote.child(*names).shown if remote is not None else os.path.join(str(location), *names)
 
 
 def _reachable(remote: RemoteDir, option: str) -> RemoteDir:
@@ -266,12 +274,12 @@ def _reachable(remote: RemoteDir, option: str) -> RemoteDir:
         kind = remote.fs.get_file_info(remote.path).type
     except OSError as error:
         raise UserError(
-            f"{option} {remote.text!r}: cannot reach it ({first_line(error)}); check the endpoint and the credentials"
+            f"{option} {remote.shown!r}: cannot reach it ({first_line(error)}); check the endpoint and the credentials"
         ) from None
     if bucket_kind == pafs.FileType.NotFound:
-        raise UserError(f"{option} {remote.text!r}: bucket {bucket!r} does not exist; create it first")
+        raise UserError(f"{option} {remote.shown!r}: bucket {bucket!r} does not exist; create it first")
     if kind == pafs.FileType.File:
-        raise UserError(f"{option} {remote.text!r} is a file; give a directory")
+        raise UserError(f"{option} {remote.shown!r} is a file; give a directory")
     return remote
 
 
@@ -288,7 +296,7 @@ class RemoteRun:
         self.remote = remote
 
     def __repr__(self) -> str:
-        return f"RemoteRun({self.remote.text!r})"
+        return f"RemoteRun({self.remote.shown!r})"
 
     def pull(self) -> Path:
         from workloads.artifacts import publish_directory, remove_published

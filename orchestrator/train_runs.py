@@ -4,6 +4,7 @@ reading the demonstration store, with a live progress display and one run direct
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 import traceback
@@ -18,11 +19,14 @@ from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
 from orchestrator.ray_session import node_id
+from orchestrator.run_lease import hold_lease
 from orchestrator.run_storage import RemoteDir, RemoteRun, run_location
 from orchestrator.store import DemoStore, StoreError
+from orchestrator.store.files import CREDENTIALS_HINT, has_credentials, printable
 from workloads.artifacts import write_json
 from workloads.learners import registry
 from workloads.learners.common import MAX_RUNS, TrainingJob, deciding_shared, run_seed
+from workloads.progress import LOG_INTERVAL_S, on_terminal
 
 RUN_PREFIX = "run-"
 
@@ -66,11 +70,14 @@ def parse_algos(text: str) -> list[str]:
 
 def load_demonstrations(config: ExperimentConfig, location: str):
     """The accepted demonstrations of the config's demo seeds and settings, and their fingerprint."""
-    how = f"evodemo demos generate --config <your config> --store {location}"
+    shown = printable(location)
+    how = f"evodemo demos generate --config <your config> --store {shlex.quote(shown)}"
+    if has_credentials(location):
+        how += f" ({CREDENTIALS_HINT})"
     try:
         store = DemoStore(location)
     except StoreError:
-        raise UserError(f"no demonstration store at {location!r}; generate demonstrations first: {how}") from None
+        raise UserError(f"no demonstration store at {shown!r}; generate demonstrations first: {how}") from None
     settings_id = config.demo_settings_id()
     selection = {"seeds": config.demo_seeds, "min_margin": config.demos.min_margin, "settings_id": settings_id}
     try:
@@ -79,11 +86,28 @@ def load_demonstrations(config: ExperimentConfig, location: str):
         stored = set(store.episodes(columns=["settings_id"])["settings_id"].to_pylist())
         detail = f"it holds demonstrations of other settings ({', '.join(sorted(stored))})" if stored else "it is empty"
         raise UserError(
-            f"the store {location!r} has no accepted demonstrations for this config's demo seeds and GA settings "
+            f"the store {shown!r} has no accepted demonstrations for this config's demo seeds and GA settings "
             f"(settings id {settings_id}); {detail}. Generate them first: {how}"
         ) from None
     fingerprint = store.fingerprint(**selection) | {"settings_id": settings_id}
     return demonstrations, fingerprint
+
+
+def check_trainable(
+    config: ExperimentConfig, learners, timesteps: int | None = None, transitions: int | None = None
+) -> None:
+    """UserError naming the fields and the numbers when one of `learners` cannot train with the
+    config's settings on its budget (`timesteps` overriding train.timesteps), or, for those that
+    read them, on `transitions` demonstration transitions when given: said before a run
+    directory is written, instead of by a library once the runs have started."""
+    for name in learners:
+        spec = registry.get(name)
+        try:
+            spec.check_trainable(config.train, timesteps, transitions if spec.reads_demonstrations else None)
+        except SettingError as error:
+            overridden = timesteps is not None and "timesteps" not in spec.ignores_shared
+            override = f", budget --timesteps {timesteps}" if overridden else ""
+            raise UserError(f"{error.field}: {error.reason} (learner {name}{override})") from None
 
 
 def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str, run: int = 0) -> dict:
@@ -278,6 +302,66 @@ class _Display:
         self.finished.close()
 
 
+class _LogDisplay:
+    """The training's progress as plain lines, for a log: one line per finished run, and at
+    most one every `interval_s` seconds listing the runs in flight with their latest eval return."""
+
+    def __init__(
+        self,
+        budgets: dict[str, int],
+        units: dict[str, str],
+        enabled: bool,
+        stream=None,
+        interval_s: float = LOG_INTERVAL_S,
+        clock=time.monotonic,
+    ) -> None:
+        self.budgets, self.units, self.enabled = budgets, units, enabled
+        self.stream = stream if stream is not None else sys.stderr
+        self.interval_s, self.clock = interval_s, clock
+        self.started = clock()
+        self.last_written = self.started
+        self.done: set[str] = set()
+        self.latest: dict[str, dict] = {}
+
+    def _write(self, line: str) -> None:
+        if self.enabled:
+            print(line, file=self.stream, flush=True)
+
+    def update(self, snapshot: dict[str, dict]) -> None:
+        for key, state in snapshot.items():
+            if key not in self.budgets or key in self.done:
+                continue
+            if state.get("done"):
+                self.finish(key)
+            else:
+                self.latest[key] = state
+        in_flight = [key for key in self.latest if key not in self.done]
+        if in_flight and self.clock() - self.last_written >= self.interval_s:
+            self.last_written = self.clock()
+            self._write(
+                f"training: {len(self.done)}/{len(self.budgets)} runs done; " + "; ".join(map(self._state, in_flight))
+            )
+
+    def _state(self, key: str) -> str:
+        state = self.latest[key]
+        text = f"{key} {int(state.get('timesteps', 0))}/{self.budgets[key]} {self.units[key]}s"
+        return text if state.get("eval_return") is None else f"{text} (eval return {state['eval_return']:.2f})"
+
+    def finish(self, key: str) -> None:
+        self.done.add(key)
+        self.latest.pop(key, None)
+        elapsed = self.clock() - self.started
+        self._write(f"training: {key} done ({len(self.done)}/{len(self.budgets)} runs, {elapsed:.0f} s)")
+
+    def close(self) -> None:
+        pass
+
+
+def _display(budgets: dict[str, int], units: dict[str, str], enabled: bool) -> _Display | _LogDisplay:
+    """Live bars on a terminal, plain lines in a log."""
+    return (_Display if on_terminal(sys.stderr) else _LogDisplay)(budgets, units, enabled)
+
+
 def train(
     config: ExperimentConfig,
     algos: list[str],
@@ -297,7 +381,41 @@ def train(
     settings are skipped, so more runs later train only the new ones. Run k of a learner that
     starts from BC starts from BC run k (and BC gets the runs its dependants need)."""
     started = time.perf_counter()
+    check_trainable(config, algos, timesteps)
     out_dir = run_location(out_dir)
+    with hold_lease(out_dir, command="evodemo train"):
+        return _train_into(
+            config,
+            algos,
+            out_dir,
+            store_location,
+            started,
+            timesteps=timesteps,
+            runs=runs,
+            runs_of=runs_of,
+            address=address,
+            workers=workers,
+            use_ray=use_ray,
+            progress=progress,
+        )
+
+
+def _train_into(
+    config: ExperimentConfig,
+    algos: list[str],
+    out_dir: Path | RemoteDir,
+    store_location: str,
+    started: float,
+    *,
+    timesteps: int | None,
+    runs: int | None,
+    runs_of: Mapping[str, int] | None,
+    address: str | None,
+    workers: int | None,
+    use_ray: bool,
+    progress: bool,
+) -> TrainReport:
+    """train() into `out_dir`, whose lease the caller holds."""
     remote = out_dir if isinstance(out_dir, RemoteDir) else None
 
     def where(name: str, k: int) -> Path | RemoteRun:
@@ -337,6 +455,7 @@ def train(
     demonstrations, fingerprint = (None, None)
     if any(registry.get(name).depends_on_demonstrations for name, _ in todo):
         demonstrations, fingerprint = load_demonstrations(config, store_location)
+        check_trainable(config, sorted({name for name, _ in todo}), timesteps, len(demonstrations))
 
     def job_for(name: str, k: int, progress_hook) -> TrainingJob:
         spec = registry.get(name)
@@ -360,7 +479,7 @@ def train(
         return where(name, k), where("bc", k) if registry.get(name).starts_from_bc else None
 
     keys = {pair: run_key(*pair) for pair in todo}
-    display = _Display(
+    display = _display(
         {keys[(n, k)]: registry.get(n).budget_of(config.train, timesteps) for n, k in todo},
         {keys[(n, k)]: registry.get(n).budget_unit for n, k in todo},
         progress,
@@ -385,7 +504,7 @@ def train(
 
 
 def _train_on_ray(
-    todo, keys, job_for, places, job_configs, report: TrainReport, display: _Display, address, workers
+    todo, keys, job_for, places, job_configs, report: TrainReport, display: _Display | _LogDisplay, address, workers
 ) -> None:
     from orchestrator.ray_session import ray_session
 

@@ -8,6 +8,7 @@ import json
 import math
 import sys
 import time
+import typing
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -17,7 +18,9 @@ import yaml
 from envs.settings import InputError, SettingError
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
+from orchestrator.run_lease import hold_lease
 from orchestrator.run_storage import RemoteDir, RemoteRun, run_location
+from orchestrator.store.files import CREDENTIALS_HINT, has_credentials
 from orchestrator.train_runs import job_from_config, run_directory
 from workloads.evaluation import figures
 from workloads.evaluation.statistics import paired_comparison
@@ -59,6 +62,13 @@ class Parameter:
     low: float | None = None
     high: float | None = None
     choices: tuple | None = None
+
+    def ends(self) -> dict[str, object]:
+        """{'low': .., 'high': ..} (whole numbers for int distributions), or {'choices[i]': ..}."""
+        if self.distribution == "categorical":
+            return {f"choices[{i}]": choice for i, choice in enumerate(self.choices)}
+        whole = self.distribution in ("int", "int_log")
+        return {end: int(value) if whole else value for end, value in (("low", self.low), ("high", self.high))}
 
     def to_tune(self):
         from ray import tune
@@ -112,31 +122,103 @@ def parse_space(target: str, space: dict, where: str = "tune.space") -> list[Par
     return parameters
 
 
+def trial_settings(config: ExperimentConfig, target: str, params: dict):
+    """The train settings a trial of a learner target trains with: the config's, `params` in the
+    target's section, the study's budget and evaluation interval, no checkpoints."""
+    spec = registry.get(target)
+    return replace(
+        config.train.with_section(spec.section, apply_params(config.train.section(spec.section), params)),
+        timesteps=config.tune.timesteps,
+        eval_freq=config.tune.eval_freq,
+        # A trial stopped early would leave its checkpoint behind (a DQN's is its whole replay buffer).
+        checkpoint_every=0,
+    )
+
+
+def _takes(hint, value) -> bool:
+    """`value` (from YAML) is of the type a settings field of type `hint` holds."""
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is bool:
+        return isinstance(value, bool)
+    return True
+
+
 def check_space_limits(target: str, config: ExperimentConfig, parameters: list[Parameter], where: str) -> None:
     """UserError naming the parameter and the end of its range (or the choice) that its
-    settings class refuses, e.g. a buffer_size above its limit, checked against the config's
-    other settings: no study starts whose trials must fail or exhaust the machine."""
+    settings class refuses, e.g. a buffer_size above its limit, a whole number searched on a
+    continuous scale, or a choice of the wrong type, checked against the config's other settings
+    and, for a learner, against the study's budget (tune.timesteps): no study starts whose
+    trials must fail, learn nothing or exhaust the machine."""
+    settings_class = GAConfig if target == "ga" else registry.get(target).settings_class
+    hints = typing.get_type_hints(settings_class)
+    searched = {p.name for p in parameters}
     for parameter in parameters:
-        if parameter.distribution == "categorical":
-            ends = {f"choices[{i}]": choice for i, choice in enumerate(parameter.choices)}
-        else:
-            whole = parameter.distribution in ("int", "int_log")
-            ends = {
-                end: int(value) if whole else value for end, value in (("low", parameter.low), ("high", parameter.high))
-            }
-        for end, value in ends.items():
+        hint = hints.get(parameter.name)
+        if hint is int and parameter.distribution in ("uniform", "loguniform"):
+            raise UserError(
+                f"{where}.{parameter.name}.distribution: {parameter.name} is a whole number; search it with "
+                f"int, int_log or categorical, not {parameter.distribution}"
+            )
+        for end, value in parameter.ends().items():
+            if not _takes(hint, value):
+                raise UserError(
+                    f"{where}.{parameter.name}.{end}: {value!r} is refused: {parameter.name} takes a value of type "
+                    f"{getattr(hint, '__name__', hint)}"
+                )
             try:
                 if target == "ga":
                     ga = ga_config_within_budget(config.ga, {parameter.name: value}, config.tune.evaluations_per_seed)
                     check_ga_budget(ga, config.horizon)
                 else:
-                    section = registry.get(target).section
-                    apply_params(config.train.section(section), {parameter.name: value})
+                    registry.get(target).check_trainable(
+                        trial_settings(config, target, {parameter.name: value}), config.tune.timesteps
+                    )
             except (SettingError, InputError) as error:
-                # Only the parameter's own limits: a clash with another field's base value may
-                # not happen in a trial, where that field is sampled too.
-                if parameter.name in str(error):
+                # The parameter's limits, and its clashes with fields every trial keeps (a clash
+                # with another searched field may not happen in a trial, where that one is sampled too).
+                others = searched - {parameter.name}
+                if parameter.name in str(error) and not any(other in str(error) for other in others):
                     raise UserError(f"{where}.{parameter.name}.{end}: {value!r} is refused: {error}") from None
+    if target != "ga":
+        try:  # what every trial shares: the budget against the settings no trial samples
+            registry.get(target).check_trainable(trial_settings(config, target, {}), config.tune.timesteps)
+        except SettingError as error:
+            if not any(name in str(error) for name in searched):
+                raise UserError(
+                    f"{error.field}: {error.reason} (every trial of the {target} study, whose budget is "
+                    f"tune.timesteps {config.tune.timesteps} and tune.eval_freq {config.tune.eval_freq})"
+                ) from None
+
+
+def check_study_demonstrations(target: str, config: ExperimentConfig, transitions: int) -> None:
+    """UserError naming the fields and the numbers when the study's trials, or the BC policy they
+    start from, cannot train on `transitions` demonstration transitions."""
+    start = registry.get("bc")
+    if registry.get(target).starts_from_bc:
+        try:
+            start.check_trainable(config.train, transitions=transitions)
+        except SettingError as error:
+            raise UserError(f"{error.field}: {error.reason} (the BC policy the {target} study starts from)") from None
+    spec = registry.get(target)
+    if not spec.reads_demonstrations:
+        return
+    parameters = parse_space(target, config.tune.space)
+    searched = {parameter.name for parameter in parameters}
+    ends = [({}, "")] + [
+        ({parameter.name: value}, f"tune.space.{parameter.name}.{end}: {value!r} is refused: ")
+        for parameter in parameters
+        for end, value in parameter.ends().items()
+    ]
+    for params, where in ends:
+        try:
+            spec.check_trainable(trial_settings(config, target, params), config.tune.timesteps, transitions)
+        except SettingError as error:
+            # As in check_space_limits: a clash with a searched field other than this one may not happen.
+            if not any(name in str(error) for name in searched - set(params)):
+                raise UserError(f"{where}{error.field}: {error.reason} (the {target} study)") from None
 
 
 def _fragment(target: str, values: dict) -> dict:
@@ -184,13 +266,7 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
     spec = registry.get(target)
     runs = config.tune.runs_per_trial
     budget = config.tune.timesteps
-    settings = replace(
-        config.train.with_section(spec.section, apply_params(config.train.section(spec.section), params)),
-        timesteps=budget,
-        eval_freq=config.tune.eval_freq,
-        # A trial stopped early would leave its checkpoint behind (a DQN's is its whole replay buffer).
-        checkpoint_every=0,
-    )
+    settings = trial_settings(config, target, params)
     started = time.perf_counter()
 
     def report(update: dict) -> None:
@@ -263,7 +339,40 @@ def run_study(
     address: str | None = None,
     demonstrations=None,
 ) -> dict:
-    """Run (or resume) a study; write trials.parquet, best.yaml, figures and summary.json."""
+    """Run (or resume) a study; write trials.parquet, best.yaml, figures and summary.json.
+    UserError for an --out URI that carries credentials (they would be stored on the bucket)."""
+    place = run_location(out_dir)
+    if isinstance(place, RemoteDir) and has_credentials(place.text):
+        # Ray Tune pickles the filesystem it is given into the study's state, credentials and all.
+        raise UserError(
+            f"--out {place.shown!r}: Ray Tune would store the credentials of this URI in the study on the bucket; "
+            f"{CREDENTIALS_HINT}"
+        )
+    with hold_lease(place, command=f"evodemo tune {target}"):
+        return _study_into(
+            target,
+            config,
+            place,
+            trials=trials,
+            concurrency=concurrency,
+            resume=resume,
+            address=address,
+            demonstrations=demonstrations,
+        )
+
+
+def _study_into(
+    target: str,
+    config: ExperimentConfig,
+    place: Path | RemoteDir,
+    *,
+    trials: int | None,
+    concurrency: int | None,
+    resume: bool,
+    address: str | None,
+    demonstrations,
+) -> dict:
+    """run_study() into `place`, whose lease the caller holds."""
     from ray import tune
     from ray.tune.schedulers import ASHAScheduler
     from ray.tune.search import ConcurrencyLimiter
@@ -273,7 +382,6 @@ def run_study(
 
     parameters = parse_space(target, config.tune.space)
     check_space_limits(target, config, parameters, "tune.space")
-    place = run_location(out_dir)
     remote = place if isinstance(place, RemoteDir) else None
     # On object storage, Ray Tune keeps the study on the bucket (each trial's files synced
     # there) and the study's outputs are written in this node's cache, then pushed.
@@ -307,7 +415,7 @@ def run_study(
         _check_state_complete(remote.child("ray_tune", STUDY_NAME) if remote is not None else Path(study_location))
     with ray_session(address, None):
         filesystem = {"storage_filesystem": remote.fs} if remote is not None else {}
-        shown = storage.child(STUDY_NAME).text if remote is not None else study_location
+        shown = storage.child(STUDY_NAME).shown if remote is not None else study_location
         if resume:
             if not tune.Tuner.can_restore(study_location, **filesystem):
                 raise UserError(f"--resume: no study to resume in {shown}; start one without --resume")
@@ -347,7 +455,7 @@ def _check_state_complete(study) -> None:
     killed during that write cannot be restored."""
     if isinstance(study, RemoteDir):
         names = [name for name in study.files() if "/" not in name]
-        read, shown = study.read_bytes, (lambda name: study.child(name).text)
+        read, shown = study.read_bytes, (lambda name: study.child(name).shown)
     else:
         names = [path.name for path in study.glob("*")] if study.is_dir() else []
         read, shown = (lambda name: (study / name).read_bytes()), (lambda name: str(study / name))
@@ -496,8 +604,9 @@ def compare_ga_on_held_out(config: ExperimentConfig, tuned: dict, seeds, out_dir
     if out_dir is not None:
         place = run_location(out_dir)
         text = json.dumps(outcome, indent=2) + "\n"
-        if isinstance(place, RemoteDir):
-            place.write_text("held_out.json", text)
-        else:
-            (place / "held_out.json").write_text(text)
+        with hold_lease(place, command="evodemo tune ga"):
+            if isinstance(place, RemoteDir):
+                place.write_text("held_out.json", text)
+            else:
+                (place / "held_out.json").write_text(text)
     return outcome

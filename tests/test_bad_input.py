@@ -56,6 +56,34 @@ LIMIT_CONFIGS = {
 }
 
 
+LOGLINEAR_RATE = {"learning_rate": {"distribution": "loguniform", "low": 1e-4, "high": 1e-3}}
+# Configs whose settings each pass their own checks but cannot work together (or with the
+# budget, or with the demonstrations): refused before anything starts, not by a library after.
+CLASH_CONFIGS = {
+    "ppo-batch-above-rollout.yaml": {"train": {"ppo": {"batch_size": 4096}}},
+    "ppo-batch-of-one.yaml": {"train": {"ppo": {"batch_size": 1}}},
+    "late-learning-start.yaml": {"train": {"eval_freq": 1000, "dqn": {"learning_starts": 5000}}},
+    "eval-every-1000.yaml": {"train": {"eval_freq": 1000}},
+    "no-entropy.yaml": {"train": {"ppo": {"ent_coef": 0.0}}},
+    "short-run.yaml": {"train": {"timesteps": 1000, "eval_freq": 1000}},
+    "late-grace.yaml": {"tune": {"grace_period": 200_000}},
+    "float-batch-space.yaml": {"tune": {"space": {"batch_size": {"distribution": "uniform", "low": 16, "high": 64}}}},
+    "text-batch-space.yaml": {"tune": {"space": {"batch_size": {"distribution": "categorical", "choices": ["big"]}}}},
+    "ppo-batch-space.yaml": {"tune": {"space": {"batch_size": {"distribution": "categorical", "choices": [64, 4096]}}}},
+    "late-start-space.yaml": {
+        "tune": {"space": {"learning_starts": {"distribution": "int_log", "low": 1000, "high": 200_000}}}
+    },
+    "quick-study-of-paper-dqn.yaml": {
+        "train": {"dqn": {"learning_starts": 50_000}},
+        "tune": {"timesteps": 6000, "eval_freq": 1000, "grace_period": 1000, "space": LOGLINEAR_RATE},
+    },
+    "bc-batch-above-demos.yaml": {"train": {"bc": {"batch_size": 5000}}, "tune": {"space": LOGLINEAR_RATE}},
+    "small-replay-buffer.yaml": {"train": {"dqn": {"buffer_size": 100}}, "tune": {"space": LOGLINEAR_RATE}},
+    "name-outside-runs.yaml": {"name": "../elsewhere"},
+    "no-name.yaml": {"name": ""},
+}
+
+
 @pytest.fixture
 def workspace(tmp_path, monkeypatch):
     """A scratch directory with a few bad files; the test checks nothing new appears in it."""
@@ -77,7 +105,7 @@ def _write_bad_files(tmp_path: Path) -> Path:
     (old / "_store.json").write_text(json.dumps({"format": "evodemo-demo-store", "schema_version": 0}))
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "notes.txt").write_text("someone else's directory")
-    for name, data in LIMIT_CONFIGS.items():
+    for name, data in {**LIMIT_CONFIGS, **CLASH_CONFIGS}.items():
         (tmp_path / name).write_text(yaml.safe_dump(data))
     (tmp_path / "binary.yaml").write_bytes(b"\xff\xfe\x00\x81 not text")
     (tmp_path / "huge-file.yaml").write_text("name: big\n" + "# padding\n" * 120_000)
@@ -226,6 +254,106 @@ CASES += [
     (["search", "ga", "--seed", "1", "--plot", "foreign"], "cannot write 'foreign': it is a directory"),
 ]
 
+TRAIN = ["train", "--config", QUICK]
+TUNE_DQN = ["tune", "dqn", "--config", QUICK]
+
+# Settings that cannot train together, on their budget, or in a study: one line naming the
+# fields and the numbers, before anything is written (a library would fail, or silently learn
+# nothing, once the runs had started).
+CASES += [
+    (
+        [*TRAIN, "--algo", "ppo", "--config", "ppo-batch-above-rollout.yaml"],
+        "train.ppo.batch_size: must be at most n_steps (1024), got 4096",
+    ),
+    ([*TRAIN, "--algo", "ppo", "--config", "ppo-batch-of-one.yaml"], "train.ppo.batch_size: must be at least 2, got 1"),
+    (
+        [*TRAIN, "--algo", "dqn", "--timesteps", "1000"],
+        "train.eval_freq: must be at most the budget of 1000 env steps, got 5000",
+    ),
+    (
+        [*TRAIN, "--algo", "dqn", "--config", "late-learning-start.yaml", "--timesteps", "4000"],
+        "train.dqn.learning_starts: must be below the budget of 4000 env steps, got 5000",
+    ),
+    (
+        [*TRAIN, "--algo", "ppo", "--config", "eval-every-1000.yaml", "--timesteps", "1000"],
+        "train.ppo.n_steps: must be at most the budget of 1000 env steps, got 1024",
+    ),
+    (
+        [*TRAIN, "--algo", "bcpi", "--timesteps", "1000"],
+        "must be at least 5150 simulator steps for bcpi (one episode with 100 branches), got 1000",
+    ),
+    (
+        [*TRAIN, "--algo", "ppobc_kl", "--config", "no-entropy.yaml"],
+        "train.ppo.ent_coef: must be above 0 for ppobc_kl",
+    ),
+    (
+        ["run", "--config", QUICK, "--config", "short-run.yaml", "--no-ray"],
+        "train.dqn.learning_starts: must be below the budget of 1000 env steps, got 1000: DQN would end",
+    ),
+    (
+        [*TUNE_DQN, "--config", "late-grace.yaml"],
+        "tune.grace_period: must be at most timesteps x runs_per_trial (100000 x 1 steps), got 200000",
+    ),
+    (
+        [*TUNE_DQN, "--config", "float-batch-space.yaml"],
+        "tune.space.batch_size.distribution: batch_size is a whole number; search it with int",
+    ),
+    (
+        [*TUNE_DQN, "--config", "text-batch-space.yaml"],
+        "tune.space.batch_size.choices[0]: 'big' is refused: batch_size takes a value of type int",
+    ),
+    (
+        ["tune", "ppo", "--config", QUICK, "--config", "ppo-batch-space.yaml"],
+        "tune.space.batch_size.choices[1]: 4096 is refused: batch_size must be at most n_steps (1024)",
+    ),
+    (
+        [*TUNE_DQN, "--config", "late-start-space.yaml"],
+        "tune.space.learning_starts.high: 200000 is refused: train.dqn.learning_starts must be below the budget",
+    ),
+    (
+        [*TUNE_DQN, "--config", "quick-study-of-paper-dqn.yaml"],
+        "learning_starts: must be below the budget of 6000 env steps, got 50000: DQN would end before its first "
+        "gradient step (every trial of the dqn study, whose budget is tune.timesteps 6000",
+    ),
+]
+
+# Found by reading every command as an adversary would.
+CASES += [
+    (["run", "--config", QUICK, "--out", "", "--no-ray"], "--out: expected a path or URI, got ''"),
+    ([*GENERATE, "--store", " "], "--store: expected a path or URI, got ' '"),
+    (["compare", "nowhere", ""], "RUN_B: expected a path or URI, got ''"),
+    ([*GENERATE, "--config", "name-outside-runs.yaml"], "name: must be a plain directory name"),
+    (["run", "--config", QUICK, "--config", "no-name.yaml", "--no-ray"], "name: must be a plain directory name"),
+    (["search", "ga", "--seed", "1", "--plot", "fitness.xyz"], "--plot: cannot write a figure to 'fitness.xyz'"),
+    (["env", "plot", "--seed", "1", "-o", "episode"], "-o: cannot write a figure to 'episode': end its name with"),
+    (["compare", "nowhere", "nowhere", "--figure", "f.txt"], "--figure: cannot write a figure to 'f.txt'"),
+]
+
+# Settings that cannot train on the demonstrations a store holds, known once it is read (the
+# tiny config's accepted demonstrations, a few hundred transitions): STORE is that store.
+DEMONSTRATION_CASES = [
+    (
+        [*TRAIN, "--config", "tests/tiny.yaml", "--config", "bc-batch-above-demos.yaml", "--algo", "bc"],
+        "demonstration transitions BC trains on, got 5000; lower it, or generate demonstrations on more seeds",
+    ),
+    (
+        [*TRAIN, "--config", "tests/tiny.yaml", "--config", "small-replay-buffer.yaml", "--algo", "dqnrb"],
+        "train.dqn.buffer_size: must hold the",
+    ),
+    (
+        ["tune", "bc", "--config", QUICK, "--config", "tests/tiny.yaml", "--config", "bc-batch-above-demos.yaml"],
+        "demonstration transitions BC trains on, got 5000; lower it, or generate demonstrations on more seeds (the bc",
+    ),
+    (
+        ["tune", "ppobc", "--config", QUICK, "--config", "tests/tiny.yaml", "--config", "bc-batch-above-demos.yaml"],
+        "(the BC policy the ppobc study starts from)",
+    ),
+    (
+        ["tune", "dqnrb", "--config", QUICK, "--config", "tests/tiny.yaml", "--config", "small-replay-buffer.yaml"],
+        "preloads, got 100: the last ones would overwrite the first before learning starts (the dqnrb study)",
+    ),
+]
+
 
 def _case_id(argv: list[str]) -> str:
     return " ".join("QUICK" if a == QUICK else a for a in argv)[:70]
@@ -251,8 +379,20 @@ def test_bad_command_line_input_is_one_line_and_writes_nothing(argv, message, wo
     _refused_in_one_line(argv, message, workspace, capsys)
 
 
-def test_the_table_holds_the_first_twenty_six_cases_and_at_least_fifteen_more():
-    assert len(CASES) + len(HUGE_CASES) >= 26 + 15
+@pytest.mark.parametrize("argv, message", DEMONSTRATION_CASES, ids=[_case_id(c[0]) for c in DEMONSTRATION_CASES])
+def test_settings_the_demonstrations_cannot_train_are_one_line_and_write_nothing(
+    argv, message, workspace, capsys, tiny_bc_run
+):
+    (workspace / "tests").mkdir()
+    (workspace / "tests" / "tiny.yaml").write_text((REPO / "tests" / "tiny.yaml").read_text())
+    _refused_in_one_line([*argv, "--store", str(tiny_bc_run / "demos")], message, workspace, capsys)
+
+
+def test_the_readme_states_the_size_of_the_bad_input_table():
+    text = " ".join((REPO / "README.md").read_text().split())
+    rows = len(CASES) + len(HUGE_CASES) + len(DEMONSTRATION_CASES)
+    assert f"A table of {rows} bad command lines, configs and stores, {len(DAMAGED_ARTIFACTS)} damaged" in text
+    assert f"the {len(HUGE_CASES)} huge or out-of-range inputs among them" in text
 
 
 SANDBOX_MEMORY = 4 << 30

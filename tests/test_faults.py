@@ -7,6 +7,7 @@ its own commit.
 """
 
 import contextlib
+import errno
 import hashlib
 import os
 import signal
@@ -398,3 +399,86 @@ def test_two_sweeps_at_once_whose_commits_overlap_store_a_seed_once_only_with_th
         assert not second_waited_for_the_lock  # both past their check before either wrote
         assert copies[10109] == 2  # so without the lock the shared seed is stored twice
         assert "seed 10109" in " ".join(p["problem"] for p in store.verify())
+
+
+# Run in a child process: `evodemo ARGV` with files limited to LIMIT bytes (the shell's ulimit -f):
+# a volume that fills up, as the writer sees it.
+UNDER_A_FILE_SIZE_LIMIT = """
+import resource, sys
+limit = int(sys.argv[1])
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+from orchestrator.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def test_a_store_on_a_volume_that_fills_up_is_one_line_naming_it_and_a_rerun_completes(tmp_path):
+    location = tmp_path / "demos"
+    argv = ["demos", "generate", *config_args(TINY_FILES), "--store", str(location), "--no-ray"]
+    # Room for the store's marker file, not for a part file (each is several kilobytes).
+    limited = subprocess.run(
+        [sys.executable, "-c", UNDER_A_FILE_SIZE_LIMIT, "2000", *argv], capture_output=True, text=True, timeout=300
+    )
+    last = limited.stderr.strip().splitlines()[-1]
+    assert limited.returncode == 2, limited.stderr[-2000:]
+    assert last.startswith(f"error: cannot write {str(location)!r}: a file grew past the file-size limit"), last
+    assert "bug" not in limited.stderr and "Traceback" not in limited.stderr
+    assert DemoStore(location).verify() == []  # no part half written, no temporary file left
+
+    assert main(argv) == 0
+    assert stored_copies(location) == Counter(TINY.demo_seeds) and DemoStore(location).verify() == []
+
+
+REFUSED_WRITES = [
+    (OSError(errno.ENOSPC, "No space left on device"), "cannot write {}: no space left on the device"),
+    (OSError(errno.EDQUOT, "Disk quota exceeded"), "cannot write {}: the disk quota is exceeded"),
+    (OSError(errno.EROFS, "Read-only file system"), "cannot write {}: the file system is read-only"),
+    (PermissionError(errno.EACCES, "Permission denied"), "cannot access {}: permission denied"),
+    (PermissionError(errno.EPERM, "Operation not permitted"), "cannot access {}: operation not permitted"),
+    (
+        OSError(
+            "When uploading object with key 'demos/episodes/part-1.parquet' in bucket 'b': "
+            "AWS Error ACCESS_DENIED during PutObject operation: Access Denied"
+        ),
+        "cannot write {}: the object store refused the request (ACCESS_DENIED)",
+    ),
+]
+
+
+@pytest.mark.parametrize("refusal, message", REFUSED_WRITES, ids=[m.split(":")[1].strip() for _, m in REFUSED_WRITES])
+def test_a_write_the_machine_or_the_bucket_refuses_is_one_line_naming_the_store_and_the_cause(
+    refusal, message, tmp_path, monkeypatch, capsys
+):
+    location = str(tmp_path / "demos")
+
+    def refused(*args, **kwargs):
+        raise refusal
+
+    monkeypatch.setattr(DemoStore, "_write_part", refused)
+    argv = ["demos", "generate", *config_args(TINY_FILES), "--seeds", "10108", "--store", location, "--no-ray"]
+    assert main(argv) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("error: " + message.format(repr(location))), last
+    assert "bug" not in last and "then rerun the same command" in last
+    assert DemoStore(location).verify() == []
+
+
+def test_a_refused_write_names_the_file_the_error_names_with_credentials_masked(monkeypatch, capsys):
+    refusal = OSError(errno.ENOSPC, "No space left on device", "s3://KEY:SECRET@bucket/runs/x/metrics.json")
+
+    def refused(args):
+        raise refusal
+
+    monkeypatch.setattr("orchestrator.cli._report", refused)
+    assert main(["report", "somewhere"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write 's3://***@bucket/runs/x/metrics.json': no space left" in err and "SECRET" not in err
+
+
+def test_an_os_error_that_is_not_the_machine_refusing_is_still_reported_as_a_bug(monkeypatch, capsys):
+    def broken(args):
+        raise OSError(errno.EBADF, "Bad file descriptor")
+
+    monkeypatch.setattr("orchestrator.cli._report", broken)
+    assert main(["report", "somewhere"]) == 3
+    assert "this is a bug" in capsys.readouterr().err

@@ -16,6 +16,7 @@ from s3_server import s3_server  # noqa: F401  (the session fixture)
 
 from orchestrator.cli import main
 from orchestrator.run_storage import CACHE_ENV, CHECKPOINTS, RemoteDir, RemoteRun
+from orchestrator.store import ResultsStore
 from orchestrator.train_runs import _job_config, job_from_config, load_demonstrations, remote_run, run_learner
 from workloads.learners import registry
 
@@ -254,7 +255,7 @@ def test_a_tuning_study_keeps_its_ray_tune_storage_and_outputs_on_the_bucket(
     assert tune.Tuner.can_restore(study.path, storage_filesystem=study.fs)  # what --resume restores from
 
 
-def test_compare_reads_two_run_directories_on_the_bucket(s3_server, node, capsys):  # noqa: F811
+def test_compare_reads_two_run_directories_on_the_bucket(s3_server, node, capsys, tmp_path):  # noqa: F811
     bucket = s3_server.create_bucket()
     demos = s3_server.s3_uri(bucket, "demos")
     assert main(["demos", "generate", *TINY, "--store", demos, "--no-ray"]) == 0
@@ -263,7 +264,26 @@ def test_compare_reads_two_run_directories_on_the_bucket(s3_server, node, capsys
         results = RemoteDir(run).child("benchmark").text
         assert main(["benchmark", *TINY, "--seeds", seeds, "--out", results, "--no-ray"]) == 0
     capsys.readouterr()
-    assert main(["compare", *runs, "--agents", "rule_based,ga"]) == 0
+    assert main(["compare", *runs, "--agents", "rule_based,ga", "--json", str(tmp_path / "compare.json")]) == 0
     printed = capsys.readouterr().out
-    assert "rule_based" in printed and "ga" in printed
+    compared = json.loads((tmp_path / "compare.json").read_text())
+    # Each run's returns as stored on the bucket, read here without compare: b has seed 4 besides.
+    stored = {
+        label: ResultsStore(RemoteDir(run).child("benchmark").text)
+        .read("results")
+        .to_pandas()
+        .query("study == 'benchmark'")
+        for label, run in zip("ab", runs, strict=True)
+    }
+    assert [row["agent"] for row in compared["agents"]] == ["rule_based", "ga"]
+    for row in compared["agents"]:
+        common = {label: rows[(rows["agent"] == row["agent"]) & (rows["seed"] <= 3)] for label, rows in stored.items()}
+        assert row["n"] == 3
+        assert row["mean_a"] == pytest.approx(common["a"]["return"].mean())
+        assert row["mean_b"] == pytest.approx(common["b"]["return"].mean())
+        assert f"{row['mean_a']:.2f} -> {row['mean_b']:.2f}" in printed
+        for label, rows in stored.items():
+            returns = rows[rows["agent"] == row["agent"]]["return"]
+            summary = compared["summaries"][label][row["agent"]]
+            assert (summary["n_seeds"], summary["mean"]) == (len(returns), pytest.approx(returns.mean()))
     assert list(Path.cwd().iterdir()) == []

@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -65,6 +66,7 @@ class Study:
     run_dir: Path
     stdout: str
     ray: dict
+    stderr: str = ""
 
 
 def config_args(files) -> list[str]:
@@ -81,7 +83,7 @@ def study(tmp_path_factory) -> Study:
         [sys.executable, "-c", RECORDING_RAY, str(record), *argv], capture_output=True, text=True, timeout=900
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    return Study(load_config(CONFIGS), run_dir, done.stdout, json.loads(record.read_text()))
+    return Study(load_config(CONFIGS), run_dir, done.stdout, json.loads(record.read_text()), done.stderr)
 
 
 @pytest.fixture
@@ -114,6 +116,21 @@ def test_run_from_the_command_line_reports_its_stages_and_writes_a_report_with_e
     html = (study.run_dir / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 9
     assert "The paper's findings next to this run" in text
+
+
+def test_run_into_a_log_writes_plain_lines_a_stage_and_a_finished_run_each(study):
+    # Its stderr is a pipe, as under `ray job submit`, CI or nohup: no bar is redrawn.
+    assert "\r" not in study.stderr
+    lines = study.stderr.splitlines()
+    assert [line for line in lines if line.startswith("[")][-4:] == [
+        "[1/4] demonstrations",
+        "[2/4] training",
+        "[3/4] benchmark",
+        "[4/4] report",
+    ]
+    runs = study.config.train.runs * len(PAPER_LEARNERS)
+    assert sum(" done (" in line for line in lines if line.startswith("training: ")) == runs
+    assert len(lines) <= 4 + runs + 20, study.stderr
 
 
 def test_run_starts_a_local_ray_on_loopback_without_a_dashboard_and_with_the_workers_asked_for(study):
@@ -158,14 +175,25 @@ def test_benchmark_in_this_process_without_ray_reproduces_the_run_on_ray(study, 
     assert first["agent_fingerprint"].to_pylist() == second["agent_fingerprint"].to_pylist()
 
 
+def _result_rows(run_dir: Path) -> Counter:
+    table = ResultsStore(run_dir / "benchmark").read("results")
+    return Counter(zip(*(table[c].to_pylist() for c in ("study", "agent", "run", "seed", "return")), strict=True))
+
+
 def test_rerun_resumes_without_recomputing_finished_work(study, study_copy):
+    rows = _result_rows(study_copy)
     parts = sorted(ResultsStore(study_copy / "benchmark").part_files("results").values())
+    missing = pq.read_metadata(parts[-1]).num_rows
     os.remove(parts[-1])  # as if the run had been interrupted before its last benchmark part
+    finished = [p for d in ("demos", "models", "benchmark") for p in (study_copy / d).rglob("*") if p.is_file()]
+    written = {p: p.stat().st_mtime_ns for p in finished}
     outcome = run_study(study.config, study_copy, use_ray=False, progress=False)
     assert outcome["demonstrations"].skipped == len(study.config.demo_seeds) and outcome["demonstrations"].written == 0
     assert sorted(outcome["training"].skipped) == [f"{n}/run-{k}" for n in PAPER_LEARNERS for k in (0, 1)]
     assert not outcome["training"].metrics
-    assert 0 < outcome["benchmark"].rows_written < outcome["benchmark"].rows_skipped
+    assert outcome["benchmark"].rows_written == missing
+    assert _result_rows(study_copy) == rows
+    assert {p: p.stat().st_mtime_ns for p in finished} == written, "files of finished work were rewritten"
 
 
 def test_report_rebuilds_from_the_stores(study, study_copy):

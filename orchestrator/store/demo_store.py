@@ -28,7 +28,7 @@ import pyarrow.parquet as pq
 
 from orchestrator.errors import UserError
 from orchestrator.store import maintenance
-from orchestrator.store.files import ParquetDirectory, StoreError, first_line
+from orchestrator.store.files import ParquetDirectory, StoreError, first_line, locked_file, store_identity
 from orchestrator.store.schema import (
     EPISODES_SCHEMA,
     FORMAT,
@@ -178,7 +178,9 @@ class DemoStore(ParquetDirectory):
             if not create:
                 raise StoreError(
                     f"no demonstration store at {self.location!r}; generate demonstrations first: "
-                    "evodemo demos generate --config configs/quick.yaml --store " + self.place.quoted()
+                    "evodemo demos generate --config configs/quick.yaml --store "
+                    + self.place.quoted()
+                    + self.place.command_hint()
                 )
             for sub in ("", "/episodes", "/transitions"):
                 self.fs.create_dir(self.root + sub, recursive=True)
@@ -205,7 +207,7 @@ class DemoStore(ParquetDirectory):
 
     # ---- snapshots
     def _verify_hint(self) -> str:
-        return f"run 'evodemo demos verify --store {self.place.quoted()}'"
+        return f"run 'evodemo demos verify --store {self.place.quoted()}'{self.place.command_hint()}"
 
     def _open_part(self, table: str, path: str, version: Version) -> ds.ParquetFileFragment:
         """The part file at `path` with its footer read; StoreError if it is not a part of `table`."""
@@ -484,7 +486,8 @@ class DemoStore(ParquetDirectory):
         }
 
     def fingerprint(self, seeds=None, min_margin: float | None = None, settings_id: str | None = None) -> dict:
-        """What a consumer read: location, seeds, row count and a content hash of the transitions."""
+        """What a consumer read: the store (its identity, without credentials), seeds, row count
+        and a content hash of the transitions."""
         table = self.transitions(seeds=seeds, min_margin=min_margin, settings_id=settings_id)
         digest = hashlib.sha256()
         for column in ("seed", "step", "action", "reward"):
@@ -492,7 +495,8 @@ class DemoStore(ParquetDirectory):
         if table.num_rows:
             digest.update(_matrix(table["obs"]).tobytes())
         used = sorted(set(table["seed"].to_pylist()))
-        return {"store": self.location, "seeds": used, "rows": table.num_rows, "sha256": digest.hexdigest()}
+        store = store_identity(self.place.text)
+        return {"store": store, "seeds": used, "rows": table.num_rows, "sha256": digest.hexdigest()}
 
     # ---- writing
     @contextlib.contextmanager
@@ -502,14 +506,8 @@ class DemoStore(ParquetDirectory):
         if not self.local:
             yield
             return
-        import fcntl
-
-        with open(os.path.join(self.root, "_commit.lock"), "a") as handle:
-            fcntl.flock(handle, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
+        with locked_file(os.path.join(self.root, "_commit.lock")):
+            yield
 
     def commit(self, part: Part) -> list[int]:
         """Store a part, leaving out seeds already stored under the same settings; return the

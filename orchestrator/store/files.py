@@ -4,6 +4,12 @@ A location is a local path or a URI any pyarrow filesystem opens (`s3://bucket/d
 Sub-paths shown to people are built from the parsed location, so that a URI keeps its query
 string after the path and can be pasted back into a command.
 
+A URI may carry credentials (`s3://KEY:SECRET@bucket/demos?...`, or query parameters such as
+`secret_key=`). They are used to open the filesystem and never leave it: everything printed or
+written shows the location as `printable` makes it (credentials as ***), and what identifies a
+store (`store_identity`) holds none, so that two locations differing only in credentials are
+one store.
+
 Publishing a file: on filesystems with a rename (local disks, HDFS) a file is written under a
 temporary name starting with '.', which readers skip, and renamed when complete. Object stores
 (S3, GCS, Azure) have no rename (a move is a copy and a delete), but an object only appears when
@@ -13,15 +19,17 @@ writer that dies mid-upload leaves an unfinished multipart upload that no listin
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import errno
 import os
+import re
 import shlex
 import sys
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import urlsplit, urlunsplit
+from urllib.parse import unquote_plus, urlsplit, urlunsplit
 
 import numpy as np
 import pyarrow as pa
@@ -33,6 +41,17 @@ from orchestrator.errors import UserError
 # Filesystems whose objects appear only when their upload completes (pyarrow type names).
 OBJECT_STORES = frozenset({"s3", "gcs", "abfs"})
 TEMPORARY_PREFIX = ".tmp-"
+MASK = "***"
+# A query parameter carries a credential when its name (lower case, letters and digits only)
+# contains one of these words or is one of the short names.
+_SECRET_WORDS = ("secret", "password", "token", "credential", "signature", "accesskey", "accountkey", "apikey")
+_SECRET_NAMES = frozenset({"sig", "key", "pwd", "passwd", "auth", "sas"})
+# A URI in a message ends at a space or quote; punctuation after it belongs to the message.
+_URI_IN_TEXT = re.compile(r"[A-Za-z][A-Za-z0-9+.-]*://[^\s'\"<>`]*[^\s'\"<>`.,;:)]")
+CREDENTIALS_HINT = (
+    "credentials in a location are shown as ***: give them through the environment "
+    "(AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY) or a profile instead"
+)
 
 
 class StoreError(UserError):
@@ -40,7 +59,106 @@ class StoreError(UserError):
 
 
 def first_line(error: BaseException) -> str:
-    return (str(error).splitlines() or [type(error).__name__])[0]
+    return redact((str(error).splitlines() or [type(error).__name__])[0])
+
+
+def _secret_parameter(name: str) -> bool:
+    plain = "".join(c for c in unquote_plus(name).lower() if c.isalnum())
+    return plain in _SECRET_NAMES or any(word in plain for word in _SECRET_WORDS)
+
+
+def _credential_parts(text: str) -> tuple[str, bool, str, list[str]] | None:
+    """(scheme, whether it has user-info, authority and path without user-info, query
+    parameters) of a URI; None for a local path."""
+    if "://" not in text:
+        return None
+    scheme, rest = text.split("://", 1)
+    head, has_query, query = rest.partition("?")
+    authority = re.split(r"[/#]", head, maxsplit=1)[0]
+    if "@" in authority:
+        cut = authority.rindex("@")
+    elif "@" in head and ":" in authority and not authority.rpartition(":")[2].isdigit():
+        # A secret with an unescaped '/' (AWS secrets may hold one) ends the authority early,
+        # as 'KEY:SECRET-START' (no port): the '@' further on still ends the user-info.
+        cut = head.rindex("@")
+    else:
+        cut = -1
+    return scheme, cut >= 0, head[cut + 1 :], query.split("&") if has_query else []
+
+
+def opening_text(location) -> str:
+    """The text that opens `location`: a Location's or RemoteDir's own `text` (their str() masks
+    credentials), else str(location)."""
+    text = getattr(location, "text", None)
+    return text if isinstance(text, str) else str(location)
+
+
+def printable(location) -> str:
+    """`location` (a path or URI, a Location or a RemoteDir) as it may be printed or written
+    anywhere: a URI's user-info (`KEY:SECRET@`) becomes `***@` and the value of each query
+    parameter naming a credential (access_key, secret_key, session_token, password, token,
+    signature, sig, ...) becomes ***. Local paths and URIs without credentials come back
+    unchanged, character for character; a masked URI no longer opens (the credentials must then
+    come from the environment or a profile)."""
+    text = opening_text(location)
+    parts = _credential_parts(text)
+    if parts is None:
+        return text
+    scheme, has_userinfo, head, parameters = parts
+    masked = [
+        f"{name}={MASK}" if has_value and _secret_parameter(name) else name + has_value + value
+        for name, has_value, value in (p.partition("=") for p in parameters)
+    ]
+    if not has_userinfo and masked == parameters:
+        return text
+    query = "?" + "&".join(masked) if parameters else ""
+    return f"{scheme}://{MASK + '@' if has_userinfo else ''}{head}{query}"
+
+
+def store_identity(location) -> str:
+    """What names the store or directory at `location` whatever credentials reach it: the URI
+    without user-info and without credential query parameters (two locations that differ only
+    in credentials have one identity); local paths and URIs without credentials unchanged."""
+    text = opening_text(location)
+    parts = _credential_parts(text)
+    if parts is None:
+        return text
+    scheme, has_userinfo, head, parameters = parts
+    kept = [p for p in parameters if not ("=" in p and _secret_parameter(p.partition("=")[0]))]
+    if not has_userinfo and kept == parameters:
+        return text
+    return f"{scheme}://{head}" + ("?" + "&".join(kept) if kept else "")
+
+
+def has_credentials(location) -> bool:
+    """Whether `location` carries credentials (printable masks something in it)."""
+    return printable(location) != opening_text(location)
+
+
+def redact(message: object) -> str:
+    """`str(message)` with every URI in it in its printable form (for errors of libraries, which
+    may quote the location they were given)."""
+    return _URI_IN_TEXT.sub(lambda match: printable(match.group()), str(message))
+
+
+@contextlib.contextmanager
+def locked_file(path: str):
+    """The local file at `path` (made if missing), open for reading and appending, held under an
+    exclusive lock among the processes that lock it this way (on this machine, and on a shared
+    filesystem whose locks work); the kernel drops the lock when its holder dies. A file removed
+    by its holder while another process waited for it is locked again under its new inode."""
+    import fcntl
+
+    while True:
+        with open(path, "a+") as handle:  # closing it drops the lock
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                current = os.fstat(handle.fileno()).st_ino == os.stat(path).st_ino
+            except FileNotFoundError:
+                current = False
+            if current:
+                yield handle
+                return
 
 
 def exchange_directories(first: str, second: str) -> bool:
@@ -65,7 +183,9 @@ def exchange_directories(first: str, second: str) -> bool:
 
 @dataclass(frozen=True)
 class Location:
-    """A store location as the user wrote it (`text`), the filesystem it names and the path inside it."""
+    """A store location as the user wrote it (`text`, credentials included: only for opening
+    it), the filesystem it names and the path inside it; `printable` and `str()` are what may
+    be shown."""
 
     text: str
     fs: pafs.FileSystem
@@ -74,14 +194,19 @@ class Location:
     @classmethod
     def parse(cls, location: str | os.PathLike) -> Location:
         """The location of a local path or a filesystem URI; StoreError if pyarrow cannot open it."""
-        text = str(location)
+        text = opening_text(location)
         if "://" not in text:
             return cls(text, pafs.LocalFileSystem(), str(Path(text).expanduser().resolve()))
         try:
             fs, path = pafs.FileSystem.from_uri(text)
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError, OSError) as error:
-            raise StoreError(f"store {text!r}: cannot open this location: {error}") from None
+            raise StoreError(f"store {printable(text)!r}: cannot open this location: {redact(str(error))}") from None
         return cls(text, fs, path.rstrip("/"))
+
+    @property
+    def printable(self) -> str:
+        """The location as it may be printed or written (credentials masked, see `printable`)."""
+        return printable(self.text)
 
     @property
     def is_uri(self) -> bool:
@@ -107,21 +232,27 @@ class Location:
 
     def shown(self, path: str) -> str:
         """A path inside this location's filesystem as a person should see it: local paths as
-        they are, paths under a URI as a URI with the same query string."""
+        they are, paths under a URI as a URI with the same query string (credentials masked)."""
         if not self.is_uri or self.local:
             return path
         if path == self.path:
-            return self.text
+            return self.printable
         if path.startswith(self.path + "/"):
-            return self.child(*path[len(self.path) + 1 :].split("/")).text
+            return self.child(*path[len(self.path) + 1 :].split("/")).printable
         return path
 
     def quoted(self) -> str:
-        """The location as a shell word, for commands in messages (a URI query holds '&')."""
-        return shlex.quote(self.text)
+        """The location as a shell word, for commands in messages (a URI query holds '&'),
+        credentials masked."""
+        return shlex.quote(self.printable)
+
+    def command_hint(self) -> str:
+        """What a message suggesting a command with this location adds: '' when it pastes as
+        it is, else how to give the masked credentials."""
+        return f" ({CREDENTIALS_HINT})" if has_credentials(self.text) else ""
 
     def __str__(self) -> str:
-        return self.text
+        return self.printable
 
 
 class ParquetDirectory:
@@ -129,7 +260,7 @@ class ParquetDirectory:
 
     def __init__(self, location: str | os.PathLike) -> None:
         self.place = Location.parse(location)
-        self.location = self.place.text
+        self.location = self.place.printable  # for messages; self.place.text opens it
         self.fs, self.root, self.local = self.place.fs, self.place.path, self.place.local
         try:
             kind = self.fs.get_file_info(self.root).type

@@ -176,12 +176,12 @@ def compact(store: DemoStore, rows_per_file: int = 250_000) -> dict:
     order in row groups of COMPACT_ROW_GROUP_ROWS rows; each old file is read once and moved to
     STORE/_compacted/<compaction id>/<table>/. Safe to interrupt: readers use the old parts until
     the new ones replace them. Returns files_before, files_after and moved_to (where the old files
-    went, as the user would write it)."""
+    went, as the user would write it, credentials masked)."""
     with store._commit_lock():
         if _unfinished_compactions(store):
             raise StoreError(
                 f"store {store.location!r}: an earlier compaction did not finish; "
-                f"run 'evodemo demos verify --store {store.place.quoted()} --repair' first"
+                f"run 'evodemo demos verify --store {store.place.quoted()} --repair' first{store.place.command_hint()}"
             )
         snapshot = store._read_consistently(lambda s: s, with_transitions=True)
         episodes_files = snapshot.episodes
@@ -190,7 +190,7 @@ def compact(store: DemoStore, rows_per_file: int = 250_000) -> dict:
         compaction = f"{store.new_part_id()}-{uuid.uuid4().hex[:6]}"
         moved_to = store.place.child("_compacted", compaction)
         if not old_files:
-            return {"files_before": 0, "files_after": 0, "moved_to": moved_to.text}
+            return {"files_before": 0, "files_after": 0, "moved_to": moved_to.printable}
         staging = f"{store.root}/{STAGING_PREFIX}{compaction}"
         swap = store.local and _can_exchange(store, staging)
         try:
@@ -210,7 +210,7 @@ def compact(store: DemoStore, rows_per_file: int = 250_000) -> dict:
                 _move_aside(store, path, f"_compacted/{compaction}")
         store._forget()
     after = len(store.part_files("episodes")) + len(store.part_files("transitions"))
-    return {"files_before": len(old_files), "files_after": after, "moved_to": moved_to.text}
+    return {"files_before": len(old_files), "files_after": after, "moved_to": moved_to.printable}
 
 
 def _batches(store: DemoStore, snapshot, rows_per_file: int) -> list[list[str]]:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from envs.settings import above_zero, at_most, positive
+from envs.settings import SettingError, above_zero, at_most, positive
 from workloads.demos import Transitions
 from workloads.learners import registry
 from workloads.learners.common import (
@@ -45,6 +45,16 @@ class BCSettings:
         at_most(self, MAX_EPOCHS, "epochs")
         at_most(self, MAX_BATCH_SIZE, "batch_size")
         above_zero(self, "learning_rate")
+
+
+def check_bc(train, budget: int, transitions: int | None = None) -> None:
+    """SettingError when a batch is larger than the demonstrations BC trains on."""
+    if transitions is not None and train.bc.batch_size > transitions:
+        raise SettingError(
+            "train.bc.batch_size",
+            f"must be at most the {transitions} demonstration transitions BC trains on, got {train.bc.batch_size}; "
+            "lower it, or generate demonstrations on more seeds",
+        )
 
 
 def bc_policy_for(env, seed: int):
@@ -158,5 +168,6 @@ registry.register(
         tunable=True,
         budget=lambda train, timesteps: train.bc.epochs,
         ignores_shared=("timesteps", "eval_freq"),
+        check=check_bc,
     )
 )

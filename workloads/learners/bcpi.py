@@ -86,6 +86,19 @@ def bcpi_budget(settings, timesteps: int | None = None) -> int:
     return settings.bcpi.simulator_steps or settings.timesteps
 
 
+def check_bcpi(train, budget: int, transitions: int | None = None) -> None:
+    """SettingError when the budget cannot pay for one branched episode."""
+    branches = min(train.bcpi.branches_per_episode or HORIZON, HORIZON)
+    episode_cost = plant_steps_per_episode(HORIZON, branches)
+    if budget < episode_cost:
+        field = "train.bcpi.simulator_steps" if train.bcpi.simulator_steps else "train.timesteps"
+        raise SettingError(
+            field,
+            f"must be at least {episode_cost} simulator steps for bcpi (one episode with {branches} branches), "
+            f"got {budget}; raise it, or lower train.bcpi.branches_per_episode",
+        )
+
+
 Actor = Callable[[np.ndarray], np.ndarray]
 """Deterministic sensor modes (n,) int for observations (n, 33) float32."""
 
@@ -354,5 +367,6 @@ registry.register(
         tunable=True,
         budget=bcpi_budget,
         extends="bc",
+        check=check_bcpi,
     )
 )

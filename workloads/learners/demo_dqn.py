@@ -27,7 +27,7 @@ from envs.settings import SettingError, at_least, at_most
 from workloads.demos import Transitions
 from workloads.learners import registry
 from workloads.learners.common import MAX_TIMESTEPS, Checkpoints, TrainingJob, prepare
-from workloads.learners.sb3 import DQNSettings, sb3_model, train_sb3
+from workloads.learners.sb3 import DQNSettings, check_dqn, sb3_model, train_sb3
 
 
 @dataclass(frozen=True)
@@ -242,5 +242,6 @@ for _name, _train, _summary in (
             sb3_algorithm="DQN",
             reads_demonstrations=True,
             extends="dqnrb",
+            check=check_dqn,
         )
     )

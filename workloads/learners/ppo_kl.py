@@ -19,12 +19,12 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticPolicy
 
-from envs.settings import at_least, probability
+from envs.settings import SettingError, at_least, probability
 from workloads.learners import registry
 from workloads.learners.bc import bc_policy_for
 from workloads.learners.common import TrainingJob, prepare
 from workloads.learners.loading import load_bc_state
-from workloads.learners.sb3 import PPOSettings, copy_bc_into_ppo, sb3_model, train_sb3
+from workloads.learners.sb3 import PPOSettings, check_ppo, copy_bc_into_ppo, sb3_model, train_sb3
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,17 @@ class PPOKLSettings:
     def __post_init__(self) -> None:
         at_least(self, 0, "kl_coef")
         probability(self, "kl_decay_fraction")
+
+
+def check_ppobc_kl(train, budget: int, transitions: int | None = None) -> None:
+    """PPO's checks, and an entropy coefficient above 0 to carry the KL penalty."""
+    check_ppo(train, budget, transitions)
+    if train.ppo_kl.kl_coef > 0 and train.ppo.ent_coef <= 0:
+        raise SettingError(
+            "train.ppo.ent_coef",
+            f"must be above 0 for ppobc_kl, which carries its KL penalty (train.ppo_kl.kl_coef "
+            f"{train.ppo_kl.kl_coef}) in the entropy term, got {train.ppo.ent_coef}",
+        )
 
 
 def kl_coefficient(initial: float, decay_fraction: float, progress: float) -> float:
@@ -146,5 +157,6 @@ registry.register(
         sb3_algorithm="PPO",
         starts_from_bc=True,
         extends="ppobc",
+        check=check_ppobc_kl,
     )
 )

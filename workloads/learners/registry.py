@@ -60,6 +60,11 @@ class LearnerSpec:
     extends: str | None = None
     """For a learner beyond the paper: the paper learner it builds on (registered before it);
     the report tests it against that one as well as against ppobc."""
+    check: Callable | None = None
+    """check(train_settings, budget, transitions): SettingError, its field the setting's path in
+    a config ('train.bc.batch_size'), when settings that each pass their own checks cannot train
+    together on `budget` (in budget_unit), or on `transitions` demonstration transitions when that
+    is not None; called before anything is written, so that no run starts that must fail."""
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
@@ -98,6 +103,11 @@ class LearnerSpec:
         if self.budget is not None:
             return self.budget(train_settings, timesteps)
         return timesteps if timesteps is not None else train_settings.timesteps
+
+    def check_trainable(self, train_settings, timesteps: int | None = None, transitions: int | None = None) -> None:
+        """Its `check` on these settings, on its budget (`timesteps` overriding train.timesteps)."""
+        if self.check is not None:
+            self.check(train_settings, self.budget_of(train_settings, timesteps), transitions)
 
     def tunable_parameters(self) -> list[str]:
         return [f.name for f in dataclasses.fields(self.settings_class) if f.name not in UNTUNABLE]

@@ -124,8 +124,16 @@ class PPOSettings:
     """Hidden layers of the value network."""
 
     def __post_init__(self) -> None:
-        positive(self, "n_steps", "batch_size", "n_epochs")
+        positive(self, "n_epochs")
+        # SB3 normalises advantages over each minibatch: one sample has no spread.
+        at_least(self, 2, "n_steps", "batch_size")
         at_most(self, MAX_ROLLOUT_STEPS, "n_steps")
+        if self.batch_size > self.n_steps:
+            raise SettingError(
+                "batch_size",
+                f"must be at most n_steps ({self.n_steps}), got {self.batch_size}: a minibatch is drawn from one "
+                "rollout of n_steps steps",
+            )
         at_most(self, MAX_BATCH_SIZE, "batch_size")
         at_most(self, MAX_EPOCHS, "n_epochs")
         layer_sizes(self, "pi_arch", MAX_LAYERS, MAX_LAYER_WIDTH)
@@ -138,6 +146,50 @@ class PPOSettings:
         kwargs = asdict(self)
         kwargs["policy_kwargs"] = {"net_arch": {"pi": list(kwargs.pop("pi_arch")), "vf": list(kwargs.pop("vf_arch"))}}
         return kwargs
+
+
+def check_evaluated(train, budget: int) -> None:
+    """SettingError when an SB3 learner's budget ends before its first evaluation (it evaluates
+    every eval_freq steps only, so the model kept would be chosen without one)."""
+    if train.eval_freq > budget:
+        raise SettingError(
+            "train.eval_freq",
+            f"must be at most the budget of {budget} env steps, got {train.eval_freq}: the learner would never "
+            "be evaluated while it trains",
+        )
+
+
+def check_dqn(train, budget: int, transitions: int | None = None) -> None:
+    """The DQN family's settings against the budget: evaluated, and learning before it ends."""
+    check_evaluated(train, budget)
+    if train.dqn.learning_starts >= budget:
+        raise SettingError(
+            "train.dqn.learning_starts",
+            f"must be below the budget of {budget} env steps, got {train.dqn.learning_starts}: DQN would end "
+            "before its first gradient step",
+        )
+
+
+def check_dqnrb(train, budget: int, transitions: int | None = None) -> None:
+    """check_dqn, and a replay buffer that holds every demonstration transition it preloads."""
+    check_dqn(train, budget, transitions)
+    if transitions is not None and train.dqn.buffer_size < transitions:
+        raise SettingError(
+            "train.dqn.buffer_size",
+            f"must hold the {transitions} demonstration transitions dqnrb preloads, got {train.dqn.buffer_size}: "
+            "the last ones would overwrite the first before learning starts",
+        )
+
+
+def check_ppo(train, budget: int, transitions: int | None = None) -> None:
+    """PPO's settings against the budget: evaluated, and one whole rollout within it."""
+    check_evaluated(train, budget)
+    if train.ppo.n_steps > budget:
+        raise SettingError(
+            "train.ppo.n_steps",
+            f"must be at most the budget of {budget} env steps, got {train.ppo.n_steps}: PPO collects a whole "
+            "rollout before it stops, so it would overrun the budget",
+        )
 
 
 def sb3_eval_callback(keeper: KeepBest):
@@ -412,6 +464,7 @@ registry.register(
         sb3_algorithm="DQN",
         paper=True,
         tunable=True,
+        check=check_dqn,
     )
 )
 registry.register(
@@ -425,6 +478,7 @@ registry.register(
         reads_demonstrations=True,
         paper=True,
         tunable=True,
+        check=check_dqnrb,
     )
 )
 registry.register(
@@ -437,6 +491,7 @@ registry.register(
         sb3_algorithm="PPO",
         paper=True,
         tunable=True,
+        check=check_ppo,
     )
 )
 registry.register(
@@ -450,5 +505,6 @@ registry.register(
         starts_from_bc=True,
         paper=True,
         tunable=True,
+        check=check_ppo,
     )
 )
