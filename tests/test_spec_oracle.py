@@ -4,6 +4,10 @@ Both views of the core are compared: the batched `envs.simulate` (observations, 
 returns, the trace's containers, presses and press events) and `SortingPlant-v0` (observations,
 rewards, truncation, purities, reward terms, container volumes, presses, bales and the bale log).
 Floats are equal when their bytes are: -0.0 is not 0.0 and no tolerance is allowed.
+
+The tests of the batched view run against both implementations of the step (`implementation`):
+the numba core and its JAX twin (envs.jax_plant), whose rewards are float32, so they are
+compared with the float32 of the reference's; it keeps no bale log.
 """
 
 import gymnasium as gym
@@ -27,6 +31,12 @@ OTHER_PARAMS = {
     "odd_bale_size_one_step_press": envs.PlantParams(sorting_noise=0.1, bale_size=201, press_time=1),
 }
 SEEDS_FOR_OTHER_PARAMS = range(100, 108)
+IMPLEMENTATIONS = ("core", "jax")
+NOT_IN_JAX_PLANT = ("bale_remainder_always_joins",)
+"""Planted mistakes the JAX plant cannot show: it keeps no bale log (the core's envs.bales does)."""
+# JAX compiles a rollout per shape: pools and plants are padded to these multiples.
+JAX_POOL_MULTIPLE = 64
+JAX_PLANTS_MULTIPLE = 128
 
 
 def reference_plant(params: envs.PlantParams, mistakes=()) -> ReferencePlant:
@@ -65,7 +75,7 @@ def exactly_equal(a, b) -> bool:
     return a == b
 
 
-def first_difference(where: str, reference: dict, core: dict) -> str | None:
+def first_difference(where: str, reference: dict, core: dict, implementation: str = "the core") -> str | None:
     """Where the core's values first differ from the reference's, for every field the core has."""
     for field, core_value in core.items():
         reference_value = reference[field]
@@ -78,7 +88,7 @@ def first_difference(where: str, reference: dict, core: dict) -> str | None:
         ):
             i = next(i for i in range(len(core_value)) if not exactly_equal(reference_value[i], core_value[i]))
             field, core_value, reference_value = f"{field}[{i}]", core_value[i], reference_value[i]
-        return f"{where}: {field} is {core_value!r} in the core, {reference_value!r} in the reference"
+        return f"{where}: {field} is {core_value!r} in {implementation}, {reference_value!r} in the reference"
     return None
 
 
@@ -145,6 +155,115 @@ def simulate_mismatch(scenario_seed: int, sequences, params: envs.PlantParams, m
     return None
 
 
+def jax_view(trajectory: dict, press_time: int, n: int, t: int) -> dict:
+    """Step t of plant n of a JAX rollout (its fields as NumPy arrays), in the reference's vocabulary."""
+    state = trajectory["plants"][n, t]
+    quality = trajectory["press_quality"][n, t] / 100
+    if t > 0:
+        before, quality_before = trajectory["plants"][n, t - 1], trajectory["press_quality"][n, t - 1] / 100
+    else:
+        before, quality_before = np.asarray(jax_plant_module().initial_env_state(0).plant), np.zeros(2)
+
+    def container(column) -> str | None:
+        return CONTAINERS[int(column)] if column >= 0 else None
+
+    finished = [
+        (p, container(before[PRESS_MATERIAL + p]), int(before[PRESS_AMOUNT + p]), float(quality_before[p]))
+        for p in range(2)
+        if before[TIMER + p] == 1
+    ]
+    started = [
+        (container(state[PRESS_MATERIAL + p]), p, int(state[PRESS_AMOUNT + p]))
+        for p in range(2)
+        if state[TIMER + p] == press_time  # a running press's timer is below press_time
+    ]
+    true_units, false_units = state[TRUE : TRUE + 4].tolist(), state[FALSE : FALSE + 4].tolist()
+    volumes = [x + y for x, y in zip(true_units, false_units, strict=True)]
+    return {
+        "observation": trajectory["observations"][n, t + 1].tolist(),
+        "reward": float(trajectory["rewards"][n, t]),
+        "true": true_units,
+        "false": false_units,
+        "E": int(state[RESIDUE]),
+        "container_volumes": dict(zip(CONTAINERS, [*volumes, int(state[RESIDUE])], strict=True)),
+        "presses": [
+            {
+                "timer": int(state[TIMER + p]),
+                "material": container(state[PRESS_MATERIAL + p]),
+                "amount": int(state[PRESS_AMOUNT + p]),
+                "quality": float(quality[p]),
+            }
+            for p in range(2)
+        ],
+        "presses_finished": finished,
+        "press_started": started[0] if started else None,
+        "sensor_mode": int(state[PREVIOUS_MODE]),
+        "terminated": bool(trajectory["terminated"][n, t]),
+        "truncated": bool(trajectory["truncated"][n, t]),
+    }
+
+
+def jax_plant_module():
+    """envs.jax_plant, imported only by the tests that run it (importing it starts JAX)."""
+    from envs import jax_plant
+
+    return jax_plant
+
+
+def jax_mismatches(seeds, sequences_for, params: envs.PlantParams, mistakes=(), first_only=False) -> list[str]:
+    """The first difference between the JAX plant and the reference on each seed's sequences
+    (all of them in one compiled rollout); only the first one found if `first_only`."""
+    import jax
+    import jax.numpy as jnp
+
+    jax_plant = jax_plant_module()
+    seeds = list(seeds)
+    sequences = [np.asarray(sequences_for(seed)) for seed in seeds]
+    scenarios = np.concatenate([np.full(len(s), i) for i, s in enumerate(sequences)])
+    actions = np.concatenate(sequences)
+    pool = seeds + seeds[:1] * (-len(seeds) % JAX_POOL_MULTIPLE)
+    padding = -len(actions) % JAX_PLANTS_MULTIPLE
+    scenarios = np.concatenate([scenarios, np.zeros(padding, dtype=scenarios.dtype)])
+    actions = np.concatenate([actions, np.zeros((padding, HORIZON), dtype=actions.dtype)])
+    trajectory = jax_plant.rollout(
+        jax_plant.make_env_params(pool, params), jnp.asarray(scenarios), jnp.asarray(actions)
+    )
+    trajectory = jax.tree.map(np.asarray, trajectory)._asdict()
+    first_plant = np.cumsum([0, *(len(s) for s in sequences)])
+    mismatches = []
+    for i, (seed, seed_sequences) in enumerate(zip(seeds, sequences, strict=True)):
+        for number, sequence in enumerate(seed_sequences):
+            where = f"JAX plant, scenario seed {seed}, {params}, sequence {number}"
+            plant_index = first_plant[i] + number
+            problem = jax_sequence_mismatch(where, trajectory, plant_index, seed, sequence, params, mistakes)
+            if problem:
+                mismatches.append(problem)
+                break
+        if mismatches and first_only:
+            break
+    return mismatches
+
+
+def jax_sequence_mismatch(where, trajectory, plant_index, seed, sequence, params, mistakes) -> str | None:
+    """The first difference between plant `plant_index` of a JAX rollout and the reference."""
+    plant = reference_plant(params, mistakes)
+    first_observation, _ = plant.reset(seed)
+    problem = first_difference(
+        f"{where}, after reset",
+        {"observation": first_observation},
+        {"observation": trajectory["observations"][plant_index, 0].tolist()},
+        "the JAX plant",
+    )
+    for t, mode in enumerate(sequence):
+        if problem:
+            return problem
+        step = plant.step(int(mode))
+        reference = step | {"reward": float(np.float32(step["reward"]))}
+        view = jax_view(trajectory, params.press_time, plant_index, t)
+        problem = first_difference(f"{where}, step {t}", reference, view, "the JAX plant")
+    return problem
+
+
 def env_view(env, observation, reward, terminated, truncated, info) -> dict:
     """One env.step's outcome, in the reference's vocabulary."""
     return {
@@ -206,23 +325,34 @@ def env_mismatch(scenario_seed: int, params: envs.PlantParams, sequence=None, mi
     return None
 
 
-def simulate_mismatches(seeds, sequences_for, params=DEFAULT_PARAMS) -> list[str]:
+def simulate_mismatches(seeds, sequences_for, params=DEFAULT_PARAMS, implementation="core") -> list[str]:
+    if implementation == "jax":
+        return jax_mismatches(seeds, sequences_for, params)
     found = (simulate_mismatch(seed, sequences_for(seed), params) for seed in seeds)
     return [problem for problem in found if problem]
 
 
-def test_simulate_matches_the_reference_on_random_sequences():
-    mismatches = simulate_mismatches(SEEDS, lambda seed: random_sequences(seed, RANDOM_SEQUENCES_PER_SEED))
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+def test_simulate_matches_the_reference_on_random_sequences(implementation):
+    mismatches = simulate_mismatches(
+        SEEDS, lambda seed: random_sequences(seed, RANDOM_SEQUENCES_PER_SEED), implementation=implementation
+    )
     assert not mismatches, "\n".join(mismatches[:5])
 
 
-def test_simulate_matches_the_reference_with_a_constant_sensor_mode():
-    mismatches = simulate_mismatches(SEEDS, lambda seed: np.array([[0] * HORIZON, [1] * HORIZON]))
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+def test_simulate_matches_the_reference_with_a_constant_sensor_mode(implementation):
+    mismatches = simulate_mismatches(
+        SEEDS, lambda seed: np.array([[0] * HORIZON, [1] * HORIZON]), implementation=implementation
+    )
     assert not mismatches, "\n".join(mismatches[:5])
 
 
-def test_simulate_matches_the_reference_under_the_rule_based_policy():
-    mismatches = simulate_mismatches(SEEDS, lambda seed: [rule_based_sequence(seed, DEFAULT_PARAMS)])
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+def test_simulate_matches_the_reference_under_the_rule_based_policy(implementation):
+    mismatches = simulate_mismatches(
+        SEEDS, lambda seed: [rule_based_sequence(seed, DEFAULT_PARAMS)], implementation=implementation
+    )
     assert not mismatches, "\n".join(mismatches[:5])
 
 
@@ -238,16 +368,18 @@ def test_env_matches_the_reference_under_the_rule_based_policy():
     assert not mismatches, "\n".join(mismatches[:5])
 
 
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @pytest.mark.parametrize("params", OTHER_PARAMS.values(), ids=OTHER_PARAMS.keys())
-def test_core_matches_the_reference_with_other_plant_params(params):
+def test_core_matches_the_reference_with_other_plant_params(params, implementation):
     mismatches = simulate_mismatches(
-        SEEDS_FOR_OTHER_PARAMS, lambda seed: random_sequences(seed, RANDOM_SEQUENCES_PER_SEED), params
+        SEEDS_FOR_OTHER_PARAMS, lambda seed: random_sequences(seed, RANDOM_SEQUENCES_PER_SEED), params, implementation
     )
-    mismatches += [
-        problem
-        for seed in SEEDS_FOR_OTHER_PARAMS
-        if (problem := env_mismatch(seed, params, random_sequences(seed, 1)[0]))
-    ]
+    if implementation == "core":
+        mismatches += [
+            problem
+            for seed in SEEDS_FOR_OTHER_PARAMS
+            if (problem := env_mismatch(seed, params, random_sequences(seed, 1)[0]))
+        ]
     assert not mismatches, "\n".join(mismatches[:5])
 
 
@@ -292,18 +424,29 @@ def test_an_unknown_planted_mistake_is_refused():
         ReferencePlant(mistakes=("mode_never_acts",))
 
 
-def first_mismatch_over_tested_seeds(mistake: str) -> str | None:
-    """The first place the reference with `mistake` planted departs from the core, trying the
-    tested seeds and sequences in turn."""
+def sequences_tried(seed: int) -> list:
+    return [*random_sequences(seed, RANDOM_SEQUENCES_PER_SEED), [0] * HORIZON, [1] * HORIZON]
+
+
+def first_mismatch_over_tested_seeds(mistake: str, implementation: str = "core") -> str | None:
+    """The first place the reference with `mistake` planted departs from the core (or the JAX
+    plant), trying the tested seeds and sequences in turn."""
+    if implementation == "jax":
+        found = jax_mismatches(SEEDS, sequences_tried, DEFAULT_PARAMS, (mistake,), first_only=True)
+        return found[0] if found else None
     for seed in SEEDS:
-        sequences = [*random_sequences(seed, RANDOM_SEQUENCES_PER_SEED), [0] * HORIZON, [1] * HORIZON]
-        problem = simulate_mismatch(seed, sequences, DEFAULT_PARAMS, (mistake,))
+        problem = simulate_mismatch(seed, sequences_tried(seed), DEFAULT_PARAMS, (mistake,))
         problem = problem or env_mismatch(seed, DEFAULT_PARAMS, random_sequences(seed, 1)[0], (mistake,))
         if problem:
             return problem
     return None
 
 
-@pytest.mark.parametrize("mistake", MISTAKES)
-def test_planted_mistake_is_caught(mistake):
-    assert first_mismatch_over_tested_seeds(mistake) is not None, f"planted mistake went unnoticed: {MISTAKES[mistake]}"
+@pytest.mark.parametrize(
+    ("mistake", "implementation"),
+    [(m, i) for i in IMPLEMENTATIONS for m in MISTAKES if not (i == "jax" and m in NOT_IN_JAX_PLANT)],
+)
+def test_planted_mistake_is_caught(mistake, implementation):
+    assert first_mismatch_over_tested_seeds(mistake, implementation) is not None, (
+        f"planted mistake went unnoticed: {MISTAKES[mistake]}"
+    )
