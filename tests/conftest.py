@@ -10,6 +10,23 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
+CLUSTER_FIXTURES = frozenset({"ray_local", "cluster", "study", "other_run"})
+"""Fixtures that start Ray (the session's local Ray, `ray start` nodes, `evodemo run` on the
+Ray it starts): a test that uses one is marked `cluster`."""
+SLOW_FIXTURES = frozenset({"tiny_bc_run", "demo_store"})
+"""Fixtures that train or generate before the test (seconds to tens of seconds): `slow`."""
+
+
+def pytest_collection_modifyitems(items):
+    """Marks derived from the fixtures a test uses, so that the fast lane
+    (`-m "not slow and not cluster"`) never pays for a cluster or a training it does not see."""
+    for item in items:
+        used = set(getattr(item, "fixturenames", ()))
+        if used & CLUSTER_FIXTURES:
+            item.add_marker(pytest.mark.cluster)
+        if used & SLOW_FIXTURES:
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture(scope="session")
 def ray_local():

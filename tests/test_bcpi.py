@@ -96,6 +96,7 @@ def test_zero_weight_states_do_not_move_the_policy():
         assert torch.equal(value, before[key]), key
 
 
+@pytest.mark.slow
 def test_fitting_to_the_branch_advantages_improves_the_policy_on_those_seeds():
     policy = bc_policy_for(envs.SortingPlantEnv(), 0)
     act = greedy_actor(policy)

@@ -56,6 +56,7 @@ def test_bad_arguments_give_one_line_and_a_non_zero_exit(argv, expected, capsys)
     assert len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_console_script_reports_errors_without_a_traceback():
     result = subprocess.run(
         [sys.executable, "-m", "orchestrator.cli", "env", "rollout", "--seed", "a-b"], capture_output=True, text=True

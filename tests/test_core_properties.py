@@ -2,6 +2,7 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -58,6 +59,7 @@ def test_observations_stay_in_the_observation_space(seed, actions):
     assert all(space.contains(o) for o in flat[::17])
 
 
+@pytest.mark.slow
 def test_observations_stay_in_the_space_over_many_long_episodes():
     space = envs.SortingPlantEnv().observation_space
     rng = np.random.default_rng(0)

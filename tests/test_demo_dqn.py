@@ -57,6 +57,7 @@ def test_n_step_targets_stop_at_the_episode_end():
     np.testing.assert_array_equal(bootstrap, demo.next_obs[[1, 2, 2]])
 
 
+@pytest.mark.slow
 def test_margin_loss_pushes_demonstrated_actions_above_the_others(demonstrations):
     dqfd = model(demonstrations, dqfd=True, learning_rate=1e-3, target_update_interval=100)
     obs = torch.as_tensor(demonstrations.obs)
@@ -103,6 +104,7 @@ def test_every_batch_mixes_the_demonstration_share(demonstrations, monkeypatch):
     assert drawn == [16, 16, 16] and online == [16, 16, 16]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["dqn_sym", "dqfd"])
 def test_demo_dqn_learners_train_and_their_artifacts_load(name, tmp_path, demonstrations):
     settings = replace(TINY.train, demo_dqn=DemoDQNSettings(pretrain_steps=50))

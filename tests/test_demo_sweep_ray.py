@@ -12,6 +12,7 @@ from orchestrator.store import DemoStore
 QUICK = load_config("configs/quick.yaml")
 
 
+@pytest.mark.slow
 def test_sweep_on_a_two_cpu_ray_stores_every_seed_once(ray_local, tmp_path):
     store = DemoStore(tmp_path / "demos", create=True)
     seeds = list(range(10108, 10120))

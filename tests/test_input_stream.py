@@ -18,6 +18,7 @@ def test_fixed_seed_gives_fixed_batches():
     ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("first_chunk", [1, 37, 150])
 def test_batches_equal_the_spec_calls_made_literally(first_chunk):
     for seed in range(0, 400, 3):

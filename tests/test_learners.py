@@ -63,6 +63,7 @@ def trained_bc(tmp_path_factory, demonstrations):
     return root / "bc", metrics
 
 
+@pytest.mark.slow
 def test_bc_learns_the_demonstrations_well_above_chance(tmp_path, demonstrations):
     settings = replace(TINY.train, bc=BCSettings(epochs=200, learning_rate=5e-3))
     metrics = train_bc(job(tmp_path, "bc", demonstrations, settings=settings))
@@ -122,6 +123,7 @@ def test_dqnrb_buffer_holds_the_demonstrations_with_truncation_flags(demonstrati
     assert (buffer.dones[:n, 0] * (1 - buffer.timeouts[:n, 0])).sum() == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["dqn", "dqnrb", "ppo", "ppobc"])
 def test_each_learner_trains_and_its_artifact_loads_and_predicts(name, tmp_path, demonstrations, trained_bc):
     extra = {"bc_policy": trained_bc[0]} if name == "ppobc" else {}
@@ -243,6 +245,7 @@ def test_algo_names_are_checked():
         parse_algos("sac")
 
 
+@pytest.mark.slow
 def test_train_all_on_a_two_cpu_ray_runs_every_learner_and_skips_them_on_rerun(ray_local, tmp_path, demo_store):
     report = train(TINY, parse_algos("all"), tmp_path / "models", demo_store, progress=False)
     assert not report.failed, report.failed
@@ -314,6 +317,7 @@ def test_a_learner_ignores_only_shared_settings_that_decide_a_run_elsewhere():
     assert all(set(registry.get(name).ignores_shared) <= deciding for name in registry.names())
 
 
+@pytest.mark.slow
 def test_a_learner_is_retrained_only_when_settings_it_reads_change(tmp_path, demo_store):
     first = train(TINY, ["bc", "ppo", "ppobc"], tmp_path / "models", demo_store, use_ray=False, progress=False)
     assert sorted(first.metrics) == ["bc/run-0", "ppo/run-0", "ppobc/run-0"]
@@ -325,6 +329,7 @@ def test_a_learner_is_retrained_only_when_settings_it_reads_change(tmp_path, dem
     assert again.metrics["ppobc/run-0"]["bc_run"] == str(run_directory(tmp_path / "models", "bc", 0).resolve())
 
 
+@pytest.mark.slow
 def test_a_bc_run_recorded_with_the_env_step_budget_is_not_trained_again_for_a_new_one(tmp_path, demo_store):
     first = train(TINY, ["bc"], tmp_path / "models", demo_store, use_ray=False, progress=False)
     record = run_directory(tmp_path / "models", "bc", 0) / "config.yaml"

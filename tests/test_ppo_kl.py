@@ -55,6 +55,7 @@ def test_the_kl_term_decays_as_configured(bc_run):
     assert betas[0] == 1.0 and betas[-1] == 0.0 and list(betas) == sorted(betas, reverse=True)
 
 
+@pytest.mark.slow
 def test_the_penalty_keeps_the_policy_near_bc(bc_run):
     free, _ = kl_model(bc_run, kl_coef=0.0)
     free.learn(800)

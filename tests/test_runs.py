@@ -33,6 +33,7 @@ def test_each_run_has_its_own_seed_derived_from_the_study_seed():
     assert run_seed(1, 1) != run_seed(0, 1)
 
 
+@pytest.mark.slow
 def test_runs_are_trained_into_their_own_directories_and_a_rerun_with_more_trains_only_the_new(tmp_path, tiny_bc_run):
     store = str(tiny_bc_run / "demos")
     first = train(TINY, ["bc"], tmp_path, store, runs=2, use_ray=False, progress=False)
@@ -47,6 +48,7 @@ def test_runs_are_trained_into_their_own_directories_and_a_rerun_with_more_train
     assert sorted(more.skipped) == ["bc/run-0", "bc/run-1"] and list(more.metrics) == ["bc/run-2"]
 
 
+@pytest.mark.slow
 def test_run_k_of_a_learner_that_starts_from_bc_starts_from_bc_run_k(tmp_path, tiny_bc_run):
     config = replace(TINY, train=replace(TINY.train, bcpi=BCPISettings(simulator_steps=5150, seeds_per_iteration=1)))
     report = train(config, ["bcpi"], tmp_path, str(tiny_bc_run / "demos"), runs=2, use_ray=False, progress=False)
@@ -129,6 +131,7 @@ def test_a_models_directory_without_learners_is_refused_and_nothing_is_written(t
     assert "without --models: name the results directory with --out" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [
