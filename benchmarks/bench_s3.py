@@ -27,7 +27,7 @@ from s3_server import start_server  # noqa: E402  (sets dummy AWS credentials be
 
 from orchestrator.config import load_config  # noqa: E402
 from orchestrator.demo_sweep import generate  # noqa: E402
-from orchestrator.store import DemoStore  # noqa: E402
+from orchestrator.store import DemoStore, maintenance  # noqa: E402
 
 
 class RequestCounter:
@@ -89,7 +89,7 @@ def measure(location: str, config, seeds: list[int], log: Path | None) -> dict:
 
     queries("before_compaction")
     started = time.perf_counter()
-    DemoStore(location).compact()
+    maintenance.compact(DemoStore(location))
     figures["compaction_s"] = round(time.perf_counter() - started, 2)
     figures["compaction_requests"] = requests.since()
     queries("after_compaction")

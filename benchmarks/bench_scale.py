@@ -21,7 +21,7 @@ from _common import PAPER_CONFIG, write_results
 
 from orchestrator.config import load_config
 from orchestrator.demo_sweep import generate
-from orchestrator.store import DemoStore
+from orchestrator.store import DemoStore, maintenance
 
 FIRST_SEED = 1_000_000  # far from every configured seed set
 
@@ -105,7 +105,7 @@ def main() -> None:
         rows = store.summary()["transitions"]
         files_before = len(store.part_files("transitions"))
         before = query_times(location)
-        compaction_s = timed(lambda: DemoStore(location).compact(), repeats=1)
+        compaction_s = timed(lambda: maintenance.compact(DemoStore(location)), repeats=1)
         after = query_times(location)
         figures = {
             "seeds": args.seeds,

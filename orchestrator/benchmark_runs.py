@@ -9,12 +9,14 @@ import time
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import NamedTuple
 
 import pyarrow as pa
 
 from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig, check_bootstrap_draws
 from orchestrator.errors import UserError
+from orchestrator.ray_session import fan_out
 from orchestrator.run_lease import hold_lease
 from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
@@ -50,11 +52,21 @@ class BenchmarkReport:
     wall_s: float = 0.0
 
 
-def _task(
-    study: str, spec: AgentSpec, seeds: list[int], horizon: int, config: ExperimentConfig, source: str | None = None
-) -> pa.Table:
+class Chunk(NamedTuple):
+    """One task of the benchmark: an agent of a study on some seeds."""
+
+    study: str
+    spec: AgentSpec
+    seeds: list[int]
+    horizon: int
+    source: str | None = None
+    """Where the learner's run directory is on object storage, if it is."""
+
+
+def _task(chunk: Chunk, config: ExperimentConfig) -> pa.Table:
     """Rows of one agent on a chunk of seeds; a learner whose run directory is on object storage
-    (`source`) is pulled into this node's cache first (files it holds unchanged are kept)."""
+    (`chunk.source`) is pulled into this node's cache first (files it holds unchanged are kept)."""
+    study, spec, seeds, horizon, source = chunk
     if source is not None:
         spec = replace(spec, run_dir=str(RemoteDir(source).pull()))
     rows = benchmark_rows(
@@ -228,38 +240,24 @@ def _benchmark_into(
             todo = [s for s in study_seeds if (study_name, spec.name, spec.run, s, fingerprint) not in done]
             size = config.benchmark.chunk_size
             source = sources.get((spec.name, spec.run)) if spec.run_dir is not None else None
-            work += [(study_name, spec, todo[i : i + size], horizon, source) for i in range(0, len(todo), size)]
+            work += [Chunk(study_name, spec, todo[i : i + size], horizon, source) for i in range(0, len(todo), size)]
     report = BenchmarkReport(out=str(out_dir), rows_skipped=len(done))  # str(): credentials masked
-    bar = progress_bar(sum(len(w[2]) for w in work), "benchmark", "episodes", enabled=progress)
+    bar = progress_bar(sum(len(chunk.seeds) for chunk in work), "benchmark", "episodes", enabled=progress)
 
-    def record(item, outcome) -> None:
-        study_name, spec, chunk = item[:3]
+    def record(chunk: Chunk, outcome) -> None:
+        spec = chunk.spec
         who = spec.name if spec.run is None else f"{spec.name}/run-{spec.run}"
-        if isinstance(outcome, BaseException):
-            report.failed[f"{study_name}/{who}"] = f"{type(outcome).__name__}: {str(outcome).splitlines()[0]}"
+        if isinstance(outcome, BaseException):  # reported; the other agents go on
+            report.failed[f"{chunk.study}/{who}"] = f"{type(outcome).__name__}: {str(outcome).splitlines()[0]}"
         else:
             store.append("results", outcome)
             report.rows_written += outcome.num_rows
-        bar.update(len(chunk))
+        bar.update(len(chunk.seeds))
 
     try:
-        if use_ray and work:
-            from orchestrator.ray_session import cluster_cpus, ray_session, stream_results
-
-            with ray_session(address, workers) as ray:
-                task = ray.remote(num_cpus=1, max_retries=2)(_task)
-                config_ref = ray.put(config)
-                for item, outcome in stream_results(
-                    ray, lambda w: task.remote(*w[:4], config_ref, w[4]), work, max_in_flight=2 * cluster_cpus(ray)
-                ):
-                    record(item, outcome)
-        else:
-            for item in work:
-                try:
-                    outcome = _task(*item[:4], config, item[4])
-                except Exception as error:  # reported; the other agents go on
-                    outcome = error
-                record(item, outcome)
+        with fan_out(use_ray and bool(work), address, workers) as pool:
+            for chunk, outcome in pool.run(_task, work, {"config": config}, retries=2):
+                record(chunk, outcome)
     finally:
         bar.close()
     report.wall_s = time.perf_counter() - started

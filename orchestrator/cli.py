@@ -301,9 +301,7 @@ def _demos_generate(args) -> int:
 
 
 def _demos_query(args) -> int:
-    import pyarrow.compute as pc
-
-    from orchestrator.store import DemoStore, seed_filter
+    from orchestrator.store import DemoStore, episode_filter
 
     _check_output_file(args.output, "-o")
     columns = [c.strip() for c in args.columns.split(",")] if args.columns else None
@@ -316,16 +314,7 @@ def _demos_query(args) -> int:
     if args.table == "transitions":
         table = store.transitions(seeds=args.seeds, min_margin=args.min_margin, columns=columns)
     else:
-        expression = None
-        conditions = []
-        if args.seeds is not None:
-            conditions.append(seed_filter(args.seeds))
-        if args.min_margin is not None:
-            conditions.append(pc.field("margin") >= args.min_margin)
-        if args.accepted:
-            conditions.append(pc.field("accepted"))
-        for condition in conditions:
-            expression = condition if expression is None else expression & condition
+        expression = episode_filter(args.seeds, args.min_margin, accepted=args.accepted)
         default = ["seed", "ga_return", "rule_based_return", "random_return", "margin", "accepted"]
         table = store.episodes(expression, columns=columns or default).sort_by("seed")
     if args.format == "parquet":
@@ -348,19 +337,19 @@ def _demos_query(args) -> int:
 
 
 def _demos_verify(args) -> int:
-    from orchestrator.store import DemoStore
+    from orchestrator.store import DemoStore, maintenance
 
     store = DemoStore(args.store)
-    problems = store.verify()
+    problems = maintenance.verify(store)
     if not problems:
         print(f"store {printable(args.store)}: every file is complete and readable")
         return 0
     for problem in problems:
         print(f"{problem['file']}: {problem['problem']} (repair: {problem['repair']})")
     if args.repair:
-        for source, target in store.repair(problems):
+        for source, target in maintenance.repair(store, problems):
             print(f"moved {source} -> {target}")
-        remaining = [p for p in store.verify() if p["repair"] == "move aside"]
+        remaining = [p for p in maintenance.verify(store) if p["repair"] == "move aside"]
         print(f"{len(problems) - len(remaining)} problem(s) repaired; nothing was deleted")
         return 1 if remaining else 0
     print(f"{len(problems)} problem(s); rerun with --repair to move the bad files aside (nothing is deleted)")
@@ -368,9 +357,9 @@ def _demos_verify(args) -> int:
 
 
 def _demos_compact(args) -> int:
-    from orchestrator.store import DemoStore
+    from orchestrator.store import DemoStore, maintenance
 
-    outcome = DemoStore(args.store).compact(args.rows_per_file)
+    outcome = maintenance.compact(DemoStore(args.store), args.rows_per_file)
     print(
         f"{outcome['files_before']} files rewritten as {outcome['files_after']}; "
         f"the old files are in {outcome['moved_to']} (delete them when you no longer need them)"

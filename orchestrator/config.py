@@ -263,7 +263,7 @@ class ExperimentConfig:
 
     def to_dict(self) -> dict:
         """Plain data (seed sets as compact text) that loads back into the same config."""
-        return _to_plain(self)
+        return to_plain(self)
 
 
 def check_bootstrap_draws(samples: int, n_seeds: int, seeds_name: str) -> None:
@@ -277,15 +277,17 @@ def check_bootstrap_draws(samples: int, n_seeds: int, seeds_name: str) -> None:
         )
 
 
-def _to_plain(value):
+def to_plain(value):
+    """A config value as plain data (seed sets as compact text, sections as dicts, tuples as
+    lists) that the config loader reads back into the same value."""
     if isinstance(value, Seeds):
         return format_seeds(value)
     if isinstance(value, TrainSettings):
-        return {name: _to_plain(v) for name, v in value.items()}
+        return {name: to_plain(v) for name, v in value.items()}
     if dataclasses.is_dataclass(value):
-        return {f.name: _to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {f.name: to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, tuple):
-        return [_to_plain(v) for v in value]
+        return [to_plain(v) for v in value]
     return value
 
 

@@ -21,7 +21,7 @@ import types
 import typing
 
 from envs import settings
-from orchestrator.config import ExperimentConfig, Seeds, _to_plain
+from orchestrator.config import ExperimentConfig, Seeds, to_plain
 from orchestrator.seeds import MAX_SEED
 from orchestrator.tuning import DISTRIBUTIONS
 from workloads.learners import registry
@@ -160,7 +160,7 @@ def _default(spec: dataclasses.Field):
         return dataclasses.MISSING
     if dataclasses.is_dataclass(value) or isinstance(value, TrainSettings):
         return dataclasses.MISSING  # a section's defaults are its fields' defaults
-    return _to_plain(value)
+    return to_plain(value)
 
 
 def _summary(cls: type) -> str:

@@ -18,7 +18,7 @@ import pyarrow as pa
 
 from envs.params import OBS_SIZE
 from orchestrator.config import ExperimentConfig
-from orchestrator.ray_session import node_id
+from orchestrator.ray_session import fan_out, node_id
 from orchestrator.seeds import bounded_seeds
 from orchestrator.store import EPISODES_SCHEMA, TRANSITIONS_SCHEMA, DemoStore, Part
 from workloads.artifacts import package_version
@@ -182,7 +182,9 @@ def generate(
 
     def record(chunk: list[int], outcome) -> None:
         if isinstance(outcome, BaseException):
-            message = f"task failed after {TASK_RETRIES} retries: {type(outcome).__name__}: {outcome}"
+            message = f"{type(outcome).__name__}: {outcome}"
+            if use_ray:
+                message = f"task failed after {TASK_RETRIES} retries: {message}"
             report.failed.update({seed: message for seed in chunk})
         else:
             part, failed = outcome
@@ -195,21 +197,11 @@ def generate(
         bar.set_postfix(accepted=report.accepted, failed=len(report.failed))
 
     try:
-        if use_ray:
-            from orchestrator.ray_session import cluster_cpus, ray_session, stream_results
-
-            with ray_session(address, workers) as ray:
-                cpus = cluster_cpus(ray)
-                task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(demo_chunk)
-                config_ref = ray.put(config)
-                chunks = _chunks(todo, chunk_size_for(len(todo), cpus, config.demos.chunk_size))
-                for chunk, outcome in stream_results(
-                    ray, lambda c: task.remote(c, config_ref, settings_id, origin), chunks, max_in_flight=2 * cpus
-                ):
-                    record(chunk, outcome)
-        else:
-            for chunk in _chunks(todo, chunk_size_for(len(todo), 1, config.demos.chunk_size)):
-                record(chunk, demo_chunk(chunk, config, settings_id, origin))
+        with fan_out(use_ray, address, workers) as pool:
+            chunks = _chunks(todo, chunk_size_for(len(todo), pool.workers, config.demos.chunk_size))
+            shared = {"config": config, "settings_id": settings_id, "origin": origin}
+            for chunk, outcome in pool.run(demo_chunk, chunks, shared, retries=TASK_RETRIES):
+                record(chunk, outcome)
     finally:
         bar.close()
     report.wall_s = time.perf_counter() - started

@@ -30,7 +30,7 @@ import pyarrow.compute as pc
 
 from envs import ENV_ID, OBS_SIZE
 from orchestrator.errors import UserError
-from orchestrator.store import DemoStore, StoreError, seed_filter
+from orchestrator.store import DemoStore, StoreError, episode_filter
 from orchestrator.store.files import store_identity
 
 ALGORITHM_NAME = "evodemo genetic algorithm (best action sequence per scenario seed)"
@@ -218,18 +218,15 @@ def _minari_root(path: Path):
 
 def _selected_episodes(store: DemoStore, seeds, settings_id: str | None, min_margin: float | None) -> pa.Table:
     """Accepted episode rows of the selection, of one settings id, in seed order."""
-    selection = pc.field("accepted")
     described = []
     if seeds is not None:
         seeds = sorted({int(s) for s in seeds})
-        selection &= seed_filter(seeds)
         described.append(f"{len(seeds)} requested seeds")
     if min_margin is not None:
-        selection &= pc.field("margin") >= min_margin
         described.append(f"margin >= {min_margin}")
     if settings_id is not None:
-        selection &= pc.field("settings_id") == settings_id
         described.append(f"settings id {settings_id}")
+    selection = episode_filter(seeds, min_margin, accepted=True, settings_id=settings_id)
     episodes = store.episodes(selection, columns=EPISODE_COLUMNS)
     if episodes.num_rows == 0:
         where = f" for {', '.join(described)}" if described else ""

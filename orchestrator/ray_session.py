@@ -1,13 +1,16 @@
-"""Starting or joining Ray, kept on loopback, and streaming task results as they finish."""
+"""Starting or joining Ray, kept on loopback, streaming task results as they finish, and fanning
+work out on Ray or serially with one error path."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import socket
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 from orchestrator.errors import UserError
+from workloads.compiled import start_compiling
 
 CONNECT_TIMEOUT_S = 10.0
 """How long a cluster address may take to accept a connection, and again to answer in Ray's
@@ -87,13 +90,22 @@ def ray_session(address: str | None = None, workers: int | None = None):
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(
-                num_cpus=workers or os.cpu_count(),
-                include_dashboard=False,
-                log_to_driver=False,
-                configure_logging=True,
-                logging_level="WARNING",
-            )
+            # While Ray starts, the plant's kernels compile once in a child process, so that the
+            # workers load them from the shared cache instead of each compiling them.
+            compiling = start_compiling()
+            try:
+                ray.init(
+                    num_cpus=workers or os.cpu_count(),
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    configure_logging=True,
+                    logging_level="WARNING",
+                )
+            except BaseException:
+                compiling.kill()
+                raise
+            finally:
+                compiling.wait()
     except (ConnectionError, RuntimeError, ValueError) as error:
         target = address or "a local Ray"
         raise UserError(f"cannot start or join Ray at {target}: {str(error).splitlines()[0]}") from None
@@ -142,3 +154,51 @@ def stream_results(ray, submit: Callable, items: Iterable, max_in_flight: int) -
                 yield item, ray.get(ref)
             except Exception as error:  # a task that failed after its retries; the sweep goes on
                 yield item, error
+
+
+class FanOut:
+    """Runs one task over many items, as Ray tasks (inside a `fan_out(use_ray=True)` session) or
+    one after another in this process, with the same error path: an item whose task raises
+    yields that exception as its outcome, and the other items go on."""
+
+    def __init__(self, ray=None) -> None:
+        self.ray = ray
+        """The Ray module of the session, or None when the items run in this process."""
+
+    @property
+    def workers(self) -> int:
+        """Tasks that run at once: the cluster's CPUs on Ray, 1 in this process."""
+        return 1 if self.ray is None else cluster_cpus(self.ray)
+
+    def run(
+        self, task: Callable, items: Sequence, shared: dict[str, Any] | None = None, retries: int = 0
+    ) -> Iterator[tuple[Any, Any]]:
+        """`task(item, **shared)` for each item; yields (item, its result, or the exception it
+        raised), in completion order on Ray (at most 2 x workers tasks in flight, each on one CPU
+        and run again up to `retries` times when its worker dies; the `shared` values are put in
+        Ray's object store once), in item order in this process."""
+        shared = shared or {}
+        if self.ray is None:
+            for item in items:
+                try:
+                    outcome = task(item, **shared)
+                except Exception as error:  # this item's failure, as on Ray; the others go on
+                    outcome = error
+                yield item, outcome
+            return
+        remote = self.ray.remote(num_cpus=1, max_retries=retries)(task)
+        refs = {name: self.ray.put(value) for name, value in shared.items()}
+        yield from stream_results(
+            self.ray, lambda item: remote.remote(item, **refs), items, max_in_flight=2 * self.workers
+        )
+
+
+@contextlib.contextmanager
+def fan_out(use_ray: bool, address: str | None = None, workers: int | None = None) -> Iterator[FanOut]:
+    """A FanOut on Ray (a `ray_session(address, workers)` held while it is open) when `use_ray`,
+    else one that runs the items in this process."""
+    if not use_ray:
+        yield FanOut()
+        return
+    with ray_session(address, workers) as ray:
+        yield FanOut(ray)

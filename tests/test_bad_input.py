@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -390,8 +391,19 @@ def test_settings_the_demonstrations_cannot_train_are_one_line_and_write_nothing
 
 def test_the_readme_states_the_size_of_the_bad_input_table():
     text = " ".join((REPO / "README.md").read_text().split())
-    rows = len(CASES) + len(HUGE_CASES) + len(DEMONSTRATION_CASES)
-    assert f"A table of {rows} bad command lines, configs and stores, {len(DAMAGED_ARTIFACTS)} damaged" in text
+    rows = CASES + HUGE_CASES + DEMONSTRATION_CASES
+    # A command line given twice would be counted twice and check one thing.
+    repeated = [argv for argv, times in Counter(tuple(row[0]) for row in rows).items() if times > 1]
+    assert not repeated, f"command lines in the table more than once: {repeated}"
+    (environment_cases,) = [
+        mark.args[1]
+        for mark in test_bad_input_to_the_environment_and_policies_is_named.pytestmark
+        if mark.name == "parametrize"
+    ]
+    assert (
+        f"A table of {len(rows)} bad command lines, configs and stores, {len(DAMAGED_ARTIFACTS)} damaged or foreign "
+        f"model artifacts and {len(environment_cases)} bad environment and policy inputs"
+    ) in text
     assert f"the {len(HUGE_CASES)} huge or out-of-range inputs among them" in text
 
 
@@ -445,6 +457,7 @@ def huge_outcomes(tmp_path_factory) -> list[dict]:
     return json.loads(marked[-1].removeprefix("OUTCOMES "))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("index", range(len(HUGE_CASES)), ids=[_case_id(c[0]) for c in HUGE_CASES])
 def test_huge_inputs_are_refused_by_arithmetic_in_one_line(index, huge_outcomes):
     """One line, exit 2, nothing written, and, on a run after the command's imports, next to no

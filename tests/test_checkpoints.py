@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
+from checkpoint_probe import checkpoint_step
 
 from orchestrator.config import load_config
 from orchestrator.errors import UserError
@@ -24,7 +25,7 @@ from orchestrator.train_runs import load_demonstrations
 from workloads.artifacts import CHECKPOINT_DIR, publish_directory, published_directory
 from workloads.learners import ppo_kl, registry, sb3
 from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
-from workloads.learners.common import Checkpoints, TrainingJob, TrainSettings, checkpoint_step
+from workloads.learners.common import Checkpoints, TrainingJob, TrainSettings
 from workloads.learners.demo_dqn import DemoDQNSettings
 from workloads.learners.loading import load_agent
 
@@ -325,9 +326,19 @@ def test_a_checkpoint_of_another_training_is_not_resumed(tmp_path, tiny_bc_run):
 
 
 def test_checkpoint_every_changes_neither_the_result_nor_which_checkpoint_resumes(tmp_path, tiny_bc_run):
-    job = training_job("bcpi", tmp_path / "run", tiny_bc_run)
-    rarely = replace(job, settings=replace(job.settings, checkpoint_every=0))
-    assert Checkpoints(job, "bcpi").identity == Checkpoints(rarely, "bcpi").identity
+    never = replace(settings_for("bcpi"), checkpoint_every=0)
+    checkpointing = tmp_path / "checkpointing"
+    checkpointed = registry.get("bcpi").train(training_job("bcpi", checkpointing, tiny_bc_run))
+    reference = registry.get("bcpi").train(training_job("bcpi", tmp_path / "never", tiny_bc_run, settings=never))
+    assert same_run_metrics(checkpointed) == same_run_metrics(reference)
+    assert artifact("bcpi", checkpointing).read_bytes() == artifact("bcpi", tmp_path / "never").read_bytes()
+    assert without_wall_time(curve(checkpointing)) == without_wall_time(curve(tmp_path / "never"))
+
+    killed = tmp_path / "killed"
+    with pytest.raises(Interrupted):
+        registry.get("bcpi").train(training_job("bcpi", killed, tiny_bc_run, interrupt_after_the_checkpoint(killed)))
+    metrics = registry.get("bcpi").train(training_job("bcpi", killed, tiny_bc_run, settings=never))
+    assert metrics["resumed_from_step"] == HALF["bcpi"]
 
 
 def test_a_run_killed_between_the_renames_resumes_from_the_previous_checkpoint(tmp_path):

@@ -3,6 +3,7 @@
 import json
 import shutil
 
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
@@ -74,6 +75,20 @@ def test_query_filters_and_exports(store, capsys, tmp_path):
     assert table.num_rows == 200 and set(table["seed"].to_pylist()) == {10108, 10110}
     assert main(["demos", "query", "--store", store, "--min-margin", "1000"]) == 0
     assert "Empty DataFrame" in capsys.readouterr().out
+
+
+def test_query_writes_the_episodes_it_selects_as_csv_to_the_output_file(store, capsys, tmp_path):
+    stored = pq.read_table(f"{store}/episodes").to_pandas().sort_values("seed")
+    threshold = stored["margin"].median()  # some seeds above it, some below
+    target = tmp_path / "episodes.csv"
+    argv = ["demos", "query", "--store", store, "--min-margin", str(threshold), "--format", "csv", "-o", str(target)]
+    assert main(argv) == 0
+    written = pd.read_csv(target)
+    selected = stored[stored["margin"] >= threshold]
+    assert 0 < len(selected) < len(stored)
+    assert list(written.columns) == ["seed", "ga_return", "rule_based_return", "random_return", "margin", "accepted"]
+    pd.testing.assert_frame_equal(written, selected[written.columns].reset_index(drop=True), check_dtype=False)
+    assert capsys.readouterr().out == f"wrote {len(selected)} rows to {target}\n"
 
 
 @pytest.mark.parametrize(

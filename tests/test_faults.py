@@ -168,7 +168,7 @@ def test_compaction_merges_parts_keeps_content_and_drops_duplicates(tmp_path, ca
     assert main(["demos", "compact", "--store", str(location)]) == 0
     assert "14 files rewritten as 2" in capsys.readouterr().out
     after = DemoStore(location)
-    assert after.fingerprint() == before and after.verify() == []
+    assert after.fingerprint() == before and maintenance.verify(after) == []
     assert len(list((location / "_compacted").rglob("*.parquet"))) == 14
     assert stored_copies(location) == Counter(range(10108, 10114))  # the duplicate is gone from the files
 
@@ -180,7 +180,7 @@ def test_compaction_writes_seed_ordered_row_groups_that_a_seed_query_skips(tmp_p
     wanted = store.transitions(seeds=[10110]).drop_columns(["part_id"])
     # Two episodes of 100 steps a row group (10,000 rows, 100 episodes, by default).
     monkeypatch.setattr(maintenance, "COMPACT_ROW_GROUP_ROWS", 200)
-    DemoStore(store.location).compact()
+    maintenance.compact(DemoStore(store.location))
     (compacted,) = (tmp_path / "demos" / "transitions").glob("part-*.parquet")
     metadata = pq.ParquetFile(compacted).metadata
     seed_column = metadata.schema.to_arrow_schema().get_field_index("seed")
@@ -265,7 +265,7 @@ def test_a_driver_killed_mid_sweep_resumes_without_redoing_or_doubling(tmp_path)
     before = DemoStore(location).episodes(columns=["seed", "part_id", "created_at"]).to_pylist()
     files_before = file_digests(location)
     assert sorted(row["seed"] for row in before) == [10108, 10109, 10110, 10111]
-    assert len(files_before) == 4 and DemoStore(location).verify() == []  # whole parts, no temporary file
+    assert len(files_before) == 4 and maintenance.verify(DemoStore(location)) == []  # whole parts, no temporary file
 
     report = generate(CHUNKED, DemoStore(location), range(10108, 10124), use_ray=False, progress=False)
     assert report.requested == 16 and report.skipped == len(before)
@@ -277,7 +277,7 @@ def test_a_driver_killed_mid_sweep_resumes_without_redoing_or_doubling(tmp_path)
     }
     assert [after[row["seed"]] for row in before] == before  # same parts, same created_at
     assert stored_copies(location) == Counter(range(10108, 10124))
-    assert DemoStore(location).verify() == []
+    assert maintenance.verify(DemoStore(location)) == []
 
 
 @pytest.mark.slow
@@ -342,7 +342,7 @@ def _sweep_held_at_its_first_commit(location: str, seeds: list[int], locked: boo
     without `locked`, commits take no lock, as on a store another machine also writes."""
     store = DemoStore(location)
     if not locked:
-        store._commit_lock = contextlib.nullcontext
+        store.commit_lock = contextlib.nullcontext
     write_part, held = store._write_part, []
 
     def write_when_released(*args) -> None:
@@ -394,11 +394,11 @@ def test_two_sweeps_at_once_whose_commits_overlap_store_a_seed_once_only_with_th
     assert store.transitions().num_rows == 100 * accepted  # readers see every seed once either way
     if locked:
         assert second_waited_for_the_lock  # the second commit waited while the first was inside its commit
-        assert copies == Counter(range(10108, 10113)) and store.verify() == []
+        assert copies == Counter(range(10108, 10113)) and maintenance.verify(store) == []
     else:
         assert not second_waited_for_the_lock  # both past their check before either wrote
         assert copies[10109] == 2  # so without the lock the shared seed is stored twice
-        assert "seed 10109" in " ".join(p["problem"] for p in store.verify())
+        assert "seed 10109" in " ".join(p["problem"] for p in maintenance.verify(store))
 
 
 # Run in a child process: `evodemo ARGV` with files limited to LIMIT bytes (the shell's ulimit -f):
@@ -423,10 +423,10 @@ def test_a_store_on_a_volume_that_fills_up_is_one_line_naming_it_and_a_rerun_com
     assert limited.returncode == 2, limited.stderr[-2000:]
     assert last.startswith(f"error: cannot write {str(location)!r}: a file grew past the file-size limit"), last
     assert "bug" not in limited.stderr and "Traceback" not in limited.stderr
-    assert DemoStore(location).verify() == []  # no part half written, no temporary file left
+    assert maintenance.verify(DemoStore(location)) == []  # no part half written, no temporary file left
 
     assert main(argv) == 0
-    assert stored_copies(location) == Counter(TINY.demo_seeds) and DemoStore(location).verify() == []
+    assert stored_copies(location) == Counter(TINY.demo_seeds) and maintenance.verify(DemoStore(location)) == []
 
 
 REFUSED_WRITES = [
@@ -460,7 +460,7 @@ def test_a_write_the_machine_or_the_bucket_refuses_is_one_line_naming_the_store_
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last.startswith("error: " + message.format(repr(location))), last
     assert "bug" not in last and "then rerun the same command" in last
-    assert DemoStore(location).verify() == []
+    assert maintenance.verify(DemoStore(location)) == []
 
 
 def test_a_refused_write_names_the_file_the_error_names_with_credentials_masked(monkeypatch, capsys):

@@ -65,51 +65,6 @@ def test_demonstration_study_figure_draws_each_agent_per_seed_and_as_a_box(tmp_p
     render(figure, tmp_path, "demos")
 
 
-def test_agent_comparison_figure_has_a_bar_and_an_iqm_per_agent(tmp_path):
-    rows = [
-        {"agent": a, "mean": m, "std": 1.0, "iqm": m + 0.5, "iqm_ci_low": m, "iqm_ci_high": m + 1.0}
-        for a, m in [("random", 1.0), ("ppo", 5.0), ("ga", 9.0), ("dqfd", 6.0)]
-    ]
-    figure = figures.agent_comparison_figure(rows)
-    mean_ax, iqm_ax = figure.axes
-    order = ["random", "ppo", "dqfd", "ga"]  # baselines, paper learners, others, the oracle
-    assert tick_labels(mean_ax) == tick_labels(iqm_ax) == order
-    assert [bar.get_height() for bar in mean_ax.patches] == [1.0, 5.0, 6.0, 9.0]
-    (points,) = [line for line in iqm_ax.lines if line.get_marker() == "o"]
-    assert list(points.get_ydata()) == [1.5, 5.5, 6.5, 9.5]
-    render(figure, tmp_path, "agents")
-
-
-def test_learning_curves_figure_has_a_curve_per_learner_without_step_zero(tmp_path):
-    t = np.arange(0, 50_000, 10_000)
-    curves = {
-        n: {"timesteps": t, "eval_mean": t / 1e4 + i, "eval_std": np.ones(5)} for i, n in enumerate(["ppo", "dqn"])
-    }
-    figure = figures.learning_curves_figure(curves)
-    (ax,) = figure.axes
-    assert [line.get_label() for line in ax.lines] == ["dqn", "ppo"]  # the report's order
-    for line in ax.lines:
-        np.testing.assert_array_equal(line.get_xdata(), t[1:])  # no place for step 0 on a log axis
-    assert ax.get_xscale() == "log" and ax.get_ylabel() == "eval return"
-    render(figure, tmp_path, "curves")
-
-
-def test_learning_curves_figure_against_wall_clock(tmp_path):
-    t = np.array([0, 1_000, 10_000, 100_000])
-    curves = {
-        "ppo": {"timesteps": t, "eval_mean": np.arange(4.0), "eval_std": np.ones(4), "wall_s": t / 100},
-        "bcpi": {"timesteps": 10 * t, "eval_mean": np.arange(4.0) + 1, "eval_std": np.ones(4), "wall_s": t / 1000},
-    }
-    figure = figures.learning_curves_figure(curves, "two axes")
-    assert [ax.get_xscale() for ax in figure.axes] == ["log", "log"]
-    assert [len(ax.lines) for ax in figure.axes] == [2, 2]
-    steps, wall = figure.axes
-    assert steps.get_xlabel().startswith("simulated steps") and wall.get_xlabel() == "wall-clock seconds of training"
-    by_label = {line.get_label(): line for line in wall.lines}
-    np.testing.assert_array_equal(by_label["bcpi"].get_xdata(), t[1:] / 1000)
-    render(figure, tmp_path, "curves-wall")
-
-
 def test_agent_episodes_figure(tmp_path, rng):
     episodes = {}
     for name in ("rule_based", "ppo"):

@@ -8,10 +8,12 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import torch
 import yaml
 
+from envs import SortingPlantEnv
 from envs.settings import SettingError, within
 from orchestrator.benchmark_runs import BENCHMARK, latest_results, run_benchmark
 from orchestrator.config import load_config
@@ -21,7 +23,7 @@ from orchestrator.train_runs import parse_algos, run_directory, train
 from workloads.evaluation.episodes import play
 from workloads.learners import registry
 from workloads.learners.bc import bc_policy_for
-from workloads.learners.bcpi import BCPISettings
+from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
 from workloads.learners.common import (
     KeepBest,
     finish,
@@ -76,8 +78,18 @@ def test_a_registered_learner_trains_within_its_budget_and_writes_its_artifact(n
         assert (run_dir / file).is_file(), file
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["learner"] == name
-    if name != "bc":  # bc is the copied start of the others; its budget is in epochs
-        assert metrics["timesteps"] == spec.budget_of(CONTRACT.train)
+    # What the run did, in its budget unit, as it counted it (metrics["timesteps"] is the budget it was given).
+    last_evaluation = pq.read_table(run_dir / "learning_curve.parquet")["timesteps"].to_pylist()[-1]
+    done = {
+        "env step": lambda: metrics["env_steps"],
+        "plant step": lambda: metrics["simulator_steps"],
+        "epoch": lambda: last_evaluation // metrics["demonstration_transitions"],
+    }[spec.budget_unit]()
+    budget = spec.budget_of(CONTRACT.train)
+    if spec.budget_unit == "plant step":  # episodes are planned at their dearest cost: never over
+        assert budget - plant_steps_per_episode(100) < done <= budget
+    else:
+        assert done == budget
     assert (metrics["demonstrations"] is not None) == spec.depends_on_demonstrations
     decided = yaml.safe_load((run_dir / "config.yaml").read_text()) if name != "bc" else None
     if decided is not None:
@@ -107,6 +119,27 @@ def test_a_registered_learner_is_benchmarked_and_reported(name, every_learner):
         assert spec.extends in registry.paper_learners()
         assert claims[f"{name} > {spec.extends}"] == (name, spec.extends)
         assert claims[f"{name} > ppobc"] == (name, "ppobc")
+
+
+@pytest.mark.parametrize("name", registry.names())
+def test_a_registered_learner_s_benchmark_return_is_a_replay_of_its_agent_on_the_same_seed(name, every_learner):
+    root = every_learner[0]
+    agent = load_agent(run_directory(root / "models", name, 0), expected_learner=name)
+    table = latest_results(ResultsStore(root / "benchmark"), BENCHMARK)
+    rows = [row for row in table.to_pylist() if (row["agent"], row["run"]) == (name, 0)]
+    assert sorted(row["seed"] for row in rows) == BENCHMARK_SEEDS
+    for row in rows:
+        # Played here step by step on the environment, not through the benchmark's code.
+        env = SortingPlantEnv(params=CONTRACT.plant)
+        obs, _ = env.reset(seed=row["seed"])
+        actions, rewards = [], []
+        for _ in range(CONTRACT.horizon):
+            action, _ = agent.predict(obs, deterministic=True)
+            actions.append(int(action))
+            obs, reward, *_ = env.step(actions[-1])
+            rewards.append(reward)
+        assert row["actions"] == actions, row["seed"]
+        assert row["return"] == pytest.approx(sum(rewards)), row["seed"]
 
 
 @dataclass(frozen=True)

@@ -49,8 +49,13 @@ def test_every_python_block_of_the_readme_runs(user_directory, ray_local):
 
 
 @pytest.mark.parametrize("command", commands())
-def test_every_store_command_of_the_readme_runs(command, user_directory):
+def test_every_store_command_of_the_readme_runs(command, user_directory, capsys):
     argv = shlex.split(command)[1:]
     if argv[:2] == ["demos", "export"] and "--minari-root" not in argv:
         argv += ["--minari-root", str(user_directory / "minari")]
     assert main(argv) == 0, command
+    if "-o" in argv:  # the file it names holds what the same command prints without -o
+        at = argv.index("-o")
+        capsys.readouterr()
+        assert main(argv[:at] + argv[at + 2 :]) == 0
+        assert (user_directory / argv[at + 1]).read_text() + "\n" == capsys.readouterr().out, command

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from workloads.evaluation.statistics import bootstrap_ci, iqm, paired_comparison, summarise
+from workloads.evaluation.statistics import bootstrap_ci, iqm, paired_comparison
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -19,12 +19,6 @@ def test_bootstrap_interval_covers_the_true_mean_about_95_percent_of_the_time():
         low, high = bootstrap_ci(sample, "mean", samples=2000, seed=trial)
         covered += low <= 5.0 <= high
     assert 0.90 <= covered / 300 <= 0.99
-
-
-def test_summary_has_the_table_columns():
-    row = summarise(np.arange(20.0), samples=500)
-    assert row["n"] == 20 and row["mean"] == 9.5 and row["median"] == 9.5
-    assert row["iqm_ci_low"] < row["iqm"] < row["iqm_ci_high"]
 
 
 @pytest.mark.parametrize(

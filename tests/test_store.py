@@ -6,7 +6,6 @@ import os
 import shutil
 
 import numpy as np
-import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
@@ -150,9 +149,20 @@ def test_a_corrupted_file_is_named_by_readers(tmp_path):
         DemoStore(tmp_path / "demos").episodes()
 
 
-def _commit_in_process(location, seeds):
+def _commit_in_process(location, seeds, read_done, other_read_done):
+    """Commit `seeds`, pausing after the commit has read what is stored (when it takes a part id)
+    until the other writer has read too, or 3 s: without the commit lock both writers then read
+    the store before either writes, which is the race the lock exists for."""
     store = DemoStore(location, create=True)
     part, _ = demo_chunk(seeds, QUICK, QUICK.demo_settings_id(), provenance())
+    new_part_id = store.new_part_id
+
+    def part_id_after_both_read() -> str:
+        read_done.set()
+        other_read_done.wait(timeout=3)
+        return new_part_id()
+
+    store.new_part_id = part_id_after_both_read
     store.commit(part)
 
 
@@ -160,18 +170,19 @@ def test_two_writers_with_overlapping_seeds_store_each_seed_once(tmp_path):
     location = str(tmp_path / "shared")
     DemoStore(location, create=True)
     context = multiprocessing.get_context("spawn")
+    first_read, second_read = context.Event(), context.Event()
     writers = [
-        context.Process(target=_commit_in_process, args=(location, [10108, 10109, 10110])),
-        context.Process(target=_commit_in_process, args=(location, [10110, 10109, 10111])),
+        context.Process(target=_commit_in_process, args=(location, [10108, 10109, 10110], first_read, second_read)),
+        context.Process(target=_commit_in_process, args=(location, [10110, 10109, 10111], second_read, first_read)),
     ]
     for w in writers:
         w.start()
     for w in writers:
         w.join(timeout=120)
         assert w.exitcode == 0
-    store = DemoStore(location)
-    seeds = store.episodes(columns=["seed"])["seed"].to_pylist()
-    assert sorted(seeds) == [10108, 10109, 10110, 10111]
-    assert store.transitions().num_rows == 400
-    keys = pa.table({"s": store.transitions()["seed"], "t": store.transitions()["step"]})
-    assert keys.group_by(["s", "t"]).aggregate([]).num_rows == 400
+    # Read as plain Parquet, not through DemoStore, whose readers would hide a seed stored twice.
+    episodes = pq.read_table(os.path.join(location, "episodes"), columns=["seed"])
+    transitions = pq.read_table(os.path.join(location, "transitions"), columns=["seed", "step"])
+    assert sorted(episodes["seed"].to_pylist()) == [10108, 10109, 10110, 10111]
+    assert transitions.num_rows == 400
+    assert transitions.group_by(["seed", "step"]).aggregate([]).num_rows == 400

@@ -9,7 +9,15 @@ import pytest
 from orchestrator.cli import main
 from orchestrator.config import load_config
 from orchestrator.demo_sweep import demo_chunk, provenance
-from orchestrator.store import EPISODES_SCHEMA, FORMAT, SCHEMA_VERSION, TRANSITIONS_SCHEMA, DemoStore, StoreError
+from orchestrator.store import (
+    EPISODES_SCHEMA,
+    FORMAT,
+    SCHEMA_VERSION,
+    TRANSITIONS_SCHEMA,
+    DemoStore,
+    StoreError,
+    maintenance,
+)
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 
@@ -74,12 +82,12 @@ def test_a_parquet_file_that_is_not_a_part_is_ignored_by_readers_and_reported_by
     other = store.place.child("transitions", "exported.parquet").path
     pq.write_table(another_tool_s_table(), other)
     assert DemoStore(store.location).transitions().num_rows == 200  # pandas reading the directory would fail
-    (problem,) = DemoStore(store.location).verify()
+    (problem,) = maintenance.verify(DemoStore(store.location))
     assert problem["file"] == other and problem["problem"].startswith("not a part of the store")
-    assert DemoStore(store.location).repair() == [
+    assert maintenance.repair(DemoStore(store.location)) == [
         (other, store.place.child("_quarantine", "transitions", "exported.parquet").path)
     ]
-    assert DemoStore(store.location).verify() == []
+    assert maintenance.verify(DemoStore(store.location)) == []
 
 
 def test_a_store_written_by_plain_pyarrow_in_the_version_1_layout_reads_the_same(tmp_path, store):

@@ -25,7 +25,7 @@ from s3_server import s3_server  # noqa: F401
 from orchestrator.cli import main
 from orchestrator.config import load_config
 from orchestrator.demo_sweep import demo_chunk, generate, provenance
-from orchestrator.store import DemoStore, Location, StoreError
+from orchestrator.store import DemoStore, Location, StoreError, maintenance
 from orchestrator.store import files as store_files
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
@@ -140,7 +140,7 @@ def test_a_writer_killed_mid_upload_leaves_no_visible_file(s3_server):  # noqa: 
         os.kill(writer.pid, signal.SIGKILL)
         writer.wait(timeout=30)
     assert store.part_files("episodes") == {} and store.episodes().num_rows == 0
-    assert store.verify() == []
+    assert maintenance.verify(store) == []
 
 
 def test_an_error_while_serialising_a_part_publishes_nothing(s3_server, monkeypatch):  # noqa: F811
@@ -167,7 +167,7 @@ def test_a_transitions_file_counts_only_when_its_episodes_file_exists(s3_server)
     with store.fs.open_output_stream(f"{store.root}/transitions/part-9999999999-orphan.parquet") as stream:
         pq.write_table(orphan, stream)
     assert store.transitions().num_rows == 100 and store.summary()["transitions"] == 100
-    assert [p["problem"] for p in store.verify()] == ["transitions without their episodes file"]
+    assert [p["problem"] for p in maintenance.verify(store)] == ["transitions without their episodes file"]
 
 
 def _race(uri: str, parts: list) -> None:
@@ -211,12 +211,12 @@ def test_two_sweeps_at_once_may_store_a_seed_twice_readers_show_it_once_and_comp
     transitions = store.transitions()
     assert len(keys_of(transitions)) == len(set(keys_of(transitions))) == 300
     before = store.fingerprint()
-    problems = store.verify()
+    problems = maintenance.verify(store)
     assert [p["problem"] for p in problems] == [
         f"seed 10109 (settings {TINY.demo_settings_id()}) is in 2 parts; readers use one"
     ]
-    outcome = store.compact()
-    assert outcome["files_after"] == 2 and DemoStore(uri).verify() == []
+    outcome = maintenance.compact(store)
+    assert outcome["files_after"] == 2 and maintenance.verify(DemoStore(uri)) == []
     assert DemoStore(uri).fingerprint() == before
     compacted = pafs.FileSystem.from_uri(outcome["moved_to"])
     assert len(compacted[0].get_file_info(pafs.FileSelector(compacted[1], recursive=True))) >= 4
@@ -241,9 +241,9 @@ def test_two_concurrent_sweeps_store_every_seed_and_readers_show_each_once(s3_se
     assert not reports["a"].failed and not reports["b"].failed
     store = DemoStore(uri)
     assert sorted(seeds_of(store)) == list(range(10108, 10120))
-    assert all("readers use one" in p["problem"] for p in store.verify())
-    store.compact()
-    assert DemoStore(uri).verify() == [] and sorted(seeds_of(DemoStore(uri))) == list(range(10108, 10120))
+    assert all("readers use one" in p["problem"] for p in maintenance.verify(store))
+    maintenance.compact(store)
+    assert maintenance.verify(DemoStore(uri)) == [] and sorted(seeds_of(DemoStore(uri))) == list(range(10108, 10120))
 
 
 def test_verify_names_damaged_and_foreign_files_by_pasteable_uris_and_repair_moves_them_aside(s3_server, capsys):  # noqa: F811
@@ -272,7 +272,7 @@ def test_verify_names_damaged_and_foreign_files_by_pasteable_uris_and_repair_mov
     quarantine = s3_server.s3_uri(bucket, "demos/_quarantine/episodes/part-9999999999-foreign.parquet")
     assert f"moved {shown} -> {quarantine}" in capsys.readouterr().out
     assert sorted(seeds_of(DemoStore(uri))) == [10108, 10109, 10110]
-    assert DemoStore(uri).verify() == []
+    assert maintenance.verify(DemoStore(uri)) == []
 
 
 def test_sub_paths_of_an_s3_location_keep_the_query_after_the_path(s3_server):  # noqa: F811
@@ -286,7 +286,7 @@ def test_sub_paths_of_an_s3_location_keep_the_query_after_the_path(s3_server):  
 
 
 def test_compact_reports_where_the_old_files_went_as_a_uri_that_opens(filled, s3_server):  # noqa: F811
-    outcome = DemoStore(filled).compact()
+    outcome = maintenance.compact(DemoStore(filled))
     compaction = outcome["moved_to"].split("/_compacted/", 1)[1].split("?", 1)[0]
     assert outcome["moved_to"] == filled.replace("/demos?", f"/demos/_compacted/{compaction}?")
     fs, path = pafs.FileSystem.from_uri(outcome["moved_to"])
@@ -305,7 +305,7 @@ def test_the_hint_for_a_missing_s3_store_is_a_command_that_works_when_pasted(s3_
 def test_reads_wait_out_a_compaction_that_moves_files_under_them(filled):
     store = DemoStore(filled)
     assert sorted(seeds_of(store)) == SEEDS  # this reader has listed and opened the parts
-    DemoStore(filled).compact()
+    maintenance.compact(DemoStore(filled))
     started = time.perf_counter()
     assert (
         sorted(seeds_of(store)) == SEEDS and store.transitions().num_rows == DemoStore(filled).summary()["transitions"]

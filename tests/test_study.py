@@ -7,9 +7,12 @@ import subprocess
 import sys
 from collections import Counter
 from dataclasses import dataclass, replace
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 from ray_cluster import is_loopback
@@ -180,6 +183,7 @@ def _result_rows(run_dir: Path) -> Counter:
     return Counter(zip(*(table[c].to_pylist() for c in ("study", "agent", "run", "seed", "return")), strict=True))
 
 
+@pytest.mark.slow
 def test_rerun_resumes_without_recomputing_finished_work(study, study_copy):
     rows = _result_rows(study_copy)
     parts = sorted(ResultsStore(study_copy / "benchmark").part_files("results").values())
@@ -196,6 +200,34 @@ def test_rerun_resumes_without_recomputing_finished_work(study, study_copy):
     assert {p: p.stat().st_mtime_ns for p in finished} == written, "files of finished work were rewritten"
 
 
+@pytest.mark.slow
+def test_the_report_drops_a_retrained_learner_s_older_rows_by_their_fingerprint_not_their_age(study, study_copy):
+    store = ResultsStore(study_copy / "benchmark")
+
+    def dqn_run_0() -> pa.Table:
+        table = latest_results(store, BENCHMARK)
+        return table.filter(pc.and_(pc.equal(table["agent"], "dqn"), pc.equal(table["run"], 0)))
+
+    older = dqn_run_0()
+    retrained = replace(study.config, train=replace(study.config.train, seed=study.config.train.seed + 1))
+    report = train(retrained, ["dqn"], study_copy / "models", str(study_copy / "demos"), runs=1, use_ray=False)
+    assert list(report.metrics) == ["dqn/run-0"]
+    run_benchmark(study.config, study_copy / "models", study_copy / "benchmark", use_ray=False, progress=False)
+    newer = dqn_run_0()
+    assert set(newer["agent_fingerprint"].to_pylist()).isdisjoint(older["agent_fingerprint"].to_pylist())
+    # Rows of the older model again, dated after the newer ones (as a node whose clock runs ahead
+    # would write them) and scoring 1000 more, so that the report shows whether it used them.
+    later = pa.array([datetime.now(UTC) + timedelta(days=1)] * older.num_rows, older.schema.field("created_at").type)
+    stale = older.set_column(older.schema.get_field_index("created_at"), "created_at", later)
+    stale = stale.set_column(stale.schema.get_field_index("return"), "return", pc.add(older["return"], 1000.0))
+    store.append("results", stale)
+    assert dqn_run_0()["agent_fingerprint"].to_pylist() == older["agent_fingerprint"].to_pylist()
+
+    build_report(study_copy, study.config)
+    agents = {row["agent"]: row for row in json.loads((study_copy / "summary.json").read_text())["agents"]}
+    assert agents["dqn"]["run_means"][0] == pytest.approx(float(np.mean(newer["return"].to_numpy())))
+
+
 def test_report_rebuilds_from_the_stores(study, study_copy):
     (study_copy / "report.md").unlink()
     assert main(["report", str(study_copy)]) == 0
@@ -207,6 +239,7 @@ def test_report_rebuilds_from_the_stores(study, study_copy):
     assert len(summary["findings"]) == 6
 
 
+@pytest.mark.slow
 def test_a_learner_beyond_the_paper_appears_in_the_benchmark_the_report_and_figure_5(
     study, study_copy, tmp_path, capsys, saved_figures
 ):
@@ -259,6 +292,7 @@ def test_a_learner_beyond_the_paper_appears_in_the_benchmark_the_report_and_figu
     assert len(run_dots.get_offsets()) == 2 * len(PAPER_LEARNERS) + 2 + 3  # a dot per run, and per baseline
 
 
+@pytest.mark.slow
 def test_the_ga_runs_with_several_seeds_and_the_report_puts_the_student_s_gap_beside_the_ga_s_spread(study, study_copy):
     config = replace(study.config, benchmark=replace(study.config.benchmark, ga_runs=3))
     first = run_benchmark(config, study_copy / "models", None, use_ray=False, progress=False)
@@ -303,6 +337,7 @@ def test_the_ga_runs_with_several_seeds_and_the_report_puts_the_student_s_gap_be
     assert again.rows_written == 0
 
 
+@pytest.mark.slow
 def test_run_trains_the_learners_its_config_plans_and_benchmarks_the_final_seeds_when_asked(tmp_path):
     (tmp_path / "plan.yaml").write_text("learners:\n  ppobc: 2\n  dqn: 1\nfinal_seeds: 900000-900002\n")
     config = load_config([*CONFIGS, str(tmp_path / "plan.yaml")])
@@ -338,6 +373,7 @@ def test_benchmark_seeds_must_be_held_out(study, tmp_path):
         )
 
 
+@pytest.mark.slow
 def test_benchmark_command_on_ray(ray_local, study, tmp_path):
     out = tmp_path / "bench"
     argv = ["benchmark", *config_args(CONFIGS), "--models", str(study.run_dir / "models"), "--seeds", "1-3"]
@@ -406,6 +442,7 @@ def test_compare_pairs_an_agent_of_one_run_with_another_agent_of_the_other(study
     assert row["mean_b"] == pytest.approx(np.mean([ga[s] for s in (1, 2, 3)]))
 
 
+@pytest.mark.slow
 def test_compare_contrasts_a_difference_between_two_runs_and_plots_them(study, other_run, tmp_path, capsys):
     out, figure = tmp_path / "compare.json", tmp_path / "compare.png"
     argv = ["compare", str(study.run_dir), str(other_run), "--agents", "ga", "--contrast", "ga-rule_based"]

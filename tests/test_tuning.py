@@ -132,7 +132,14 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     config = load_config(["configs/quick.yaml", "tests/tiny.yaml", "tests/tune-tiny.yaml"])
     summary = run_study("dqn", config, tmp_path / "study")
     assert summary["trials"] == 5
-    assert summary["statuses"].get("stopped early", 0) >= 1, summary["statuses"]
+    trials = pq.read_table(tmp_path / "study" / "trials.parquet").to_pylist()
+    stopped = [t for t in trials if t["status"] == "stopped early"]
+    assert stopped, summary["statuses"]
+    # What was trained, on disk: a stopped trial's training never finished, a finished one's did.
+    trial_dirs = list((tmp_path / "study" / "ray_tune" / "study").iterdir())
+    for trial in trials:
+        (trial_dir,) = [d for d in trial_dirs if trial["trial_id"] in d.name]
+        assert (trial_dir / "dqn" / "metrics.json").is_file() == (trial["status"] == "finished"), trial
     assert set(yaml.safe_load((tmp_path / "study" / "best.yaml").read_text())["train"]["dqn"]) == {
         "learning_rate",
         "exploration_fraction",

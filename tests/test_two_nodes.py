@@ -18,11 +18,11 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from checkpoint_probe import checkpoint_step
 from ray_cluster import LocalCluster
 
-from orchestrator.store import DemoStore, StoreError
+from orchestrator.store import DemoStore, StoreError, maintenance
 from workloads.artifacts import CHECKPOINT_DIR, published_directory
-from workloads.learners.common import checkpoint_step
 
 REPO = Path(__file__).resolve().parent.parent
 HEAD_RESOURCE = "two_nodes_head"
@@ -183,7 +183,7 @@ def test_a_sweep_stores_every_seed_once_when_the_worker_node_is_killed_in_the_mi
     # Readers hide a seed stored twice; the part files themselves hold each seed once.
     parts = sorted((store_path / "episodes").glob("part-*.parquet"))
     assert sorted(seed for part in parts for seed in pq.read_table(part, columns=["seed"])["seed"].to_pylist()) == seeds
-    assert DemoStore(store_path).verify() == []
+    assert maintenance.verify(DemoStore(store_path)) == []
     rows = episodes.to_pylist()
     by_worker = {row["seed"] for row in rows if row["node_id"] == worker_id}
     by_head = {row["seed"] for row in rows if row["node_id"] == cluster.node_ids[cluster.head_ip]}

@@ -13,16 +13,17 @@ key, and an object only appears when its upload completes.
 
 Commits on a local store take a file lock and skip seeds another writer stored meanwhile, so two
 sweeps never store a seed twice. Object stores have no lock: two sweeps at once may both store a
-seed; readers then read it from its earliest part, `verify()` reports it and `compact()` keeps
-one copy.
+seed; readers then read it from its earliest part, `maintenance.verify(store)` reports it and
+`maintenance.compact(store)` keeps one copy.
 
     schema.py       the Arrow schemas of the two tables
     files.py        locations (path or URI), publishing files whole
     demo_store.py   DemoStore (snapshot reads, commits) and ResultsStore
-    maintenance.py  verify, repair, compact
+    maintenance.py  verify, repair, compact: functions of a DemoStore, built on its public
+                    snapshot(), commit_lock(), open_part(), check_file() and forget()
 """
 
-from orchestrator.store.demo_store import DemoStore, Part, ResultsStore, seed_filter
+from orchestrator.store.demo_store import DemoStore, Part, ResultsStore, episode_filter, seed_filter
 from orchestrator.store.files import Location, ParquetDirectory, StoreError
 from orchestrator.store.maintenance import COMPACT_ROW_GROUP_ROWS
 from orchestrator.store.schema import EPISODES_SCHEMA, FORMAT, OBS_SIZE, SCHEMA_VERSION, TRANSITIONS_SCHEMA
@@ -40,5 +41,6 @@ __all__ = [
     "Part",
     "ResultsStore",
     "StoreError",
+    "episode_filter",
     "seed_filter",
 ]

@@ -27,7 +27,6 @@ import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 from orchestrator.errors import UserError
-from orchestrator.store import maintenance
 from orchestrator.store.files import ParquetDirectory, StoreError, first_line, locked_file, store_identity
 from orchestrator.store.schema import (
     EPISODES_SCHEMA,
@@ -100,6 +99,27 @@ def seed_filter(seeds) -> pc.Expression:
     return (pc.field("seed") >= chosen[0]) & (pc.field("seed") <= chosen[-1]) & expression
 
 
+def episode_filter(
+    seeds=None, min_margin: float | None = None, accepted: bool = False, settings_id: str | None = None
+) -> pc.Expression | None:
+    """Episode rows of the given scenario seeds, of margin at least `min_margin`, accepted (when
+    `accepted` is true) and of one settings id: every condition given, None when none is. The
+    seeds and settings id conditions select transitions rows as well."""
+    conditions = []
+    if seeds is not None:
+        conditions.append(seed_filter(seeds))
+    if min_margin is not None:
+        conditions.append(pc.field("margin") >= min_margin)
+    if accepted:
+        conditions.append(pc.field("accepted"))
+    if settings_id is not None:
+        conditions.append(pc.field("settings_id") == settings_id)
+    expression = None
+    for condition in conditions:
+        expression = condition if expression is None else expression & condition
+    return expression
+
+
 def _hidden_rows(keys: dict[tuple[int, str], list[str]]) -> pc.Expression | None:
     losers: dict[tuple[str, str], list[int]] = {}
     for (seed, settings_id), parts in keys.items():
@@ -128,7 +148,7 @@ class ResultsStore(ParquetDirectory):
     def append(self, table_name: str, table: pa.Table) -> str:
         """Write `table` as a new part of `table_name`; returns the part id."""
         part_id = self.new_part_id()
-        self._write_table_atomic(table, f"{self.root}/{table_name}/part-{part_id}.parquet")
+        self.write_table_atomic(table, f"{self.root}/{table_name}/part-{part_id}.parquet")
         return part_id
 
     def read(
@@ -209,8 +229,10 @@ class DemoStore(ParquetDirectory):
     def _verify_hint(self) -> str:
         return f"run 'evodemo demos verify --store {self.place.quoted()}'{self.place.command_hint()}"
 
-    def _open_part(self, table: str, path: str, version: Version) -> ds.ParquetFileFragment:
-        """The part file at `path` with its footer read; StoreError if it is not a part of `table`."""
+    def open_part(self, table: str, path: str, version: Version) -> ds.ParquetFileFragment:
+        """The part file at `path` as listed with `version` (size, modification time), its footer
+        read (and kept while the file is listed as it was); StoreError if it is unreadable or not a
+        part of `table`, StoreChanged if it was moved or replaced since it was listed."""
         cached = self._fragments.get(path)
         if cached is not None and cached[0] == version:
             return cached[1]
@@ -233,7 +255,7 @@ class DemoStore(ParquetDirectory):
         cached = self._file_keys.get(path)
         if cached is not None and cached[0] == version:
             return cached[1]
-        fragment = self._open_part("episodes", path, version)
+        fragment = self.open_part("episodes", path, version)
         try:
             keys = fragment.to_table(schema=EPISODES_SCHEMA, columns=KEY_COLUMNS)
         except (pa.ArrowException, OSError) as error:
@@ -328,8 +350,9 @@ class DemoStore(ParquetDirectory):
             p: f for p, f in self._fragments.items() if not p.startswith(prefix) or versions.get(p) == f[0]
         }
 
-    def _forget(self) -> None:
-        """Drop everything read of the files (after files were moved aside by this process)."""
+    def forget(self) -> None:
+        """Drop everything read of the files, so that the next read lists and opens them afresh
+        (to call after this process moved or replaced part files)."""
         self._fragments, self._file_keys, self._last_snapshot = {}, {}, None
 
     def _read_consistently(self, read: Callable[[Snapshot], Result], with_transitions: bool) -> Result:
@@ -350,6 +373,15 @@ class DemoStore(ParquetDirectory):
                 time.sleep(min(0.1, 0.002 * 2**attempt))
         raise StoreError(f"store {self.location!r} changed under each of {READ_ATTEMPTS} reads: {reason}")
 
+    def snapshot(self, with_transitions: bool = False) -> Snapshot:
+        """The committed parts as listed at one moment, with their transitions files when
+        `with_transitions`: a listing that caught a compaction or repair between its steps is
+        taken again, so each (seed, settings id) is in `keys` as the store holds it. The files may
+        move once it returns; a caller that reads them and must not see them move holds
+        commit_lock(), which commits, repairs and compactions take. StoreError if the store kept
+        changing under READ_ATTEMPTS listings or a part is damaged."""
+        return self._read_consistently(lambda s: s, with_transitions)
+
     def _select(self, snapshot: Snapshot, table: str, filter, columns) -> pa.Table:
         """Rows of a table in the snapshot matching `filter`, each (seed, settings id) from one part."""
         schema = TABLE_SCHEMAS[table]
@@ -357,7 +389,7 @@ class DemoStore(ParquetDirectory):
         if not files:
             return schema.empty_table() if columns is None else schema.empty_table().select(columns)
         paths = sorted(files.values())
-        fragments = self._in_parallel(lambda path: self._open_part(table, path, snapshot.versions[path]), paths)
+        fragments = self._in_parallel(lambda path: self.open_part(table, path, snapshot.versions[path]), paths)
         if snapshot.hidden is not None:
             filter = ~snapshot.hidden if filter is None else filter & ~snapshot.hidden
         try:
@@ -369,13 +401,14 @@ class DemoStore(ParquetDirectory):
 
     def _damage(self, table: str, files: dict[str, str], error: Exception) -> StoreError:
         for path in sorted(files.values()):
-            problem = self._check_file(path, TABLE_SCHEMAS[table])
+            problem = self.check_file(path, TABLE_SCHEMAS[table])
             if problem:
                 return StoreError(f"{self.place.shown(path)}: {problem}; {self._verify_hint()}")
         return StoreError(f"store {self.location!r}: reading {table} failed: {first_line(error)}")
 
-    def _check_file(self, path: str, schema: pa.Schema) -> str | None:
-        """What is wrong with a part file (read whole), or None."""
+    def check_file(self, path: str, schema: pa.Schema) -> str | None:
+        """What is wrong with the part file at `path` (read whole: every page is decoded), said in
+        a phrase (unreadable Parquet, or how its schema differs from `schema`); None if nothing is."""
         try:
             with self.fs.open_input_file(path) as handle:
                 parquet = pq.ParquetFile(handle)
@@ -413,19 +446,11 @@ class DemoStore(ParquetDirectory):
         read_columns = None if columns is None else list(dict.fromkeys([*columns, "seed", "step"]))
 
         def read(snapshot: Snapshot) -> pa.Table:
-            selected = None
+            selected = seeds
             if min_margin is not None:
-                episode_filter = (pc.field("margin") >= min_margin) & pc.field("accepted")
-                if settings_id is not None:
-                    episode_filter &= pc.field("settings_id") == settings_id
-                chosen = self._select(snapshot, "episodes", episode_filter, ["seed"])["seed"].to_pylist()
-                selected = set(chosen) if seeds is None else set(chosen) & {int(s) for s in seeds}
-            elif seeds is not None:
-                selected = {int(s) for s in seeds}
-            expression = None if selected is None else seed_filter(selected)
-            if settings_id is not None:
-                by_settings = pc.field("settings_id") == settings_id
-                expression = by_settings if expression is None else expression & by_settings
+                chosen_episodes = episode_filter(seeds, min_margin, accepted=True, settings_id=settings_id)
+                selected = self._select(snapshot, "episodes", chosen_episodes, ["seed"])["seed"].to_pylist()
+            expression = episode_filter(selected, settings_id=settings_id)
             return self._select(snapshot, "transitions", expression, read_columns)
 
         table = self._read_consistently(read, with_transitions=True)
@@ -456,7 +481,7 @@ class DemoStore(ParquetDirectory):
 
     def stored_seeds(self, settings_id: str) -> set[int]:
         """Scenario seeds already stored for a settings id."""
-        snapshot = self._read_consistently(lambda s: s, with_transitions=False)
+        snapshot = self.snapshot()
         return {seed for seed, sid in snapshot.keys if sid == settings_id}
 
     def summary(self, settings_id: str | None = None) -> dict:
@@ -500,9 +525,11 @@ class DemoStore(ParquetDirectory):
 
     # ---- writing
     @contextlib.contextmanager
-    def _commit_lock(self):
-        """Exclusive among the writers of a local store. Object stores have no lock: two writers
-        at once may both store a seed, and readers then use its earliest part."""
+    def commit_lock(self):
+        """A context held by one writer of a local store at a time, across processes (a file lock
+        on STORE/_commit.lock): commits, repairs and compactions take it. Object stores have no
+        lock, and it holds nothing there: two writers at once may both store a seed, and readers
+        then use its earliest part."""
         if not self.local:
             yield
             return
@@ -512,8 +539,8 @@ class DemoStore(ParquetDirectory):
     def commit(self, part: Part) -> list[int]:
         """Store a part, leaving out seeds already stored under the same settings; return the
         seeds written. A crash at any point leaves every visible file complete."""
-        with self._commit_lock():
-            stored = self._read_consistently(lambda s: s, with_transitions=False).keys
+        with self.commit_lock():
+            stored = self.snapshot().keys
             keys = zip(part.episodes["seed"].to_pylist(), part.episodes["settings_id"].to_pylist(), strict=True)
             fresh = [key not in stored for key in keys]
             if not any(fresh):
@@ -534,23 +561,10 @@ class DemoStore(ParquetDirectory):
     def _write_part(self, part_id: str, episodes: pa.Table, transitions: pa.Table) -> None:
         """Publish a part: its transitions, then its episodes file, which commits it."""
         if transitions.num_rows:
-            self._write_table_atomic(transitions, f"{self.root}/transitions/part-{part_id}.parquet")
+            self.write_table_atomic(transitions, f"{self.root}/transitions/part-{part_id}.parquet")
         path = f"{self.root}/episodes/part-{part_id}.parquet"
-        self._write_table_atomic(episodes, path)
+        self.write_table_atomic(episodes, path)
         self._file_keys[path] = (_version(self.fs.get_file_info(path)), episodes.select(KEY_COLUMNS))
-
-    # ---- upkeep
-    def verify(self, min_temp_age_s: float = 600.0) -> list[dict]:
-        """Problems of the store's files; see `orchestrator.store.maintenance.verify`."""
-        return maintenance.verify(self, min_temp_age_s)
-
-    def repair(self, problems: list[dict] | None = None) -> list[tuple[str, str]]:
-        """Move the files verify() marks 'move aside' into STORE/_quarantine/; returns (from, to)."""
-        return maintenance.repair(self, problems)
-
-    def compact(self, rows_per_file: int = 250_000) -> dict:
-        """Rewrite all parts as few large ones; see `orchestrator.store.maintenance.compact`."""
-        return maintenance.compact(self, rows_per_file)
 
 
 def _matrix(column: pa.ChunkedArray) -> np.ndarray:

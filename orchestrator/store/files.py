@@ -281,7 +281,7 @@ class ParquetDirectory:
             stream.write(payload)
         self._rename(temporary, path)
 
-    def _write_table_atomic(self, table: pa.Table, path: str, row_group_size: int | None = None) -> None:
+    def write_table_atomic(self, table: pa.Table, path: str, row_group_size: int | None = None) -> None:
         """Publish `table` as a zstd Parquet file at `path`: readers see all of it or nothing."""
         if self.place.object_store:
             # Serialised first: closing a stream completes its upload, so an error in the middle

@@ -78,7 +78,7 @@ def verify(store: DemoStore, min_temp_age_s: float = 600.0) -> list[dict]:
     for table, schema in TABLE_SCHEMAS.items():
         parts = set(store.part_files(table).values())
         for path in sorted(parts):
-            issue = store._check_file(path, schema)
+            issue = store.check_file(path, schema)
             if issue:
                 problems.append(_problem(store, path, issue, MOVE_ASIDE))
         for info in sorted(_entries(store, f"{store.root}/{table}"), key=lambda i: i.path):
@@ -116,7 +116,7 @@ def verify(store: DemoStore, min_temp_age_s: float = 600.0) -> list[dict]:
                 )
             )
     if not damaged:
-        snapshot = store._read_consistently(lambda s: s, with_transitions=False)
+        snapshot = store.snapshot()
         for part in sorted(snapshot.accepted_parts - set(transitions)):
             problems.append(
                 _problem(
@@ -158,7 +158,7 @@ def repair(store: DemoStore, problems: list[dict] | None = None) -> list[tuple[s
     that stopped; returns (from, to) of what moved, as the user would write them."""
     problems = verify(store) if problems is None else problems
     moved = []
-    with store._commit_lock():
+    with store.commit_lock():
         for problem in problems:
             path = problem.get("path", problem["file"])
             if problem["repair"] == MOVE_ASIDE:
@@ -167,7 +167,7 @@ def repair(store: DemoStore, problems: list[dict] | None = None) -> list[tuple[s
                     moved.append((store.place.shown(path), store.place.shown(target)))
             elif problem["repair"] == FINISH_COMPACTION and _exists(store, path):
                 moved += _finish_compaction(store, path)
-    store._forget()
+    store.forget()
     return moved
 
 
@@ -177,13 +177,13 @@ def compact(store: DemoStore, rows_per_file: int = 250_000) -> dict:
     STORE/_compacted/<compaction id>/<table>/. Safe to interrupt: readers use the old parts until
     the new ones replace them. Returns files_before, files_after and moved_to (where the old files
     went, as the user would write it, credentials masked)."""
-    with store._commit_lock():
+    with store.commit_lock():
         if _unfinished_compactions(store):
             raise StoreError(
                 f"store {store.location!r}: an earlier compaction did not finish; "
                 f"run 'evodemo demos verify --store {store.place.quoted()} --repair' first{store.place.command_hint()}"
             )
-        snapshot = store._read_consistently(lambda s: s, with_transitions=True)
+        snapshot = store.snapshot(with_transitions=True)
         episodes_files = snapshot.episodes
         transitions_files = store.part_files("transitions")  # the orphans too: they are moved away
         old_files = sorted(episodes_files.values()) + sorted(transitions_files.values())
@@ -208,7 +208,7 @@ def compact(store: DemoStore, rows_per_file: int = 250_000) -> dict:
         else:
             for path in old_files:  # episodes first: a part stops counting before its transitions go
                 _move_aside(store, path, f"_compacted/{compaction}")
-        store._forget()
+        store.forget()
     after = len(store.part_files("episodes")) + len(store.part_files("transitions"))
     return {"files_before": len(old_files), "files_after": after, "moved_to": moved_to.printable}
 
@@ -220,7 +220,7 @@ def _batches(store: DemoStore, snapshot, rows_per_file: int) -> list[list[str]]:
         current.append(part)
         path = snapshot.transitions.get(part)
         if path is not None:
-            size += store._open_part("transitions", path, snapshot.versions[path]).metadata.num_rows
+            size += store.open_part("transitions", path, snapshot.versions[path]).metadata.num_rows
         if size >= rows_per_file:
             batches.append(current)
             current, size = [], 0
@@ -243,7 +243,7 @@ def _write_compacted(store: DemoStore, snapshot, directory: str, rows_per_file: 
         for table in ("transitions", "episodes"):
             files = snapshot.files(table)
             paths = [files[p] for p in batch if p in files]
-            fragments = [store._open_part(table, path, snapshot.versions[path]) for path in paths]
+            fragments = [store.open_part(table, path, snapshot.versions[path]) for path in paths]
             if not fragments:
                 continue
             dataset = ds.FileSystemDataset(fragments, TABLE_SCHEMAS[table], ds.ParquetFileFormat(), store.fs)
@@ -256,7 +256,7 @@ def _write_compacted(store: DemoStore, snapshot, directory: str, rows_per_file: 
             # Rows in seed order, in row groups of about 100 episodes: a query for some
             # seeds then reads only the row groups whose seed range can hold them.
             order = [("seed", "ascending"), ("step", "ascending")] if table == "transitions" else "seed"
-            store._write_table_atomic(
+            store.write_table_atomic(
                 rows.sort_by(order),
                 f"{directory}/{table}/part-{part_id}.parquet",
                 row_group_size=COMPACT_ROW_GROUP_ROWS,

@@ -179,62 +179,6 @@ def demonstration_study_figure(seeds, returns_by_agent: dict[str, np.ndarray], t
     return figure
 
 
-def agent_comparison_figure(table: list[dict], confidence: float = 0.95, title: str = "") -> Figure:
-    """Mean return per agent with standard-deviation error bars (the paper's Figure 5), and
-    beside it the interquartile mean with its bootstrap confidence interval. `table` rows
-    carry agent, mean, std, iqm, iqm_ci_low, iqm_ci_high."""
-    rows = {r["agent"]: r for r in table}
-    names = agent_order(rows)
-    x = np.arange(len(names))
-    figure, (mean_ax, iqm_ax) = plt.subplots(
-        1, 2, figsize=(min(16, max(10, 1.3 * len(names))), 4.5), constrained_layout=True
-    )
-    means = [rows[n]["mean"] for n in names]
-    mean_ax.bar(x, means, yerr=[rows[n]["std"] for n in names], capsize=4, color="tab:blue", alpha=0.75)
-    mean_ax.set_title("mean return ± std over seeds")
-    iqms = np.array([rows[n]["iqm"] for n in names])
-    low = iqms - np.array([rows[n]["iqm_ci_low"] for n in names])
-    high = np.array([rows[n]["iqm_ci_high"] for n in names]) - iqms
-    iqm_ax.errorbar(x, iqms, yerr=[low, high], fmt="o", capsize=5, color="tab:red")
-    iqm_ax.set_title(f"interquartile mean, {confidence:.0%} bootstrap CI")
-    for ax in (mean_ax, iqm_ax):
-        ax.set_xticks(x, names, rotation=30)
-        ax.axhline(0, color="black", lw=0.6)
-        ax.grid(axis="y", alpha=0.3)
-    mean_ax.set_ylabel("return")
-    figure.suptitle(title)
-    return figure
-
-
-def learning_curves_figure(curves: dict[str, dict[str, np.ndarray]], title: str = "") -> Figure:
-    """Eval return per learner, mean ± std over the evaluation episodes, against simulated
-    steps and, when the curves carry "wall_s", against wall-clock seconds (both log scale, as
-    the learners' budgets differ by orders of magnitude). curves: learner -> {"timesteps",
-    "eval_mean", "eval_std"[, "wall_s"]}; BC's steps are demonstration samples seen."""
-    with_wall = any("wall_s" in curve for curve in curves.values())
-    figure, axes = plt.subplots(1, 2 if with_wall else 1, figsize=(15 if with_wall else 9, 4.5), squeeze=False)
-    panels = [("timesteps", "simulated steps (bc: demonstration samples seen)")]
-    if with_wall:
-        panels.append(("wall_s", "wall-clock seconds of training"))
-    for ax, (x_key, label) in zip(axes[0], panels, strict=True):
-        for name in agent_order(curves):
-            curve = curves[name]
-            if x_key not in curve:
-                continue
-            x, mean, std = (np.asarray(curve[k], dtype=float) for k in (x_key, "eval_mean", "eval_std"))
-            shown = x > 0  # a log axis has no place for an evaluation before any step
-            ax.plot(x[shown], mean[shown], label=name)
-            ax.fill_between(x[shown], (mean - std)[shown], (mean + std)[shown], alpha=0.12)
-        ax.set_xscale("log")
-        ax.set_xlabel(label)
-        ax.set_ylabel("eval return")
-        ax.grid(alpha=0.3)
-    axes[0, -1].legend(loc="lower right", fontsize=8, ncol=2)
-    figure.suptitle(title)
-    figure.set_layout_engine("constrained")
-    return figure
-
-
 def agent_episodes_figure(
     scenario_seed: int, episodes: dict[str, tuple[np.ndarray, Trace, np.ndarray]], params: PlantParams | None = None
 ) -> Figure:

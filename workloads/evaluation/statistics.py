@@ -27,21 +27,6 @@ def bootstrap_ci(values, statistic: str = "mean", samples: int = 10_000, confide
     return float(low), float(high)
 
 
-def summarise(values, samples: int = 10_000, confidence: float = 0.95, seed: int = 0) -> dict:
-    """mean, std, median, IQM and its bootstrap interval of one agent's per-seed returns."""
-    values = np.asarray(values, dtype=float)
-    low, high = bootstrap_ci(values, "iqm", samples, confidence, seed)
-    return {
-        "n": int(values.size),
-        "mean": float(values.mean()),
-        "std": float(values.std(ddof=1)) if values.size > 1 else 0.0,
-        "median": float(np.median(values)),
-        "iqm": iqm(values),
-        "iqm_ci_low": float(low),
-        "iqm_ci_high": float(high),
-    }
-
-
 @dataclass(frozen=True)
 class PairedComparison:
     """a - b over the same seeds: mean difference, its bootstrap CI, Wilcoxon p-value, verdict."""

@@ -554,20 +554,6 @@ class Checkpoints:
         set_random_state(self.resumed.state["random"])
 
 
-def checkpoint_step(run_dir: Path) -> int | None:
-    """The step (in the learner's budget unit) of the complete checkpoint in a run directory,
-    or None when it holds none: what a rerun of its training resumes from."""
-    # A writer in another process may rename the directory between finding and reading it.
-    for _ in range(3):
-        found = published_directory(Path(run_dir) / CHECKPOINT_DIR)
-        if found is None:
-            return None
-        manifest = _read_manifest(found)
-        if manifest is not None:
-            return int(manifest["step"])
-    return None
-
-
 def _read_manifest(directory: Path) -> dict | None:
     try:
         manifest = json.loads((directory / CHECKPOINT_MANIFEST).read_text())
