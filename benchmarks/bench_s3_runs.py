@@ -26,13 +26,13 @@ from bench_s3 import RequestCounter  # noqa: E402
 from s3_server import start_server  # noqa: E402  (sets dummy AWS credentials before Ray starts)
 
 from orchestrator.config import load_config  # noqa: E402
-from orchestrator.pipeline import config_of_run, run_study  # noqa: E402
+from orchestrator.pipeline import config_of_run, run_stages  # noqa: E402
 from orchestrator.report import build_report  # noqa: E402
 from orchestrator.run_storage import CACHE_ENV  # noqa: E402
 
 
 def timed_study(config, out: str, runs: int, workers: int) -> dict:
-    outcome = run_study(config, out, runs=runs, workers=workers, progress=False)
+    outcome = run_stages(config, out, runs=runs, workers=workers, progress=False)
     return {key: round(value, 2) for key, value in outcome["timings"].items()}
 
 

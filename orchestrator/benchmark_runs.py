@@ -44,7 +44,7 @@ BENCHMARK, SHORT_HORIZON, FINAL = "benchmark", "short_horizon", "final"
 
 
 @dataclass
-class BenchmarkReport:
+class BenchmarkOutcome:
     out: str = ""
     rows_written: int = 0
     rows_skipped: int = 0
@@ -150,7 +150,7 @@ def run_benchmark(
     workers: int | None = None,
     use_ray: bool = True,
     progress: bool = True,
-) -> BenchmarkReport:
+) -> BenchmarkOutcome:
     """Benchmark random, rule-based, the GA and every run of every learner in models_dir on
     `seeds` (default: benchmark_seeds), and the short-horizon study; with `final`, on the
     final seeds instead (and no short-horizon study). Rows already stored are skipped;
@@ -222,7 +222,7 @@ def _benchmark_into(
     workers: int | None,
     use_ray: bool,
     progress: bool,
-) -> BenchmarkReport:
+) -> BenchmarkOutcome:
     """run_benchmark() of `learners` (played from `sources` on object storage) into `out_dir`,
     whose lease the caller holds."""
     store = ResultsStore(out_dir.text if isinstance(out_dir, RemoteDir) else out_dir)
@@ -241,7 +241,7 @@ def _benchmark_into(
             size = config.benchmark.chunk_size
             source = sources.get((spec.name, spec.run)) if spec.run_dir is not None else None
             work += [Chunk(study_name, spec, todo[i : i + size], horizon, source) for i in range(0, len(todo), size)]
-    report = BenchmarkReport(out=str(out_dir), rows_skipped=len(done))  # str(): credentials masked
+    report = BenchmarkOutcome(out=str(out_dir), rows_skipped=len(done))  # str(): credentials masked
     bar = progress_bar(sum(len(chunk.seeds) for chunk in work), "benchmark", "episodes", enabled=progress)
 
     def record(chunk: Chunk, outcome) -> None:

@@ -585,9 +585,9 @@ def _benchmark(args) -> int:
 
 
 def _run(args) -> int:
-    from orchestrator.pipeline import run_study
+    from orchestrator.pipeline import run_stages
 
-    outcome = run_study(
+    outcome = run_stages(
         _load_config(args),
         args.out,
         runs=args.runs,
@@ -640,7 +640,7 @@ def _tune(args) -> int:
         compare_ga_on_held_out,
         needs_demonstrations,
         parse_space,
-        run_study,
+        run_tuning_study,
     )
 
     config = _load_config(args)
@@ -653,7 +653,7 @@ def _tune(args) -> int:
         demonstrations = load_demonstrations(config, _store_location(args, config))[0]
         check_study_demonstrations(args.target, config, len(demonstrations))
     out = args.out or f"runs/{config.name}/tune-{args.target}"
-    summary = run_study(
+    summary = run_tuning_study(
         args.target,
         config,
         out,

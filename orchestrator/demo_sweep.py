@@ -30,7 +30,7 @@ TASK_RETRIES = 3
 
 
 @dataclass
-class SweepReport:
+class SweepOutcome:
     """What a sweep did: seeds requested, already stored, written now, accepted, failed."""
 
     requested: int
@@ -164,7 +164,7 @@ def generate(
     workers: int | None = None,
     use_ray: bool = True,
     progress: bool = True,
-) -> SweepReport:
+) -> SweepOutcome:
     """Generate and store demonstrations for `seeds` (default: the config's demo_seeds),
     skipping seeds already stored under the same settings; InputError for more than MAX_SEEDS
     seeds, before any is generated."""
@@ -173,7 +173,7 @@ def generate(
     requested = bounded_seeds(seeds if seeds is not None else config.demo_seeds)
     done = store.stored_seeds(settings_id)
     todo = [s for s in requested if s not in done]
-    report = SweepReport(requested=len(requested), skipped=len(requested) - len(todo))
+    report = SweepOutcome(requested=len(requested), skipped=len(requested) - len(todo))
     if not todo:
         report.wall_s = time.perf_counter() - started
         return report

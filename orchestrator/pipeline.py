@@ -28,7 +28,7 @@ def _stage(number: int, title: str) -> None:
     print(f"[{number}/4] {title}", file=sys.stderr, flush=True)
 
 
-def run_study(
+def run_stages(
     config: ExperimentConfig,
     out: str | Path | None = None,
     *,
@@ -76,7 +76,7 @@ def _run_stages(
     use_ray: bool,
     progress: bool,
 ) -> dict:
-    """The stages of run_study into `run_dir`, whose leases the caller holds."""
+    """The stages of run_stages into `run_dir`, whose leases the caller holds."""
     plain = config.to_dict()
     plain["demos"]["store"] = printable(plain["demos"]["store"])  # the run directory travels: no credentials
     resolved_config = yaml.safe_dump(plain, sort_keys=False)

@@ -46,7 +46,7 @@ def run_key(learner: str, run: int) -> str:
 
 
 @dataclass
-class TrainReport:
+class TrainingOutcome:
     """Per (learner, run), keyed 'learner/run-k': its metrics, 'skipped' when already trained
     with the same settings, or its error."""
 
@@ -375,7 +375,7 @@ def train(
     workers: int | None = None,
     use_ray: bool = True,
     progress: bool = True,
-) -> TrainReport:
+) -> TrainingOutcome:
     """Train `runs` (default train.runs; runs_of[learner] for a learner it names) independent
     runs of each of `algos` into out_dir/<learner>/run-<k>/; runs already trained with the same
     settings are skipped, so more runs later train only the new ones. Run k of a learner that
@@ -414,7 +414,7 @@ def _train_into(
     workers: int | None,
     use_ray: bool,
     progress: bool,
-) -> TrainReport:
+) -> TrainingOutcome:
     """train() into `out_dir`, whose lease the caller holds."""
     remote = out_dir if isinstance(out_dir, RemoteDir) else None
 
@@ -440,7 +440,7 @@ def _train_into(
         algos, counts = ["bc", *algos], {"bc": bc_runs, **counts}
     elif "bc" in counts:
         counts["bc"] = max(counts["bc"], bc_runs)
-    report = TrainReport()
+    report = TrainingOutcome()
     pairs = [(name, k) for name in algos for k in range(counts[name])]
     job_configs = {(name, k): _job_config(config, timesteps, name, k) for name, k in pairs}
     todo = []
@@ -504,7 +504,7 @@ def _train_into(
 
 
 def _train_on_ray(
-    todo, keys, job_for, places, job_configs, report: TrainReport, display: _Display | _LogDisplay, address, workers
+    todo, keys, job_for, places, job_configs, report: TrainingOutcome, display: _Display | _LogDisplay, address, workers
 ) -> None:
     from orchestrator.ray_session import ray_session
 

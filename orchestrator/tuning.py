@@ -328,7 +328,7 @@ def study_bc_runs(config: ExperimentConfig, out_dir: Path | RemoteDir, demonstra
     return dirs
 
 
-def run_study(
+def run_tuning_study(
     target: str,
     config: ExperimentConfig,
     out_dir: str | Path,
@@ -372,7 +372,7 @@ def _study_into(
     address: str | None,
     demonstrations,
 ) -> dict:
-    """run_study() into `place`, whose lease the caller holds."""
+    """run_tuning_study() into `place`, whose lease the caller holds."""
     from ray import tune
     from ray.tune.schedulers import ASHAScheduler
     from ray.tune.search import ConcurrencyLimiter

@@ -21,7 +21,7 @@ from orchestrator.benchmark_runs import BENCHMARK, FINAL, SHORT_HORIZON, latest_
 from orchestrator.cli import main
 from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.errors import UserError
-from orchestrator.pipeline import run_study
+from orchestrator.pipeline import run_stages
 from orchestrator.report import build_report
 from orchestrator.store import ResultsStore
 from orchestrator.train_runs import train
@@ -191,7 +191,7 @@ def test_rerun_resumes_without_recomputing_finished_work(study, study_copy):
     os.remove(parts[-1])  # as if the run had been interrupted before its last benchmark part
     finished = [p for d in ("demos", "models", "benchmark") for p in (study_copy / d).rglob("*") if p.is_file()]
     written = {p: p.stat().st_mtime_ns for p in finished}
-    outcome = run_study(study.config, study_copy, use_ray=False, progress=False)
+    outcome = run_stages(study.config, study_copy, use_ray=False, progress=False)
     assert outcome["demonstrations"].skipped == len(study.config.demo_seeds) and outcome["demonstrations"].written == 0
     assert sorted(outcome["training"].skipped) == [f"{n}/run-{k}" for n in PAPER_LEARNERS for k in (0, 1)]
     assert not outcome["training"].metrics
@@ -343,7 +343,7 @@ def test_run_trains_the_learners_its_config_plans_and_benchmarks_the_final_seeds
     config = load_config([*CONFIGS, str(tmp_path / "plan.yaml")])
     assert config.run_plan() == {"dqn": 1, "ppobc": 2} and list(config.run_plan()) == ["dqn", "ppobc"]
     assert config.run_plan(runs=3) == {"dqn": 3, "ppobc": 3}
-    outcome = run_study(config, tmp_path / "run", final=True, use_ray=False, progress=False)
+    outcome = run_stages(config, tmp_path / "run", final=True, use_ray=False, progress=False)
     models = tmp_path / "run" / "models"
     trained = sorted(str(p.parent.relative_to(models)) for p in models.glob("*/run-*/metrics.json"))
     assert trained == ["bc/run-0", "bc/run-1", "dqn/run-0", "ppobc/run-0", "ppobc/run-1"]  # BC for ppobc's runs
@@ -361,7 +361,7 @@ def test_run_trains_the_learners_its_config_plans_and_benchmarks_the_final_seeds
     final = json.loads((tmp_path / "run" / "summary.json").read_text())["final"]
     pairs = [(row["a"], row["b"]) for row in final["probability_of_improvement"]]
     assert pairs == [(c["a"], c["b"]) for c in final["comparisons"]] and ("ppobc", "ppo") not in pairs
-    again = run_study(config, tmp_path / "run", final=True, use_ray=False, progress=False)
+    again = run_stages(config, tmp_path / "run", final=True, use_ray=False, progress=False)
     assert again["benchmark"].rows_written == 0
     assert sorted(again["training"].skipped) == ["dqn/run-0", "ppobc/run-0", "ppobc/run-1"]  # BC is there
 

@@ -20,7 +20,7 @@ from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import load_demonstrations
-from orchestrator.tuning import parse_space, run_study, targets
+from orchestrator.tuning import parse_space, run_tuning_study, targets
 from workloads.learners import registry
 from workloads.search.ga import GAConfig, run_ga
 from workloads.search.objectives import ga_config_within_budget
@@ -130,7 +130,7 @@ def test_tune_ga_writes_a_best_config_that_evodemo_uses_and_a_held_out_compariso
 
 def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     config = load_config(["configs/quick.yaml", "tests/tiny.yaml", "tests/tune-tiny.yaml"])
-    summary = run_study("dqn", config, tmp_path / "study")
+    summary = run_tuning_study("dqn", config, tmp_path / "study")
     assert summary["trials"] == 5
     trials = pq.read_table(tmp_path / "study" / "trials.parquet").to_pylist()
     stopped = [t for t in trials if t["status"] == "stopped early"]
@@ -158,7 +158,7 @@ def test_a_bcpi_study_trains_its_bc_policy_once_and_tunes_bcpi_settings(ray_loca
     store = tmp_path / "demos"
     generate(config, DemoStore(store, create=True), use_ray=False, progress=False)
     demonstrations = load_demonstrations(config, str(store))[0]
-    summary = run_study("bcpi", config, tmp_path / "study", demonstrations=demonstrations)
+    summary = run_tuning_study("bcpi", config, tmp_path / "study", demonstrations=demonstrations)
     assert summary["statuses"] == {"finished": 2}
     assert (tmp_path / "study" / "bc" / "run-0" / "metrics.json").is_file()
     trained = [p.parent.name for p in (tmp_path / "study" / "ray_tune").rglob("metrics.json")]

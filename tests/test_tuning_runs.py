@@ -8,7 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from orchestrator.config import load_config
-from orchestrator.tuning import run_study
+from orchestrator.tuning import run_tuning_study
 from workloads.learners.common import run_seed
 
 
@@ -29,7 +29,7 @@ def test_a_trial_scores_the_mean_of_its_runs_and_records_their_seeds(ray_local, 
         ),
     )
     # DQN, not BC: tiny BC runs of any seed all keep the same policy, whose mean is any one run's.
-    summary = run_study("dqn", config, tmp_path / "study")
+    summary = run_tuning_study("dqn", config, tmp_path / "study")
     trials = pq.read_table(tmp_path / "study" / "trials.parquet").to_pylist()
     expected_seeds = [run_seed(config.train.seed, k) for k in range(2)]
     assert [t["runs_scored"] for t in trials] == [2, 2]
