@@ -1,4 +1,5 @@
-"""The learners, one file per family, each registering its `LearnerSpec` in `registry`.
+"""The learners, one file per family, each beside a light `<family>_settings` module that
+declares its settings classes and registers its `LearnerSpec` in `registry`.
 
 - `bc`: behavioural cloning (the paper); `sb3`: DQN, DQN with a preloaded replay buffer,
   PPO and PPO from BC (the paper); `demo_dqn`: DQN that keeps its demonstrations (dqn_sym,
@@ -7,14 +8,16 @@
 - `common`: the train settings and job, and the shared evaluate-and-keep-the-best helper;
   `loading`: a run directory as an agent.
 
-Importing this package registers every learner; the paper's five come first.
+Importing this package registers every learner, the paper's five first, and imports none of
+their code: a spec names its train function, imported (with torch and stable-baselines3)
+when the learner trains.
 """
 
 # isort: off
 # Registration order is the order of the registry (training, the report, the command line):
 # the paper's five first.
-from workloads.learners import bc, sb3  # noqa: F401
-from workloads.learners import demo_dqn, ppo_kl, bcpi  # noqa: F401
+from workloads.learners import bc_settings, sb3_settings  # noqa: F401
+from workloads.learners import demo_dqn_settings, ppo_kl_settings, bcpi_settings  # noqa: F401
 
 # isort: on
 from workloads.learners.registry import LearnerSpec, get, names, paper_learners, register, registered, specs

@@ -16,6 +16,8 @@ It needs what the GA needs and the model-free learners do not: a simulator that 
 plant's state and replay its scenario from there. Its budget counts every simulated plant
 step, branches included; an episode with a branch at every step costs T (T + 3) / 2 plant
 steps (5,150 for T = 100).
+
+Its settings, budget and registry entry are in `bcpi_settings`.
 """
 
 from __future__ import annotations
@@ -29,13 +31,11 @@ import torch
 from envs import HORIZON
 from envs.core import OBS_SIZE, advance, initial_state, scenario_for
 from envs.params import PlantParams
-from envs.settings import InputError, SettingError, above_zero, at_least, at_most, positive
-from workloads.learners import registry
+from envs.settings import InputError, SettingError
 from workloads.learners.bc import bc_policy_for
+from workloads.learners.bcpi_settings import BCPISettings as BCPISettings
+from workloads.learners.bcpi_settings import bcpi_budget, plant_steps_per_episode
 from workloads.learners.common import (
-    MAX_BATCH_SIZE,
-    MAX_EPOCHS,
-    MAX_TIMESTEPS,
     Checkpoints,
     KeepBest,
     TrainingJob,
@@ -48,67 +48,8 @@ from workloads.learners.common import (
 )
 from workloads.learners.loading import load_bc_state
 
-
-@dataclass(frozen=True)
-class BCPISettings:
-    """bcpi: BC, then approximate policy iteration on branched rollouts (beyond the paper)."""
-
-    simulator_steps: int = 0
-    """Plant steps bcpi may simulate, branches included; 0 means train.timesteps, the budget
-    of the other learners (--timesteps overrides both)."""
-    seeds_per_iteration: int = 100
-    """Episodes (fresh train seeds) per policy-iteration step."""
-    branches_per_episode: int = 0
-    """Steps of each episode where a branch takes the other mode (drawn at random); 0 means
-    every step."""
-    epochs: int = 20
-    """Passes over all labelled states after each iteration."""
-    batch_size: int = 256
-    """States per gradient step."""
-    learning_rate: float = 1e-3
-    """Adam learning rate of the classifier (BC's default)."""
-
-    def __post_init__(self) -> None:
-        at_least(self, 0, "simulator_steps", "branches_per_episode")
-        positive(self, "seeds_per_iteration", "epochs", "batch_size")
-        # Episodes and branches per iteration are bounded by the budget and the horizon.
-        at_most(self, MAX_TIMESTEPS, "simulator_steps")
-        at_most(self, MAX_EPOCHS, "epochs")
-        at_most(self, MAX_BATCH_SIZE, "batch_size")
-        above_zero(self, "learning_rate")
-
-
-def bcpi_budget(settings, timesteps: int | None = None) -> int:
-    """Plant steps bcpi may simulate: the --timesteps override, else bcpi.simulator_steps,
-    else train.timesteps."""
-    if timesteps is not None:
-        return timesteps
-    return settings.bcpi.simulator_steps or settings.timesteps
-
-
-def check_bcpi(train, budget: int, transitions: int | None = None) -> None:
-    """SettingError when the budget cannot pay for one branched episode."""
-    branches = min(train.bcpi.branches_per_episode or HORIZON, HORIZON)
-    episode_cost = plant_steps_per_episode(HORIZON, branches)
-    if budget < episode_cost:
-        field = "train.bcpi.simulator_steps" if train.bcpi.simulator_steps else "train.timesteps"
-        raise SettingError(
-            field,
-            f"must be at least {episode_cost} simulator steps for bcpi (one episode with {branches} branches), "
-            f"got {budget}; raise it, or lower train.bcpi.branches_per_episode",
-        )
-
-
 Actor = Callable[[np.ndarray], np.ndarray]
 """Deterministic sensor modes (n,) int for observations (n, 33) float32."""
-
-
-def plant_steps_per_episode(horizon: int, branches: int | None = None) -> int:
-    """Most plant steps one episode can cost with `branches` branch points (default: every
-    step): the episode itself plus the branch from step t, which runs horizon - t steps;
-    the earliest branch points are the dearest."""
-    branches = horizon if branches is None else branches
-    return horizon + sum(horizon - t for t in range(branches))
 
 
 @dataclass(frozen=True)
@@ -353,20 +294,3 @@ def train_bcpi(job: TrainingJob) -> dict:
         },
         checkpoints,
     )
-
-
-registry.register(
-    registry.LearnerSpec(
-        name="bcpi",
-        train=train_bcpi,
-        summary="BC, then policy iteration on branched rollouts (beyond the paper)",
-        settings=(("bcpi", BCPISettings),),
-        artifact=registry.POLICY_STATE,
-        budget_unit="plant step",
-        starts_from_bc=True,
-        tunable=True,
-        budget=bcpi_budget,
-        extends="bc",
-        check=check_bcpi,
-    )
-)

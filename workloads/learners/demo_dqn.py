@@ -12,49 +12,21 @@ A checkpoint keeps the online replay buffer and the demonstration buffer's sampl
 generator; the demonstration tensors are rebuilt from the job's demonstrations on resume,
 which must be the same ones (count and digest, checked by `Checkpoints`). A resumed dqfd
 does not pre-train again.
+
+Their settings and registry entries are in `demo_dqn_settings`.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from stable_baselines3 import DQN
 
-from envs.settings import SettingError, at_least, at_most
 from workloads.demos import Transitions
-from workloads.learners import registry
-from workloads.learners.common import MAX_TIMESTEPS, Checkpoints, TrainingJob, prepare
-from workloads.learners.sb3 import DQNSettings, check_dqn, sb3_model, train_sb3
-
-
-@dataclass(frozen=True)
-class DemoDQNSettings:
-    """How the demonstrations enter DQN's updates."""
-
-    demo_share: float = 0.5
-    """Share of every batch drawn from the demonstrations (0.5: symmetric sampling)."""
-    margin: float = 0.8
-    """dqfd: margin of the supervised loss for actions other than the demonstrated one."""
-    margin_weight: float = 1.0
-    """dqfd: weight of the large-margin loss."""
-    n_step: int = 10
-    """dqfd: steps of the n-step return."""
-    n_step_weight: float = 1.0
-    """dqfd: weight of the n-step TD loss."""
-    l2: float = 1e-5
-    """dqfd: weight decay of the Q-network."""
-    pretrain_steps: int = 10_000
-    """dqfd: gradient steps on the demonstrations alone before any interaction."""
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.demo_share <= 1.0:
-            raise SettingError("demo_share", f"must be in (0, 1], got {self.demo_share}")
-        at_least(self, 0, "margin", "margin_weight", "n_step_weight", "l2", "pretrain_steps")
-        at_least(self, 1, "n_step")  # no upper limit needed: an n-step return stops at its episode's end
-        at_most(self, MAX_TIMESTEPS, "pretrain_steps")
+from workloads.learners.common import Checkpoints, TrainingJob, prepare
+from workloads.learners.demo_dqn_settings import DemoDQNSettings as DemoDQNSettings
+from workloads.learners.sb3 import sb3_model, train_sb3
 
 
 class DemonstrationBuffer:
@@ -226,22 +198,3 @@ def train_dqn_sym(job: TrainingJob) -> dict:
 def train_dqfd(job: TrainingJob) -> dict:
     """Deep Q-learning from Demonstrations: pre-training, n-step and large-margin losses (beyond the paper)."""
     return _train_demo_dqn(job, "dqfd")
-
-
-for _name, _train, _summary in (
-    ("dqn_sym", train_dqn_sym, "DQN with symmetric sampling from a kept demonstration buffer (beyond the paper)"),
-    ("dqfd", train_dqfd, "Deep Q-learning from Demonstrations (beyond the paper)"),
-):
-    registry.register(
-        registry.LearnerSpec(
-            name=_name,
-            train=_train,
-            summary=_summary,
-            settings=(("demo_dqn", DemoDQNSettings), ("dqn", DQNSettings)),
-            artifact=registry.SB3_ZIP,
-            sb3_algorithm="DQN",
-            reads_demonstrations=True,
-            extends="dqnrb",
-            check=check_dqn,
-        )
-    )

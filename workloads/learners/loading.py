@@ -16,7 +16,6 @@ from envs import SortingPlantEnv
 from workloads.artifacts import BC_POLICY_FILE, SB3_MODEL_FILE, AgentLoadError, read_metadata
 from workloads.baselines import check_observations
 from workloads.learners import registry
-from workloads.learners.bc import bc_policy_for
 
 # What the deserialisers raise on a damaged or foreign file. The error is reported by its type
 # alone: their own messages can advise loading the file with fewer safety checks.
@@ -67,6 +66,8 @@ def load_bc_state(run_dir: Path, learner: str = "bc") -> dict:
 
 
 def _load_policy_state(run_dir: Path, learner: str, meta: dict):
+    from workloads.learners.bc import bc_policy_for
+
     policy = bc_policy_for(SortingPlantEnv(), seed=0)
     state = load_bc_state(run_dir, learner)
     try:

@@ -8,48 +8,23 @@ loss gains exactly + beta * mean(KL). beta falls linearly from `kl_coef` to 0 ov
 therefore includes the KL term; `train/kl_to_bc` and `train/kl_coef` are logged beside it.
 A resumed run recomputes beta from the restored step counter and keeps the history of its
 values from the checkpoint; the frozen BC reference is rebuilt from the BC run.
+
+Its settings and registry entry are in `ppo_kl_settings`.
 """
 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticPolicy
 
-from envs.settings import SettingError, at_least, probability
-from workloads.learners import registry
 from workloads.learners.bc import bc_policy_for
 from workloads.learners.common import TrainingJob, prepare
 from workloads.learners.loading import load_bc_state
-from workloads.learners.sb3 import PPOSettings, check_ppo, copy_bc_into_ppo, sb3_model, train_sb3
-
-
-@dataclass(frozen=True)
-class PPOKLSettings:
-    """ppobc_kl: the KL penalty towards the BC policy (its PPO knobs are those of `ppo`)."""
-
-    kl_coef: float = 0.5
-    """Initial weight of KL(pi || pi_BC) in PPO's loss."""
-    kl_decay_fraction: float = 0.25
-    """Share of the budget over which the weight falls linearly to 0."""
-
-    def __post_init__(self) -> None:
-        at_least(self, 0, "kl_coef")
-        probability(self, "kl_decay_fraction")
-
-
-def check_ppobc_kl(train, budget: int, transitions: int | None = None) -> None:
-    """PPO's checks, and an entropy coefficient above 0 to carry the KL penalty."""
-    check_ppo(train, budget, transitions)
-    if train.ppo_kl.kl_coef > 0 and train.ppo.ent_coef <= 0:
-        raise SettingError(
-            "train.ppo.ent_coef",
-            f"must be above 0 for ppobc_kl, which carries its KL penalty (train.ppo_kl.kl_coef "
-            f"{train.ppo_kl.kl_coef}) in the entropy term, got {train.ppo.ent_coef}",
-        )
+from workloads.learners.ppo_kl_settings import PPOKLSettings as PPOKLSettings
+from workloads.learners.sb3 import copy_bc_into_ppo, sb3_model, train_sb3
 
 
 def kl_coefficient(initial: float, decay_fraction: float, progress: float) -> float:
@@ -145,18 +120,3 @@ def train_ppobc_kl(job: TrainingJob) -> dict:
         "kl_decay_fraction": kl.kl_decay_fraction,
     }
     return train_sb3(job, "ppobc_kl", model, extra, callbacks=[decay])
-
-
-registry.register(
-    registry.LearnerSpec(
-        name="ppobc_kl",
-        train=train_ppobc_kl,
-        summary="PPO from BC with a decaying KL leash towards BC (beyond the paper)",
-        settings=(("ppo_kl", PPOKLSettings), ("ppo", PPOSettings)),
-        artifact=registry.SB3_ZIP,
-        sb3_algorithm="PPO",
-        starts_from_bc=True,
-        extends="ppobc",
-        check=check_ppobc_kl,
-    )
-)

@@ -1,18 +1,25 @@
-"""The learner registry: every learner is declared once, next to its code, as a `LearnerSpec`.
+"""The learner registry: every learner is declared once, beside its code, as a `LearnerSpec`.
 
 Everything else that needs to know about learners (the training order and its dependencies,
 which learners read the demonstrations, which settings decide retraining, the tuning
 targets, the command line's choices, the report's rows, artifact loading) asks this module.
+
+A spec names its train functions ("module:function", as Gymnasium's registry names entry
+points) and they are imported when the learner trains: the specs and settings classes live in
+light modules (`<family>_settings.py`), so reading the registry or a config imports neither
+torch nor stable-baselines3.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterator
+import importlib
+import operator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from envs.settings import SettingError
+from envs.settings import EvodemoError, SettingError
 
 SB3_ZIP = "sb3_zip"
 """Artifact kind: a stable-baselines3 `model.zip` (pickled objects: load only artifacts you trust)."""
@@ -22,6 +29,68 @@ ARTIFACT_KINDS = (SB3_ZIP, POLICY_STATE)
 BUDGET_UNITS = ("env step", "plant step", "epoch")
 # Network shapes are not searched: a warm start needs BC's shape, and they change the artifact.
 UNTUNABLE = ("net_arch", "pi_arch", "vf_arch", "horizon_as_termination")
+REFERENCE_BACKEND = "sb3"
+"""The backend every learner has, its `train`: stable-baselines3 and the torch code built on its
+policies (imitation's BC, bcpi), what the paper ran."""
+BACKENDS = (REFERENCE_BACKEND, "jax")
+"""Backends a learner may have; 'jax' compiles the whole training loop, plant included."""
+
+
+class EntryPointError(EvodemoError, ImportError):
+    """A learner's train function does not resolve: its module does not import or lacks it."""
+
+
+@dataclass(frozen=True)
+class EntryPoint:
+    """A train function named "module:function" (imported when it is first loaded or called),
+    or the function itself (a learner registered from a test); calling it calls the function."""
+
+    target: str | Callable
+    learner: str
+    backend: str = REFERENCE_BACKEND
+
+    def __post_init__(self) -> None:
+        if isinstance(self.target, str):
+            module, _, function = self.target.partition(":")
+            if not module or not function:
+                raise SettingError(
+                    "train",
+                    f"of {self.learner} ({self.backend} backend) must name a function as 'module:function', "
+                    f"got {self.target!r}",
+                )
+        elif not callable(self.target):
+            raise SettingError(
+                "train", f"of {self.learner} must be a 'module:function' name or a function, got {self.target!r}"
+            )
+
+    @property
+    def name(self) -> str:
+        """'module:function', also for a function given itself."""
+        if isinstance(self.target, str):
+            return self.target
+        return f"{self.target.__module__}:{getattr(self.target, '__qualname__', repr(self.target))}"
+
+    def load(self) -> Callable:
+        """The function, its module imported (Python keeps it imported); EntryPointError in one
+        line naming the learner and the entry point when it does not resolve."""
+        if not isinstance(self.target, str):
+            return self.target
+        module_name, _, function_name = self.target.partition(":")
+        unresolved = f"learner {self.learner} ({self.backend} backend): train function {self.target!r} does not resolve"
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as error:
+            raise EntryPointError(f"{unresolved}: importing {module_name} failed ({error})") from error
+        try:
+            function = operator.attrgetter(function_name)(module)
+        except AttributeError:
+            raise EntryPointError(f"{unresolved}: {module_name} has no {function_name}") from None
+        if not callable(function):
+            raise EntryPointError(f"{unresolved}: {module_name}.{function_name} is not a function")
+        return function
+
+    def __call__(self, *args, **kwargs):
+        return self.load()(*args, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -29,9 +98,11 @@ class LearnerSpec:
     """One learner: how it trains, what it reads, what it writes, how its budget is counted."""
 
     name: str
-    train: Callable
-    """train(job: TrainingJob) -> metrics dict; writes the run directory, resuming from its
-    checkpoint (`common.Checkpoints`) when a killed training left one."""
+    train: EntryPoint | str | Callable
+    """Its reference backend's ('sb3') train function, by name ("module:function") or itself;
+    kept as an `EntryPoint`, so `spec.train(job)` imports and calls it. train(job: TrainingJob)
+    -> metrics dict; writes the run directory, resuming from its checkpoint
+    (`common.Checkpoints`) when a killed training left one."""
     summary: str
     """One line for the command line's help."""
     settings: tuple[tuple[str, type], ...]
@@ -65,10 +136,20 @@ class LearnerSpec:
     a config ('train.bc.batch_size'), when settings that each pass their own checks cannot train
     together on `budget` (in budget_unit), or on `transitions` demonstration transitions when that
     is not None; called before anything is written, so that no run starts that must fail."""
+    other_backends: Mapping[str, EntryPoint | str | Callable] = field(default_factory=dict, hash=False)
+    """Its backends besides the reference one: backend name (one of BACKENDS) -> its train
+    function, as `train`; `backends` lists them all."""
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
             raise SettingError("name", f"of a learner must be an identifier, got {self.name!r}")
+        object.__setattr__(self, "train", _entry_point(self.train, self.name, REFERENCE_BACKEND))
+        for backend in self.other_backends:
+            if backend not in BACKENDS or backend == REFERENCE_BACKEND:
+                others = [b for b in BACKENDS if b != REFERENCE_BACKEND]
+                raise SettingError("other_backends", f"of {self.name} may name {', '.join(others)}, got {backend!r}")
+        entries = {b: _entry_point(t, self.name, b) for b, t in self.other_backends.items()}
+        object.__setattr__(self, "other_backends", entries)
         if self.artifact not in ARTIFACT_KINDS:
             raise SettingError("artifact", f"must be one of {ARTIFACT_KINDS}, got {self.artifact!r}")
         if self.budget_unit not in BUDGET_UNITS:
@@ -77,6 +158,20 @@ class LearnerSpec:
             raise SettingError("settings", f"of {self.name} must name at least its own settings section")
         if self.artifact == SB3_ZIP and self.sb3_algorithm not in ("DQN", "PPO"):
             raise SettingError("sb3_algorithm", f"of {self.name} must be DQN or PPO for an SB3 artifact")
+
+    @property
+    def backends(self) -> dict[str, EntryPoint]:
+        """Backend name -> its train function, the reference backend ('sb3') first."""
+        return {REFERENCE_BACKEND: self.train, **self.other_backends}
+
+    def trainer(self, backend: str = REFERENCE_BACKEND) -> EntryPoint:
+        """Its train function on `backend`; SettingError naming the backends it has otherwise."""
+        try:
+            return self.backends[backend]
+        except KeyError:
+            raise SettingError(
+                "train.backend", f"{backend!r} is not a backend of {self.name}; it has {', '.join(self.backends)}"
+            ) from None
 
     @property
     def section(self) -> str:
@@ -111,6 +206,11 @@ class LearnerSpec:
 
     def tunable_parameters(self) -> list[str]:
         return [f.name for f in dataclasses.fields(self.settings_class) if f.name not in UNTUNABLE]
+
+
+def _entry_point(target, learner: str, backend: str) -> EntryPoint:
+    # A spec rebuilt by dataclasses.replace passes its EntryPoints back in, maybe under a new name.
+    return EntryPoint(target.target if isinstance(target, EntryPoint) else target, learner, backend)
 
 
 _LEARNERS: dict[str, LearnerSpec] = {}

@@ -1,0 +1,163 @@
+"""The learner registry names its train functions and imports them when a learner is used:
+reading the registry, loading a config and unpickling one (what every demonstration-sweep
+worker does) import neither torch nor stable-baselines3 nor imitation. A learner declares all
+its backends in its one spec."""
+
+import json
+import pickle
+import subprocess
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import pytest
+
+from envs.settings import SettingError
+from orchestrator.config import load_config
+from workloads.learners import registry
+
+ROOT = Path(__file__).resolve().parent.parent
+HEAVY = ("torch", "stable_baselines3", "imitation")
+REGISTRATION_ORDER = ["bc", "dqn", "dqnrb", "ppo", "ppobc", "dqn_sym", "dqfd", "ppobc_kl", "bcpi"]
+
+
+def run_fresh(code: str, stdin: bytes | None = None) -> dict:
+    """Run `code` in a fresh interpreter at the repository's root; it prints one JSON object."""
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, input=stdin, capture_output=True, check=False, timeout=300
+    )
+    assert done.returncode == 0, done.stderr.decode()
+    return json.loads(done.stdout.decode().strip().splitlines()[-1])
+
+
+HEAVY_LOADED = f"[m for m in {HEAVY!r} if m in sys.modules]"
+
+
+def test_reading_the_registry_and_loading_a_config_import_no_learner_code():
+    seen = run_fresh(
+        f"""
+import json, sys
+import orchestrator.config
+from workloads.learners import registry
+names = registry.names()
+settings_class = registry.get("dqn").settings_class.__name__
+orchestrator.config.load_config("configs/quick.yaml")
+print(json.dumps({{"names": names, "settings_class": settings_class, "heavy": {HEAVY_LOADED}}}))
+"""
+    )
+    assert seen["heavy"] == []
+    assert seen["settings_class"] == "DQNSettings"
+    assert seen["names"] == REGISTRATION_ORDER
+
+
+def test_unpickling_a_config_imports_no_learner_code():
+    config = pickle.dumps(load_config("configs/quick.yaml"))
+    seen = run_fresh(
+        f"""
+import json, pickle, sys
+config = pickle.loads(sys.stdin.buffer.read())
+print(json.dumps({{"dqn": type(config.train.dqn).__name__, "heavy": {HEAVY_LOADED}}}))
+""",
+        stdin=config,
+    )
+    assert seen == {"dqn": "DQNSettings", "heavy": []}
+
+
+@pytest.mark.slow
+def test_a_learner_s_train_function_is_imported_when_it_is_used():
+    seen = run_fresh(
+        f"""
+import json, sys
+from workloads.learners import registry
+loaded = {{"before": {HEAVY_LOADED}}}
+dqn = registry.get("dqn").train.load()
+loaded["dqn"] = {HEAVY_LOADED}
+registry.get("dqn_sym").train.load()
+loaded["dqn_sym"] = {HEAVY_LOADED}
+print(json.dumps({{**loaded, "function": dqn.__module__ + ":" + dqn.__name__}}))
+"""
+    )
+    assert seen["before"] == []
+    assert "torch" in seen["dqn"]
+    assert "stable_baselines3" in seen["dqn_sym"]
+    assert seen["function"] == "workloads.learners.sb3:train_dqn"
+
+
+@pytest.mark.parametrize("name", registry.names())
+def test_every_registered_learner_s_train_functions_resolve(name):
+    for backend, entry in registry.get(name).backends.items():
+        assert callable(entry.load()), (name, backend)
+
+
+@dataclass(frozen=True)
+class GizmoSettings:
+    """A test learner's settings."""
+
+    gizmos: int = 1
+    """Gizmos it uses."""
+
+
+def gizmo_spec(**fields) -> registry.LearnerSpec:
+    return registry.LearnerSpec(
+        **{
+            "name": "gizmo",
+            "train": lambda job: {"backend": "sb3", "job": job},
+            "summary": "a test's learner",
+            "settings": (("gizmo", GizmoSettings),),
+            "artifact": registry.POLICY_STATE,
+            **fields,
+        }
+    )
+
+
+@pytest.mark.parametrize(
+    ("entry", "why"),
+    [
+        ("workloads.learners.sb3:no_such_train", "workloads.learners.sb3 has no no_such_train"),
+        ("workloads.learners.nowhere:train", "importing workloads.learners.nowhere failed"),
+        ("workloads.learners.sb3:REPLAY_BUFFER_FILE", "workloads.learners.sb3.REPLAY_BUFFER_FILE is not a function"),
+    ],
+)
+def test_a_train_function_that_does_not_resolve_is_one_line_naming_the_learner_and_the_name(entry, why):
+    with registry.registered(gizmo_spec(train=entry)) as spec, pytest.raises(registry.EntryPointError) as raised:
+        spec.train("a job")
+    message = str(raised.value)
+    assert "\n" not in message
+    assert message.startswith(f"learner gizmo (sb3 backend): train function {entry!r} does not resolve")
+    assert why in message
+
+
+def test_a_train_function_must_be_named_as_module_colon_function():
+    expected = r"^train of gizmo \(sb3 backend\) must name a function as 'module:function'"
+    with pytest.raises(SettingError, match=expected):
+        gizmo_spec(train="workloads.learners.sb3.train_dqn")
+
+
+def test_a_learner_registered_with_a_function_trains_through_it():
+    spec = gizmo_spec()
+    assert spec.train("a job") == {"backend": "sb3", "job": "a job"}
+    assert spec.train.name.endswith(":gizmo_spec.<locals>.<lambda>")
+
+
+def test_a_learner_declares_every_backend_it_has_in_its_one_spec():
+    spec = gizmo_spec(other_backends={"jax": lambda job: {"backend": "jax", "job": job}})
+    assert list(spec.backends) == [registry.REFERENCE_BACKEND, "jax"]
+    assert spec.trainer("jax")("a job") == {"backend": "jax", "job": "a job"}
+    assert spec.trainer()("a job")["backend"] == "sb3"
+    assert list(replace(spec, summary="renamed").backends) == ["sb3", "jax"]
+    with pytest.raises(SettingError, match=r"^train.backend 'tpu' is not a backend of gizmo; it has sb3, jax$"):
+        spec.trainer("tpu")
+
+
+def test_a_backend_a_learner_declares_is_a_known_one():
+    for backend in ("tpu", "sb3"):
+        with pytest.raises(SettingError, match=rf"^other_backends of gizmo may name jax, got '{backend}'$"):
+            gizmo_spec(other_backends={backend: "workloads.learners.sb3:train_dqn"})
+
+
+def test_the_paper_s_learners_have_the_reference_backend_named_by_module_and_function():
+    for name in registry.paper_learners():
+        backends = registry.get(name).backends
+        assert list(backends) == ["sb3"]
+        assert backends["sb3"].name.startswith("workloads.learners.")
+        assert backends["sb3"].name.split(":")[1] == f"train_{name}"
