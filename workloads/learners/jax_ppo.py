@@ -1,0 +1,683 @@
+"""PPO compiled in JAX with stable-baselines3 2.2's semantics, plant included (PureJaxRL's pattern).
+
+One environment, rollouts of `n_steps`, GAE, and `n_epochs` passes over shuffled minibatches,
+as SB3's `PPO` with `MlpPolicy` does; each rule names the place in SB3's source
+(`stable_baselines3/...`, version 2.2.1) that decides it:
+
+- Networks (common/policies.py ActorCriticPolicy, common/torch_layers.py MlpExtractor):
+  separate policy and value MLPs (`net_arch=dict(pi=..., vf=...)`), tanh, orthogonal weights
+  with gain sqrt(2) in the hidden layers, 0.01 in the action layer, 1 in the value layer,
+  zero biases (`init_weights`, `module_gains` in `_build`).
+- Actions (common/distributions.py CategoricalDistribution): sampled from the softmax of
+  the logits while collecting; the deterministic action is the argmax of the probabilities.
+- Rollout (common/on_policy_algorithm.py `collect_rollouts`): a step cut by the time limit
+  (`TimeLimit.truncated`) has gamma * V(terminal observation) added to its reward, with
+  the value of the policy collecting; a termination does not.
+- Advantages (common/buffers.py `RolloutBuffer.compute_returns_and_advantage`): GAE(lambda),
+  returns = advantages + values.
+- Update (ppo/ppo.py `train`): per minibatch, advantages normalised with the minibatch's
+  mean and unbiased std (torch's `std()`) plus 1e-8; clipped ratio; value loss the MSE of
+  returns and values (no value clipping unless `clip_range_vf`); loss = policy loss +
+  ent_coef * (-entropy) + vf_coef * value loss; gradients clipped to a global norm of
+  `max_grad_norm` as `torch.nn.utils.clip_grad_norm_` does (coefficient
+  max_norm / (norm + 1e-6), at most 1); Adam with eps 1e-5 (ActorCriticPolicy's default
+  `optimizer_kwargs`) and a constant learning rate; a last, shorter minibatch when
+  n_steps is not a multiple of batch_size (`RolloutBuffer.get`); early stop on
+  `target_kl` when given (checked before the step, as SB3 does).
+- Budget (common/on_policy_algorithm.py `learn`): whole rollouts while the step counter is
+  below the budget, so `ceil(budget / n_steps)` updates (`total_updates`).
+
+The random streams are JAX's, not torch's and numpy's: a run equals SB3's in distribution,
+not draw for draw.
+
+Training is a pure function of an explicit state (`TrainState`, a pytree of arrays), run in
+chunks of whole updates: `train_chunk(state, n)` is one compiled program for any n (the
+updates are a loop over a traced count, the rollout, epochs and minibatches scans inside
+it), so the caller evaluates and checkpoints between chunks, and any cut of the same updates
+into chunks gives the same state bit for bit. `save_state` and
+`load_state` write and read a state as named arrays (np.savez, loaded without pickle).
+`evaluation_points` says after how many updates SB3's evaluation callback would have seen the
+policy at each multiple of eval_freq.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from envs import jax_runtime
+
+jax_runtime.configure()
+
+import jax  # noqa: E402  (after configure: XLA reads its flags when JAX starts its backend)
+import jax.numpy as jnp  # noqa: E402
+import optax  # noqa: E402
+from jax import lax  # noqa: E402
+
+from envs import jax_plant  # noqa: E402
+from envs.jax_env import SortingPlantJax  # noqa: E402
+from envs.params import OBS_SIZE, PlantParams  # noqa: E402
+
+N_ACTIONS = 2
+HIDDEN_GAIN = math.sqrt(2)
+ACTION_GAIN = 0.01
+VALUE_GAIN = 1.0
+ADAM_EPS = 1e-5
+"""ActorCriticPolicy's Adam epsilon (common/policies.py: optimizer_kwargs["eps"] = 1e-5)."""
+CLIP_GRAD_EPS = 1e-6
+"""torch.nn.utils.clip_grad_norm_ divides max_norm by (total_norm + 1e-6)."""
+ADVANTAGE_EPS = 1e-8
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """The knobs of SB3's PPO that this implementation reads; defaults are SB3 2.2's with the
+    paper's policy (pi=[32, 32], vf=[32, 32]) and ent_coef 0.01 (workloads/learners/sb3_settings.py
+    PPOSettings). `from_settings` reads them from a PPOSettings or any object or mapping
+    with these names; fields it lacks keep these defaults (SB3's, but for the policy and
+    ent_coef, which are PPOSettings')."""
+
+    learning_rate: float = 3e-4
+    n_steps: int = 2048
+    batch_size: int = 64
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    pi_arch: tuple[int, ...] = (32, 32)
+    vf_arch: tuple[int, ...] = (32, 32)
+    max_grad_norm: float = 0.5
+    clip_range_vf: float | None = None
+    normalize_advantage: bool = True
+    target_kl: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.n_steps < 2 or self.batch_size < 2 or self.batch_size > self.n_steps or self.n_epochs < 1:
+            raise ValueError(
+                f"PPO needs n_steps >= batch_size >= 2 and n_epochs >= 1, got n_steps={self.n_steps}, "
+                f"batch_size={self.batch_size}, n_epochs={self.n_epochs}"
+            )
+
+    @classmethod
+    def from_settings(cls, settings: Any) -> PPOConfig:
+        names = [f.name for f in dataclasses.fields(cls)]
+        if isinstance(settings, Mapping):
+            values = {name: settings[name] for name in names if name in settings}
+        else:
+            values = {name: getattr(settings, name) for name in names if hasattr(settings, name)}
+        for name in ("pi_arch", "vf_arch"):
+            if name in values:
+                values[name] = tuple(int(width) for width in values[name])
+        return cls(**values)
+
+    @property
+    def n_minibatches(self) -> int:
+        return -(-self.n_steps // self.batch_size)
+
+
+def total_updates(budget: int, n_steps: int) -> int:
+    """Rollouts (and updates) SB3's `learn(total_timesteps=budget)` runs: it collects whole
+    rollouts while the step counter is below the budget."""
+    return -(-int(budget) // int(n_steps))
+
+
+def evaluation_points(budget: int, n_steps: int, eval_freq: int) -> list[tuple[int, int]]:
+    """(env step, updates done) of each evaluation SB3's callback makes: at every multiple of
+    eval_freq up to the last step collected, with the policy collecting that step, which has
+    had ceil(step / n_steps) - 1 updates."""
+    last_step = total_updates(budget, n_steps) * n_steps
+    return [(step, -(-step // n_steps) - 1) for step in range(eval_freq, last_step + 1, eval_freq)]
+
+
+# The networks: plain functions over a dict of arrays (kernels are (in, out), torch's weight transposed).
+
+
+def init_params(key: jax.Array, pi_arch: Sequence[int], vf_arch: Sequence[int]) -> dict:
+    """Fresh policy and value networks, initialised as ActorCriticPolicy initialises them."""
+
+    def layer(key, n_in: int, n_out: int, gain: float) -> dict:
+        kernel = jax.nn.initializers.orthogonal(scale=gain)(key, (n_in, n_out), jnp.float32)
+        return {"kernel": kernel, "bias": jnp.zeros(n_out, jnp.float32)}
+
+    def mlp(key, widths: Sequence[int]) -> list[dict]:
+        sizes = [OBS_SIZE, *widths]
+        keys = jax.random.split(key, max(len(widths), 1))
+        return [layer(keys[i], sizes[i], sizes[i + 1], HIDDEN_GAIN) for i in range(len(widths))]
+
+    pi_key, vf_key, action_key, value_key = jax.random.split(key, 4)
+    return {
+        "pi": mlp(pi_key, pi_arch),
+        "vf": mlp(vf_key, vf_arch),
+        "action": layer(action_key, ([OBS_SIZE, *pi_arch])[-1], N_ACTIONS, ACTION_GAIN),
+        "value": layer(value_key, ([OBS_SIZE, *vf_arch])[-1], 1, VALUE_GAIN),
+    }
+
+
+def _dense(layer: dict, x: jax.Array) -> jax.Array:
+    return x @ layer["kernel"] + layer["bias"]
+
+
+def _hidden(layers: list[dict], x: jax.Array) -> jax.Array:
+    for layer in layers:
+        x = jnp.tanh(_dense(layer, x))
+    return x
+
+
+def logits_and_value(params: dict, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Action logits (..., 2) and state value (...) for observations (..., 33)."""
+    logits = _dense(params["action"], _hidden(params["pi"], obs))
+    value = _dense(params["value"], _hidden(params["vf"], obs))[..., 0]
+    return logits, value
+
+
+def value_of(params: dict, obs: jax.Array) -> jax.Array:
+    return _dense(params["value"], _hidden(params["vf"], obs))[..., 0]
+
+
+def action_probabilities(params: dict, obs: jax.Array) -> jax.Array:
+    """The policy's probabilities of the two sensor modes, (..., 2)."""
+    return jax.nn.softmax(_dense(params["action"], _hidden(params["pi"], obs)), axis=-1)
+
+
+def act(params: dict, obs: jax.Array) -> jax.Array:
+    """The deterministic action of SB3's predict(deterministic=True): the argmax of the
+    probabilities (not of the logits: they differ where the softmax rounds two to one)."""
+    return jnp.argmax(action_probabilities(params, obs), axis=-1).astype(jnp.int32)
+
+
+def params_from_state_dict(state_dict: Mapping[str, Any], pi_arch: Sequence[int], vf_arch: Sequence[int]) -> dict:
+    """JAX parameters from the torch state dict of an SB3 ActorCriticPolicy, or of imitation's
+    FeedForward32Policy (BC's policy: the same keys, pi=[32, 32], vf=[32, 32] in SB3 2.2), as
+    sb3.copy_bc_into_ppo copies BC into PPO. ValueError naming the first key that is missing
+    or has another shape than pi_arch and vf_arch give."""
+
+    def array(key: str, shape: tuple[int, ...]) -> jax.Array:
+        if key not in state_dict:
+            raise ValueError(f"state dict has no {key!r}; it is not an actor-critic policy of this architecture")
+        tensor = state_dict[key]
+        value = np.asarray(tensor.detach().cpu().numpy() if hasattr(tensor, "detach") else tensor, np.float32)
+        if value.shape != shape:
+            raise ValueError(f"state dict's {key!r} has shape {value.shape}, expected {shape}")
+        return jnp.asarray(value)
+
+    def layer(prefix: str, n_in: int, n_out: int) -> dict:
+        return {"kernel": array(f"{prefix}.weight", (n_out, n_in)).T, "bias": array(f"{prefix}.bias", (n_out,))}
+
+    def mlp(name: str, widths: Sequence[int]) -> list[dict]:
+        sizes = [OBS_SIZE, *widths]
+        # nn.Sequential(Linear, Tanh, Linear, Tanh, ...): the linear layers are at even indices.
+        return [layer(f"mlp_extractor.{name}.{2 * i}", sizes[i], sizes[i + 1]) for i in range(len(widths))]
+
+    return {
+        "pi": mlp("policy_net", pi_arch),
+        "vf": mlp("value_net", vf_arch),
+        "action": layer("action_net", ([OBS_SIZE, *pi_arch])[-1], N_ACTIONS),
+        "value": layer("value_net", ([OBS_SIZE, *vf_arch])[-1], 1),
+    }
+
+
+# Advantages.
+
+
+def compute_gae(
+    rewards: jax.Array, values: jax.Array, dones: jax.Array, last_value: jax.Array, gamma: float, gae_lambda: float
+) -> tuple[jax.Array, jax.Array]:
+    """(advantages, returns) over one environment's rollout (T,), as RolloutBuffer's
+    compute_returns_and_advantage: dones[t] says the episode ended at step t (SB3's
+    episode_starts[t + 1], and `dones` for the last step), last_value is V of the observation
+    after the last step. Rewards already carry the truncation bootstrap."""
+
+    def backwards(carry, step):
+        next_advantage, next_value = carry
+        reward, value, done = step
+        non_terminal = 1.0 - done.astype(jnp.float32)
+        delta = reward + gamma * next_value * non_terminal - value
+        advantage = delta + gamma * gae_lambda * non_terminal * next_advantage
+        return (advantage, value), advantage
+
+    start = (jnp.zeros((), jnp.float32), jnp.asarray(last_value, jnp.float32))
+    _, advantages = lax.scan(backwards, start, (rewards, values, dones), reverse=True)
+    return advantages, advantages + values
+
+
+# The training state and one update.
+
+
+class TrainState(NamedTuple):
+    """Everything a training carries from one update to the next (a pytree of arrays).
+
+    params, opt_state: the networks and Adam's moments; env_state, obs: the plant and the
+    observation the next rollout starts from (episodes run on across rollouts, as in SB3);
+    episode_return: reward so far in the current training episode (float32, for metrics);
+    key: the raw uint32 PRNG key the next update draws from; updates: updates done (int32).
+    """
+
+    params: dict
+    opt_state: Any
+    env_state: jax_plant.EnvState
+    obs: jax.Array
+    episode_return: jax.Array
+    key: jax.Array
+    updates: jax.Array
+
+
+class Transition(NamedTuple):
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    truncated: jax.Array
+    value: jax.Array
+    log_prob: jax.Array
+    next_obs: jax.Array
+    """The observation the step ended in, before any reset (SB3's terminal_observation)."""
+    episode_return: jax.Array
+    """The finished episode's return on a done step, else 0."""
+
+
+# What train_chunk sums over its updates: the losses and statistics of the minibatches SB3
+# logs (divide by `minibatches` for the means SB3 logs), the gradient steps taken (fewer when
+# target_kl stops an update), the training episodes finished and the sum of their returns.
+METRIC_NAMES = (
+    "policy_loss",
+    "value_loss",
+    "entropy_loss",
+    "approx_kl",
+    "clip_fraction",
+    "loss",
+    "minibatches",
+    "gradient_steps",
+    "episodes",
+    "episode_return_sum",
+)
+
+
+def clip_by_global_norm_like_torch(grads, max_norm: float):
+    """torch.nn.utils.clip_grad_norm_: scale by min(1, max_norm / (norm + 1e-6))."""
+    norm = optax.global_norm(grads)
+    scale = jnp.minimum(max_norm / (norm + CLIP_GRAD_EPS), 1.0)
+    return jax.tree.map(lambda g: g * scale, grads)
+
+
+class Minibatch(NamedTuple):
+    """What one gradient step reads (B samples): SB3's RolloutBufferSamples."""
+
+    obs: jax.Array
+    actions: jax.Array
+    old_values: jax.Array
+    old_log_probs: jax.Array
+    advantages: jax.Array
+    returns: jax.Array
+
+
+def ppo_loss(params: dict, batch: Minibatch, mask: jax.Array, config: PPOConfig) -> tuple[jax.Array, dict]:
+    """PPO.train's loss on one minibatch, and its logged statistics; `mask` (B,) is 1 for the
+    samples of the minibatch, 0 for the padding of a last, shorter one."""
+    logits, values = logits_and_value(params, batch.obs)
+    log_probs_all = jax.nn.log_softmax(logits)
+    log_probs = jnp.take_along_axis(log_probs_all, batch.actions[:, None], axis=1)[:, 0]
+    entropy = -(jnp.exp(log_probs_all) * log_probs_all).sum(axis=1)
+    count = mask.sum()
+
+    def mean(x):
+        return (mask * x).sum() / count
+
+    advantages = batch.advantages
+    if config.normalize_advantage:
+        # torch's std() is the unbiased one; SB3 skips normalising a minibatch of one sample.
+        centred = advantages - mean(advantages)
+        std = jnp.sqrt((mask * centred**2).sum() / jnp.maximum(count - 1.0, 1.0))
+        advantages = jnp.where(count > 1, centred / (std + ADVANTAGE_EPS), advantages)
+    log_ratio = log_probs - batch.old_log_probs
+    ratio = jnp.exp(log_ratio)
+    clipped = jnp.clip(ratio, 1 - config.clip_range, 1 + config.clip_range)
+    policy_loss = -mean(jnp.minimum(advantages * ratio, advantages * clipped))
+    if config.clip_range_vf is None:
+        values_pred = values
+    else:
+        clip_vf = config.clip_range_vf
+        values_pred = batch.old_values + jnp.clip(values - batch.old_values, -clip_vf, clip_vf)
+    value_loss = mean((batch.returns - values_pred) ** 2)
+    entropy_loss = -mean(entropy)
+    loss = policy_loss + config.ent_coef * entropy_loss + config.vf_coef * value_loss
+    stats = {
+        "policy_loss": policy_loss,
+        "value_loss": value_loss,
+        "entropy_loss": entropy_loss,
+        "approx_kl": lax.stop_gradient(mean((ratio - 1) - log_ratio)),
+        "clip_fraction": lax.stop_gradient(mean((jnp.abs(ratio - 1) > config.clip_range).astype(jnp.float32))),
+        "loss": loss,
+    }
+    return loss, stats
+
+
+def minibatch_update(params: dict, opt_state, batch: Minibatch, mask: jax.Array, config: PPOConfig):
+    """One of PPO.train's gradient steps: (params, opt_state, stats, going). `going` is False
+    when target_kl stops the training at this minibatch; then params and opt_state are the
+    ones given (SB3 checks before the step)."""
+    (_, stats), grads = jax.value_and_grad(ppo_loss, has_aux=True)(params, batch, mask, config)
+    going = jnp.bool_(True)
+    if config.target_kl is not None:
+        going = stats["approx_kl"] <= 1.5 * config.target_kl
+    grads = clip_by_global_norm_like_torch(grads, config.max_grad_norm)
+    updates, new_opt_state = _optimizer(config).update(grads, opt_state, params)
+    new_params = optax.apply_updates(params, updates)
+    params, opt_state = jax.tree.map(
+        lambda new, old: jnp.where(going, new, old), (new_params, new_opt_state), (params, opt_state)
+    )
+    return params, opt_state, stats, going
+
+
+@dataclass(frozen=True)
+class JaxPPO:
+    """A compiled PPO for one plant, seed pools and settings (see `make_train`).
+
+    init_state(seed, params=None) -> TrainState; train_chunk(state, n_updates) -> (state,
+    metrics): n_updates updates, each a rollout of n_steps env steps and its n_epochs
+    passes; metrics are sums over the chunk (METRIC_NAMES). evaluate(params) -> (actions
+    (E, T) int32, rewards (E, T) float32) of the deterministic policy, one episode per eval
+    seed from a reset. total_updates: the budget's updates.
+    """
+
+    config: PPOConfig
+    train_params: jax_plant.EnvParams
+    eval_params: jax_plant.EnvParams
+    eval_seeds: tuple[int, ...]
+    budget: int
+    _init: Any
+    _chunk: Any
+    _rollout: Any
+    _evaluate: Any
+
+    @property
+    def total_updates(self) -> int:
+        return total_updates(self.budget, self.config.n_steps)
+
+    @property
+    def env_steps_per_update(self) -> int:
+        return self.config.n_steps
+
+    def init_state(self, seed: int, params: dict | None = None) -> TrainState:
+        """The state before the first update: networks from `seed` (or `params`, a warm start),
+        a fresh Adam, a reset plant on a scenario drawn from the train seeds."""
+        key = jax.random.PRNGKey(int(seed))
+        state = self._init(key, self.train_params)
+        if params is not None:
+            state = state._replace(params=params, opt_state=_optimizer(self.config).init(params))
+        return state
+
+    def train_chunk(self, state: TrainState, n_updates: int) -> tuple[TrainState, dict]:
+        return self._chunk(state, jnp.int32(n_updates), self.train_params)
+
+    def rollout(self, state: TrainState) -> tuple[Transition, jax.Array, jax.Array, jax.Array]:
+        """The rollout the next update of `state` collects, for inspection: (transitions,
+        rewards with the truncation bootstrap, advantages, returns), each (n_steps, ...)."""
+        return self._rollout(state, self.train_params)
+
+    def evaluate(self, params: dict) -> tuple[jax.Array, jax.Array]:
+        return self._evaluate(params, self.eval_params)
+
+    def eval_returns(self, params: dict) -> np.ndarray:
+        """Returns (E,) float64 of the deterministic policy on the eval seeds; the plant's
+        rewards are whole hundredths, so the sum is taken in hundredths and equals the core's
+        float64 return to rounding (tests/test_jax_ppo.py checks it against a core replay)."""
+        _, rewards = self.evaluate(params)
+        return episode_returns(np.asarray(rewards))
+
+
+_act = jax.jit(act)
+
+
+class JaxPolicyAgent:
+    """JAX parameters driven like every other agent: predict(obs, deterministic=True) ->
+    (action, state), so that workloads.evaluation plays it on the Gymnasium environment
+    (KeepBest, the benchmark). Sampling is not offered: deterministic=False raises."""
+
+    name = "jax_ppo"
+
+    def __init__(self, params: dict) -> None:
+        self.params = params
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        from workloads.baselines import check_observations
+
+        if not deterministic:
+            raise ValueError(
+                "a JAX PPO agent acts deterministically (as SB3's evaluation does); pass deterministic=True"
+            )
+        batch, single = check_observations(obs, "JAX PPO agent")
+        actions = np.asarray(_act(self.params, jnp.asarray(batch, jnp.float32))).astype(np.int64)
+        return (actions[0] if single else actions), state
+
+
+def episode_returns(rewards: np.ndarray) -> np.ndarray:
+    """Returns (E,) float64 of float32 plant rewards (E, T): each reward is the float32 of a
+    whole number of hundredths, summed exactly in hundredths."""
+    hundredths = np.rint(np.asarray(rewards, np.float64) * 100).astype(np.int64)
+    return hundredths.sum(axis=1) / 100
+
+
+def core_returns(eval_seeds: Sequence[int], actions: np.ndarray, plant: PlantParams | None = None) -> np.ndarray:
+    """The numba core's returns (E,) float64 of actions (E, T) replayed on the eval seeds: the
+    authority every reported return comes from."""
+    import envs
+
+    actions = np.asarray(actions)
+    return np.array([envs.simulate(int(s), actions[n], params=plant).returns[0] for n, s in enumerate(eval_seeds)])
+
+
+def _optimizer(config: PPOConfig) -> optax.GradientTransformation:
+    return optax.adam(config.learning_rate, b1=0.9, b2=0.999, eps=ADAM_EPS)
+
+
+def make_train(
+    settings: Any,
+    train_seeds: Sequence[int],
+    eval_seeds: Sequence[int],
+    budget: int,
+    plant: PlantParams | None = None,
+    horizon: int = jax_plant.HORIZON,
+    horizon_as_termination: bool = False,
+) -> JaxPPO:
+    """Compiled PPO (SB3 2.2's semantics) on SortingPlantJax: episodes draw their scenario
+    from `train_seeds`; evaluation plays one episode on each of `eval_seeds`; `budget` env
+    steps give `total_updates(budget, n_steps)` updates. `settings`: a PPOSettings (or any
+    object or mapping with its field names, and optionally max_grad_norm, clip_range_vf,
+    normalize_advantage, target_kl)."""
+    config = PPOConfig.from_settings(settings)
+    env = SortingPlantJax(list(train_seeds), plant, horizon, horizon_as_termination)
+    eval_params = jax_plant.make_env_params(list(eval_seeds), plant, horizon, horizon_as_termination)
+    optimizer = _optimizer(config)
+    n_steps, batch_size, n_minibatches = config.n_steps, config.batch_size, config.n_minibatches
+
+    def init(key: jax.Array, env_params: jax_plant.EnvParams) -> TrainState:
+        params_key, reset_key, run_key = jax.random.split(key, 3)
+        params = init_params(params_key, config.pi_arch, config.vf_arch)
+        obs, env_state = env.reset_env(reset_key, env_params)
+        return TrainState(
+            params=params,
+            opt_state=optimizer.init(params),
+            env_state=env_state,
+            obs=obs,
+            episode_return=jnp.zeros((), jnp.float32),
+            key=run_key,
+            updates=jnp.zeros((), jnp.int32),
+        )
+
+    def collect(state: TrainState, key: jax.Array, env_params: jax_plant.EnvParams):
+        """One rollout of n_steps with the current policy (SB3's collect_rollouts)."""
+        params = state.params
+
+        def env_step(carry, step_key):
+            env_state, obs, episode_return = carry
+            action_key, reset_key = jax.random.split(step_key)
+            logits, value = logits_and_value(params, obs)
+            action = jax.random.categorical(action_key, logits).astype(jnp.int32)
+            log_prob = jax.nn.log_softmax(logits)[action]
+            next_obs, next_state, reward, done, info = env.step_env(action_key, env_state, action, env_params)
+            episode_return = episode_return + reward
+            reset_obs, reset_state = env.reset_env(reset_key, env_params)
+            env_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
+            transition = Transition(
+                obs=obs,
+                action=action,
+                reward=reward,
+                done=done,
+                truncated=info["truncated"] & ~info["terminated"],
+                value=value,
+                log_prob=log_prob,
+                next_obs=next_obs,
+                episode_return=jnp.where(done, episode_return, 0.0),
+            )
+            carry = (env_state, jnp.where(done, reset_obs, next_obs), jnp.where(done, 0.0, episode_return))
+            return carry, transition
+
+        carry = (state.env_state, state.obs, state.episode_return)
+        (env_state, obs, episode_return), rollout = lax.scan(env_step, carry, jax.random.split(key, n_steps))
+        # TimeLimit.truncated: reward += gamma * V(terminal observation) (collect_rollouts, GH #633).
+        terminal_values = value_of(params, rollout.next_obs)
+        rewards = rollout.reward + config.gamma * terminal_values * rollout.truncated.astype(jnp.float32)
+        advantages, returns = compute_gae(
+            rewards, rollout.value, rollout.done, value_of(params, obs), config.gamma, config.gae_lambda
+        )
+        state = state._replace(env_state=env_state, obs=obs, episode_return=episode_return)
+        return state, rollout, rewards, advantages, returns
+
+    def learn(state: TrainState, key: jax.Array, data):
+        """n_epochs passes over shuffled minibatches (PPO.train)."""
+        padded = n_minibatches * batch_size
+        mask = (jnp.arange(padded) < n_steps).astype(jnp.float32).reshape(n_minibatches, batch_size)
+
+        def epoch(carry, epoch_key):
+            permutation = jax.random.permutation(epoch_key, n_steps)
+            indices = jnp.concatenate([permutation, jnp.zeros(padded - n_steps, permutation.dtype)])
+            indices = indices.reshape(n_minibatches, batch_size)
+
+            def minibatch(carry, inputs):
+                params, opt_state, going = carry
+                batch_indices, batch_mask = inputs
+                batch = jax.tree.map(lambda x: x[batch_indices], data)
+                new_params, new_opt_state, stats, step_going = minibatch_update(
+                    params, opt_state, batch, batch_mask, config
+                )
+                # After an early stop (target_kl) no minibatch of the update steps any more.
+                params, opt_state = jax.tree.map(
+                    lambda new, old: jnp.where(going, new, old), (new_params, new_opt_state), (params, opt_state)
+                )
+                # SB3 logs the losses of the minibatch that stops the training too.
+                stats = {name: value * going for name, value in stats.items()} | {
+                    "minibatches": going * 1.0,
+                    "gradient_steps": (going & step_going) * 1.0,
+                }
+                return (params, opt_state, going & step_going), stats
+
+            return lax.scan(minibatch, carry, (indices, mask))
+
+        carry = (state.params, state.opt_state, jnp.bool_(True))
+        (params, opt_state, _), stats = lax.scan(epoch, carry, jax.random.split(key, config.n_epochs))
+        return state._replace(params=params, opt_state=opt_state), jax.tree.map(jnp.sum, stats)
+
+    def update(state: TrainState, env_params: jax_plant.EnvParams):
+        key, rollout_key, learn_key = jax.random.split(state.key, 3)
+        state, rollout, _, advantages, returns = collect(state, rollout_key, env_params)
+        data = Minibatch(rollout.obs, rollout.action, rollout.value, rollout.log_prob, advantages, returns)
+        state, stats = learn(state, learn_key, data)
+        stats["episodes"] = rollout.done.sum().astype(jnp.float32)
+        stats["episode_return_sum"] = rollout.episode_return.sum()
+        return state._replace(key=key, updates=state.updates + 1), stats
+
+    def chunk(state: TrainState, n_updates: jax.Array, env_params: jax_plant.EnvParams):
+        totals = {name: jnp.zeros((), jnp.float32) for name in METRIC_NAMES}
+
+        def body(_, carry):
+            state, totals = carry
+            state, stats = update(state, env_params)
+            return state, {name: totals[name] + stats[name] for name in METRIC_NAMES}
+
+        return lax.fori_loop(0, n_updates, body, (state, totals))
+
+    def first_rollout(state: TrainState, env_params: jax_plant.EnvParams):
+        _, rollout_key, _ = jax.random.split(state.key, 3)
+        _, rollout, rewards, advantages, returns = collect(state, rollout_key, env_params)
+        return rollout, rewards, advantages, returns
+
+    def evaluate(params: dict, env_params: jax_plant.EnvParams):
+        def episode(scenario):
+            def one_step(env_state, _):
+                obs = jax_plant.observe(env_state, env_params)
+                action = act(params, obs)
+                env_state, reward = jax_plant.step_plant(env_state, action, env_params)
+                return env_state, (action, reward)
+
+            _, (actions, rewards) = lax.scan(one_step, jax_plant.initial_env_state(scenario), None, length=horizon)
+            return actions, rewards
+
+        return jax.vmap(episode)(jnp.arange(env_params.seeds.shape[0], dtype=jnp.int32))
+
+    return JaxPPO(
+        config=config,
+        train_params=env.default_params,
+        eval_params=eval_params,
+        eval_seeds=tuple(int(s) for s in eval_seeds),
+        budget=int(budget),
+        _init=jax.jit(init),
+        _chunk=jax.jit(chunk),
+        _rollout=jax.jit(first_rollout),
+        _evaluate=jax.jit(evaluate),
+    )
+
+
+# Saving a state as named arrays.
+
+
+def _path_name(path) -> str:
+    parts = []
+    for entry in path:
+        for attribute in ("key", "idx", "name"):
+            if hasattr(entry, attribute):
+                parts.append(str(getattr(entry, attribute)))
+                break
+        else:
+            parts.append(str(entry))
+    return "/".join(parts)
+
+
+def state_arrays(state: TrainState) -> dict[str, np.ndarray]:
+    """The state as {path name: numpy array}, e.g. 'params/pi/0/kernel'."""
+    leaves, _ = jax.tree_util.tree_flatten_with_path(state)
+    return {_path_name(path): np.asarray(leaf) for path, leaf in leaves}
+
+
+def save_state(path: Path | str, state: TrainState) -> None:
+    """Write a state with np.savez (one array per leaf, named by its path)."""
+    with open(path, "wb") as file:
+        np.savez(file, **state_arrays(state))
+
+
+def load_state(path: Path | str, template: TrainState) -> TrainState:
+    """A state saved by `save_state`, shaped like `template` (a fresh `init_state` of the same
+    settings); read without pickle. ValueError naming a leaf that is missing or differs in
+    shape or dtype (the file is from other settings)."""
+    with np.load(path, allow_pickle=False) as stored:
+        arrays = {name: stored[name] for name in stored.files}
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    restored = []
+    for leaf_path, leaf in leaves:
+        name = _path_name(leaf_path)
+        if name not in arrays:
+            raise ValueError(f"{path}: no array {name!r}; it holds no PPO state of these settings")
+        value, expected = arrays[name], np.asarray(leaf)
+        if value.shape != expected.shape or value.dtype != expected.dtype:
+            raise ValueError(
+                f"{path}: {name!r} is {value.dtype}{list(value.shape)}, expected {expected.dtype}{list(expected.shape)}"
+            )
+        restored.append(jnp.asarray(value))
+    return jax.tree_util.tree_unflatten(treedef, restored)
