@@ -244,6 +244,18 @@ class _RunProgress:
         (report.remote if hasattr(report, "remote") else report)({**update, "key": self.key})
 
 
+def _in_flight(display, snapshot: dict[str, dict]):
+    """(key, state) of each run of `snapshot` that `display` shows and has not finished; a run
+    that reports done is finished on the display first (its own line or its bar's end)."""
+    for key, state in snapshot.items():
+        if key not in display.budgets or key in display.done:
+            continue
+        if state.get("done"):
+            display.finish(key)
+            continue
+        yield key, state
+
+
 class _Display:
     """A bar counting finished runs, and one bar per (learner, run) in flight, in its budget's
     unit, with the latest eval return; a run's bar goes when the run is done."""
@@ -275,12 +287,7 @@ class _Display:
         return self.bars[key]
 
     def update(self, snapshot: dict[str, dict]) -> None:
-        for key, state in snapshot.items():
-            if key not in self.budgets or key in self.done:
-                continue
-            if state.get("done"):
-                self.finish(key)
-                continue
+        for key, state in _in_flight(self, snapshot):
             steps = int(state.get("timesteps", 0))
             bar = self._bar(key, steps)
             bar.n = min(bar.total, steps)
@@ -328,13 +335,8 @@ class _LogDisplay:
             print(line, file=self.stream, flush=True)
 
     def update(self, snapshot: dict[str, dict]) -> None:
-        for key, state in snapshot.items():
-            if key not in self.budgets or key in self.done:
-                continue
-            if state.get("done"):
-                self.finish(key)
-            else:
-                self.latest[key] = state
+        for key, state in _in_flight(self, snapshot):
+            self.latest[key] = state
         in_flight = [key for key in self.latest if key not in self.done]
         if in_flight and self.clock() - self.last_written >= self.interval_s:
             self.last_written = self.clock()

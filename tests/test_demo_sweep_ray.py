@@ -69,6 +69,7 @@ def test_chunks_are_coarse_but_keep_every_worker_busy():
     assert sweep.chunk_size_for(100, 2, requested=7) == 7
 
 
+@pytest.mark.cluster
 @pytest.mark.slow
 def test_ray_job_submit_runs_a_sweep_on_a_real_head(tmp_path):
     cluster = LocalCluster(tmp_path)

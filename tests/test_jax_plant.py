@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_spec_oracle import OTHER_PARAMS  # the oracle's other plants, the same four
 
 import envs
 from envs import core, jax_plant
@@ -125,16 +126,6 @@ def test_horizon_as_termination_ends_episodes_as_terminations(pool):
     )
     assert np.asarray(trajectory.terminated)[:, -1].all() and not np.asarray(trajectory.terminated)[:, :-1].any()
     assert not np.asarray(trajectory.truncated).any()
-
-
-OTHER_PARAMS = {
-    "noiseless": envs.PlantParams(sorting_noise=0.0),
-    "noisy_small_bales_short_press": envs.PlantParams(sorting_noise=0.3, bale_size=150, press_time=3),
-    "large_bales_long_press_other_thresholds": envs.PlantParams(
-        bale_size=300, press_time=15, thresholds=(0.9, 0.6, 0.8, 0.5)
-    ),
-    "odd_bale_size_one_step_press": envs.PlantParams(sorting_noise=0.1, bale_size=201, press_time=1),
-}
 
 
 @pytest.mark.parametrize("params", OTHER_PARAMS.values(), ids=OTHER_PARAMS.keys())

@@ -59,3 +59,10 @@ def test_every_store_command_of_the_readme_runs(command, user_directory, capsys)
         capsys.readouterr()
         assert main(argv[:at] + argv[at + 2 :]) == 0
         assert (user_directory / argv[at + 1]).read_text() + "\n" == capsys.readouterr().out, command
+
+
+def test_ci_runs_exactly_the_readme_s_test_command():
+    test_install = 'pip install torch==2.13.0 && pip install -e ".[test]"'
+    (command,) = [line for line in README.read_text().splitlines() if line.startswith(test_install)]
+    ci = (README.parent / ".ci" / "run").read_text().strip().splitlines()
+    assert ci[-1] == command

@@ -227,6 +227,7 @@ def _trial_runs(markers: Path) -> list[tuple[int, str, int]]:
     return sorted((int(run), rest.rsplit("-", 1)[0], int(rest.rsplit("-", 1)[1])) for run, rest in found)
 
 
+@pytest.mark.cluster
 @pytest.mark.slow
 def test_an_interrupted_study_resumes_without_rerunning_finished_trials(tmp_path):
     out, markers = tmp_path / "study", tmp_path / "trial-runs"

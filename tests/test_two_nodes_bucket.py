@@ -15,6 +15,7 @@ from workloads.learners import registry
 CONFIGS = ["--config", "configs/quick.yaml", "--config", "tests/tiny.yaml", "--config", "tests/tiny-study.yaml"]
 
 
+@pytest.mark.cluster
 @pytest.mark.slow
 def test_a_study_on_two_nodes_that_share_only_a_bucket(tmp_path, s3_server):  # noqa: F811
     bucket = s3_server.create_bucket()

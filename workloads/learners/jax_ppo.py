@@ -63,6 +63,7 @@ from jax import lax  # noqa: E402
 from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE, PlantParams  # noqa: E402
+from workloads.learners.sb3_settings import PPOSettings  # noqa: E402
 
 N_ACTIONS = 2
 HIDDEN_GAIN = math.sqrt(2)
@@ -76,35 +77,15 @@ ADVANTAGE_EPS = 1e-8
 
 
 @dataclass(frozen=True)
-class PPOConfig:
-    """The knobs of SB3's PPO that this implementation reads; defaults are SB3 2.2's with the
-    paper's policy (pi=[32, 32], vf=[32, 32]) and ent_coef 0.01 (workloads/learners/sb3_settings.py
-    PPOSettings). `from_settings` reads them from a PPOSettings or any object or mapping
-    with these names; fields it lacks keep these defaults (SB3's, but for the policy and
-    ent_coef, which are PPOSettings')."""
+class PPOConfig(PPOSettings):
+    """PPOSettings (the settings the SB3 backend trains with, and their checks) and the knobs
+    of SB3 2.2's PPO that the project leaves at SB3's defaults; `from_settings` reads them
+    from a PPOSettings or any object or mapping with these names."""
 
-    learning_rate: float = 3e-4
-    n_steps: int = 2048
-    batch_size: int = 64
-    n_epochs: int = 10
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    pi_arch: tuple[int, ...] = (32, 32)
-    vf_arch: tuple[int, ...] = (32, 32)
     max_grad_norm: float = 0.5
     clip_range_vf: float | None = None
     normalize_advantage: bool = True
     target_kl: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.n_steps < 2 or self.batch_size < 2 or self.batch_size > self.n_steps or self.n_epochs < 1:
-            raise ValueError(
-                f"PPO needs n_steps >= batch_size >= 2 and n_epochs >= 1, got n_steps={self.n_steps}, "
-                f"batch_size={self.batch_size}, n_epochs={self.n_epochs}"
-            )
 
     @classmethod
     def from_settings(cls, settings: Any) -> PPOConfig:
