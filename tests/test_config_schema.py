@@ -174,7 +174,12 @@ def test_a_fields_description_is_the_docstring_under_it():
     dqn = config_schema()["properties"]["train"]["properties"]["dqn"]["properties"]
     assert dqn["learning_starts"]["description"] == docstring_under(DQNSettings, "learning_starts")
     assert dqn["learning_starts"]["default"] == DQNSettings().learning_starts
-    assert "description" not in dqn["learning_rate"]  # no docstring, no invented one
+    assert "description" not in dataclass_schema(UndocumentedSettings)["properties"]["count"]  # none invented
+
+
+@dataclass(frozen=True)
+class UndocumentedSettings:
+    count: int = 1
 
 
 def test_a_docstring_of_several_lines_is_one_line_in_the_schema():

@@ -26,21 +26,27 @@ class DQNSettings:
     """stable-baselines3 DQN; the defaults are SB3 2.2's."""
 
     learning_rate: float = 1e-4
+    """Adam's step size (constant over the run)."""
     buffer_size: int = 1_000_000
     """Replay capacity (transitions); demonstrations preloaded by dqnrb count towards it."""
     learning_starts: int = 50_000
     """Environment steps before the first gradient step."""
     batch_size: int = 32
+    """Transitions sampled from the replay buffer for each gradient step."""
     gamma: float = 0.99
+    """Discount factor of the TD target."""
     train_freq: int = 4
     """Environment steps between gradient steps."""
     gradient_steps: int = 1
+    """Gradient steps each time training is due (every train_freq environment steps)."""
     target_update_interval: int = 10_000
     """Environment steps between target-network copies."""
     exploration_fraction: float = 0.1
     """Share of the budget over which epsilon falls from its initial to its final value."""
     exploration_initial_eps: float = 1.0
+    """Epsilon of the epsilon-greedy policy at the first step."""
     exploration_final_eps: float = 0.05
+    """Epsilon once exploration_fraction of the budget has passed, to the end."""
     net_arch: tuple[int, ...] = (64, 64)
     """Hidden layers of the Q-network."""
     horizon_as_termination: bool = False
@@ -71,15 +77,23 @@ class PPOSettings:
     """stable-baselines3 PPO as the paper ran it: pi=[32, 32], vf=[32, 32], ent_coef 0.01."""
 
     learning_rate: float = 3e-4
+    """Adam's step size (constant over the run)."""
     n_steps: int = 2048
     """Environment steps per rollout."""
     batch_size: int = 64
+    """Rollout steps per minibatch (at most n_steps)."""
     n_epochs: int = 10
+    """Passes over each rollout, in shuffled minibatches."""
     gamma: float = 0.99
+    """Discount factor."""
     gae_lambda: float = 0.95
+    """Lambda of generalised advantage estimation."""
     clip_range: float = 0.2
+    """How far the probability ratio may move from 1 before the surrogate loss is clipped."""
     ent_coef: float = 0.01
+    """Weight of the entropy bonus in the loss (the paper's 0.01; SB3's default is 0)."""
     vf_coef: float = 0.5
+    """Weight of the value loss in the loss."""
     pi_arch: tuple[int, ...] = (32, 32)
     """Hidden layers of the policy network (BC's default policy has the same)."""
     vf_arch: tuple[int, ...] = (32, 32)
