@@ -4,6 +4,7 @@ optimum; and the final test set, benchmarked only when asked for."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from dataclasses import dataclass, field, replace
@@ -11,19 +12,23 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import NamedTuple
 
+import numpy as np
 import pyarrow as pa
 
+from envs import HORIZON
 from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig, check_bootstrap_draws
 from orchestrator.errors import UserError
 from orchestrator.ray_session import fan_out
+from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
-from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
 from orchestrator.store.files import printable
+from workloads.artifacts import read_json
 from workloads.evaluation.benchmark import BASELINES, AgentSpec, benchmark_rows, find_learners, generator_seed
 from workloads.progress import progress_bar
+from workloads.run_layout import METRICS_FILE, run_key
 
 RESULTS_SCHEMA = pa.schema(
     [
@@ -41,6 +46,19 @@ RESULTS_SCHEMA = pa.schema(
     ]
 )
 BENCHMARK, SHORT_HORIZON, FINAL = "benchmark", "short_horizon", "final"
+TRAINING_REFERENCE = "training_reference"
+"""The results store's table of the rule-based agent on the eval seeds (at the horizon of the
+evaluations during training): the return the report's learning curves are measured against."""
+REFERENCE_SCHEMA = pa.schema(
+    [
+        ("agent", pa.string()),
+        ("seed", pa.int64()),
+        ("return", pa.float64()),
+        ("horizon", pa.int32()),
+        ("plant", pa.string()),
+        ("created_at", pa.timestamp("ms", tz="UTC")),
+    ]
+)
 
 
 @dataclass
@@ -59,16 +77,16 @@ class Chunk(NamedTuple):
     spec: AgentSpec
     seeds: list[int]
     horizon: int
-    source: str | None = None
-    """Where the learner's run directory is on object storage, if it is."""
+    source: RunDir | None = None
+    """The learner's run directory, wherever it is (None for an agent without one)."""
 
 
 def _task(chunk: Chunk, config: ExperimentConfig) -> pa.Table:
-    """Rows of one agent on a chunk of seeds; a learner whose run directory is on object storage
-    (`chunk.source`) is pulled into this node's cache first (files it holds unchanged are kept)."""
+    """Rows of one agent on a chunk of seeds; a learner's run directory is brought to this
+    node first (from object storage into its cache; files it holds unchanged are kept)."""
     study, spec, seeds, horizon, source = chunk
     if source is not None:
-        spec = replace(spec, run_dir=str(RemoteDir(source).pull()))
+        spec = replace(spec, run_dir=str(source.pull()))
     rows = benchmark_rows(
         spec,
         seeds,
@@ -99,8 +117,8 @@ def _refuse_overlapping_models(learners: list[AgentSpec], seeds: list[int], stud
     """UserError naming a model that trained or was selected on seeds it would be benchmarked on."""
     asked = set(seeds)
     for spec in learners:
-        metrics_path = Path(spec.run_dir) / "metrics.json"
-        recorded = json.loads(metrics_path.read_text()).get("seeds", {}) if metrics_path.is_file() else {}
+        metrics_path = Path(spec.run_dir) / METRICS_FILE
+        recorded = (read_json(metrics_path) or {}).get("seeds", {})
         for role, text in recorded.items():
             shared = asked & set(parse_seeds(text, f"{metrics_path}: seeds.{role}"))
             if shared:
@@ -110,32 +128,24 @@ def _refuse_overlapping_models(learners: list[AgentSpec], seeds: list[int], stud
                 )
 
 
-def _results_directory(models_dir, out_dir) -> Path | RemoteDir:
-    """Where results go: `out_dir`, or RUN/benchmark when models_dir is RUN/models of a run
+def _results_directory(models: RunDir | None, out_dir) -> RunDir:
+    """Where results go: `out_dir`, or RUN/benchmark when `models` is RUN/models of a run
     directory; never a parent of another path it was given (UserError asking for --out)."""
     if out_dir is not None:
-        return run_location(out_dir)
-    remote = RemoteDir.parse(models_dir) if models_dir is not None else None
-    if remote is not None and remote.name == "models" and remote.parent().path.strip("/"):
-        return remote.parent().child("benchmark")
-    models = Path(models_dir).resolve() if models_dir is not None else None
-    if models is not None and models.name == "models" and models.parent != Path(models.anchor):
-        return models.parent / "benchmark"
-    given = f"--models {printable(models_dir)!r} is not RUN/models of a run directory" if models else "without --models"
+        return RunDir.at(out_dir)
+    run_dir = models.run_directory_of_models() if models is not None else None
+    if run_dir is not None:
+        return run_dir.benchmark
+    given = f"--models {models.shown!r} is not RUN/models of a run directory" if models else "without --models"
     raise UserError(f"{given}: name the results directory with --out")
 
 
-def check_models_directory(models_dir: str | Path) -> Path:
-    """`models_dir` as a Path (this node's copy of one on object storage, its checkpoints
-    left out); UserError when it is not a directory."""
-    remote = RemoteDir.parse(models_dir)
-    if remote is not None:
-        if not remote.exists():
-            raise UserError(f"--models {remote.shown!r} does not exist; run evodemo train --out there first")
-        return remote.pull(exact=True)
-    if not Path(models_dir).is_dir():
-        raise UserError(f"--models {str(models_dir)!r} is not a directory of trained learners; run evodemo train first")
-    return Path(models_dir)
+def check_models_directory(models: RunDir) -> Path:
+    """This node's copy of a models directory (of one on object storage, its checkpoints left
+    out); UserError when it is not a directory."""
+    if not models.is_dir():
+        raise UserError(f"--models {models.shown!r} is not a directory of trained learners; run evodemo train first")
+    return models.pull(exact=True)
 
 
 def run_benchmark(
@@ -176,21 +186,17 @@ def run_benchmark(
         check_bootstrap_draws(config.benchmark.bootstrap_samples, len(seeds), "--seeds")
     except SettingError as error:
         raise UserError(f"{error.field}: {error.reason}") from None
-    models = check_models_directory(models_dir) if models_dir is not None else None
+    place = RunDir.named(models_dir) if models_dir is not None else None
+    models = check_models_directory(place) if place is not None else None
     learners = find_learners(models, runs) if models is not None else []
-    remote_models = RemoteDir.parse(models_dir) if models_dir is not None else None
-    sources = {
-        (spec.name, spec.run): remote_models.child(*Path(spec.run_dir).relative_to(models).parts).text
-        for spec in learners
-        if remote_models is not None
-    }
+    sources = {(s.name, s.run): place.child(*Path(s.run_dir).relative_to(models).parts) for s in learners}
     if models_dir is not None and not learners:
         raise UserError(
             f"--models {printable(models_dir)!r} holds no trained learner (no <learner>/run-<k>/agent.json); "
             "give the models directory that evodemo train wrote"
         )
     _refuse_overlapping_models(learners, seeds, f"{study} ({len(seeds)} seeds)")
-    out_dir = _results_directory(models_dir, out_dir)
+    out_dir = _results_directory(place, out_dir)
     with hold_lease(out_dir, command="evodemo benchmark"):
         return _benchmark_into(
             out_dir,
@@ -209,12 +215,12 @@ def run_benchmark(
 
 
 def _benchmark_into(
-    out_dir: Path | RemoteDir,
+    out_dir: RunDir,
     config: ExperimentConfig,
     study: str,
     seeds: list[int],
     learners: list[AgentSpec],
-    sources: dict[tuple, str],
+    sources: dict[tuple, RunDir],
     final: bool,
     started: float,
     *,
@@ -225,7 +231,7 @@ def _benchmark_into(
 ) -> BenchmarkOutcome:
     """run_benchmark() of `learners` (played from `sources` on object storage) into `out_dir`,
     whose lease the caller holds."""
-    store = ResultsStore(out_dir.text if isinstance(out_dir, RemoteDir) else out_dir)
+    store = ResultsStore(out_dir.text)
     done = _done(store)
     studies = [(study, [*baseline_specs(config, ("random", "rule_based", "ga")), *learners], seeds, config.horizon)]
     if not final:
@@ -241,12 +247,14 @@ def _benchmark_into(
             size = config.benchmark.chunk_size
             source = sources.get((spec.name, spec.run)) if spec.run_dir is not None else None
             work += [Chunk(study_name, spec, todo[i : i + size], horizon, source) for i in range(0, len(todo), size)]
+    if not final:
+        record_training_reference(store, config)
     report = BenchmarkOutcome(out=str(out_dir), rows_skipped=len(done))  # str(): credentials masked
     bar = progress_bar(sum(len(chunk.seeds) for chunk in work), "benchmark", "episodes", enabled=progress)
 
     def record(chunk: Chunk, outcome) -> None:
         spec = chunk.spec
-        who = spec.name if spec.run is None else f"{spec.name}/run-{spec.run}"
+        who = spec.name if spec.run is None else run_key(spec.name, spec.run)
         if isinstance(outcome, BaseException):  # reported; the other agents go on
             report.failed[f"{chunk.study}/{who}"] = f"{type(outcome).__name__}: {str(outcome).splitlines()[0]}"
         else:
@@ -309,3 +317,42 @@ def latest_results(store: ResultsStore, study: str, fingerprints: dict | None = 
     keys = list(zip(table["agent"].to_pylist(), table["run"].to_pylist(), table["seed"].to_pylist(), strict=True))
     first = [i for i, key in enumerate(keys) if i == 0 or keys[i - 1] != key]
     return table.take(first)
+
+
+def _plant_digest(config: ExperimentConfig) -> str:
+    return hashlib.sha256(json.dumps(config.plant.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _reference_returns(store: ResultsStore, config: ExperimentConfig) -> dict[int, float]:
+    """{eval seed: the rule-based agent's return} stored for this config's plant."""
+    import pyarrow.compute as pc
+
+    wanted = (pc.field("horizon") == HORIZON) & (pc.field("plant") == _plant_digest(config))
+    table = store.read(TRAINING_REFERENCE, wanted, schema=REFERENCE_SCHEMA)
+    if table is None:
+        return {}
+    return dict(zip(table["seed"].to_pylist(), table["return"].to_pylist(), strict=True))
+
+
+def record_training_reference(store: ResultsStore, config: ExperimentConfig) -> None:
+    """Play the rule-based agent on the eval seeds the learners were selected on, as their
+    evaluations during training play (HORIZON steps), and store what is not stored yet."""
+    missing = [seed for seed in config.eval_seeds if seed not in _reference_returns(store, config)]
+    if not missing:
+        return
+    rows = benchmark_rows(AgentSpec("rule_based"), missing, horizon=HORIZON, params=config.plant)
+    now, plant = datetime.now(UTC), _plant_digest(config)
+    table = [
+        {**{k: row[k] for k in ("agent", "seed", "return", "horizon")}, "plant": plant, "created_at": now}
+        for row in rows
+    ]
+    store.append(TRAINING_REFERENCE, pa.Table.from_pylist(table, schema=REFERENCE_SCHEMA))
+
+
+def training_reference(store: ResultsStore | None, config: ExperimentConfig) -> float | None:
+    """The rule-based agent's mean return on the config's eval seeds as the benchmark stored
+    it, None when some are not stored (a results store written before it recorded them)."""
+    returns = _reference_returns(store, config) if store is not None else {}
+    if any(seed not in returns for seed in config.eval_seeds):
+        return None
+    return float(np.mean([returns[seed] for seed in config.eval_seeds]))

@@ -21,7 +21,13 @@ from envs.settings import SettingError, at_least, at_most, within
 from orchestrator.errors import UserError
 from orchestrator.seeds import MAX_SEED, MAX_SEEDS, format_seeds, parse_seeds
 from workloads.learners import registry
-from workloads.learners.common import MAX_LEARNER_SEED, MAX_RUNS, MAX_TIMESTEPS, TrainSettings, check_evaluations
+from workloads.learners.train_settings import (
+    MAX_LEARNER_SEED,
+    MAX_RUNS,
+    MAX_TIMESTEPS,
+    TrainSettings,
+    check_evaluations,
+)
 from workloads.search.ga import MAX_GA_PLANT_STEPS, GAConfig, check_ga_budget
 
 SEED_SETS = ("demo_seeds", "train_seeds", "eval_seeds", "benchmark_seeds", "tuning_seeds", "final_seeds")

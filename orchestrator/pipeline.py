@@ -15,13 +15,12 @@ from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.report import build_report
+from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
-from orchestrator.run_storage import RemoteDir, run_location
 from orchestrator.store import DemoStore
 from orchestrator.store.files import printable
 from orchestrator.train_runs import check_trainable, train
-
-CONFIG_FILE = "config.yaml"
+from workloads.run_layout import CONFIG_FILE
 
 
 def _stage(number: int, title: str) -> None:
@@ -47,10 +46,9 @@ def run_stages(
         config = replace(config, train=replace(config.train, runs=runs))
     # Before the demonstrations are made: a learner whose settings cannot train is said now.
     check_trainable(config, plan)
-    run_dir = run_location(out or f"runs/{config.name}")
+    run_dir = RunDir.at(out or f"runs/{config.name}")
     # Its stages' directories too, so that no train or benchmark into them starts meanwhile.
-    written = [run_dir.child(n) if isinstance(run_dir, RemoteDir) else run_dir / n for n in ("models", "benchmark")]
-    with hold_lease(run_dir, *written, command="evodemo run"):
+    with hold_lease(run_dir, run_dir.models, run_dir.benchmark, command="evodemo run"):
         return _run_stages(
             config,
             run_dir,
@@ -66,7 +64,7 @@ def run_stages(
 
 def _run_stages(
     config: ExperimentConfig,
-    run_dir: Path | RemoteDir,
+    run_dir: RunDir,
     plan: dict[str, int],
     started: float,
     *,
@@ -79,20 +77,7 @@ def _run_stages(
     """The stages of run_stages into `run_dir`, whose leases the caller holds."""
     plain = config.to_dict()
     plain["demos"]["store"] = printable(plain["demos"]["store"])  # the run directory travels: no credentials
-    resolved_config = yaml.safe_dump(plain, sort_keys=False)
-    if isinstance(run_dir, RemoteDir):  # one whole upload: the object appears complete
-        run_dir.write_text(CONFIG_FILE, resolved_config)
-    else:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        resolved = run_dir / CONFIG_FILE
-        temporary = resolved.with_name(f".{CONFIG_FILE}.tmp")
-        temporary.write_text(resolved_config)
-        temporary.replace(resolved)
-
-    def below(name: str) -> str | Path:
-        """A sub-directory of the run directory, as a path or a URI."""
-        return run_dir.child(name).text if isinstance(run_dir, RemoteDir) else run_dir / name
-
+    run_dir.write_config(yaml.safe_dump(plain, sort_keys=False))
     if use_ray:
         from orchestrator.ray_session import ray_session
 
@@ -103,13 +88,13 @@ def _run_stages(
     with session:
         _stage(1, "demonstrations")
         t = time.perf_counter()
-        store = DemoStore(below("demos"), create=True)
+        store = DemoStore(run_dir.demos.text, create=True)
         demos = generate(config, store, use_ray=use_ray, progress=progress)
         timings["demonstrations_s"] = time.perf_counter() - t
         _stage(2, "training")
         t = time.perf_counter()
         trained = train(
-            config, list(plan), below("models"), str(below("demos")), runs_of=plan, use_ray=use_ray, progress=progress
+            config, list(plan), run_dir.models, run_dir.demos.text, runs_of=plan, use_ray=use_ray, progress=progress
         )
         timings["training_s"] = time.perf_counter() - t
         _stage(3, "benchmark")
@@ -117,12 +102,10 @@ def _run_stages(
         # Every run the plan asked for; a directory holding more (an earlier, larger plan) is
         # benchmarked only up to train.runs when the plan is the default one.
         limit = None if config.learners else config.train.runs
-        bench = run_benchmark(
-            config, below("models"), below("benchmark"), runs=limit, use_ray=use_ray, progress=progress
-        )
+        bench = run_benchmark(config, run_dir.models, run_dir.benchmark, runs=limit, use_ray=use_ray, progress=progress)
         if final:
             final_bench = run_benchmark(
-                config, below("models"), below("benchmark"), runs=limit, final=True, use_ray=use_ray, progress=progress
+                config, run_dir.models, run_dir.benchmark, runs=limit, final=True, use_ray=use_ray, progress=progress
             )
             bench = replace(
                 bench,
@@ -150,13 +133,8 @@ def config_of_run(run_dir: str | Path, configs: list[str] | None = None) -> Expe
     """The config a run directory was made with (or the configs given)."""
     if configs:
         return load_config(configs)
-    remote = RemoteDir.parse(run_dir)
-    if remote is not None:
-        local = remote.fetch(CONFIG_FILE)
-        if local is None:
-            raise UserError(f"{remote.shown}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")
-        return load_config(local)
-    path = Path(run_dir) / CONFIG_FILE
-    if not path.is_file():
-        raise UserError(f"{run_dir}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")
-    return load_config(path)
+    place = RunDir.named(run_dir)
+    config = place.config()
+    if config is None:
+        raise UserError(f"{place}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")
+    return config

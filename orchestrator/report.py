@@ -3,22 +3,29 @@ figures (PNG and SVG), report.md, a self-contained report.html and summary.json.
 
 from __future__ import annotations
 
-import base64
-import html
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 
-from orchestrator.benchmark_runs import BENCHMARK, FINAL, SHORT_HORIZON, current_fingerprints, latest_results
-from orchestrator.config import BenchmarkSettings, ExperimentConfig, load_config
-from orchestrator.errors import UserError, output_directory
+from orchestrator.benchmark_runs import (
+    BENCHMARK,
+    FINAL,
+    SHORT_HORIZON,
+    current_fingerprints,
+    latest_results,
+    training_reference,
+)
+from orchestrator.comparison import score_matrices
+from orchestrator.config import BenchmarkSettings, ExperimentConfig
+from orchestrator.errors import UserError
+from orchestrator.report_blocks import Report
+from orchestrator.results_export import demonstration_episodes, exported
+from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
-from orchestrator.run_storage import RemoteDir
-from orchestrator.store import DemoStore, ResultsStore, StoreError
-from orchestrator.store.files import printable
+from orchestrator.store import ResultsStore
+from workloads.artifacts import read_json
 from workloads.baselines import RuleBasedPolicy
 from workloads.evaluation import figures, run_figures
 from workloads.evaluation.benchmark import BASELINES
@@ -27,7 +34,6 @@ from workloads.evaluation.run_statistics import (
     apply_holm,
     area_under_curve,
     compare_runs_paired,
-    contrast,
     curve_band,
     difference_of_means_ci,
     performance_profile,
@@ -37,7 +43,18 @@ from workloads.evaluation.run_statistics import (
     value_at,
 )
 from workloads.learners import registry
-from workloads.learners.common import evaluate
+from workloads.learners.keep_best import evaluate
+from workloads.run_layout import (
+    FIGURES_DIR,
+    LEARNING_CURVE_FILE,
+    METRICS_FILE,
+    MODELS_DIR,
+    REPORT_FILES,
+    REPORT_HTML,
+    REPORT_MARKDOWN,
+    SUMMARY_FILE,
+    run_folders,
+)
 
 PAPER_FINDINGS = [
     ("random < rule-based", "rule_based", "random", "The rule-based agent beats random sensor modes."),
@@ -47,79 +64,6 @@ PAPER_FINDINGS = [
     ("PPOBC > PPO", "ppobc", "ppo", "PPO warm-started from BC on GA demonstrations beats PPO from scratch."),
     ("GA > every learner", "ga", None, "The GA, planning with oracle knowledge, beats every learner."),
 ]
-
-
-class Report:
-    """Blocks of the report, rendered to Markdown and to self-contained HTML."""
-
-    def __init__(self, run_dir: Path) -> None:
-        self.run_dir = run_dir
-        self.blocks: list[tuple] = []
-
-    def heading(self, text: str, level: int = 2) -> None:
-        self.blocks.append(("heading", level, text))
-
-    def paragraph(self, text: str) -> None:
-        self.blocks.append(("paragraph", text))
-
-    def table(self, header: list[str], rows: list[list]) -> None:
-        self.blocks.append(("table", header, rows))
-
-    def figure(self, figure, name: str, caption: str) -> None:
-        figures.save_figure(figure, self.run_dir / "figures" / name)
-        self.blocks.append(("figure", f"figures/{name}.png", caption))
-
-    def markdown(self) -> str:
-        out = []
-        for block in self.blocks:
-            kind = block[0]
-            if kind == "heading":
-                out.append("#" * block[1] + " " + block[2])
-            elif kind == "paragraph":
-                out.append(block[1])
-            elif kind == "table":
-                header, rows = block[1], block[2]
-                out.append("| " + " | ".join(header) + " |")
-                out.append("|" + "---|" * len(header))
-                out += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
-            else:
-                out.append(f"![{block[2]}]({block[1]})\n\n*{block[2]}*")
-            out.append("")
-        return "\n".join(out)
-
-    def html(self) -> str:
-        parts = [
-            "<!doctype html><html><head><meta charset='utf-8'><title>evodemo report</title><style>"
-            "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}"
-            "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}"
-            "img{max-width:100%}figcaption{font-style:italic;margin-bottom:1.5em}</style></head><body>"
-        ]
-        for block in self.blocks:
-            kind = block[0]
-            if kind == "heading":
-                parts.append(f"<h{block[1]}>{html.escape(block[2])}</h{block[1]}>")
-            elif kind == "paragraph":
-                parts.append(f"<p>{html.escape(block[1])}</p>")
-            elif kind == "table":
-                head = "".join(f"<th>{html.escape(h)}</th>" for h in block[1])
-                body = "".join(
-                    "<tr>" + "".join(f"<td>{html.escape(_cell(c))}</td>" for c in row) + "</tr>" for row in block[2]
-                )
-                parts.append(f"<table><tr>{head}</tr>{body}</table>")
-            else:
-                data = base64.b64encode((self.run_dir / block[1]).read_bytes()).decode()
-                parts.append(
-                    f"<figure><img src='data:image/png;base64,{data}' alt='{html.escape(block[2])}'>"
-                    f"<figcaption>{html.escape(block[2])}</figcaption></figure>"
-                )
-        parts.append("</body></html>")
-        return "\n".join(parts)
-
-
-def _cell(value) -> str:
-    if isinstance(value, float):
-        return "—" if np.isnan(value) else f"{value:.3g}" if abs(value) < 1e-3 and value else f"{value:.2f}"
-    return str(value)
 
 
 def _returns_by_agent(table) -> dict[str, dict[int, float]]:
@@ -137,140 +81,97 @@ def _paired(by_agent, a: str, b: str):
     return [by_agent[a][s] for s in seeds], [by_agent[b][s] for s in seeds]
 
 
-def _runs_of_agents(table) -> dict[str, dict[int | None, dict[int, float]]]:
-    """agent -> run -> {seed: return}; a run benchmarked on fewer seeds than the agent's other
-    runs (an interrupted benchmark) is left out, not padded."""
-    cells: dict[str, dict[int | None, dict[int, float]]] = {}
-    for agent, run, seed, value in zip(
-        table["agent"].to_pylist(),
-        table["run"].to_pylist(),
-        table["seed"].to_pylist(),
-        table["return"].to_pylist(),
-        strict=True,
-    ):
-        cells.setdefault(agent, {}).setdefault(run, {})[seed] = value
-    return {
-        agent: {run: seeds for run, seeds in runs.items() if len(seeds) == max(len(v) for v in runs.values())}
-        for agent, runs in cells.items()
-    }
-
-
-def _matrix(runs: dict[int | None, dict[int, float]], seeds: list[int]) -> np.ndarray:
-    """runs x seeds, runs in order (None, an agent without training runs, first)."""
-    return np.array([[runs[run][seed] for seed in seeds] for run in sorted(runs, key=lambda r: -1 if r is None else r)])
-
-
-def _seeds_of(runs: dict[int | None, dict[int, float]]) -> set[int]:
-    """The seeds every run of an agent was benchmarked on."""
-    return set.intersection(*(set(seeds) for seeds in runs.values()))
-
-
-def score_matrices(table) -> tuple[dict[str, np.ndarray], list[int]]:
-    """agent -> runs x seeds matrix over the seeds every agent was benchmarked on (runs in
-    order; an agent without training runs has one row), and those seeds."""
-    complete = _runs_of_agents(table)
-    order = sorted(set.intersection(*(_seeds_of(runs) for runs in complete.values())))
-    return {agent: _matrix(runs, order) for agent, runs in complete.items()}, order
-
-
-REPORT_FILES = ["report.md", "report.html", "summary.json", "figures"]
-
-
 def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path | str:
-    """(Re)build report.md, report.html, summary.json and figures/ of a run directory; its
-    report.md (a URI's credentials masked). A run directory on object storage is read there (its
-    models pulled into this node's cache, its stores read in place) and the report is pushed back
-    to it."""
-    remote = RemoteDir.parse(run_dir)
-    if remote is None:
-        run_dir = output_directory(run_dir)
-        if not run_dir.is_dir():
-            raise UserError(f"run directory {str(run_dir)!r} does not exist; run evodemo run --config ... first")
-        results = run_dir / "benchmark" if (run_dir / "benchmark").is_dir() else None
-        with hold_lease(run_dir, command="evodemo report"):
-            return _build_report(run_dir, config, run_dir / "demos", results, str(run_dir))
-    if not remote.exists():
-        raise UserError(
-            f"run directory {remote.shown!r} does not exist; run evodemo run --config ... --out there first"
-        )
-    with hold_lease(remote, command="evodemo report"):
-        local = remote.local
-        shutil.rmtree(local / "figures", ignore_errors=True)
-        local.mkdir(parents=True, exist_ok=True)
-        if remote.exists("models"):
-            remote.child("models").pull(exact=True)
-        results = remote.child("benchmark").text if remote.exists("benchmark") else None
-        _build_report(local, config, remote.child("demos").text, results, remote.shown)
-        remote.push(REPORT_FILES)
-    return remote.child("report.md").shown
+    """(Re)build report.md, report.html, summary.json and figures/ of a run directory or of a
+    results folder (orchestrator.results_export: read alike, without weights); its report.md
+    (a URI's credentials masked). A run directory on object storage is read there (its models
+    pulled into this node's cache, its stores read in place) and the report is pushed back to it."""
+    place = RunDir.at(run_dir, "run directory")
+    if not place.exists():
+        raise UserError(f"run directory {place.shown!r} does not exist; run evodemo run --config ... --out there first")
+    with hold_lease(place, command="evodemo report"):
+        place.drop_cached(FIGURES_DIR)  # a figure of an earlier report must not be pushed again
+        place.here.mkdir(parents=True, exist_ok=True)
+        if place.exists(MODELS_DIR):
+            place.models.pull(exact=True)
+        _build_report(place, config)
+        place.push(REPORT_FILES)
+    return place.located(REPORT_MARKDOWN)
 
 
-def _build_report(run_dir: Path, config: ExperimentConfig, demos, results_location, shown: str) -> Path:
-    """The report of a run directory on this node's disk, with its stores at `demos` and
-    `results_location` (paths or URIs; None: no benchmark results)."""
-    (run_dir / "figures").mkdir(exist_ok=True)
-    bench = config.benchmark
+def study_fingerprints(place: RunDir, config: ExperimentConfig) -> dict[tuple, str]:
+    """{(agent, run): fingerprint} of the agents whose rows the report uses: as a results folder
+    recorded them, else of the models in this node's copy of the run directory as they are now."""
+    record = exported(place)
+    return record.fingerprints if record is not None else current_fingerprints(config, place.here / MODELS_DIR)
+
+
+def _build_report(place: RunDir, config: ExperimentConfig) -> Path:
+    """The report of a run directory (or results folder), built in this node's copy of it, its
+    models there already."""
+    run_dir = place.here
+    (run_dir / FIGURES_DIR).mkdir(exist_ok=True)
     report = Report(run_dir)
     summary: dict = {"config": config.name}
     report.heading(f"evodemo report: {config.name}", 1)
     report.paragraph(
-        f"Run directory {shown}. Horizon {config.horizon}; GA population {config.ga.population_size} x "
+        f"Run directory {place.shown}. Horizon {config.horizon}; GA population {config.ga.population_size} x "
         f"{config.ga.generations} generations; {config.train.runs} training run(s) per learner. The benchmark "
         f"seeds served as a validation set during development; the final seeds decided nothing."
     )
 
-    _demonstration_section(report, demos, config, summary)
+    _demonstration_section(report, place, config, summary)
+    results_location = place.results_location()
     results = ResultsStore(str(results_location)) if results_location is not None else None
     # Only rows of the agents as they are now: an older model's rows are never mixed in.
-    fingerprints = current_fingerprints(config, run_dir / "models")
+    fingerprints = study_fingerprints(place, config)
     short = latest_results(results, SHORT_HORIZON, fingerprints) if results else None
     if short is not None:
-        by_agent = _returns_by_agent(short)
-        report.heading(f"Short horizon ({bench.short_horizon_steps} steps): the GA against the exact optimum")
-        report.figure(
-            figures.returns_boxplot_figure(
-                {a: np.array(list(v.values())) for a, v in by_agent.items()},
-                f"{bench.short_horizon_steps}-step returns on {len(by_agent['random'])} seeds",
-            ),
-            "fig3_short_horizon",
-            "Figure 3 (right): returns over the short-horizon seeds, means marked.",
-        )
-        if "optimum" in by_agent and "ga" in by_agent:
-            ga, optimum = _paired(by_agent, "ga", "optimum")
-            gap = np.asarray(optimum) - np.asarray(ga)
-            solved = float(np.mean(gap <= 1e-12))
-            summary["short_horizon"] = {"mean_gap": float(gap.mean()), "share_solved_exactly": solved}
-            averaged = "" if bench.ga_runs == 1 else f" (a seed's return averaged over the GA's {bench.ga_runs} runs)"
-            report.paragraph(
-                f"GA optimality gap{averaged}: mean {gap.mean():.3f}, the GA finds the optimum on {solved:.0%} of "
-                "the seeds."
-            )
-
+        _short_horizon_section(report, config, short, summary)
     table = latest_results(results, BENCHMARK, fingerprints) if results else None
     if table is not None:
         _benchmark_section(report, run_dir, config, table, summary)
     final = latest_results(results, FINAL, fingerprints) if results else None
     if final is not None:
         _final_section(report, config, final, summary)
-    _learning_curves_section(report, run_dir, config, summary)
+    _learning_curves_section(report, run_dir, config, summary, results)
 
-    (run_dir / "report.md").write_text(report.markdown())
-    (run_dir / "report.html").write_text(report.html())
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return run_dir / "report.md"
+    (run_dir / REPORT_MARKDOWN).write_text(report.markdown())
+    (run_dir / REPORT_HTML).write_text(report.html())
+    (run_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
+    return run_dir / REPORT_MARKDOWN
 
 
-def _demonstration_section(report: Report, demos, config: ExperimentConfig, summary: dict) -> None:
-    try:
-        store = DemoStore(demos)
-    except StoreError:
+def _short_horizon_section(report: Report, config: ExperimentConfig, short, summary: dict) -> None:
+    """Figure 3 (right), and the GA's gap to the exact optimum."""
+    bench = config.benchmark
+    by_agent = _returns_by_agent(short)
+    report.heading(f"Short horizon ({bench.short_horizon_steps} steps): the GA against the exact optimum")
+    report.figure(
+        figures.returns_boxplot_figure(
+            {a: np.array(list(v.values())) for a, v in by_agent.items()},
+            f"{bench.short_horizon_steps}-step returns on {len(by_agent['random'])} seeds",
+        ),
+        "fig3_short_horizon",
+        "Figure 3 (right): returns over the short-horizon seeds, means marked.",
+    )
+    if "optimum" in by_agent and "ga" in by_agent:
+        ga, optimum = _paired(by_agent, "ga", "optimum")
+        gap = np.asarray(optimum) - np.asarray(ga)
+        solved = float(np.mean(gap <= 1e-12))
+        summary["short_horizon"] = {"mean_gap": float(gap.mean()), "share_solved_exactly": solved}
+        averaged = "" if bench.ga_runs == 1 else f" (a seed's return averaged over the GA's {bench.ga_runs} runs)"
+        report.paragraph(
+            f"GA optimality gap{averaged}: mean {gap.mean():.3f}, the GA finds the optimum on {solved:.0%} of "
+            "the seeds."
+        )
+
+
+def _demonstration_section(report: Report, place: RunDir, config: ExperimentConfig, summary: dict) -> None:
+    found = demonstration_episodes(place, config.demo_settings_id())
+    if found is None:
         return
-    import pyarrow.compute as pc
-
-    episodes = store.episodes(pc.field("settings_id") == config.demo_settings_id()).sort_by("seed")
-    if episodes.num_rows == 0:
-        return
-    demo = store.summary(config.demo_settings_id())
+    demo, episodes = found
     summary["demonstrations"] = demo
     report.heading("Demonstrations")
     report.paragraph(
@@ -420,6 +321,17 @@ def _benchmark_section(report: Report, run_dir: Path, config: ExperimentConfig, 
     )
     _comparisons_table(report, comparisons)
     report.heading("The paper's findings next to this run")
+    findings = _findings(comparisons)
+    summary["findings"] = findings
+    report.table(["finding", "the paper", "this run"], findings)
+    student = _student_section(report, matrices, config, None)
+    if student is not None:
+        summary["student"] = student
+    _episodes_figure(report, table, matrices, int(seeds[0]), config)
+
+
+def _findings(comparisons: list) -> list[list[str]]:
+    """[finding, what the paper says, what this run says] of each of the paper's findings."""
     findings = []
     for claim, _, b, paper_text in PAPER_FINDINGS:
         relevant = [c for c in comparisons if (c.claim == claim) or (b is None and c.claim.startswith("GA > "))]
@@ -441,13 +353,11 @@ def _benchmark_section(report: Report, run_dir: Path, config: ExperimentConfig, 
         else:
             found = relevant[0].verdict
         findings.append([claim, paper_text, found])
-    summary["findings"] = findings
-    report.table(["finding", "the paper", "this run"], findings)
-    student = _student_section(report, matrices, config, None)
-    if student is not None:
-        summary["student"] = student
+    return findings
 
-    seed = int(seeds[0])
+
+def _episodes_figure(report: Report, table, matrices: dict, seed: int, config: ExperimentConfig) -> None:
+    """Figure 6: the stored actions of each agent's first run on `seed`, replayed for their trace."""
     episodes = {}
     for agent in figures.agent_order(matrices):
         actions = _actions_of(table, agent, seed)
@@ -600,62 +510,45 @@ def _actions_of(table, agent: str, seed: int):
     return None
 
 
-def _run_dirs(models_dir: Path) -> dict[str, list[Path]]:
-    """learner -> its run directories that hold a learning curve (the layout before runs too)."""
+def _curve_runs(models_dir: Path) -> dict[str, list[Path]]:
+    """learner folder -> its runs that hold a learning curve (the layout before runs too)."""
     found: dict[str, list[Path]] = {}
-    for curve_path in sorted(models_dir.glob("*/learning_curve.parquet")) + sorted(
-        models_dir.glob("*/run-*/learning_curve.parquet"), key=lambda p: (p.parent.parent.name, _run_number(p.parent))
-    ):
-        learner = curve_path.parent.name if curve_path.parent.parent == models_dir else curve_path.parent.parent.name
-        found.setdefault(learner, []).append(curve_path.parent)
+    for folder in run_folders(models_dir):
+        if (folder.path / LEARNING_CURVE_FILE).is_file():
+            found.setdefault(folder.learner_dir, []).append(folder.path)
     return found
 
 
-def _run_number(run_dir: Path) -> int:
-    suffix = run_dir.name.removeprefix("run-")
-    return int(suffix) if suffix.isdigit() else 0
+def rule_based_eval_return(results: ResultsStore | None, config: ExperimentConfig) -> float:
+    """The rule-based agent's mean return on the eval seeds, which the learning curves are
+    measured against: as the benchmark recorded it, or, for a run directory whose benchmark
+    did not (written before it did so, or never benchmarked), played here once."""
+    recorded = training_reference(results, config)
+    if recorded is not None:
+        return recorded
+    return float(np.mean(evaluate(RuleBasedPolicy(), config.eval_seeds, config.plant)))
 
 
-def _learning_curves_section(report: Report, run_dir: Path, config: ExperimentConfig, summary: dict) -> None:
-    runs_of = _run_dirs(run_dir / "models")
+def _learning_curves_section(
+    report: Report, run_dir: Path, config: ExperimentConfig, summary: dict, results: ResultsStore | None
+) -> None:
+    runs_of = _curve_runs(run_dir / MODELS_DIR)
     if not runs_of:
         return
     bench = config.benchmark
     # The paper's convergence claim: how soon a learner's eval return first reaches the
     # rule-based agent's on the same eval seeds, and the area under its curve.
-    threshold = float(np.mean(evaluate(RuleBasedPolicy(), config.eval_seeds, config.plant)))
+    threshold = rule_based_eval_return(results, config)
     bands, rows, per_run, timed = {}, [], {}, {}
     for learner in figures.agent_order(runs_of):
-        curves, kept, walls, areas, reached = [], [], [], [], []
-        for directory in runs_of[learner]:
-            table = pq.read_table(directory / "learning_curve.parquet")
-            if table.num_rows == 0:
-                continue
-            steps, values = table["timesteps"].to_numpy(), table["eval_mean"].to_numpy()
-            curves.append((steps, values))
-            if "wall_s" in table.column_names:
-                timed.setdefault(learner, []).append((table["wall_s"].to_numpy(), values))
-            areas.append(area_under_curve(steps, values) if len(steps) > 1 else float(values[0]))
-            reached.append(steps_to_reach(steps, values, threshold))
-            if (directory / "metrics.json").is_file():
-                m = json.loads((directory / "metrics.json").read_text())
-                kept.append(m.get("kept_eval_return", float("nan")))
-                walls.append(m.get("wall_s", float("nan")))
-        if not curves:
+        curves = _learner_curves(runs_of[learner], threshold)
+        if not curves["curves"]:
             continue
-        bands[learner] = curve_band(curves, bench.confidence)
-        per_run[learner] = {"auc": areas, "steps_to_rule_based": reached}
-        hit = [r for r in reached if r is not None]
-        rows.append(
-            [
-                learner,
-                len(curves),
-                float(np.mean(kept)) if kept else float("nan"),
-                float(np.mean(areas)),
-                f"{len(hit)}/{len(reached)}" + (f", median {np.median(hit):.0f}" if hit else ""),
-                float(np.mean(walls)) if walls else float("nan"),
-            ]
-        )
+        if curves["timed"]:
+            timed[learner] = curves["timed"]
+        bands[learner] = curve_band(curves["curves"], bench.confidence)
+        per_run[learner] = {"auc": curves["areas"], "steps_to_rule_based": curves["reached"]}
+        rows.append(_training_row(learner, curves))
     summary["training"] = {"rule_based_eval_return": threshold, "runs": per_run}
     report.heading("Training")
     report.paragraph(
@@ -665,20 +558,7 @@ def _learning_curves_section(report: Report, run_dir: Path, config: ExperimentCo
     )
     report.table(["learner", "runs", "kept eval return", "curve area", "reached rule-based", "wall s"], rows)
     if "ppobc" in per_run and "ppo" in per_run:
-        claims = []
-        for measure, label in (("auc", "curve area"), ("steps_to_rule_based", "steps to the rule-based return")):
-            a, b = per_run["ppobc"][measure], per_run["ppo"][measure]
-            if all(v is not None for v in (*a, *b)):
-                point, low, high = difference_of_means_ci(a, b, bench.bootstrap_samples, bench.confidence)
-                claims.append([f"PPOBC - PPO, {label}", len(a), len(b), point, f"[{low:.2f}, {high:.2f}]"])
-            else:
-                never = sum(v is None for v in b)
-                claims.append(
-                    [f"PPOBC - PPO, {label}", len(a), len(b), float("nan"), f"{never} PPO run(s) never reached it"]
-                )
-        summary["training"]["ppobc_vs_ppo"] = claims
-        report.paragraph("Does PPOBC converge faster than PPO (the paper's claim)? Differences over runs:")
-        report.table(["measure", "ppobc runs", "ppo runs", "difference", f"{bench.confidence:.0%} CI"], claims)
+        _ppobc_converges_faster(report, per_run, bench, summary)
     report.figure(
         run_figures.learning_curve_bands_figure(bands, "learning curves over runs"),
         "fig_learning_curves",
@@ -686,6 +566,58 @@ def _learning_curves_section(report: Report, run_dir: Path, config: ExperimentCo
     )
     if timed:
         _equal_wall_clock(report, timed, bench, summary)
+
+
+def _learner_curves(directories: list[Path], threshold: float) -> dict[str, list]:
+    """The learning curves of a learner's runs, (wall seconds, values) of those that timed
+    them, each run's curve area and steps to `threshold`, and its metrics' kept eval return
+    and wall time (of the runs that finished)."""
+    found = {"curves": [], "timed": [], "areas": [], "reached": [], "kept": [], "walls": []}
+    for directory in directories:
+        table = pq.read_table(directory / LEARNING_CURVE_FILE)
+        if table.num_rows == 0:
+            continue
+        steps, values = table["timesteps"].to_numpy(), table["eval_mean"].to_numpy()
+        found["curves"].append((steps, values))
+        if "wall_s" in table.column_names:
+            found["timed"].append((table["wall_s"].to_numpy(), values))
+        found["areas"].append(area_under_curve(steps, values) if len(steps) > 1 else float(values[0]))
+        found["reached"].append(steps_to_reach(steps, values, threshold))
+        metrics = read_json(directory / METRICS_FILE)
+        if metrics is not None:
+            found["kept"].append(metrics.get("kept_eval_return", float("nan")))
+            found["walls"].append(metrics.get("wall_s", float("nan")))
+    return found
+
+
+def _training_row(learner: str, curves: dict[str, list]) -> list:
+    kept, walls, reached = curves["kept"], curves["walls"], curves["reached"]
+    hit = [r for r in reached if r is not None]
+    return [
+        learner,
+        len(curves["curves"]),
+        float(np.mean(kept)) if kept else float("nan"),
+        float(np.mean(curves["areas"])),
+        f"{len(hit)}/{len(reached)}" + (f", median {np.median(hit):.0f}" if hit else ""),
+        float(np.mean(walls)) if walls else float("nan"),
+    ]
+
+
+def _ppobc_converges_faster(report: Report, per_run: dict, bench: BenchmarkSettings, summary: dict) -> None:
+    claims = []
+    for measure, label in (("auc", "curve area"), ("steps_to_rule_based", "steps to the rule-based return")):
+        a, b = per_run["ppobc"][measure], per_run["ppo"][measure]
+        if all(v is not None for v in (*a, *b)):
+            point, low, high = difference_of_means_ci(a, b, bench.bootstrap_samples, bench.confidence)
+            claims.append([f"PPOBC - PPO, {label}", len(a), len(b), point, f"[{low:.2f}, {high:.2f}]"])
+        else:
+            never = sum(v is None for v in b)
+            claims.append(
+                [f"PPOBC - PPO, {label}", len(a), len(b), float("nan"), f"{never} PPO run(s) never reached it"]
+            )
+    summary["training"]["ppobc_vs_ppo"] = claims
+    report.paragraph("Does PPOBC converge faster than PPO (the paper's claim)? Differences over runs:")
+    report.table(["measure", "ppobc runs", "ppo runs", "difference", f"{bench.confidence:.0%} CI"], claims)
 
 
 def _equal_wall_clock(report: Report, timed: dict[str, list], bench: BenchmarkSettings, summary: dict) -> None:
@@ -738,148 +670,3 @@ def _equal_wall_clock(report: Report, timed: dict[str, list], bench: BenchmarkSe
             "(ppobc, bcpi, ppobc_kl) does not count the BC run it starts from."
         )
         report.table(["pair", "at seconds", "learner", "ppobc", "difference", f"{bench.confidence:.0%} CI"], rows)
-
-
-def compare_runs(
-    run_a: str | Path,
-    run_b: str | Path,
-    agents: list[str] | None = None,
-    *,
-    contrasts: list[tuple[str, str]] | None = None,
-    final: bool = False,
-) -> dict:
-    """Agents of two run directories paired over their common seeds, over their training runs.
-
-    An entry of `agents` is an agent of both runs, or "x:y" for agent x of run A against agent
-    y of run B (e.g. ppobc:bcpi); by default every agent both runs have. Each row tests "b > a"
-    with compare_runs_paired (both agents' runs redrawn, the seeds paired) and gives the
-    probability that b scores above a on a seed, with its interval. A contrast (x, y)
-    adds three rows: x - y in run A, x - y in run B, and how much B changes it, (x - y)_B -
-    (x - y)_A, the part of a difference that the condition B differs by explains. Every row of
-    one call is a family for Holm. `final` compares the final test set. Returns {"study",
-    "agents": [...], "contrasts": [...], "summaries": {"a": {...}, "b": {...}}} (an agents row
-    names its entry as "agent" and its two sides as "agent_a" and "agent_b"; summaries:
-    summarise_runs of each agent compared, for the figure)."""
-    study = FINAL if final else BENCHMARK
-    runs_by = []
-    for run in (run_a, run_b):
-        remote = RemoteDir.parse(run)
-        if remote is not None:
-            results = remote.child("benchmark").text if remote.exists("benchmark") else None
-        else:
-            results = Path(run) / "benchmark" if (Path(run) / "benchmark").is_dir() else None
-        table = latest_results(ResultsStore(str(results)), study) if results is not None else None
-        if table is None:
-            command = "evodemo benchmark --final" if final else "evodemo run or evodemo benchmark"
-            raise UserError(f"{printable(run)}: no {study} results; run {command} there first")
-        runs_by.append(_runs_of_agents(table))
-    by_a, by_b = runs_by
-    common = [a for a in figures.agent_order(by_a) if a in by_b]
-    pairs = [tuple(entry.split(":", 1)) if ":" in entry else (entry, entry) for entry in (agents or common)]
-    wanted = [
-        (agent, run, present)
-        for in_a, in_b in pairs
-        for agent, run, present in ((in_a, run_a, by_a), (in_b, run_b, by_b))
-    ]
-    wanted += [
-        (agent, run, present)
-        for pair in contrasts or []
-        for agent in pair
-        for run, present in ((run_a, by_a), (run_b, by_b))
-    ]
-    for agent, run, present in wanted:
-        if agent not in present:
-            raise UserError(
-                f"agent {agent!r} is not benchmarked in {run}; it has: {', '.join(figures.agent_order(present))}"
-            )
-    bench = config_for_statistics(run_a)
-
-    def compared(claim: str, terms: list[tuple[float, str, dict]]):
-        """The contrast over the seeds every run of every term has, and its matrices."""
-        seeds = sorted(set.intersection(*(_seeds_of(runs) for _, _, runs in terms)))
-        if not seeds:
-            raise UserError(f"{claim}: the two runs share no {study} seed")
-        matrices = [(weight, name, _matrix(runs, seeds)) for weight, name, runs in terms]
-        return contrast(claim, matrices, samples=bench.bootstrap_samples, confidence=bench.confidence), matrices
-
-    rows, found = [], []
-    for in_a, in_b in pairs:
-        name = in_a if in_a == in_b else f"{in_a}:{in_b}"
-        c, matrices = compared(f"{name}: b > a", [(1.0, "b", by_b[in_b]), (-1.0, "a", by_a[in_a])])
-        (_, _, b_matrix), (_, _, a_matrix) = matrices
-        improvement, improvement_low, improvement_high = probability_of_improvement(
-            b_matrix, a_matrix, bench.bootstrap_samples, bench.confidence
-        )
-        rows.append(
-            {
-                "agent": name,
-                "agent_a": in_a,
-                "agent_b": in_b,
-                "mean_a": float(a_matrix.mean()),
-                "mean_b": float(b_matrix.mean()),
-                "runs_a": int(a_matrix.shape[0]),
-                "runs_b": int(b_matrix.shape[0]),
-                "n": c.n_seeds,
-                "probability_b_above_a": improvement,
-                "probability_ci_low": improvement_low,
-                "probability_ci_high": improvement_high,
-            }
-        )
-        found.append(c)
-    for x, y in contrasts or []:
-        for label, present in (("a", by_a), ("b", by_b)):
-            c, _ = compared(
-                f"{x} - {y} in {label}",
-                [(1.0, f"{x} ({label})", present[x]), (-1.0, f"{y} ({label})", present[y])],
-            )
-            rows.append({"contrast": f"{x} - {y}", "in": label, "n": c.n_seeds})
-            found.append(c)
-        terms = [
-            (1.0, f"{x} (b)", by_b[x]),
-            (-1.0, f"{y} (b)", by_b[y]),
-            (-1.0, f"{x} (a)", by_a[x]),
-            (1.0, f"{y} (a)", by_a[y]),
-        ]
-        c, _ = compared(f"({x} - {y}) in b minus in a", terms)
-        rows.append({"contrast": f"{x} - {y}", "in": "b - a", "n": c.n_seeds})
-        found.append(c)
-    adjusted = apply_holm(found, bench.confidence) if found else []
-    stats = (
-        "estimate",
-        "ci_low",
-        "ci_high",
-        "p_value",
-        "adjusted_p",
-        "equivalence_p",
-        "adjusted_equivalence_p",
-        "verdict",
-    )
-    for row, c in zip(rows, adjusted, strict=True):
-        row |= {("mean_difference" if k == "estimate" else k): getattr(c, k) for k in stats}
-    summaries = {}
-    for label, present in (("a", by_a), ("b", by_b)):
-        names = dict.fromkeys(
-            [*(p[0 if label == "a" else 1] for p in pairs), *(n for pair in contrasts or [] for n in pair)]
-        )
-        summaries[label] = {
-            name: summarise_runs(
-                _matrix(present[name], sorted(_seeds_of(present[name]))), bench.bootstrap_samples, bench.confidence
-            )
-            for name in names
-        }
-    return {
-        "study": study,
-        "agents": [r for r in rows if "agent" in r],
-        "contrasts": [r for r in rows if "contrast" in r],
-        "summaries": summaries,
-    }
-
-
-def config_for_statistics(run_dir: str | Path):
-    """The benchmark settings of a run directory (defaults when it has no config.yaml)."""
-    remote = RemoteDir.parse(run_dir)
-    if remote is not None:
-        path = remote.fetch("config.yaml")
-        return load_config(path).benchmark if path is not None else BenchmarkSettings()
-    path = Path(run_dir) / "config.yaml"
-    return load_config(path).benchmark if path.is_file() else BenchmarkSettings()

@@ -1,4 +1,6 @@
-"""Run directories on object storage, worked on through a node-local cache.
+"""Where a run directory's bytes live: on this node's disk, or on object storage worked on
+through a node-local cache. `orchestrator.run_dir.RunDir` is the one type the rest of the
+code sees; the two backends here give it the same operations.
 
 A run directory given as a URI (`--out s3://bucket/study?endpoint_override=...`) is the truth;
 each node works on a copy of the part it needs under its cache (`$EVODEMO_CACHE_DIR`, default
@@ -19,7 +21,8 @@ shared filesystem, only the bucket:
 
 Every object is written whole (one upload; it appears when complete) and every cached file is
 written under a temporary name and renamed, so two tasks of one node pulling the same run at
-once both see whole files. Local paths are used in place, as before.
+once both see whole files. A local directory is its own working copy: pulling and pushing it
+do nothing.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import uuid
 from dataclasses import dataclass
 from functools import cached_property
@@ -35,15 +39,10 @@ from urllib.parse import urlsplit, urlunsplit
 
 import pyarrow.fs as pafs
 
-from orchestrator.errors import UserError, output_directory
+from orchestrator.errors import UserError
 from orchestrator.store.files import Location, StoreError, first_line, opening_text, printable, store_identity
+from workloads.run_layout import BUCKET_CHECKPOINTS, CHECKPOINT_DIR, CHECKPOINT_MANIFEST, METRICS_FILE
 
-CHECKPOINTS = "checkpoints"
-"""Where a run's checkpoints live on object storage: RUN/checkpoints/step-<N>/."""
-LOCAL_CHECKPOINT = "checkpoint"
-"""The local checkpoint directory the learners publish (workloads.learners.common.CHECKPOINT_DIR)."""
-MANIFEST = "checkpoint.json"
-COMPLETION_MARK = "metrics.json"
 CACHE_ENV = "EVODEMO_CACHE_DIR"
 
 
@@ -190,7 +189,7 @@ class RemoteDir:
         self.download(relative, target)
         return target
 
-    def pull(self, skip: tuple[str, ...] = (CHECKPOINTS, LOCAL_CHECKPOINT), exact: bool = False) -> Path:
+    def pull(self, skip: tuple[str, ...] = (BUCKET_CHECKPOINTS, CHECKPOINT_DIR), exact: bool = False) -> Path:
         """Bring this node's copy up to date with the bucket and return it: objects missing or
         different (size, or newer than the copy) are downloaded; with `exact`, every object is
         downloaded and local files the bucket does not hold are removed. Paths with a part
@@ -230,10 +229,45 @@ class RemoteDir:
             if path.is_file():
                 self.write_bytes(path.relative_to(local).as_posix(), path.read_bytes())
 
+    # What a bucket does differently from a local directory (orchestrator.run_dir.RunDir).
+
+    @property
+    def is_root(self) -> bool:
+        return not self.path.strip("/")
+
+    def is_dir(self) -> bool:
+        return self.exists()
+
+    def located(self, relative: str) -> str:
+        """Where `relative` is, as it may be shown (credentials masked)."""
+        return self.child(*relative.split("/")).shown
+
+    def drop_cached(self, relative: str) -> None:
+        """Forget this node's copy of `relative`; what the bucket holds stays."""
+        shutil.rmtree(self.local / relative, ignore_errors=True)
+
+    def training_run(self) -> RemoteRun:
+        return RemoteRun(self)
+
+    def tune_location(self) -> tuple[str, dict]:
+        """(path, filesystem keyword) as Ray Tune's Tuner.can_restore and restore take them."""
+        return self.path, {"storage_filesystem": self.fs}
+
+    def tune_run_options(self) -> dict:
+        """Where a Ray Tune study keeps its state, as RunConfig takes it."""
+        from ray import tune
+
+        # Trials run on any node: their files reach the study only through the bucket.
+        return {
+            "storage_path": self.path,
+            "storage_filesystem": self.fs,
+            "sync_config": tune.SyncConfig(sync_artifacts=True),
+        }
+
 
 def _skipped(relative: str, skip: tuple[str, ...]) -> bool:
     """A path below one named in `skip`, or a learner's temporary checkpoint (.checkpoint.*)."""
-    return any(part in skip or part.startswith(f".{LOCAL_CHECKPOINT}.") for part in relative.split("/"))
+    return any(part in skip or part.startswith(f".{CHECKPOINT_DIR}.") for part in relative.split("/"))
 
 
 def _newer(info: pafs.FileInfo, target: Path) -> bool:
@@ -245,42 +279,6 @@ def _write_local(target: Path, data: bytes) -> None:
     temporary = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.tmp")
     temporary.write_bytes(data)
     temporary.replace(target)
-
-
-def run_location(location: str | os.PathLike, option: str = "--out") -> Path | RemoteDir:
-    """Where a command writes: a local directory (resolved, as output_directory) or a remote
-    one; a URI pyarrow cannot open is refused, never read as a local folder."""
-    remote = RemoteDir.parse(location)
-    if remote is not None:
-        return _reachable(remote, option)
-    text = str(location)
-    if "://" in text:  # file:// and other local URIs: their path
-        return output_directory(Location.parse(text).path, option)
-    return output_directory(location, option)
-
-
-def shown_below(location: str | os.PathLike, *names: str) -> str:
-    """A path below a local directory or a URI, written so that it works when pasted (a URI's
-    credentials masked: they must then come from the environment)."""
-    remote = RemoteDir.parse(location)
-    return remote.child(*names).shown if remote is not None else os.path.join(str(location), *names)
-
-
-def _reachable(remote: RemoteDir, option: str) -> RemoteDir:
-    """`remote`, once its filesystem answered and its bucket (first path part) exists."""
-    bucket = remote.path.lstrip("/").split("/", 1)[0]
-    try:
-        bucket_kind = remote.fs.get_file_info(bucket).type
-        kind = remote.fs.get_file_info(remote.path).type
-    except OSError as error:
-        raise UserError(
-            f"{option} {remote.shown!r}: cannot reach it ({first_line(error)}); check the endpoint and the credentials"
-        ) from None
-    if bucket_kind == pafs.FileType.NotFound:
-        raise UserError(f"{option} {remote.shown!r}: bucket {bucket!r} does not exist; create it first")
-    if kind == pafs.FileType.File:
-        raise UserError(f"{option} {remote.shown!r} is a file; give a directory")
-    return remote
 
 
 class RemoteRun:
@@ -302,45 +300,165 @@ class RemoteRun:
         from workloads.artifacts import publish_directory, remove_published
 
         local = self.remote.pull(exact=True)
-        remove_published(local / LOCAL_CHECKPOINT)
+        remove_published(local / CHECKPOINT_DIR)
         step = self.latest_checkpoint()
         if step is not None:
-            prefix = f"{CHECKPOINTS}/{step}"
+            prefix = f"{BUCKET_CHECKPOINTS}/{step}"
             names = list(self.remote.files(prefix))
 
             def fill(directory: Path) -> None:
                 for name in names:
                     self.remote.download(f"{prefix}/{name}", directory / name)
 
-            publish_directory(local / LOCAL_CHECKPOINT, fill)
+            publish_directory(local / CHECKPOINT_DIR, fill)
         return local
 
     def latest_checkpoint(self) -> str | None:
         """The newest complete checkpoint on the bucket (`step-<N>`), or None."""
         complete = [
-            name.split("/", 1)[0] for name in self.remote.files(CHECKPOINTS) if name.split("/", 1)[-1] == MANIFEST
+            name.split("/", 1)[0]
+            for name in self.remote.files(BUCKET_CHECKPOINTS)
+            if name.split("/", 1)[-1] == CHECKPOINT_MANIFEST
         ]
         return max(complete, key=lambda name: int(name.removeprefix("step-")), default=None)
 
     def checkpoint_published(self, directory: Path, names: list[str] | None = None) -> None:
         """Upload the checkpoint just published in `directory` (or only its files `names`):
         every file, then checkpoint.json, which makes it count; then remove older ones."""
-        manifest = json.loads((directory / MANIFEST).read_text())
+        manifest = json.loads((directory / CHECKPOINT_MANIFEST).read_text())
         step = f"step-{int(manifest['step']):012d}"
         files = names if names is not None else sorted(p.name for p in directory.iterdir() if p.is_file())
-        for name in sorted(files, key=lambda n: n == MANIFEST):
-            self.remote.write_bytes(f"{CHECKPOINTS}/{step}/{name}", (directory / name).read_bytes())
-        for older in {name.split("/", 1)[0] for name in self.remote.files(CHECKPOINTS)} - {step}:
-            self.remote.delete(f"{CHECKPOINTS}/{older}")
+        for name in sorted(files, key=lambda n: n == CHECKPOINT_MANIFEST):
+            self.remote.write_bytes(f"{BUCKET_CHECKPOINTS}/{step}/{name}", (directory / name).read_bytes())
+        for older in {name.split("/", 1)[0] for name in self.remote.files(BUCKET_CHECKPOINTS)} - {step}:
+            self.remote.delete(f"{BUCKET_CHECKPOINTS}/{older}")
 
     def push_finished(self) -> None:
         """Upload the finished run (metrics.json last), drop what the bucket holds of an earlier
         training that this one no longer has, then its checkpoints."""
         local = self.remote.local
         kept = {p.relative_to(local).as_posix() for p in local.rglob("*") if p.is_file()}
-        skip = (LOCAL_CHECKPOINT, CHECKPOINTS)
+        skip = (CHECKPOINT_DIR, BUCKET_CHECKPOINTS)
         for name in self.remote.files():
-            if name.split("/", 1)[0] not in skip and name not in kept and name != COMPLETION_MARK:
+            if name.split("/", 1)[0] not in skip and name not in kept and name != METRICS_FILE:
                 self.remote.delete(name)
-        self.remote.push(skip=skip, last=(COMPLETION_MARK,))
-        self.remote.delete(CHECKPOINTS)
+        self.remote.push(skip=skip, last=(METRICS_FILE,))
+        self.remote.delete(BUCKET_CHECKPOINTS)
+
+
+@dataclass(frozen=True)
+class LocalDir:
+    """A directory on this node's disk: it is its own working copy, so pulling and pushing it
+    do nothing. The same operations as RemoteDir, on `path`."""
+
+    path: Path
+
+    @property
+    def text(self) -> str:
+        return str(self.path)
+
+    @property
+    def shown(self) -> str:
+        return str(self.path)
+
+    def __str__(self) -> str:
+        return self.shown
+
+    @property
+    def name(self) -> str:
+        return self.path.resolve().name
+
+    def child(self, *names: str) -> LocalDir:
+        return LocalDir(self.path.joinpath(*names))
+
+    def parent(self) -> LocalDir:
+        return LocalDir(self.path.resolve().parent)
+
+    @property
+    def is_root(self) -> bool:
+        return self.path == Path(self.path.anchor)
+
+    @property
+    def local(self) -> Path:
+        return self.path
+
+    def exists(self, relative: str = "") -> bool:
+        return (self.path / relative).exists()
+
+    def is_file(self, relative: str) -> bool:
+        return (self.path / relative).is_file()
+
+    def is_dir(self) -> bool:
+        return self.path.is_dir()
+
+    def read_bytes(self, relative: str) -> bytes | None:
+        path = self.path / relative
+        return path.read_bytes() if path.is_file() else None
+
+    def read_text(self, relative: str) -> str | None:
+        data = self.read_bytes(relative)
+        return None if data is None else data.decode()
+
+    def write_bytes(self, relative: str, data: bytes) -> None:
+        """Write the file whole under a temporary name, then rename it."""
+        target = self.path / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        temporary = target.with_name(f".{target.name}.tmp")
+        temporary.write_bytes(data)
+        temporary.replace(target)
+
+    def write_text(self, relative: str, text: str) -> None:
+        self.write_bytes(relative, text.encode())
+
+    def files(self, relative: str = "") -> dict[str, Path]:
+        """{path relative to `relative`: path} of every file below it."""
+        root = self.path / relative
+        return {p.relative_to(root).as_posix(): p for p in sorted(root.rglob("*")) if p.is_file()}
+
+    def delete(self, relative: str) -> None:
+        target = self.path / relative
+        if target.is_dir():
+            shutil.rmtree(target)
+        elif target.exists():
+            target.unlink()
+
+    def fetch(self, relative: str) -> Path | None:
+        path = self.path / relative
+        return path if path.is_file() else None
+
+    def pull(self, skip: tuple[str, ...] = (), exact: bool = False) -> Path:
+        return self.path
+
+    def push(self, names: list[str] | None = None, skip: tuple[str, ...] = (), last: tuple[str, ...] = ()) -> None:
+        pass
+
+    def located(self, relative: str) -> Path:
+        return self.path / relative
+
+    def drop_cached(self, relative: str) -> None:
+        pass  # nothing is cached: the directory is the truth
+
+    def training_run(self) -> LocalRun:
+        return LocalRun(self)
+
+    def tune_location(self) -> tuple[str, dict]:
+        return str(self.path), {}
+
+    def tune_run_options(self) -> dict:
+        return {"storage_path": str(self.path)}
+
+
+class LocalRun:
+    """One (learner, run) directory on this node's disk, trained in place."""
+
+    def __init__(self, directory: LocalDir) -> None:
+        self.directory = directory
+
+    def pull(self) -> Path:
+        return self.directory.path
+
+    checkpoint_published = None
+    """A local checkpoint needs no upload."""
+
+    def push_finished(self) -> None:
+        pass

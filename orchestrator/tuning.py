@@ -18,18 +18,26 @@ import yaml
 from envs.settings import InputError, SettingError
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
+from orchestrator.run_dir import RunDir, TrainingRun
 from orchestrator.run_lease import hold_lease
-from orchestrator.run_storage import RemoteDir, RemoteRun, run_location
 from orchestrator.store.files import CREDENTIALS_HINT, has_credentials
-from orchestrator.train_runs import job_from_config, run_directory
+from orchestrator.train_runs import job_from_config
 from workloads.evaluation import figures
 from workloads.evaluation.statistics import paired_comparison
 from workloads.learners import registry
+from workloads.run_layout import (
+    BEST_SETTINGS_FILE,
+    HELD_OUT_FILE,
+    SUMMARY_FILE,
+    TRIALS_FILE,
+    TUNING_STORAGE_DIR,
+    TUNING_STUDY_NAME,
+    run_path,
+)
 from workloads.search.ga import GAConfig, check_ga_budget, run_ga
 from workloads.search.objectives import apply_params, ga_config_within_budget, ga_objective
 
 DISTRIBUTIONS = ("uniform", "loguniform", "int", "int_log", "categorical")
-STUDY_NAME = "study"
 
 
 def targets() -> list[str]:
@@ -261,8 +269,8 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
     from ray import tune
 
     trial_dir = Path(tune.get_context().get_trial_dir())
-    # BC runs of a study on object storage are pulled into this node's cache.
-    bc_runs = [run.pull() if isinstance(run, RemoteRun) else run for run in bc_runs] if bc_runs else bc_runs
+    # This node's copies of the BC runs (on object storage, pulled into its cache).
+    bc_runs = [run.pull() for run in bc_runs] if bc_runs else bc_runs
     spec = registry.get(target)
     runs = config.tune.runs_per_trial
     budget = config.tune.timesteps
@@ -283,7 +291,7 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
     for k in range(runs):
         job = job_from_config(
             config,
-            run_directory(trial_dir, target, k) if runs > 1 else trial_dir / target,
+            run_path(trial_dir, target, k) if runs > 1 else trial_dir / target,
             settings,
             run=k,
             demonstrations=demonstrations,
@@ -291,7 +299,7 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
             progress=report,
             timesteps=budget,
         )
-        scores.append(spec.train(job)["kept_eval_return"])
+        scores.append(spec.trainer(spec.backend_for(job.settings.backend))(job)["kept_eval_return"])
         seeds.append(job.settings.seed)
         last = k == runs - 1
         tune.report(
@@ -305,27 +313,18 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
         )
 
 
-def study_bc_runs(config: ExperimentConfig, out_dir: Path | RemoteDir, demonstrations) -> list[Path | RemoteRun]:
+def study_bc_runs(config: ExperimentConfig, out_dir: RunDir, demonstrations) -> list[TrainingRun]:
     """The BC policies the trials of a study start from (run k of a trial from BC run k),
-    trained once into out_dir/bc/run-<k>/ for all trials (on object storage: pushed there,
-    and each trial pulls them)."""
-    dirs = []
-    for k in range(config.tune.runs_per_trial):
-        if isinstance(out_dir, RemoteDir):
-            remote = RemoteRun(out_dir.child("bc", f"run-{k}"))
-            if not remote.remote.is_file("metrics.json"):
-                print(f"training the BC policy trials start from, once -> {remote.remote}", file=sys.stderr, flush=True)
-                job = job_from_config(config, remote.pull(), run=k, demonstrations=demonstrations)
-                registry.get("bc").train(replace(job, checkpoint_published=remote.checkpoint_published))
-                remote.push_finished()
-            dirs.append(remote)
+    trained once into out_dir/bc/run-<k>/ for all trials (each trial pulls them)."""
+    runs = [out_dir.run("bc", k) for k in range(config.tune.runs_per_trial)]
+    for k, run in enumerate(runs):
+        if run.finished():
             continue
-        run_dir = run_directory(out_dir, "bc", k)
-        if not (run_dir / "metrics.json").is_file():
-            print(f"training the BC policy trials start from, once -> {run_dir}", file=sys.stderr, flush=True)
-            registry.get("bc").train(job_from_config(config, run_dir, run=k, demonstrations=demonstrations))
-        dirs.append(run_dir)
-    return dirs
+        print(f"training the BC policy trials start from, once -> {run.directory}", file=sys.stderr, flush=True)
+        job = job_from_config(config, run.pull(), run=k, demonstrations=demonstrations)
+        registry.get("bc").train(replace(job, checkpoint_published=run.checkpoint_published))
+        run.push_finished()
+    return runs
 
 
 def run_tuning_study(
@@ -341,8 +340,8 @@ def run_tuning_study(
 ) -> dict:
     """Run (or resume) a study; write trials.parquet, best.yaml, figures and summary.json.
     UserError for an --out URI that carries credentials (they would be stored on the bucket)."""
-    place = run_location(out_dir)
-    if isinstance(place, RemoteDir) and has_credentials(place.text):
+    place = RunDir.at(out_dir)
+    if has_credentials(place.text):
         # Ray Tune pickles the filesystem it is given into the study's state, credentials and all.
         raise UserError(
             f"--out {place.shown!r}: Ray Tune would store the credentials of this URI in the study on the bucket; "
@@ -364,7 +363,7 @@ def run_tuning_study(
 def _study_into(
     target: str,
     config: ExperimentConfig,
-    place: Path | RemoteDir,
+    place: RunDir,
     *,
     trials: int | None,
     concurrency: int | None,
@@ -372,103 +371,101 @@ def _study_into(
     address: str | None,
     demonstrations,
 ) -> dict:
-    """run_tuning_study() into `place`, whose lease the caller holds."""
+    """run_tuning_study() into `place`, whose lease the caller holds. Ray Tune keeps the study
+    in place/ray_tune/ (on object storage each trial's files are synced there); the study's
+    outputs are written in this node's copy of `place`, then pushed."""
     from ray import tune
-    from ray.tune.schedulers import ASHAScheduler
-    from ray.tune.search import ConcurrencyLimiter
-    from ray.tune.search.optuna import OptunaSearch
 
     from orchestrator.ray_session import ray_session
 
     parameters = parse_space(target, config.tune.space)
     check_space_limits(target, config, parameters, "tune.space")
-    remote = place if isinstance(place, RemoteDir) else None
-    # On object storage, Ray Tune keeps the study on the bucket (each trial's files synced
-    # there) and the study's outputs are written in this node's cache, then pushed.
-    out_dir = remote.local if remote is not None else place
+    out_dir = place.here
     out_dir.mkdir(parents=True, exist_ok=True)
-    storage = remote.child("ray_tune") if remote is not None else out_dir / "ray_tune"
-    storage_options = (
-        {"storage_filesystem": remote.fs, "sync_config": tune.SyncConfig(sync_artifacts=True)} if remote else {}
-    )
-    study_location = f"{storage.path}/{STUDY_NAME}" if remote is not None else str(storage / STUDY_NAME)
-    trials = trials or config.tune.trials
-    concurrency = concurrency or config.tune.concurrency
-    if target == "ga":
-        trainable = tune.with_parameters(_ga_trial, config=config)
-        scheduler = None
-    else:
-        # The BC start does not depend on the target's parameters: trained once for all trials.
-        from_bc = registry.get(target).starts_from_bc
-        bc_runs = study_bc_runs(config, place, demonstrations) if from_bc else None
-        trainable = tune.with_parameters(
-            _learner_trial, target=target, config=config, demonstrations=demonstrations, bc_runs=bc_runs
-        )
-        scheduler = ASHAScheduler(
-            time_attr="timesteps",
-            max_t=config.tune.runs_per_trial * config.tune.timesteps + 1,
-            grace_period=config.tune.grace_period,
-            reduction_factor=config.tune.reduction_factor,
-        )
-    trainable = tune.with_resources(trainable, {"cpu": 1})
+    storage = place.child(TUNING_STORAGE_DIR)
+    study = storage.child(TUNING_STUDY_NAME)
+    study_location, filesystem = study.tune_location()
+    trainable, scheduler = _trainable(target, config, place, demonstrations)
     if resume:  # before Ray starts: a study that cannot be restored is said in one line
-        _check_state_complete(remote.child("ray_tune", STUDY_NAME) if remote is not None else Path(study_location))
+        _check_state_complete(study)
     with ray_session(address, None):
-        filesystem = {"storage_filesystem": remote.fs} if remote is not None else {}
-        shown = storage.child(STUDY_NAME).shown if remote is not None else study_location
         if resume:
             if not tune.Tuner.can_restore(study_location, **filesystem):
-                raise UserError(f"--resume: no study to resume in {shown}; start one without --resume")
+                raise UserError(f"--resume: no study to resume in {study}; start one without --resume")
             tuner = tune.Tuner.restore(
                 study_location, trainable=trainable, resume_unfinished=True, resume_errored=True, **filesystem
             )
         else:
-            exists = remote.exists(f"ray_tune/{STUDY_NAME}") if remote is not None else Path(study_location).exists()
-            if exists:
-                raise UserError(f"{shown} holds a study already; pass --resume to continue it, or another --out")
-            searcher = ConcurrencyLimiter(
-                OptunaSearch(metric="score", mode="max", seed=config.tune.seed), max_concurrent=concurrency
-            )
-            tuner = tune.Tuner(
-                trainable,
-                param_space={p.name: p.to_tune() for p in parameters},
-                tune_config=tune.TuneConfig(
-                    search_alg=searcher, scheduler=scheduler, num_samples=trials, metric="score", mode="max"
-                ),
-                run_config=tune.RunConfig(
-                    storage_path=storage.path if remote is not None else str(storage),
-                    name=STUDY_NAME,
-                    verbose=1,
-                    **storage_options,
-                ),
-            )
+            if study.exists():
+                raise UserError(f"{study} holds a study already; pass --resume to continue it, or another --out")
+            tuner = _new_tuner(trainable, scheduler, parameters, storage, config, trials, concurrency)
         results = tuner.fit()
     summary = write_outputs(target, config, out_dir, results, [p.name for p in parameters])
-    if remote is not None:
-        remote.push(skip=("ray_tune", "bc"))
+    place.push(skip=(TUNING_STORAGE_DIR, "bc"))
     return summary
 
 
-def _check_state_complete(study) -> None:
-    """UserError when the newest of Ray Tune's experiment_state-*.json files of a study (a
-    local directory or a RemoteDir) is not whole JSON: Ray writes it in place, so a study
-    killed during that write cannot be restored."""
-    if isinstance(study, RemoteDir):
-        names = [name for name in study.files() if "/" not in name]
-        read, shown = study.read_bytes, (lambda name: study.child(name).shown)
-    else:
-        names = [path.name for path in study.glob("*")] if study.is_dir() else []
-        read, shown = (lambda name: (study / name).read_bytes()), (lambda name: str(study / name))
+def _trainable(target: str, config: ExperimentConfig, place: RunDir, demonstrations):
+    """The trainable of a study's trials (with one CPU each) and its scheduler (ASHA for a
+    learner, None for the GA)."""
+    from ray import tune
+    from ray.tune.schedulers import ASHAScheduler
+
+    if target == "ga":
+        return tune.with_resources(tune.with_parameters(_ga_trial, config=config), {"cpu": 1}), None
+    # The BC start does not depend on the target's parameters: trained once for all trials.
+    bc_runs = study_bc_runs(config, place, demonstrations) if registry.get(target).starts_from_bc else None
+    trainable = tune.with_parameters(
+        _learner_trial, target=target, config=config, demonstrations=demonstrations, bc_runs=bc_runs
+    )
+    scheduler = ASHAScheduler(
+        time_attr="timesteps",
+        max_t=config.tune.runs_per_trial * config.tune.timesteps + 1,
+        grace_period=config.tune.grace_period,
+        reduction_factor=config.tune.reduction_factor,
+    )
+    return tune.with_resources(trainable, {"cpu": 1}), scheduler
+
+
+def _new_tuner(trainable, scheduler, parameters, storage: RunDir, config: ExperimentConfig, trials, concurrency):
+    """A new study of `parameters` kept in `storage`: TPE (Optuna) with at most `concurrency`
+    trials at once (default tune.concurrency), `trials` trials (default tune.trials)."""
+    from ray import tune
+    from ray.tune.search import ConcurrencyLimiter
+    from ray.tune.search.optuna import OptunaSearch
+
+    searcher = ConcurrencyLimiter(
+        OptunaSearch(metric="score", mode="max", seed=config.tune.seed),
+        max_concurrent=concurrency or config.tune.concurrency,
+    )
+    return tune.Tuner(
+        trainable,
+        param_space={p.name: p.to_tune() for p in parameters},
+        tune_config=tune.TuneConfig(
+            search_alg=searcher,
+            scheduler=scheduler,
+            num_samples=trials or config.tune.trials,
+            metric="score",
+            mode="max",
+        ),
+        run_config=tune.RunConfig(name=TUNING_STUDY_NAME, verbose=1, **storage.tune_run_options()),
+    )
+
+
+def _check_state_complete(study: RunDir) -> None:
+    """UserError when the newest of Ray Tune's experiment_state-*.json files of a study is not
+    whole JSON: Ray writes it in place, so a study killed during that write cannot be restored."""
+    names = [name for name in study.files() if "/" not in name]
     states = sorted(name for name in names if name.startswith("experiment_state-") and name.endswith(".json"))
     if not states:
         return
     try:
-        if isinstance(json.loads(read(states[-1]) or b"null"), dict):
+        if isinstance(json.loads(study.read_bytes(states[-1]) or b"null"), dict):
             return
     except ValueError:
         pass
     raise UserError(
-        f"--resume: {shown(states[-1])} is incomplete (the study was stopped while Ray wrote it), so the study "
+        f"--resume: {study.child(states[-1])} is incomplete (the study was stopped while Ray wrote it), so the study "
         "cannot be restored; start it again with another --out, or remove that directory first"
     )
 
@@ -496,17 +493,17 @@ def write_outputs(target: str, config: ExperimentConfig, out_dir: Path, results,
             }
         )
     rows.sort(key=lambda r: (math.isnan(r["finished_at"]), r["finished_at"]))
-    pq.write_table(pa.Table.from_pylist(rows), out_dir / "trials.parquet")
+    pq.write_table(pa.Table.from_pylist(rows), out_dir / TRIALS_FILE)
     scored = [r for r in rows if not math.isnan(r["score"]) and r["status"] != "error"]
     if not scored:
-        raise UserError(f"no trial of the {target} study produced a score; see {out_dir / 'ray_tune'}")
+        raise UserError(f"no trial of the {target} study produced a score; see {out_dir / TUNING_STORAGE_DIR}")
     best = max(scored, key=lambda r: r["score"])
     values = {n: best[f"param_{n}"] for n in names}
     if target == "ga":
         tuned = ga_config_within_budget(config.ga, values, config.tune.evaluations_per_seed)
         values = {**values, "generations": tuned.generations}
     averaged = f", the mean of {best['runs_scored']} training runs" if target != "ga" else ""
-    (out_dir / "best.yaml").write_text(
+    (out_dir / BEST_SETTINGS_FILE).write_text(
         f"# Best {target} settings of the study in {out_dir} (score {best['score']:.4f}{averaged}).\n"
         + yaml.safe_dump(_fragment(target, values), sort_keys=False)
     )
@@ -533,7 +530,7 @@ def write_outputs(target: str, config: ExperimentConfig, out_dir: Path, results,
             (float(r.metrics["rule_based_score"]) for r in results if r.metrics and "rule_based_score" in r.metrics),
             None,
         )
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 
@@ -602,11 +599,7 @@ def compare_ga_on_held_out(config: ExperimentConfig, tuned: dict, seeds, out_dir
         **dataclasses.asdict(comparison),
     }
     if out_dir is not None:
-        place = run_location(out_dir)
-        text = json.dumps(outcome, indent=2) + "\n"
+        place = RunDir.at(out_dir)
         with hold_lease(place, command="evodemo tune ga"):
-            if isinstance(place, RemoteDir):
-                place.write_text("held_out.json", text)
-            else:
-                (place / "held_out.json").write_text(text)
+            place.write_text(HELD_OUT_FILE, json.dumps(outcome, indent=2) + "\n")
     return outcome

@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 from workloads.artifacts import CHECKPOINT_DIR, published_directory
-from workloads.learners.common import CHECKPOINT_MANIFEST, CHECKPOINT_STATE
+from workloads.learners.checkpoints import CHECKPOINT_MANIFEST, CHECKPOINT_STATE
 
 
 def checkpoint_step(run_dir: Path) -> int | None:

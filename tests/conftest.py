@@ -49,7 +49,7 @@ def tiny_bc_run(tmp_path_factory):
     from orchestrator.store import DemoStore
     from orchestrator.train_runs import load_demonstrations
     from workloads.learners.bc import train_bc
-    from workloads.learners.common import TrainingJob
+    from workloads.learners.training_job import TrainingJob
 
     config = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
     root = tmp_path_factory.mktemp("bc-run")

@@ -21,8 +21,9 @@ from workloads.learners.bcpi import (
     plant_steps_per_episode,
     train_bcpi,
 )
-from workloads.learners.common import TrainingJob, evaluate
+from workloads.learners.keep_best import evaluate
 from workloads.learners.loading import load_agent
+from workloads.learners.training_job import TrainingJob
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 PLANT = PlantParams()

@@ -25,9 +25,11 @@ from orchestrator.train_runs import load_demonstrations
 from workloads.artifacts import CHECKPOINT_DIR, publish_directory, published_directory
 from workloads.learners import ppo_kl, registry, sb3
 from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
-from workloads.learners.common import Checkpoints, TrainingJob, TrainSettings
+from workloads.learners.checkpoints import Checkpoints
 from workloads.learners.demo_dqn import DemoDQNSettings
 from workloads.learners.loading import load_agent
+from workloads.learners.train_settings import TrainSettings
+from workloads.learners.training_job import TrainingJob
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = load_config([REPO / "configs/quick.yaml", REPO / "tests/tiny.yaml"])

@@ -29,7 +29,8 @@ from orchestrator.cli import main
 from orchestrator.config import load_config
 from orchestrator.demo_sweep import generate
 from orchestrator.store import DemoStore, ResultsStore, StoreError, maintenance, seed_filter
-from orchestrator.train_runs import run_directory, train
+from orchestrator.train_runs import train
+from workloads.run_layout import run_path
 
 QUICK = load_config("configs/quick.yaml")
 TINY_FILES = ["configs/quick.yaml", "tests/tiny.yaml"]
@@ -288,7 +289,7 @@ def test_a_driver_killed_mid_training_keeps_finished_learners(tmp_path):
     argv = ["train", *config_args(TINY_FILES), "--algo", "bc,dqn", "--store", store, "--out", str(models), "--no-ray"]
     driver, marker = start_held(tmp_path, "orchestrator.train_runs:run_learner", 2, argv)
     kill_held(driver, marker)  # bc trained, dqn about to start
-    bc_dir, dqn_dir = run_directory(models, "bc", 0), run_directory(models, "dqn", 0)
+    bc_dir, dqn_dir = run_path(models, "bc", 0), run_path(models, "dqn", 0)
     assert not (dqn_dir / "metrics.json").exists()
     bc_before = file_digests(bc_dir, "*")
     assert {"metrics.json", "bc_policy.pt", "agent.json"} <= set(bc_before)
@@ -307,7 +308,8 @@ def test_a_driver_killed_mid_benchmark_resumes_without_duplicates(tmp_path):
     kill_held(driver, marker)  # two chunks of two seeds stored, the third being played
     files_before = file_digests(out)
     rows_before = read_results(ResultsStore(out)).num_rows
-    assert len(files_before) == 2 and rows_before == 4
+    # Two result parts (and the rule-based reference on the eval seeds, written first).
+    assert len([name for name in files_before if name.startswith("results/")]) == 2 and rows_before == 4
 
     report = run_benchmark(CHUNKED, None, out, list(range(1, 7)), use_ray=False, progress=False)
     expected = 3 * 6 + 4 * 6  # random, rule-based, GA; and the short-horizon study adds the optimum

@@ -19,15 +19,17 @@ from orchestrator.config import load_config
 from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.store import DemoStore
-from orchestrator.train_runs import _job_config, load_demonstrations, parse_algos, run_directory, train
+from orchestrator.train_runs import _job_config, load_demonstrations, parse_algos, train
 from workloads.artifacts import AgentLoadError, write_agent_metadata
 from workloads.evaluation.episodes import play
 from workloads.learners import registry
 from workloads.learners.bc import BCSettings, bc_policy_for, train_bc
 from workloads.learners.bcpi import BCPISettings
-from workloads.learners.common import NOT_DECIDING_A_RUN, MissingDemonstrationsError, TrainingJob
 from workloads.learners.loading import load_agent, load_bc_state
 from workloads.learners.sb3 import PPOSettings, copy_bc_into_ppo, preload_replay_buffer
+from workloads.learners.train_settings import NOT_DECIDING_A_RUN
+from workloads.learners.training_job import MissingDemonstrationsError, TrainingJob
+from workloads.run_layout import run_path
 
 CONFIGS = ["configs/quick.yaml", "tests/tiny.yaml"]
 TINY = load_config(CONFIGS)
@@ -250,7 +252,7 @@ def test_train_all_on_a_two_cpu_ray_runs_every_learner_and_skips_them_on_rerun(r
     report = train(TINY, parse_algos("all"), tmp_path / "models", demo_store, progress=False)
     assert not report.failed, report.failed
     assert sorted(report.metrics) == [f"{n}/run-0" for n in ("bc", "dqn", "dqnrb", "ppo", "ppobc")]
-    assert report.metrics["ppobc/run-0"]["bc_run"] == str(run_directory(tmp_path / "models", "bc", 0).resolve())
+    assert report.metrics["ppobc/run-0"]["bc_run"] == str(run_path(tmp_path / "models", "bc", 0).resolve())
     for key in report.metrics:
         load_agent(tmp_path / "models" / key, expected_learner=key.split("/")[0])
     again = train(TINY, parse_algos("all"), tmp_path / "models", demo_store, progress=False)
@@ -326,13 +328,13 @@ def test_a_learner_is_retrained_only_when_settings_it_reads_change(tmp_path, dem
     again = train(changed, ["bc", "ppo", "ppobc"], tmp_path / "models", demo_store, use_ray=False, progress=False)
     # ppobc starts from BC: a new BC is a new start. ppo reads neither section.
     assert again.skipped == ["ppo/run-0"] and sorted(again.metrics) == ["bc/run-0", "ppobc/run-0"]
-    assert again.metrics["ppobc/run-0"]["bc_run"] == str(run_directory(tmp_path / "models", "bc", 0).resolve())
+    assert again.metrics["ppobc/run-0"]["bc_run"] == str(run_path(tmp_path / "models", "bc", 0).resolve())
 
 
 @pytest.mark.slow
 def test_a_bc_run_recorded_with_the_env_step_budget_is_not_trained_again_for_a_new_one(tmp_path, demo_store):
     first = train(TINY, ["bc"], tmp_path / "models", demo_store, use_ray=False, progress=False)
-    record = run_directory(tmp_path / "models", "bc", 0) / "config.yaml"
+    record = run_path(tmp_path / "models", "bc", 0) / "config.yaml"
     decided = yaml.safe_load(record.read_text())
     assert "timesteps" not in decided["train"] and "eval_freq" not in decided["train"]
     # What older code recorded: the shared budget and evaluation interval, which bc never read.

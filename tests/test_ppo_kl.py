@@ -10,10 +10,10 @@ from stable_baselines3 import PPO
 import envs
 from orchestrator.config import load_config
 from workloads.learners.bc import bc_policy_for
-from workloads.learners.common import TrainingJob
 from workloads.learners.loading import load_agent, load_bc_state
 from workloads.learners.ppo_kl import DecayKLCoefficient, KLToBCPolicy, PPOKLSettings, kl_coefficient, train_ppobc_kl
 from workloads.learners.sb3 import PPOSettings, copy_bc_into_ppo
+from workloads.learners.training_job import TrainingJob
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 

@@ -15,10 +15,12 @@ import pytest
 from s3_server import s3_server  # noqa: F401  (the session fixture)
 
 from orchestrator.cli import main
-from orchestrator.run_storage import CACHE_ENV, CHECKPOINTS, RemoteDir, RemoteRun
+from orchestrator.run_dir import RunDir, TrainingRun
+from orchestrator.run_storage import CACHE_ENV, RemoteDir, RemoteRun
 from orchestrator.store import ResultsStore
-from orchestrator.train_runs import _job_config, job_from_config, load_demonstrations, remote_run, run_learner
+from orchestrator.train_runs import _job_config, job_from_config, load_demonstrations, run_learner
 from workloads.learners import registry
+from workloads.run_layout import BC_POLICY_FILE, BUCKET_CHECKPOINTS
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = ["--config", str(REPO / "configs/quick.yaml"), "--config", str(REPO / "tests/tiny.yaml")]
@@ -67,7 +69,7 @@ def test_a_study_on_the_bucket_writes_everything_there_and_another_node_reruns_n
     for learner in PAPER_FIVE:
         for artifact in ("metrics.json", "config.yaml", "agent.json", "learning_curve.parquet"):
             assert f"study/models/{learner}/run-0/{artifact}" in stored, (learner, artifact)
-    assert not [k for k in stored if f"/{CHECKPOINTS}/" in k or "/checkpoint/" in k]  # finished runs keep none
+    assert not [k for k in stored if f"/{BUCKET_CHECKPOINTS}/" in k or "/checkpoint/" in k]  # finished runs keep none
     assert any(k.startswith("study/demos/episodes/part-") for k in stored)
     assert any(k.startswith("study/benchmark/results/part-") for k in stored)
     summary = json.loads(s3_server.client().get_object(Bucket=bucket, Key="study/summary.json")["Body"].read())
@@ -90,21 +92,22 @@ def train_bc_until_killed(config_paths: list[str], models: str, demos: str, half
     from orchestrator.config import load_config
 
     config = _with_checkpoints(load_config(config_paths))
-    remote = remote_run(RemoteDir(models), "bc", 0)
+    run = RunDir.named(models).run("bc", 0)
+    on_bucket = RemoteRun(run.directory.storage)
 
     def hold_after_the_checkpoint(update: dict) -> None:
-        step = remote.latest_checkpoint()
+        step = on_bucket.latest_checkpoint()
         if step is not None and int(step.removeprefix("step-")) >= half and update.get("timesteps", 0) > half:
             time.sleep(600)
 
     job = job_from_config(
         config,
-        remote.remote.local,
+        run.here,
         demonstrations=load_demonstrations(config, demos)[0],
         demo_fingerprint=load_demonstrations(config, demos)[1],
         progress=hold_after_the_checkpoint,
     )
-    run_learner("bc", job, _job_config(config, None, "bc"), remote)
+    run_learner("bc", job, _job_config(config, None, "bc"), run)
 
 
 def _with_checkpoints(config):
@@ -136,7 +139,8 @@ def test_a_training_killed_on_one_node_resumes_on_another_from_the_bucket_bit_fo
         f"t.train_bc_until_killed({config_paths!r}, {models!r}, {demos!r}, {half})\n"
     )
     log = tmp_path / "node-a.log"
-    remote = remote_run(RemoteDir(models), "bc", 0)
+    run = RunDir.named(models).run("bc", 0)
+    remote = RemoteRun(run.directory.storage)
     env = {**os.environ, CACHE_ENV: str(tmp_path / "cache-a")}
     with open(log, "w") as output:
         process = subprocess.Popen(
@@ -156,26 +160,27 @@ def test_a_training_killed_on_one_node_resumes_on_another_from_the_bucket_bit_fo
         if process.poll() is None:
             os.kill(process.pid, signal.SIGKILL)
             process.wait()
-    assert not remote.remote.is_file("metrics.json")
+    assert not run.finished()
 
     # Node b has never seen this run: everything it resumes from comes from the bucket.
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache-b"))
     transitions, fingerprint = load_demonstrations(config, demos)
-    job = job_from_config(config, remote.remote.local, demonstrations=transitions, demo_fingerprint=fingerprint)
-    metrics = run_learner("bc", job, _job_config(config, None, "bc"), remote)
+    job = job_from_config(config, run.here, demonstrations=transitions, demo_fingerprint=fingerprint)
+    metrics = run_learner("bc", job, _job_config(config, None, "bc"), run)
     reference_dir = tmp_path / "uninterrupted"
     reference = run_learner(
         "bc",
         job_from_config(config, reference_dir, demonstrations=transitions, demo_fingerprint=fingerprint),
         _job_config(config, None, "bc"),
+        TrainingRun(RunDir.named(reference_dir), "bc/run-0"),
     )
 
     assert (metrics["resumed_from_step"], metrics["resumes"]) == (half, 1)
     assert reference["resumed_from_step"] is None
-    on_bucket = remote.remote.read_bytes("bc_policy.pt")
-    assert on_bucket == (reference_dir / "bc_policy.pt").read_bytes()
-    assert json.loads(remote.remote.read_text("metrics.json"))["resumed_from_step"] == half
-    assert remote.latest_checkpoint() is None and not remote.remote.exists(CHECKPOINTS)
+    on_bucket = run.directory.read_bytes(BC_POLICY_FILE)
+    assert on_bucket == (reference_dir / BC_POLICY_FILE).read_bytes()
+    assert run.metrics()["resumed_from_step"] == half
+    assert remote.latest_checkpoint() is None and not run.directory.exists(BUCKET_CHECKPOINTS)
 
 
 def test_only_a_complete_checkpoint_on_the_bucket_counts_and_older_ones_go(s3_server, tmp_path, monkeypatch):  # noqa: F811
@@ -189,12 +194,12 @@ def test_only_a_complete_checkpoint_on_the_bucket_counts_and_older_ones_go(s3_se
         (local / "checkpoint.json").write_text(json.dumps({"step": step}))
         run.checkpoint_published(local)
     assert run.latest_checkpoint() == "step-000000000200"
-    assert sorted(RemoteDir(run.remote.text).files(CHECKPOINTS)) == [
+    assert sorted(RemoteDir(run.remote.text).files(BUCKET_CHECKPOINTS)) == [
         "step-000000000200/checkpoint.json",
         "step-000000000200/state.pt",
     ]
     # A node killed while uploading step 300 left its state but not its manifest: not counted.
-    run.remote.write_bytes(f"{CHECKPOINTS}/step-000000000300/state.pt", b"half of it")
+    run.remote.write_bytes(f"{BUCKET_CHECKPOINTS}/step-000000000300/state.pt", b"half of it")
     assert run.latest_checkpoint() == "step-000000000200"
     pulled = run.pull()
     assert (pulled / "checkpoint" / "state.pt").read_bytes() == b"state at 200"

@@ -9,8 +9,9 @@ import pytest
 from ray_cluster import REPO, LocalCluster
 from s3_server import s3_server  # noqa: F401  (the session fixture)
 
-from orchestrator.run_storage import CACHE_ENV, CHECKPOINTS
+from orchestrator.run_storage import CACHE_ENV
 from workloads.learners import registry
+from workloads.run_layout import BUCKET_CHECKPOINTS
 
 CONFIGS = ["--config", "configs/quick.yaml", "--config", "tests/tiny.yaml", "--config", "tests/tiny-study.yaml"]
 
@@ -45,7 +46,7 @@ def test_a_study_on_two_nodes_that_share_only_a_bucket(tmp_path, s3_server):  # 
     stored = {item["Key"] for item in listing}
     for name in ("config.yaml", "report.md", "report.html", "summary.json", "figures/fig5_agents.png"):
         assert f"study/{name}" in stored, name
-    assert not [key for key in stored if f"/{CHECKPOINTS}/" in key]
+    assert not [key for key in stored if f"/{BUCKET_CHECKPOINTS}/" in key]
     trained_on = {}
     for learner in registry.paper_learners():
         for run in (0,):

@@ -9,7 +9,7 @@ torch state dict of imitation's FeedForward32Policy (loaded with weights_only). 
 before anything is unpickled.
 
 While it trains, a run directory also holds `checkpoint/`, everything a killed training
-needs to resume (`workloads.learners.common.Checkpoints` says what); it is written whole
+needs to resume (`workloads.learners.checkpoints.Checkpoints` says what); it is written whole
 with `publish_directory` and removed when the run finishes.
 """
 
@@ -28,11 +28,8 @@ import numpy as np
 from envs import ENV_ID, SortingPlantEnv
 from envs.settings import EvodemoError
 
-AGENT_FILE = "agent.json"
-METRICS_FILE = "metrics.json"
-SB3_MODEL_FILE = "model.zip"
-BC_POLICY_FILE = "bc_policy.pt"
-CHECKPOINT_DIR = "checkpoint"
+# The layout's names are workloads.run_layout's; these are also read from here by older imports.
+from workloads.run_layout import AGENT_FILE, BC_POLICY_FILE, CHECKPOINT_DIR, METRICS_FILE, SB3_MODEL_FILE  # noqa: F401
 
 
 class AgentLoadError(EvodemoError, ValueError):
@@ -60,6 +57,12 @@ def write_json(path: Path, payload: dict) -> None:
     temporary = path.with_name(f".{path.name}.tmp")
     temporary.write_text(json.dumps(payload, indent=2, default=_json_default) + "\n")
     temporary.replace(path)
+
+
+def read_json(path: Path):
+    """What the JSON file at `path` holds, or None when there is no such file."""
+    path = Path(path)
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def publish_directory(target: Path, fill: Callable[[Path], None]) -> None:

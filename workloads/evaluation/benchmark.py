@@ -17,16 +17,15 @@ import numpy as np
 
 from envs.params import PlantParams
 from envs.settings import InputError
-from workloads.artifacts import BC_POLICY_FILE, SB3_MODEL_FILE, learner_of
+from workloads.artifacts import learner_of
 from workloads.baselines import RandomPolicy, RuleBasedPolicy
 from workloads.evaluation.episodes import play
 from workloads.learners.loading import load_agent
+from workloads.run_layout import ARTIFACT_FILES, run_folders
 from workloads.search.exhaustive import best_sequence
 from workloads.search.ga import GAConfig, run_ga
 
 BASELINES = ("random", "rule_based", "ga", "optimum")
-# The artifacts whose bytes identify a learner's behaviour.
-ARTIFACT_FILES = (SB3_MODEL_FILE, BC_POLICY_FILE)
 
 
 @dataclass(frozen=True)
@@ -51,9 +50,6 @@ class AgentSpec:
         return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
 
-RUN_PREFIX = "run-"
-
-
 def generator_seed(spec: AgentSpec, ga_seed: int, random_seed: int) -> int:
     """The seed of the generator an agent plays with: GA run k searches with ga_seed + k (a GA
     without a run number with ga_seed); the random agent and the learners get random_seed."""
@@ -65,17 +61,10 @@ def find_learners(models_dir: Path, runs: int | None = None) -> list[AgentSpec]:
     agent.json), and MODELS/<learner>/ itself as run 0 when it holds agent.json (the layout
     before runs); only runs below `runs` when it is given."""
     specs = []
-    for learner_dir in sorted(Path(models_dir).iterdir()) if Path(models_dir).is_dir() else []:
-        if not learner_dir.is_dir():
-            continue
-        found = [(0, learner_dir)] if learner_of(learner_dir) is not None else []
-        for run_dir in learner_dir.iterdir():
-            suffix = run_dir.name.removeprefix(RUN_PREFIX)
-            if run_dir.name.startswith(RUN_PREFIX) and suffix.isdigit() and learner_of(run_dir) is not None:
-                found.append((int(suffix), run_dir))
-        for run, run_dir in sorted(found):
-            if runs is None or run < runs:
-                specs.append(AgentSpec(learner_of(run_dir), str(run_dir), run))
+    for folder in run_folders(models_dir):
+        learner = learner_of(folder.path)
+        if learner is not None and (runs is None or folder.run < runs):
+            specs.append(AgentSpec(learner, str(folder.path), folder.run))
     return specs
 
 

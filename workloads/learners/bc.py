@@ -8,17 +8,9 @@ import torch
 
 from workloads.demos import Transitions
 from workloads.learners.bc_settings import BCSettings as BCSettings
-from workloads.learners.common import (
-    Checkpoints,
-    KeepBest,
-    TrainingJob,
-    finish,
-    make_training_env,
-    prepare,
-    restore_state,
-    save_policy_state,
-    state_snapshot,
-)
+from workloads.learners.checkpoints import Checkpoints
+from workloads.learners.keep_best import KeepBest, restore_state, save_policy_state, state_snapshot
+from workloads.learners.training_job import TrainingJob, finish, make_training_env, prepare
 
 
 def bc_policy_for(env, seed: int):

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from envs.settings import SettingError, above_zero, at_most, positive
 from workloads.learners import registry
-from workloads.learners.common import MAX_BATCH_SIZE, MAX_EPOCHS
+from workloads.learners.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS
 
 
 @dataclass(frozen=True)

@@ -35,18 +35,10 @@ from envs.settings import InputError, SettingError
 from workloads.learners.bc import bc_policy_for
 from workloads.learners.bcpi_settings import BCPISettings as BCPISettings
 from workloads.learners.bcpi_settings import bcpi_budget, plant_steps_per_episode
-from workloads.learners.common import (
-    Checkpoints,
-    KeepBest,
-    TrainingJob,
-    finish,
-    make_training_env,
-    prepare,
-    restore_state,
-    save_policy_state,
-    state_snapshot,
-)
+from workloads.learners.checkpoints import Checkpoints
+from workloads.learners.keep_best import KeepBest, restore_state, save_policy_state, state_snapshot
 from workloads.learners.loading import load_bc_state
+from workloads.learners.training_job import TrainingJob, finish, make_training_env, prepare
 
 Actor = Callable[[np.ndarray], np.ndarray]
 """Deterministic sensor modes (n,) int for observations (n, 33) float32."""

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from envs import HORIZON
 from envs.settings import SettingError, above_zero, at_least, at_most, positive
 from workloads.learners import registry
-from workloads.learners.common import MAX_BATCH_SIZE, MAX_EPOCHS, MAX_TIMESTEPS
+from workloads.learners.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS, MAX_TIMESTEPS
 
 
 @dataclass(frozen=True)

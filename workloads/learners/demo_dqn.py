@@ -24,9 +24,10 @@ import torch.nn.functional as F
 from stable_baselines3 import DQN
 
 from workloads.demos import Transitions
-from workloads.learners.common import Checkpoints, TrainingJob, prepare
+from workloads.learners.checkpoints import Checkpoints
 from workloads.learners.demo_dqn_settings import DemoDQNSettings as DemoDQNSettings
 from workloads.learners.sb3 import sb3_model, train_sb3
+from workloads.learners.training_job import TrainingJob, prepare
 
 
 class DemonstrationBuffer:

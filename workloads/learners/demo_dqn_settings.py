@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 from envs.settings import SettingError, at_least, at_most
 from workloads.learners import registry
-from workloads.learners.common import MAX_TIMESTEPS
 from workloads.learners.sb3_settings import DQNSettings, check_dqn
+from workloads.learners.train_settings import MAX_TIMESTEPS
 
 
 @dataclass(frozen=True)

@@ -21,10 +21,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from workloads.learners.bc import bc_policy_for
-from workloads.learners.common import TrainingJob, prepare
 from workloads.learners.loading import load_bc_state
 from workloads.learners.ppo_kl_settings import PPOKLSettings as PPOKLSettings
 from workloads.learners.sb3 import copy_bc_into_ppo, sb3_model, train_sb3
+from workloads.learners.training_job import TrainingJob, prepare
 
 
 def kl_coefficient(initial: float, decay_fraction: float, progress: float) -> float:

@@ -30,21 +30,15 @@ import numpy as np
 import torch
 
 from envs.settings import SettingError
-from workloads.artifacts import SB3_MODEL_FILE, write_agent_metadata
+from workloads.artifacts import write_agent_metadata
 from workloads.demos import Transitions
-from workloads.learners.common import (
-    PROGRESS_EVERY,
-    Checkpoints,
-    KeepBest,
-    Resumed,
-    TrainingJob,
-    finish,
-    make_training_env,
-    prepare,
-)
+from workloads.learners.checkpoints import Checkpoints, Resumed
+from workloads.learners.keep_best import KeepBest
 from workloads.learners.loading import load_bc_state
 from workloads.learners.sb3_settings import DQNSettings as DQNSettings
 from workloads.learners.sb3_settings import PPOSettings as PPOSettings
+from workloads.learners.training_job import PROGRESS_EVERY, TrainingJob, finish, make_training_env, prepare
+from workloads.run_layout import SB3_BEST_MODEL_FILE, SB3_MODEL_FILE
 
 
 def sb3_eval_callback(keeper: KeepBest):
@@ -102,7 +96,7 @@ def train_sb3(
 
     # A subclass (DemoDQN, a PPO with a KL policy) is saved and loaded as its SB3 class.
     model_class = getattr(stable_baselines3, _algorithm(model))
-    best_path = job.run_dir / "best_model.zip"
+    best_path = job.run_dir / SB3_BEST_MODEL_FILE
 
     def snapshot() -> Path:
         model.save(best_path)
