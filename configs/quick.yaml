@@ -12,6 +12,10 @@ ga:
 demos:
   min_margin: 0.15
 train:
+  # The compiled backend: dqn, dqnrb, ppo and ppobc train in JAX (bc in torch, as on sb3),
+  # which makes this study faster from a fresh clone (benchmarks/bench_first_run.py); sb3,
+  # the paper's, with --backend sb3 or train.backend: sb3.
+  backend: jax
   runs: 3
   timesteps: 20000
   eval_freq: 5000

@@ -12,37 +12,21 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import yaml
 from tqdm import tqdm
 
 from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
 from orchestrator.ray_session import node_id
+from orchestrator.run_dir import RunDir, TrainingRun
 from orchestrator.run_lease import hold_lease
-from orchestrator.run_storage import RemoteDir, RemoteRun, run_location
 from orchestrator.store import DemoStore, StoreError
 from orchestrator.store.files import CREDENTIALS_HINT, has_credentials, printable
-from workloads.artifacts import write_json
 from workloads.learners import registry
-from workloads.learners.common import MAX_RUNS, TrainingJob, deciding_shared, run_seed
+from workloads.learners.train_settings import MAX_RUNS, deciding_settings, run_seed
+from workloads.learners.training_job import TrainingJob
 from workloads.progress import LOG_INTERVAL_S, on_terminal
-
-RUN_PREFIX = "run-"
-
-
-def run_directory(models_dir: Path, learner: str, run: int) -> Path:
-    """Where run `run` of `learner` lives: MODELS/<learner>/run-<run>/."""
-    return Path(models_dir) / learner / f"{RUN_PREFIX}{run}"
-
-
-def remote_run(models: RemoteDir, learner: str, run: int) -> RemoteRun:
-    """Run `run` of `learner` in a models directory on object storage."""
-    return RemoteRun(models.child(learner, f"{RUN_PREFIX}{run}"))
-
-
-def run_key(learner: str, run: int) -> str:
-    return f"{learner}/{RUN_PREFIX}{run}"
+from workloads.run_layout import run_key
 
 
 @dataclass
@@ -113,14 +97,12 @@ def check_trainable(
 def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str, run: int = 0) -> dict:
     """What decides a learner's training run: one trained with the same is not trained again,
     and settings it does not read (another learner's, demonstrations it never sees) do not count."""
-    # Besides the shared budget, evaluation and seed (those the learner reads): the sections
-    # it reads (BC's too for a learner that starts from BC: a new BC is a new start).
+    # The train settings as deciding_settings says (BC's section too for a learner that
+    # starts from BC: a new BC is a new start).
     spec = registry.get(learner)
     plain = config.to_dict()
-    train = plain["train"]
-    shared = {k: v for k, v in train.items() if not isinstance(v, dict)}
     decided = {
-        "train": {**shared, **{section: train[section] for section in spec.sections_read()}},
+        "train": plain["train"],
         "train_seeds": plain["train_seeds"],
         "eval_seeds": plain["eval_seeds"],
         "plant": plain["plant"],
@@ -134,10 +116,10 @@ def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str, r
 
 
 def _deciding(record: dict, learner: str) -> dict:
-    """A record of what decided a run of `learner` without what does not (deciding_shared;
+    """A record of what decided a run of `learner` without what does not (deciding_settings;
     a --timesteps override when it ignores timesteps): how a new record is written and how an
     older one, which may hold them, is read."""
-    record = {**record, "train": deciding_shared(record["train"], learner)}
+    record = {**record, "train": deciding_settings(record["train"], learner)}
     if "timesteps" in registry.get(learner).ignores_shared and "timesteps_override" in record:
         record["timesteps_override"] = None
     return record
@@ -159,51 +141,37 @@ def job_from_config(config: ExperimentConfig, run_dir: Path, settings=None, run:
     )
 
 
-def _already_trained(run_dir: Path | RemoteRun, job_config: dict, learner: str) -> bool:
-    """A finished run (metrics.json) trained with `job_config` (its record read as _deciding
-    reads it, so one of older code that kept settings the learner ignores matches too)."""
-    if isinstance(run_dir, RemoteRun):
-        remote = run_dir.remote
-        text = remote.read_text("config.yaml") if remote.is_file("metrics.json") else None
-    else:
-        resolved = run_dir / "config.yaml"
-        text = resolved.read_text() if (run_dir / "metrics.json").is_file() and resolved.is_file() else None
-    if text is None:
+def _already_trained(run: TrainingRun, job_config: dict, learner: str) -> bool:
+    """A finished run trained with `job_config` (its record read as _deciding reads it, so
+    one of older code that kept settings the learner ignores matches too)."""
+    stored = run.decided_by()
+    if stored is None:
         return False
-    stored = yaml.safe_load(text)
     if isinstance(stored, dict) and isinstance(stored.get("train"), dict):
         stored = _deciding(stored, learner)
     return stored == job_config
 
 
 def run_learner(
-    name: str,
-    job: TrainingJob,
-    job_config: dict,
-    remote: RemoteRun | None = None,
-    bc_remote: RemoteRun | None = None,
+    name: str, job: TrainingJob, job_config: dict, run: TrainingRun, bc_run: TrainingRun | None = None
 ) -> dict:
-    """Train one learner and write its resolved config; the unit a Ray task runs. With
-    `remote`, the run directory is on object storage: it is pulled into this node's cache
-    (with its last checkpoint, and the BC run `bc_remote` it starts from), each checkpoint is
-    uploaded as it is made, and the finished run is pushed back."""
-    if remote is not None:
-        job = replace(
-            job,
-            run_dir=remote.pull(),
-            bc_policy=bc_remote.remote.pull() if bc_remote is not None else job.bc_policy,
-            checkpoint_published=remote.checkpoint_published,
-        )
-    job.run_dir.mkdir(parents=True, exist_ok=True)
-    (job.run_dir / "config.yaml").write_text(yaml.safe_dump(job_config, sort_keys=False))
-    if job.demo_fingerprint is not None:
-        write_json(job.run_dir / "demonstrations.json", job.demo_fingerprint)
-    metrics = registry.get(name).train(job)
-    # Which node trained it: on a cluster, runs of one learner spread over the nodes.
-    metrics["node_id"] = node_id()
-    write_json(job.run_dir / "metrics.json", metrics)
-    if remote is not None:
-        remote.push_finished()
+    """Train one learner into `run` and write what decided it; the unit a Ray task runs. The
+    job trains in this node's copy of the run (on object storage: pulled with its last
+    checkpoint, and with the BC run `bc_run` it starts from; each checkpoint uploaded as it is
+    made, the finished run pushed back)."""
+    spec = registry.get(name)
+    backend = spec.backend_for(job.settings.backend)
+    job = replace(
+        job,
+        run_dir=run.pull(),
+        bc_policy=bc_run.pull_artifacts() if bc_run is not None else job.bc_policy,
+        checkpoint_published=run.checkpoint_published,
+        # Which node trained it: on a cluster, runs of one learner spread over the nodes.
+        noted={**job.noted, "node_id": node_id(), "backend": backend},
+    )
+    run.record_start(job_config, job.demo_fingerprint)
+    metrics = spec.trainer(backend)(job)
+    run.push_finished()
     return metrics
 
 
@@ -384,7 +352,7 @@ def train(
     starts from BC starts from BC run k (and BC gets the runs its dependants need)."""
     started = time.perf_counter()
     check_trainable(config, algos, timesteps)
-    out_dir = run_location(out_dir)
+    out_dir = RunDir.at(out_dir)
     with hold_lease(out_dir, command="evodemo train"):
         return _train_into(
             config,
@@ -405,7 +373,7 @@ def train(
 def _train_into(
     config: ExperimentConfig,
     algos: list[str],
-    out_dir: Path | RemoteDir,
+    out_dir: RunDir,
     store_location: str,
     started: float,
     *,
@@ -417,37 +385,18 @@ def _train_into(
     use_ray: bool,
     progress: bool,
 ) -> TrainingOutcome:
-    """train() into `out_dir`, whose lease the caller holds."""
-    remote = out_dir if isinstance(out_dir, RemoteDir) else None
-
-    def where(name: str, k: int) -> Path | RemoteRun:
-        return remote_run(remote, name, k) if remote is not None else run_directory(out_dir, name, k)
-
-    def finished(name: str, k: int) -> bool:
-        place = where(name, k)
-        return place.remote.is_file("metrics.json") if remote is not None else (place / "metrics.json").is_file()
-
+    """train() into the models directory `out_dir`, whose lease the caller holds."""
     if timesteps is not None:
         try:  # the override meets the limits of train.timesteps (and of the evaluations it implies)
             replace(config.train, timesteps=timesteps)
         except SettingError as error:
             raise UserError(f"--timesteps: {error}") from None
-    runs = config.train.runs if runs is None else runs
-    if not 1 <= runs <= MAX_RUNS:
-        raise UserError(f"--runs must be in 1..{MAX_RUNS}, got {runs}")
-    counts = {name: (runs_of or {}).get(name, runs) for name in algos}
-    from_bc = [counts[name] for name in algos if registry.get(name).starts_from_bc]
-    bc_runs = max(from_bc, default=0)
-    if "bc" not in algos and any(not finished("bc", k) for k in range(bc_runs)):
-        algos, counts = ["bc", *algos], {"bc": bc_runs, **counts}
-    elif "bc" in counts:
-        counts["bc"] = max(counts["bc"], bc_runs)
+    pairs = _runs_to_have(config, algos, out_dir, runs, runs_of)
     report = TrainingOutcome()
-    pairs = [(name, k) for name in algos for k in range(counts[name])]
     job_configs = {(name, k): _job_config(config, timesteps, name, k) for name, k in pairs}
     todo = []
     for name, k in pairs:
-        if _already_trained(where(name, k), job_configs[(name, k)], name):
+        if _already_trained(out_dir.run(name, k), job_configs[(name, k)], name):
             report.skipped.append(run_key(name, k))
         else:
             todo.append((name, k))
@@ -461,24 +410,21 @@ def _train_into(
 
     def job_for(name: str, k: int, progress_hook) -> TrainingJob:
         spec = registry.get(name)
-        # On object storage these are this node's cache paths; the task pulls into its own.
-        local = (lambda n: where(n, k).remote.local) if remote is not None else (lambda n: run_directory(out_dir, n, k))
+        # This node's copies; a task on another node trains in its own (run_learner).
         return job_from_config(
             config,
-            local(name),
+            out_dir.run(name, k).here,
             run=k,
             demonstrations=demonstrations if spec.reads_demonstrations else None,
             demo_fingerprint=fingerprint if spec.depends_on_demonstrations else None,
-            bc_policy=local("bc") if spec.starts_from_bc else None,
+            bc_policy=out_dir.run("bc", k).here if spec.starts_from_bc else None,
             progress=progress_hook,
             timesteps=timesteps,
         )
 
-    def places(name: str, k: int) -> tuple[RemoteRun | None, RemoteRun | None]:
-        """The run and its BC start on object storage (None, None on a local disk)."""
-        if remote is None:
-            return None, None
-        return where(name, k), where("bc", k) if registry.get(name).starts_from_bc else None
+    def places(name: str, k: int) -> tuple[TrainingRun, TrainingRun | None]:
+        """The run and the BC run it starts from."""
+        return out_dir.run(name, k), out_dir.run("bc", k) if registry.get(name).starts_from_bc else None
 
     keys = {pair: run_key(*pair) for pair in todo}
     display = _display(
@@ -490,19 +436,43 @@ def _train_into(
         if use_ray:
             _train_on_ray(todo, keys, job_for, places, job_configs, report, display, address, workers)
         else:
-            board = _ShownBoard(display)
-            for name, k in todo:
-                key = keys[(name, k)]
-                try:
-                    job = job_for(name, k, _RunProgress(key, board))
-                    report.metrics[key] = run_learner(name, job, job_configs[(name, k)], *places(name, k))
-                except Exception as error:  # one run failing must not stop the others
-                    report.failed[key] = f"{type(error).__name__}: {error}"
-                    traceback.print_exc(file=sys.stderr)
+            _train_here(todo, keys, job_for, places, job_configs, report, display)
     finally:
         display.close()
     report.wall_s = time.perf_counter() - started
     return report
+
+
+def _runs_to_have(
+    config: ExperimentConfig, algos: list[str], out_dir: RunDir, runs: int | None, runs_of: Mapping[str, int] | None
+) -> list[tuple[str, int]]:
+    """(learner, run) of every run train() must have, in training order: `runs` (default
+    train.runs; runs_of[learner] for a learner it names) of each of `algos`, and the BC runs
+    that the learners starting from BC need (BC added when any of them is not trained yet)."""
+    runs = config.train.runs if runs is None else runs
+    if not 1 <= runs <= MAX_RUNS:
+        raise UserError(f"--runs must be in 1..{MAX_RUNS}, got {runs}")
+    counts = {name: (runs_of or {}).get(name, runs) for name in algos}
+    from_bc = [counts[name] for name in algos if registry.get(name).starts_from_bc]
+    bc_runs = max(from_bc, default=0)
+    if "bc" not in algos and any(not out_dir.run("bc", k).finished() for k in range(bc_runs)):
+        algos, counts = ["bc", *algos], {"bc": bc_runs, **counts}
+    elif "bc" in counts:
+        counts["bc"] = max(counts["bc"], bc_runs)
+    return [(name, k) for name in algos for k in range(counts[name])]
+
+
+def _train_here(todo, keys, job_for, places, job_configs, report: TrainingOutcome, display) -> None:
+    """The runs of `todo` one after another in this process (without Ray)."""
+    board = _ShownBoard(display)
+    for name, k in todo:
+        key = keys[(name, k)]
+        try:
+            job = job_for(name, k, _RunProgress(key, board))
+            report.metrics[key] = run_learner(name, job, job_configs[(name, k)], *places(name, k))
+        except Exception as error:  # one run failing must not stop the others
+            report.failed[key] = f"{type(error).__name__}: {error}"
+            traceback.print_exc(file=sys.stderr)
 
 
 def _train_on_ray(
@@ -550,6 +520,6 @@ def _train_on_ray(
         show_progress()
 
 
-def _run_after(name: str, job: TrainingJob, job_config: dict, dependency, remote=None, bc_remote=None) -> dict:
+def _run_after(name: str, job: TrainingJob, job_config: dict, dependency, run: TrainingRun, bc_run=None) -> dict:
     """A (learner, run) task; `dependency` (bc's run for ppobc's) is resolved by Ray before it runs."""
-    return run_learner(name, job, job_config, remote, bc_remote)
+    return run_learner(name, job, job_config, run, bc_run)

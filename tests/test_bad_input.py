@@ -24,6 +24,7 @@ from orchestrator.seeds import MAX_SEEDS, parse_seeds
 from workloads.artifacts import BC_POLICY_FILE, SB3_MODEL_FILE, AgentLoadError, write_agent_metadata
 from workloads.baselines import RuleBasedPolicy
 from workloads.learners.loading import load_agent
+from workloads.run_layout import JAX_PARAMS_FILE
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -389,8 +390,8 @@ def test_settings_the_demonstrations_cannot_train_are_one_line_and_write_nothing
     _refused_in_one_line([*argv, "--store", str(tiny_bc_run / "demos")], message, workspace, capsys)
 
 
-def test_the_readme_states_the_size_of_the_bad_input_table():
-    text = " ".join((REPO / "README.md").read_text().split())
+def test_the_reliability_page_states_the_size_of_the_bad_input_table():
+    text = " ".join((REPO / "docs" / "reliability.md").read_text().split())
     rows = CASES + HUGE_CASES + DEMONSTRATION_CASES
     # A command line given twice would be counted twice and check one thing.
     repeated = [argv for argv, times in Counter(tuple(row[0]) for row in rows).items() if times > 1]
@@ -557,6 +558,18 @@ def test_a_model_artifact_of_the_wrong_learner_is_refused(tmp_path):
         load_agent(tmp_path)
 
 
+def _npz(path: Path, arrays: dict) -> None:
+    with open(path, "wb") as file:
+        np.savez(file, **arrays)
+
+
+# What agent.json says of a run on the compiled backend.
+JAX_METADATA = {
+    "ppo": {"backend": "jax", "network": "actor_critic", "pi_arch": [32, 32], "vf_arch": [32, 32]},
+    "dqn": {"backend": "jax", "network": "q_network", "net_arch": [64, 64]},
+}
+
+
 def _run_dir(root: Path, learner: str, artifact: str, **extra) -> Path:
     """A run directory whose agent.json is right for this plant, with no artifact yet."""
     run_dir = root / learner
@@ -597,6 +610,10 @@ DAMAGED_ARTIFACTS = [
     ("dqn", SB3_MODEL_FILE, lambda p: _sb3_zip(p, {"notes.txt": "hi"}), "damaged, or not a model written by evodemo"),
     ("dqn", SB3_MODEL_FILE, lambda p: _sb3_zip(p, {"data": "{not json"}), "damaged, or not a model written by"),
     ("dqn", SB3_MODEL_FILE, lambda p: _sb3_zip(p, _PICKLED), "damaged, or not a model written by evodemo"),
+    ("ppo", JAX_PARAMS_FILE, lambda p: p.write_bytes(b"not an npz"), "damaged, or not the parameters agent.json"),
+    ("ppo", JAX_PARAMS_FILE, lambda p: _npz(p, {"pi/0/kernel": np.zeros((3, 3), np.float32)}), "not the parameters"),
+    ("ppo", JAX_PARAMS_FILE, lambda p: _npz(p, {"pi/0/kernel": np.array([_Payload()])}), "not the parameters"),
+    ("dqn", JAX_PARAMS_FILE, lambda p: _npz(p, {"0/kernel": np.zeros((33, 64), np.float64)}), "not the parameters"),
 ]
 
 
@@ -608,7 +625,11 @@ DAMAGED_ARTIFACTS = [
 def test_a_damaged_or_foreign_artifact_is_named_and_no_weaker_loading_is_advised(
     learner, artifact, damage, message, tmp_path, capsys
 ):
-    run_dir = _run_dir(tmp_path, learner, artifact, **({"algorithm": "DQN"} if learner == "dqn" else {}))
+    if artifact == JAX_PARAMS_FILE:
+        meta = JAX_METADATA[learner]
+    else:
+        meta = {"algorithm": "DQN"} if learner == "dqn" else {}
+    run_dir = _run_dir(tmp_path, learner, artifact, **meta)
     damage(run_dir / artifact)
     with pytest.raises(AgentLoadError) as raised:
         load_agent(run_dir)

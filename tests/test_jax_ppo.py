@@ -333,7 +333,7 @@ def test_evaluation_returns_equal_the_cores_replay_of_the_same_actions(trainer):
 
 
 def test_the_gymnasium_evaluation_of_the_agent_equals_the_compiled_one(trainer):
-    from workloads.learners.common import evaluate
+    from workloads.learners.keep_best import evaluate
 
     params = trainer.train_chunk(trainer.init_state(5), trainer.total_updates)[0].params
     agent = jax_ppo.JaxPolicyAgent(params)

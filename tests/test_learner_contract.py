@@ -19,22 +19,16 @@ from orchestrator.benchmark_runs import BENCHMARK, latest_results, run_benchmark
 from orchestrator.config import load_config
 from orchestrator.report import build_report
 from orchestrator.store import ResultsStore
-from orchestrator.train_runs import parse_algos, run_directory, train
+from orchestrator.train_runs import parse_algos, train
 from workloads.evaluation.episodes import play
 from workloads.learners import registry
 from workloads.learners.bc import bc_policy_for
 from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
-from workloads.learners.common import (
-    KeepBest,
-    finish,
-    make_training_env,
-    prepare,
-    restore_state,
-    save_policy_state,
-    state_snapshot,
-)
 from workloads.learners.demo_dqn import DemoDQNSettings
+from workloads.learners.keep_best import KeepBest, restore_state, save_policy_state, state_snapshot
 from workloads.learners.loading import load_agent
+from workloads.learners.training_job import finish, make_training_env, prepare
+from workloads.run_layout import run_path
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 # Budgets every learner can spend in a second or two: bcpi needs two branched episodes.
@@ -53,31 +47,46 @@ def _study(root, config, names, bc_run):
     """Train `names` into ROOT/models (BC copied from the shared BC run), benchmark, report."""
     models = root / "models"
     models.mkdir(parents=True)
-    shutil.copytree(bc_run / "models" / "bc", run_directory(models, "bc", 0))
+    shutil.copytree(bc_run / "models" / "bc", run_path(models, "bc", 0))
     report = train(config, names, models, str(bc_run / "demos"), use_ray=False, progress=False)
     bench = run_benchmark(config, models, root / "benchmark", BENCHMARK_SEEDS, use_ray=False, progress=False)
     build_report(root, config)
     return report, bench
 
 
+# Every (learner, backend) it has: the contract holds on each backend alike.
+CASES = [(name, backend) for name in registry.names() for backend in registry.get(name).backends]
+IDS = [f"{name}-{backend}" for name, backend in CASES]
+
+
 @pytest.fixture(scope="module")
-def every_learner(tmp_path_factory, tiny_bc_run):
-    root = tmp_path_factory.mktemp("contract")
-    report, bench = _study(root, CONTRACT, registry.names(), tiny_bc_run)
-    return root, report, bench
+def studies(tmp_path_factory, tiny_bc_run):
+    """backend -> (root, training outcome, benchmark outcome) of a tiny study of every learner
+    that has the backend, trained on it (made once per backend, when a test first asks)."""
+    made = {}
+
+    def study(backend: str):
+        if backend not in made:
+            root = tmp_path_factory.mktemp(f"contract-{backend}")
+            config = replace(CONTRACT, train=replace(CONTRACT.train, backend=backend))
+            names = [name for name in registry.names() if backend in registry.get(name).backends]
+            made[backend] = (root, *_study(root, config, names, tiny_bc_run))
+        return made[backend]
+
+    return study
 
 
-@pytest.mark.parametrize("name", registry.names())
-def test_a_registered_learner_trains_within_its_budget_and_writes_its_artifact(name, every_learner):
-    root, report, _ = every_learner
+@pytest.mark.parametrize("name, backend", CASES, ids=IDS)
+def test_a_registered_learner_trains_within_its_budget_and_writes_its_artifact(name, backend, studies):
+    root, report, _ = studies(backend)
     spec = registry.get(name)
     assert not report.failed, report.failed
-    run_dir = run_directory(root / "models", name, 0)
-    artifact = "model.zip" if spec.artifact == registry.SB3_ZIP else "bc_policy.pt"
-    for file in (artifact, "agent.json", "metrics.json", "config.yaml", "learning_curve.parquet"):
+    run_dir = run_path(root / "models", name, 0)
+    artifact = {"sb3": "model.zip" if spec.artifact == registry.SB3_ZIP else "bc_policy.pt", "jax": "jax_params.npz"}
+    for file in (artifact[backend], "agent.json", "metrics.json", "config.yaml", "learning_curve.parquet"):
         assert (run_dir / file).is_file(), file
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    assert metrics["learner"] == name
+    assert (metrics["learner"], metrics["backend"]) == (name, backend)
     # What the run did, in its budget unit, as it counted it (metrics["timesteps"] is the budget it was given).
     last_evaluation = pq.read_table(run_dir / "learning_curve.parquet")["timesteps"].to_pylist()[-1]
     done = {
@@ -94,19 +103,20 @@ def test_a_registered_learner_trains_within_its_budget_and_writes_its_artifact(n
     decided = yaml.safe_load((run_dir / "config.yaml").read_text()) if name != "bc" else None
     if decided is not None:
         assert set(decided["train"]) - set(CONTRACT.train.shared()) == set(spec.sections_read())
+        assert decided["train"].get("backend", "sb3") == backend
 
 
-@pytest.mark.parametrize("name", registry.names())
-def test_a_registered_learner_loads_and_acts_deterministically(name, every_learner):
-    agent = load_agent(run_directory(every_learner[0] / "models", name, 0), expected_learner=name)
+@pytest.mark.parametrize("name, backend", CASES, ids=IDS)
+def test_a_registered_learner_loads_and_acts_deterministically(name, backend, studies):
+    agent = load_agent(run_path(studies(backend)[0] / "models", name, 0), expected_learner=name)
     episode = play(agent, 5)
     assert set(np.unique(episode.actions)) <= {0, 1}
     assert np.array_equal(episode.actions, play(agent, 5).actions)
 
 
-@pytest.mark.parametrize("name", registry.names())
-def test_a_registered_learner_is_benchmarked_and_reported(name, every_learner):
-    root = every_learner[0]
+@pytest.mark.parametrize("name, backend", CASES, ids=IDS)
+def test_a_registered_learner_is_benchmarked_and_reported(name, backend, studies):
+    root = studies(backend)[0]
     table = latest_results(ResultsStore(root / "benchmark"), BENCHMARK)
     pairs = zip(table["agent"].to_pylist(), table["seed"].to_pylist(), strict=True)
     assert sorted(seed for agent, seed in pairs if agent == name) == BENCHMARK_SEEDS
@@ -121,10 +131,10 @@ def test_a_registered_learner_is_benchmarked_and_reported(name, every_learner):
         assert claims[f"{name} > ppobc"] == (name, "ppobc")
 
 
-@pytest.mark.parametrize("name", registry.names())
-def test_a_registered_learner_s_benchmark_return_is_a_replay_of_its_agent_on_the_same_seed(name, every_learner):
-    root = every_learner[0]
-    agent = load_agent(run_directory(root / "models", name, 0), expected_learner=name)
+@pytest.mark.parametrize("name, backend", CASES, ids=IDS)
+def test_a_registered_learner_s_benchmark_return_is_a_replay_of_its_agent_on_the_same_seed(name, backend, studies):
+    root = studies(backend)[0]
+    agent = load_agent(run_path(root / "models", name, 0), expected_learner=name)
     table = latest_results(ResultsStore(root / "benchmark"), BENCHMARK)
     rows = [row for row in table.to_pylist() if (row["agent"], row["run"]) == (name, 0)]
     assert sorted(row["seed"] for row in rows) == BENCHMARK_SEEDS
@@ -189,7 +199,7 @@ def test_a_learner_registered_in_a_test_trains_loads_and_is_benchmarked_and_repo
         assert parse_algos("fixed_mode") == ["fixed_mode"]
         report, bench = _study(tmp_path, config, ["fixed_mode"], tiny_bc_run)
         assert not report.failed and not bench.failed, (report.failed, bench.failed)
-        agent = load_agent(run_directory(tmp_path / "models", "fixed_mode", 0), expected_learner="fixed_mode")
+        agent = load_agent(run_path(tmp_path / "models", "fixed_mode", 0), expected_learner="fixed_mode")
         assert set(play(agent, 3).actions.tolist()) == {0}
         table = latest_results(ResultsStore(tmp_path / "benchmark"), BENCHMARK)
         assert table["agent"].to_pylist().count("fixed_mode") == len(BENCHMARK_SEEDS)

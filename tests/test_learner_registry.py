@@ -155,9 +155,11 @@ def test_a_backend_a_learner_declares_is_a_known_one():
             gizmo_spec(other_backends={backend: "workloads.learners.sb3:train_dqn"})
 
 
-def test_the_paper_s_learners_have_the_reference_backend_named_by_module_and_function():
+def test_the_paper_s_learners_have_the_reference_backend_and_the_rl_ones_jax_named_by_module_and_function():
     for name in registry.paper_learners():
         backends = registry.get(name).backends
-        assert list(backends) == ["sb3"]
-        assert backends["sb3"].name.startswith("workloads.learners.")
-        assert backends["sb3"].name.split(":")[1] == f"train_{name}"
+        assert list(backends) == (["sb3"] if name == "bc" else ["sb3", "jax"])
+        for backend, entry in backends.items():
+            assert entry.name.startswith("workloads.learners.")
+            assert entry.name.split(":")[1] == f"train_{name}"
+            assert entry.backend == backend

@@ -15,11 +15,12 @@ from orchestrator.cli import main
 from orchestrator.config import load_config
 from orchestrator.errors import UserError
 from orchestrator.store import ResultsStore
-from orchestrator.train_runs import _Display, run_directory, train
+from orchestrator.train_runs import _Display, train
 from workloads.learners import registry
 from workloads.learners.bcpi import BCPISettings
-from workloads.learners.common import run_seed
 from workloads.learners.demo_dqn import DemoDQNSettings
+from workloads.learners.train_settings import run_seed
+from workloads.run_layout import run_path
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 ROOT = Path(__file__).resolve().parent.parent
@@ -38,11 +39,11 @@ def test_runs_are_trained_into_their_own_directories_and_a_rerun_with_more_train
     store = str(tiny_bc_run / "demos")
     first = train(TINY, ["bc"], tmp_path, store, runs=2, use_ray=False, progress=False)
     assert sorted(first.metrics) == ["bc/run-0", "bc/run-1"]
-    recorded = [json.loads((run_directory(tmp_path, "bc", k) / "metrics.json").read_text()) for k in range(2)]
+    recorded = [json.loads((run_path(tmp_path, "bc", k) / "metrics.json").read_text()) for k in range(2)]
     assert [m["run"] for m in recorded] == [0, 1]
     assert [m["seed"] for m in recorded] == [run_seed(TINY.train.seed, 0), run_seed(TINY.train.seed, 1)]
-    assert (run_directory(tmp_path, "bc", 0) / "bc_policy.pt").read_bytes() != (
-        run_directory(tmp_path, "bc", 1) / "bc_policy.pt"
+    assert (run_path(tmp_path, "bc", 0) / "bc_policy.pt").read_bytes() != (
+        run_path(tmp_path, "bc", 1) / "bc_policy.pt"
     ).read_bytes()
     more = train(TINY, ["bc"], tmp_path, store, runs=3, use_ray=False, progress=False)
     assert sorted(more.skipped) == ["bc/run-0", "bc/run-1"] and list(more.metrics) == ["bc/run-2"]
@@ -54,7 +55,7 @@ def test_run_k_of_a_learner_that_starts_from_bc_starts_from_bc_run_k(tmp_path, t
     report = train(config, ["bcpi"], tmp_path, str(tiny_bc_run / "demos"), runs=2, use_ray=False, progress=False)
     assert sorted(report.metrics) == ["bc/run-0", "bc/run-1", "bcpi/run-0", "bcpi/run-1"]
     for k in range(2):
-        assert report.metrics[f"bcpi/run-{k}"]["bc_run"] == str(run_directory(tmp_path, "bc", k).resolve())
+        assert report.metrics[f"bcpi/run-{k}"]["bc_run"] == str(run_path(tmp_path, "bc", k).resolve())
 
 
 @pytest.fixture
@@ -70,14 +71,17 @@ def scenario_log(monkeypatch):
 @pytest.mark.parametrize("name", registry.names())
 def test_training_scenarios_never_leave_the_train_seeds(name, tmp_path, tiny_bc_run, scenario_log):
     # Seeded 3, a learner used to play its first episode on scenario 3: a benchmark seed.
+    # The reference backend: its episodes are drawn in Python, where scenario_log hears them
+    # (the compiled one draws inside its program: tests/test_jax_training.py checks its pools).
     settings = replace(
         TINY.train,
+        backend="sb3",
         seed=3,
         bcpi=BCPISettings(simulator_steps=5150, seeds_per_iteration=1),
         demo_dqn=DemoDQNSettings(pretrain_steps=10),
     )
     config = replace(TINY, train=settings)
-    shutil.copytree(tiny_bc_run / "models" / "bc", run_directory(tmp_path, "bc", 0))
+    shutil.copytree(tiny_bc_run / "models" / "bc", run_path(tmp_path, "bc", 0))
     report = train(config, [name], tmp_path, str(tiny_bc_run / "demos"), use_ray=False, progress=False)
     assert not report.failed, report.failed
     allowed = set(config.train_seeds) | set(config.eval_seeds)
@@ -88,8 +92,8 @@ def test_training_scenarios_never_leave_the_train_seeds(name, tmp_path, tiny_bc_
 
 def test_a_model_that_trained_on_benchmark_seeds_is_refused(tmp_path, tiny_bc_run):
     models = tmp_path / "models"
-    shutil.copytree(tiny_bc_run / "models" / "bc", run_directory(models, "bc", 0))
-    metrics_path = run_directory(models, "bc", 0) / "metrics.json"
+    shutil.copytree(tiny_bc_run / "models" / "bc", run_path(models, "bc", 0))
+    metrics_path = run_path(models, "bc", 0) / "metrics.json"
     metrics = json.loads(metrics_path.read_text())
     metrics["seeds"] = {"train": "1-3", "eval": "30000-30004"}
     metrics_path.write_text(json.dumps(metrics))
@@ -104,7 +108,7 @@ def test_the_final_seeds_are_used_only_with_final(tmp_path, tiny_bc_run):
         run_benchmark(TINY, None, tmp_path / "bench", final[:2], use_ray=False, progress=False)
     small = replace(TINY, final_seeds=type(TINY.final_seeds)(final[:2]))
     models = tmp_path / "models"
-    shutil.copytree(tiny_bc_run / "models" / "bc", run_directory(models, "bc", 0))
+    shutil.copytree(tiny_bc_run / "models" / "bc", run_path(models, "bc", 0))
     run_benchmark(small, models, tmp_path / "bench", final=True, use_ray=False, progress=False)
     table = latest_results(ResultsStore(tmp_path / "bench"), "final")
     assert sorted(set(table["seed"].to_pylist())) == final[:2]

@@ -377,6 +377,8 @@ class JaxPPO:
     _chunk: Any
     _rollout: Any
     _evaluate: Any
+    _init_many: Any
+    _chunk_many: Any
 
     @property
     def total_updates(self) -> int:
@@ -397,6 +399,17 @@ class JaxPPO:
 
     def train_chunk(self, state: TrainState, n_updates: int) -> tuple[TrainState, dict]:
         return self._chunk(state, jnp.int32(n_updates), self.train_params)
+
+    def init_states(self, seeds: Sequence[int]) -> TrainState:
+        """K runs' states stacked on a leading axis (run k from seeds[k], as `init_state`)."""
+        keys = jnp.stack([jax.random.PRNGKey(int(seed)) for seed in seeds])
+        return self._init_many(keys, self.train_params)
+
+    def train_chunks(self, states: TrainState, n_updates: int) -> tuple[TrainState, dict]:
+        """`train_chunk` of K stacked runs in one program (vmapped): run k ends as its own
+        `train_chunk` would, to float rounding (batched, XLA orders some sums differently).
+        Training runs one task per run: benchmarks/bench_vmap_runs.py measured this no faster."""
+        return self._chunk_many(states, jnp.int32(n_updates), self.train_params)
 
     def rollout(self, state: TrainState) -> tuple[Transition, jax.Array, jax.Array, jax.Array]:
         """The rollout the next update of `state` collects, for inspection: (transitions,
@@ -613,6 +626,8 @@ def make_train(
         _chunk=jax.jit(chunk),
         _rollout=jax.jit(first_rollout),
         _evaluate=jax.jit(evaluate),
+        _init_many=jax.jit(jax.vmap(init, in_axes=(0, None))),
+        _chunk_many=jax.jit(jax.vmap(chunk, in_axes=(0, None, None))),
     )
 
 

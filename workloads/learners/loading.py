@@ -16,6 +16,7 @@ from envs import SortingPlantEnv
 from workloads.artifacts import BC_POLICY_FILE, SB3_MODEL_FILE, AgentLoadError, read_metadata
 from workloads.baselines import check_observations
 from workloads.learners import registry
+from workloads.run_layout import JAX_PARAMS_FILE
 
 # What the deserialisers raise on a damaged or foreign file. The error is reported by its type
 # alone: their own messages can advise loading the file with fewer safety checks.
@@ -104,6 +105,34 @@ def _load_sb3(run_dir: Path, learner: str, meta: dict):
 LOADERS = {registry.SB3_ZIP: _load_sb3, registry.POLICY_STATE: _load_policy_state}
 
 
+def _load_jax(run_dir: Path, learner: str, meta: dict):
+    path = run_dir / JAX_PARAMS_FILE
+    if not path.is_file():
+        raise AgentLoadError(f"{run_dir}: no {JAX_PARAMS_FILE}; the run directory is incomplete, retrain it")
+    try:
+        return _jax_agent(path, meta)
+    except (OSError, *DAMAGED) as error:
+        raise AgentLoadError(
+            f"{path}: damaged, or not the parameters agent.json describes ({type(error).__name__}); retrain it"
+        ) from None
+
+
+def _jax_agent(path: Path, meta: dict):
+    """The agent of a compiled run's parameters at `path`, its networks as agent.json (`meta`)
+    says; ValueError when the file holds other networks."""
+    import jax
+
+    from workloads.learners import jax_dqn, jax_ppo
+
+    key = jax.random.PRNGKey(0)
+    if meta.get("network") == "actor_critic":
+        template = jax_ppo.init_params(key, meta["pi_arch"], meta["vf_arch"])
+        return jax_ppo.JaxPolicyAgent(jax_ppo.load_state(path, template))
+    if meta.get("network") == "q_network":
+        return jax_dqn.JaxQAgent(jax_ppo.load_state(path, jax_dqn.init_params(key, meta["net_arch"])))
+    raise ValueError(f"unknown network {meta.get('network')!r}")
+
+
 def load_agent(run_dir, expected_learner: str | None = None) -> LoadedAgent:
     """Load any registered learner's run directory as an agent; AgentLoadError on a mismatch."""
     run_dir = Path(run_dir)
@@ -115,6 +144,18 @@ def load_agent(run_dir, expected_learner: str | None = None) -> LoadedAgent:
         raise AgentLoadError(
             f"{run_dir}: learner {learner!r} is not one this version knows ({', '.join(registry.names())})"
         ) from None
+    backend = meta.get("backend", registry.REFERENCE_BACKEND)
+    if backend != registry.REFERENCE_BACKEND:
+        if backend not in spec.backends:
+            raise AgentLoadError(
+                f"{run_dir}: agent.json names backend {backend!r}, which {learner} does not have "
+                f"({', '.join(spec.backends)})"
+            )
+        if meta.get("artifact") != JAX_PARAMS_FILE:
+            raise AgentLoadError(
+                f"{run_dir}: agent.json names artifact {meta.get('artifact')!r}, expected {JAX_PARAMS_FILE!r}"
+            )
+        return LoadedAgent(learner, _load_jax(run_dir, learner, meta), run_dir)
     if meta.get("artifact") != _artifact_file(spec.artifact):
         raise AgentLoadError(
             f"{run_dir}: agent.json names artifact {meta.get('artifact')!r}, expected {_artifact_file(spec.artifact)!r}"

@@ -102,7 +102,7 @@ class LearnerSpec:
     """Its reference backend's ('sb3') train function, by name ("module:function") or itself;
     kept as an `EntryPoint`, so `spec.train(job)` imports and calls it. train(job: TrainingJob)
     -> metrics dict; writes the run directory, resuming from its checkpoint
-    (`common.Checkpoints`) when a killed training left one."""
+    (`workloads.learners.checkpoints.Checkpoints`) when a killed training left one."""
     summary: str
     """One line for the command line's help."""
     settings: tuple[tuple[str, type], ...]
@@ -163,6 +163,11 @@ class LearnerSpec:
     def backends(self) -> dict[str, EntryPoint]:
         """Backend name -> its train function, the reference backend ('sb3') first."""
         return {REFERENCE_BACKEND: self.train, **self.other_backends}
+
+    def backend_for(self, requested: str) -> str:
+        """The backend it trains on when a config asks for `requested`: that one if it has it,
+        else the reference backend (its only one)."""
+        return requested if requested in self.backends else REFERENCE_BACKEND
 
     def trainer(self, backend: str = REFERENCE_BACKEND) -> EntryPoint:
         """Its train function on `backend`; SettingError naming the backends it has otherwise."""

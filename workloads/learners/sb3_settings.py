@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 
 from envs.settings import SettingError, above_zero, at_least, at_most, layer_sizes, positive, probability
 from workloads.learners import registry
-from workloads.learners.common import MAX_BATCH_SIZE, MAX_EPOCHS, MAX_LAYER_WIDTH, MAX_LAYERS
+from workloads.learners.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS, MAX_LAYER_WIDTH, MAX_LAYERS
 
 MAX_BUFFER_SIZE = 5_000_000
 """Replay capacity at most: SB3 allocates it up front, 33 float32 observations and next
@@ -172,6 +172,7 @@ registry.register(
     registry.LearnerSpec(
         name="dqn",
         train="workloads.learners.sb3:train_dqn",
+        other_backends={"jax": "workloads.learners.jax_training:train_dqn"},
         summary="DQN from scratch (the paper)",
         settings=(("dqn", DQNSettings),),
         artifact=registry.SB3_ZIP,
@@ -185,6 +186,7 @@ registry.register(
     registry.LearnerSpec(
         name="dqnrb",
         train="workloads.learners.sb3:train_dqnrb",
+        other_backends={"jax": "workloads.learners.jax_training:train_dqnrb"},
         summary="DQN with the demonstrations preloaded into its replay buffer (the paper)",
         settings=(("dqn", DQNSettings),),
         artifact=registry.SB3_ZIP,
@@ -199,6 +201,7 @@ registry.register(
     registry.LearnerSpec(
         name="ppo",
         train="workloads.learners.sb3:train_ppo",
+        other_backends={"jax": "workloads.learners.jax_training:train_ppo"},
         summary="PPO from scratch (the paper)",
         settings=(("ppo", PPOSettings),),
         artifact=registry.SB3_ZIP,
@@ -212,6 +215,7 @@ registry.register(
     registry.LearnerSpec(
         name="ppobc",
         train="workloads.learners.sb3:train_ppobc",
+        other_backends={"jax": "workloads.learners.jax_training:train_ppobc"},
         summary="PPO warm-started from BC (the paper)",
         settings=(("ppo", PPOSettings),),
         artifact=registry.SB3_ZIP,

@@ -1,0 +1,782 @@
+"""DQN compiled in JAX with stable-baselines3 2.2's semantics, plant included (PureJaxRL's pattern).
+
+One environment, train_freq steps collected into a replay buffer, then gradient_steps
+gradient steps on minibatches sampled from it, as SB3's `DQN` with `MlpPolicy` does; each
+rule names the place in SB3's source (`stable_baselines3/...`, version 2.2.1) that decides it:
+
+- Network (dqn/policies.py QNetwork, common/torch_layers.py `create_mlp`): Linear layers of
+  `net_arch` with ReLU between them and a last Linear to the two Q-values; no initialisation
+  of its own (DQNPolicy never calls `init_weights`), so torch's nn.Linear default:
+  kaiming-uniform with a = sqrt(5) for weights, which is U(-1/sqrt(fan_in), 1/sqrt(fan_in)),
+  and the same bound for biases. The target network starts as a copy (`DQNPolicy._build`).
+- Actions (common/off_policy_algorithm.py `_sample_action`, dqn/dqn.py `predict`): uniform
+  random while the step counter is below `learning_starts` (`num_timesteps < learning_starts`),
+  then epsilon-greedy: random with probability `exploration_rate`, else the argmax of the
+  Q-values (QNetwork `_predict`, also the deterministic action).
+- Epsilon (dqn/dqn.py `_setup_model`, `_on_step`; common/utils.py `get_linear_fn`;
+  common/base_class.py `_update_current_progress_remaining`): after each step,
+  `get_linear_fn(initial, final, fraction)(1 - num_timesteps / total_timesteps)`, linear from
+  initial to final over `exploration_fraction` of the whole budget, final after it; 0 before
+  the first step (DQN.__init__ sets `exploration_rate = 0.0`), which matters only when
+  learning_starts is 0 (`exploration_rate`).
+- Collection and training (common/off_policy_algorithm.py `learn`, `collect_rollouts`,
+  common/utils.py `should_collect_more_steps`): rounds of `train_freq` steps while the step
+  counter is below the budget, so `ceil(budget / train_freq)` rounds (`total_rounds`); after a
+  round, `gradient_steps` gradient steps when `num_timesteps > learning_starts` (strictly).
+- Target network (dqn/dqn.py `_on_step`, common/utils.py `polyak_update`): after every
+  step, when the call count (`_n_calls`, the step counter with one environment) is a
+  multiple of `target_update_interval`, target = (1 - tau) target + tau online, with tau 1
+  a copy. The online network does not change while a round collects, so the copies of a
+  round are applied once it has collected, before its gradient steps.
+- Replay buffer (common/buffers.py `ReplayBuffer.add`, `BaseBuffer.sample`, `_get_samples`):
+  circular, of `buffer_size` transitions (one environment), written in step order; samples
+  `batch_size` indices uniformly with replacement among those filled
+  (`np.random.randint(0, upper_bound, size=batch_size)`, upper_bound the capacity once full).
+  The next observation of an episode's last step is the observation it ended in
+  (`_store_transition` takes `terminal_observation`, DummyVecEnv's observation before the
+  reset). A sample's `dones` are `dones * (1 - timeouts)` with `handle_timeout_termination`:
+  DummyVecEnv marks `TimeLimit.truncated = truncated and not terminated`, so the 100-step
+  truncation bootstraps and only a termination does not; `horizon_as_termination` (sb3.py's
+  `HorizonAsTermination`) makes the horizon a termination.
+- Loss (dqn/dqn.py `train`): target r + (1 - done) gamma max_a' Q_target(s', a'); smooth L1
+  (Huber with beta 1, `F.smooth_l1_loss`, mean over the batch) between it and Q(s, a);
+  gradients clipped to a global norm of `max_grad_norm` (10) as `clip_grad_norm_` does; Adam
+  with torch's defaults (DQNPolicy's `optimizer_kwargs` is {}: eps 1e-8) and a constant rate.
+- Demonstrations (workloads/learners/sb3.py `preload_replay_buffer`): dqnrb adds them to
+  the buffer before learning with `ReplayBuffer.add`, so they count towards its capacity
+  and online transitions overwrite them in circular order once it is full; a step cut by
+  the horizon is a time-limit truncation (it bootstraps), or a termination under
+  `horizon_as_termination`.
+
+The random streams are JAX's, not torch's and numpy's: a run equals SB3's in distribution,
+not draw for draw. A round's random numbers come from one threefry draw (`round_draws`),
+replay indices as words modulo the stored count (`uniform_below`).
+
+Training is a pure function of an explicit state (`TrainState`, a pytree of arrays, the
+replay buffer's fixed-capacity arrays included), run in chunks of whole rounds:
+`train_chunk(state, n)` is one compiled program for any n (a loop over a traced count of
+rounds, each a scan over its steps and one over its gradient steps), so the caller evaluates
+and checkpoints between chunks, and any cut of the same rounds into chunks gives the same
+state bit for bit; `train_chunk(state, n, donate=True)` writes into the state's replay buffer
+in place instead of copying it (a training that evaluates between chunks wants it). `save_state`
+and `load_state` write and read a state as named arrays (np.savez, loaded without pickle).
+`evaluation_points` says after how many rounds SB3's evaluation callback would have seen the
+Q-network at each multiple of eval_freq.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+from envs import jax_runtime
+
+jax_runtime.configure()
+
+import jax  # noqa: E402  (after configure: XLA reads its flags when JAX starts its backend)
+import jax.numpy as jnp  # noqa: E402
+import optax  # noqa: E402
+from jax import lax  # noqa: E402
+from jax.flatten_util import ravel_pytree  # noqa: E402
+
+from envs import jax_plant  # noqa: E402
+from envs.jax_env import SortingPlantJax  # noqa: E402
+from envs.params import OBS_SIZE  # noqa: E402
+from envs.settings import above_zero, probability  # noqa: E402
+from workloads.learners.jax_ppo import (  # noqa: E402
+    clip_by_global_norm_like_torch,
+    core_returns,
+    episode_returns,
+    save_state,
+    state_arrays,
+)
+from workloads.learners.sb3_settings import DQNSettings  # noqa: E402
+
+if TYPE_CHECKING:
+    from envs.params import PlantParams
+    from workloads.demos import Transitions
+
+__all__ = [
+    "DQNConfig",
+    "JaxDQN",
+    "JaxQAgent",
+    "TrainState",
+    "core_returns",
+    "evaluation_points",
+    "load_state",
+    "make_train",
+    "save_state",
+    "state_arrays",
+    "total_rounds",
+]
+
+N_ACTIONS = 2
+ADAM_EPS = 1e-8
+"""torch.optim.Adam's default epsilon: DQNPolicy passes no optimizer_kwargs (common/policies.py)."""
+HUBER_BETA = 1.0
+"""F.smooth_l1_loss's default beta: quadratic below 1, linear above."""
+
+
+@dataclass(frozen=True)
+class DQNConfig(DQNSettings):
+    """DQNSettings (the settings the SB3 backend trains with, and their checks) and the knobs
+    of SB3 2.2's DQN that the project leaves at SB3's defaults; `from_settings` reads them
+    from a DQNSettings or any object or mapping with these names."""
+
+    tau: float = 1.0
+    """Soft update coefficient of the target network (1: a copy every target_update_interval steps)."""
+    max_grad_norm: float = 10.0
+    """Global norm the gradients are clipped to."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        probability(self, "tau")
+        above_zero(self, "max_grad_norm")
+
+    @classmethod
+    def from_settings(cls, settings: Any) -> DQNConfig:
+        names = [f.name for f in dataclasses.fields(cls)]
+        if isinstance(settings, Mapping):
+            values = {name: settings[name] for name in names if name in settings}
+        else:
+            values = {name: getattr(settings, name) for name in names if hasattr(settings, name)}
+        if "net_arch" in values:
+            values["net_arch"] = tuple(int(width) for width in values["net_arch"])
+        return cls(**values)
+
+
+def total_rounds(budget: int, train_freq: int) -> int:
+    """Collection rounds SB3's `learn(total_timesteps=budget)` runs: it collects train_freq
+    steps at a time while the step counter is below the budget."""
+    return -(-int(budget) // int(train_freq))
+
+
+def evaluation_points(budget: int, train_freq: int, eval_freq: int) -> list[tuple[int, int]]:
+    """(env step, rounds done) of each evaluation SB3's callback makes: at every multiple of
+    eval_freq up to the last step collected, with the Q-network collecting that step, which
+    has had the gradient steps of ceil(step / train_freq) - 1 rounds."""
+    last_step = total_rounds(budget, train_freq) * train_freq
+    return [(step, -(-step // train_freq) - 1) for step in range(eval_freq, last_step + 1, eval_freq)]
+
+
+def last_linear_step(budget: int, fraction: float) -> int:
+    """The last step count at which get_linear_fn still interpolates, computed with SB3's
+    float64 arithmetic ((1 - progress_remaining) > end_fraction gives the final rate), so
+    that the compiled schedule switches to the final rate on the same step."""
+
+    def interpolates(steps: int) -> bool:
+        return not (1 - (1.0 - float(steps) / float(budget))) > fraction
+
+    steps = int(fraction * budget)
+    while steps > 0 and not interpolates(steps):
+        steps -= 1
+    while interpolates(steps + 1):
+        steps += 1
+    return steps
+
+
+def exploration_rate(timesteps, budget: int, config: DQNSettings) -> jax.Array:
+    """Epsilon of the action taken with `timesteps` env steps done (float32, any shape):
+    SB3's exploration_rate then, get_linear_fn(initial, final, fraction) of the progress
+    remaining 1 - timesteps / budget, and 0 before the first step."""
+    timesteps = jnp.asarray(timesteps)
+    start, end, fraction = config.exploration_initial_eps, config.exploration_final_eps, config.exploration_fraction
+    progress_done = timesteps.astype(jnp.float32) / jnp.float32(budget)
+    # Where it interpolates, the fraction is above 0 (the schedule is read after a step).
+    linear = start + progress_done * (end - start) / max(fraction, np.finfo(np.float32).tiny)
+    rate = jnp.where(timesteps > last_linear_step(budget, fraction), jnp.float32(end), linear)
+    return jnp.where(timesteps == 0, 0.0, rate).astype(jnp.float32)
+
+
+# The Q-network: a plain function over a list of layers (kernels are (in, out), torch's weight transposed).
+
+
+def init_params(key: jax.Array, net_arch: Sequence[int]) -> list[dict]:
+    """A fresh Q-network initialised as torch's nn.Linear is: weights and biases uniform in
+    +-1/sqrt(fan_in)."""
+    sizes = [OBS_SIZE, *net_arch, N_ACTIONS]
+    keys = jax.random.split(key, 2 * (len(sizes) - 1))
+    layers = []
+    for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        bound = 1.0 / math.sqrt(n_in)
+        kernel = jax.random.uniform(keys[2 * i], (n_in, n_out), jnp.float32, -bound, bound)
+        bias = jax.random.uniform(keys[2 * i + 1], (n_out,), jnp.float32, -bound, bound)
+        layers.append({"kernel": kernel, "bias": bias})
+    return layers
+
+
+def q_values(params: list[dict], obs: jax.Array) -> jax.Array:
+    """Q-values (..., 2) of observations (..., 33)."""
+    x = obs
+    for layer in params[:-1]:
+        x = jax.nn.relu(x @ layer["kernel"] + layer["bias"])
+    return x @ params[-1]["kernel"] + params[-1]["bias"]
+
+
+def act(params: list[dict], obs: jax.Array) -> jax.Array:
+    """The greedy action (SB3's predict(deterministic=True)): the argmax of the Q-values,
+    the first on a tie as torch's argmax."""
+    return jnp.argmax(q_values(params, obs), axis=-1).astype(jnp.int32)
+
+
+def params_from_state_dict(
+    state_dict: Mapping[str, Any], net_arch: Sequence[int], prefix: str = "q_net.q_net"
+) -> list[dict]:
+    """JAX parameters from the torch state dict of an SB3 DQNPolicy (`prefix` "q_net.q_net",
+    or "q_net_target.q_net" for its target network). ValueError naming the first key that
+    is missing or has another shape than net_arch gives."""
+    sizes = [OBS_SIZE, *net_arch, N_ACTIONS]
+
+    def array(key: str, shape: tuple[int, ...]) -> np.ndarray:
+        if key not in state_dict:
+            raise ValueError(f"state dict has no {key!r}; it is not a DQN policy of this architecture")
+        tensor = state_dict[key]
+        value = np.asarray(tensor.detach().cpu().numpy() if hasattr(tensor, "detach") else tensor, np.float32)
+        if value.shape != shape:
+            raise ValueError(f"state dict's {key!r} has shape {value.shape}, expected {shape}")
+        return value
+
+    # nn.Sequential(Linear, ReLU, Linear, ReLU, ..., Linear): the linear layers are at even indices.
+    return [
+        {
+            "kernel": jnp.asarray(array(f"{prefix}.{2 * i}.weight", (n_out, n_in)).T),
+            "bias": jnp.asarray(array(f"{prefix}.{2 * i}.bias", (n_out,))),
+        }
+        for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True))
+    ]
+
+
+# The replay buffer: one float32 row per transition, so that a sample is one gather of
+# contiguous memory (a buffer of a million transitions is far larger than the caches).
+
+OBS_COLUMNS = slice(0, OBS_SIZE)
+NEXT_OBS_COLUMNS = slice(OBS_SIZE, 2 * OBS_SIZE)
+ACTION_COLUMN = 2 * OBS_SIZE
+REWARD_COLUMN = ACTION_COLUMN + 1
+TERMINAL_COLUMN = REWARD_COLUMN + 1
+ROW_SIZE = TERMINAL_COLUMN + 1
+"""A row: obs (33), next_obs (33), action, reward, terminal (0 or 1, exact in float32)."""
+
+
+class Batch(NamedTuple):
+    """Transitions (B of them): SB3's ReplayBufferSamples. obs, next_obs (B, 33) float32,
+    action (B,) int32, reward (B,) float32, terminal (B,) bool: what a sample's `dones` are
+    (done and not a time-limit truncation), so the target does not bootstrap."""
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array
+    terminal: jax.Array
+
+    @classmethod
+    def from_rows(cls, rows: jax.Array) -> Batch:
+        return cls(
+            obs=rows[..., OBS_COLUMNS],
+            action=rows[..., ACTION_COLUMN].astype(jnp.int32),
+            reward=rows[..., REWARD_COLUMN],
+            next_obs=rows[..., NEXT_OBS_COLUMNS],
+            terminal=rows[..., TERMINAL_COLUMN] > 0.5,
+        )
+
+    def rows(self) -> jax.Array:
+        """The transitions as buffer rows (..., ROW_SIZE) float32."""
+        scalars = jnp.stack([jnp.asarray(c, jnp.float32) for c in (self.action, self.reward, self.terminal)], axis=-1)
+        observations = [jnp.asarray(self.obs, jnp.float32), jnp.asarray(self.next_obs, jnp.float32)]
+        return jnp.concatenate([*observations, scalars], axis=-1)
+
+
+class ReplayBuffer(NamedTuple):
+    """SB3's ReplayBuffer for one environment, of capacity C: rows (C, ROW_SIZE) float32,
+    one transition each (`transitions()` reads them as a Batch); pos: where the next
+    transition goes (int32); full: whether every row holds a transition."""
+
+    rows: jax.Array
+    pos: jax.Array
+    full: jax.Array
+
+    @property
+    def capacity(self) -> int:
+        return self.rows.shape[0]
+
+    def transitions(self) -> Batch:
+        """Every row as a transition (C of them, stored or not)."""
+        return Batch.from_rows(self.rows)
+
+
+def empty_buffer(capacity: int) -> ReplayBuffer:
+    return ReplayBuffer(
+        rows=jnp.zeros((capacity, ROW_SIZE), jnp.float32),
+        pos=jnp.zeros((), jnp.int32),
+        full=jnp.zeros((), jnp.bool_),
+    )
+
+
+def buffer_add(buffer: ReplayBuffer, row: jax.Array) -> ReplayBuffer:
+    """ReplayBuffer.add: the transition's row at pos, then pos moves on, back to 0 (and full) at the end."""
+    next_pos = buffer.pos + 1
+    wrapped = next_pos == buffer.capacity
+    return ReplayBuffer(
+        rows=lax.dynamic_update_slice_in_dim(buffer.rows, row[None, :], buffer.pos, axis=0),
+        pos=jnp.where(wrapped, 0, next_pos).astype(jnp.int32),
+        full=buffer.full | wrapped,
+    )
+
+
+def stored_transitions(buffer: ReplayBuffer) -> jax.Array:
+    """Transitions a sample draws from: the capacity once full, else pos."""
+    return jnp.where(buffer.full, buffer.capacity, buffer.pos)
+
+
+def uniform_below(words: jax.Array, upper) -> jax.Array:
+    """Integers int32 in [0, upper) from random uint32 words: each word modulo upper, so the
+    probabilities of two integers differ by at most one part in 2**32 / upper (4,295 for a
+    million stored transitions), the bias jax.random.randint has for ranges above 2**16."""
+    return (words % jnp.maximum(jnp.asarray(upper), 1).astype(jnp.uint32)).astype(jnp.int32)
+
+
+def unit_floats(words: jax.Array) -> jax.Array:
+    """Floats (...) uniform in [0, 1) from random uint32 words, as jax.random.uniform makes them."""
+    mantissas = lax.shift_right_logical(words, jnp.uint32(9)) | jnp.uint32(0x3F800000)
+    return lax.bitcast_convert_type(mantissas, jnp.float32) - 1.0
+
+
+def buffer_sample(buffer: ReplayBuffer, words: jax.Array) -> Batch:
+    """A batch of transitions drawn uniformly with replacement among those stored, one for
+    each random uint32 word (B,) (BaseBuffer.sample's np.random.randint(0, upper_bound))."""
+    return Batch.from_rows(buffer.rows[uniform_below(words, stored_transitions(buffer))])
+
+
+def preload_buffer(
+    buffer: ReplayBuffer, demonstrations: Transitions, horizon_as_termination: bool = False
+) -> ReplayBuffer:
+    """The buffer after every demonstration transition is added in order, as sb3.py's
+    `preload_replay_buffer` adds them (each counts towards the capacity; with more than the
+    capacity, the last ones stay, in circular order). A truncated step bootstraps unless
+    `horizon_as_termination`."""
+    n = len(demonstrations)
+    if n == 0:
+        return buffer
+    capacity = buffer.capacity
+    truncated = np.asarray(demonstrations.truncated, bool)
+    done = np.asarray(demonstrations.terminated, bool) | truncated
+    timeout = truncated & (not horizon_as_termination)
+    kept = np.arange(max(n - capacity, 0), n)
+    transitions = Batch(
+        obs=np.asarray(demonstrations.obs, np.float32)[kept],
+        action=np.asarray(demonstrations.action, np.int32)[kept],
+        reward=np.asarray(demonstrations.reward, np.float32)[kept],
+        next_obs=np.asarray(demonstrations.next_obs, np.float32)[kept],
+        terminal=(done & ~timeout)[kept],
+    )
+    positions = jnp.asarray((int(buffer.pos) + kept) % capacity)
+    end = int(buffer.pos) + n
+    return ReplayBuffer(
+        rows=buffer.rows.at[positions].set(transitions.rows()),
+        pos=jnp.int32(end % capacity),
+        full=jnp.bool_(bool(buffer.full) or end >= capacity),
+    )
+
+
+# The loss and one gradient step.
+
+
+def td_target(target_params: list[dict], batch: Batch, gamma: float) -> jax.Array:
+    """r + (1 - done) gamma max_a' Q_target(s', a'), (B,), as DQN.train computes it."""
+    next_q = q_values(target_params, batch.next_obs).max(axis=-1)
+    return batch.reward + (1.0 - batch.terminal.astype(jnp.float32)) * gamma * next_q
+
+
+def smooth_l1(difference: jax.Array) -> jax.Array:
+    """F.smooth_l1_loss's elementwise term with beta 1."""
+    size = jnp.abs(difference)
+    return jnp.where(size < HUBER_BETA, 0.5 * difference**2 / HUBER_BETA, size - 0.5 * HUBER_BETA)
+
+
+def dqn_loss(params: list[dict], target_params: list[dict], batch: Batch, gamma: float) -> tuple[jax.Array, jax.Array]:
+    """DQN.train's loss on one batch, and the mean Q(s, a) of the batch."""
+    target = lax.stop_gradient(td_target(target_params, batch, gamma))
+    current = jnp.take_along_axis(q_values(params, batch.obs), batch.action[:, None], axis=1)[:, 0]
+    return smooth_l1(current - target).mean(), lax.stop_gradient(current.mean())
+
+
+def _optimizer(config: DQNConfig) -> optax.GradientTransformation:
+    return optax.adam(config.learning_rate, b1=0.9, b2=0.999, eps=ADAM_EPS)
+
+
+def init_optimizer(params: list[dict], config: DQNConfig):
+    """Adam's state for the network: its moments over the parameters as one flat vector."""
+    return _optimizer(config).init(ravel_pytree(params)[0])
+
+
+def gradient_step(params: list[dict], opt_state, target_params: list[dict], batch: Batch, config: DQNConfig):
+    """One step of DQN.train's loop: the loss's gradients, clipped, then Adam.
+    Returns (params, opt_state, loss, mean Q(s, a))."""
+    (loss, q_mean), grads = jax.value_and_grad(dqn_loss, has_aux=True)(params, target_params, batch, config.gamma)
+    # One flat vector: the same arithmetic as leaf by leaf, in a few compiled kernels instead of dozens.
+    flat_grads, unravel = ravel_pytree(grads)
+    flat_grads = clip_by_global_norm_like_torch(flat_grads, config.max_grad_norm)
+    updates, opt_state = _optimizer(config).update(flat_grads, opt_state)
+    return optax.apply_updates(params, unravel(updates)), opt_state, loss, q_mean
+
+
+def polyak_update(target_params: list[dict], params: list[dict], tau: float) -> list[dict]:
+    """common/utils.py polyak_update: target * (1 - tau), then + tau * online."""
+    return jax.tree.map(lambda target, online: target * (1 - tau) + tau * online, target_params, params)
+
+
+# The training state.
+
+
+class TrainState(NamedTuple):
+    """Everything a training carries from one round to the next (a pytree of arrays).
+
+    params, target_params, opt_state: the Q-network, its target and Adam's moments; buffer:
+    the replay buffer; env_state, obs: the plant and the observation the next round starts
+    from (episodes run on across rounds, as in SB3); episode_return: reward so far in the
+    current training episode (float32, for metrics); key: the raw uint32 PRNG key the next
+    round draws from; timesteps: env steps done (SB3's num_timesteps, and its _n_calls with
+    one environment); rounds: collection rounds done; gradient_steps: gradient steps done
+    (SB3's _n_updates); all int32.
+    """
+
+    params: list
+    target_params: list
+    opt_state: Any
+    buffer: ReplayBuffer
+    env_state: jax_plant.EnvState
+    obs: jax.Array
+    episode_return: jax.Array
+    key: jax.Array
+    timesteps: jax.Array
+    rounds: jax.Array
+    gradient_steps: jax.Array
+
+
+# What train_chunk sums over its rounds: the loss and mean Q(s, a) of each gradient step
+# (divide by `gradient_steps` for means), the gradient steps taken, the target updates
+# (one per multiple of target_update_interval passed), the actions drawn at random
+# (warm-up and epsilon), the training episodes finished and the sum of their returns.
+METRIC_NAMES = (
+    "loss",
+    "q_value",
+    "gradient_steps",
+    "target_updates",
+    "random_actions",
+    "episodes",
+    "episode_return_sum",
+)
+
+
+class RoundDraws(NamedTuple):
+    """The random numbers of one round (T = train_freq steps, G gradient steps of B samples):
+    next_key (2,) uint32, the key of the next round; coins (T,) float32 in [0, 1), an action
+    is random when its coin is below epsilon; random_actions (T,) int32, uniform in {0, 1};
+    reset_keys (T, 2) uint32, the scenario draw of a reset after the step; index_words
+    (G, B) uint32, the replay rows of each gradient step (`buffer_sample`)."""
+
+    next_key: jax.Array
+    coins: jax.Array
+    random_actions: jax.Array
+    reset_keys: jax.Array
+    index_words: jax.Array
+
+
+def round_draws(key: jax.Array, train_freq: int, gradient_steps: int, batch_size: int) -> RoundDraws:
+    """A round's random numbers from one threefry draw of `key` (on the CPU each draw is a loop
+    of its own, so drawing them apart costs more than the plant's step)."""
+    sizes = (2, train_freq, train_freq, 2 * train_freq, gradient_steps * batch_size)
+    words = jax.random.bits(key, (sum(sizes),), jnp.uint32)
+    next_key, coins, actions, resets, indices = jnp.split(words, np.cumsum(sizes)[:-1])
+    return RoundDraws(
+        next_key=next_key,
+        coins=unit_floats(coins),
+        random_actions=lax.shift_right_logical(actions, jnp.uint32(31)).astype(jnp.int32),
+        reset_keys=resets.reshape(train_freq, 2),
+        index_words=indices.reshape(gradient_steps, batch_size),
+    )
+
+
+@dataclass(frozen=True)
+class JaxDQN:
+    """A compiled DQN for one plant, seed pools and settings (see `make_train`).
+
+    init_state(seed, demonstrations=None, params=None) -> TrainState; train_chunk(state,
+    n_rounds, donate=False) -> (state, metrics): n_rounds rounds, each train_freq env steps
+    and, past learning_starts, gradient_steps gradient steps; metrics are sums over the
+    chunk (METRIC_NAMES). evaluate(params) -> (actions (E, T) int32, rewards (E, T) float32)
+    of the greedy policy, one episode per eval seed from a reset. total_rounds: the budget's
+    rounds.
+    """
+
+    config: DQNConfig
+    train_params: jax_plant.EnvParams
+    eval_params: jax_plant.EnvParams
+    eval_seeds: tuple[int, ...]
+    budget: int
+    _init: Any
+    _chunk: Any
+    _chunk_donating: Any
+    _evaluate: Any
+
+    @property
+    def total_rounds(self) -> int:
+        return total_rounds(self.budget, self.config.train_freq)
+
+    @property
+    def env_steps_per_round(self) -> int:
+        return self.config.train_freq
+
+    def init_state(
+        self, seed: int, demonstrations: Transitions | None = None, params: list[dict] | None = None
+    ) -> TrainState:
+        """The state before the first round: a Q-network from `seed` (or `params`) and its
+        copy as the target, a fresh Adam, an empty replay buffer of buffer_size transitions
+        (holding `demonstrations` first, for dqnrb), a reset plant on a scenario drawn from
+        the train seeds."""
+        state = self._init(jax.random.PRNGKey(int(seed)), self.train_params)
+        if params is not None:
+            state = state._replace(
+                params=params,
+                target_params=jax.tree.map(jnp.array, params),
+                opt_state=init_optimizer(params, self.config),
+            )
+        if demonstrations is not None:
+            state = state._replace(
+                buffer=preload_buffer(state.buffer, demonstrations, self.config.horizon_as_termination)
+            )
+        return state
+
+    def train_chunk(self, state: TrainState, n_rounds: int, donate: bool = False) -> tuple[TrainState, dict]:
+        """n_rounds rounds from `state`. donate=True writes into `state`'s replay buffer in
+        place, which is then unusable (the rest of `state` stays valid); otherwise every call
+        copies the buffer (276 MB for a million transitions, a tenth of a second or more), which
+        matters when a training evaluates between chunks. Both compute the same bits."""
+        n_rounds = jnp.int32(n_rounds)
+        if donate:
+            return self._chunk_donating(state.buffer, state._replace(buffer=None), n_rounds, self.train_params)
+        return self._chunk(state, n_rounds, self.train_params)
+
+    def evaluate(self, params: list[dict]) -> tuple[jax.Array, jax.Array]:
+        return self._evaluate(params, self.eval_params)
+
+    def eval_returns(self, params: list[dict]) -> np.ndarray:
+        """Returns (E,) float64 of the greedy policy on the eval seeds, summed exactly in
+        hundredths (jax_ppo.episode_returns): the core's returns of the same actions."""
+        _, rewards = self.evaluate(params)
+        return episode_returns(np.asarray(rewards))
+
+
+def make_train(
+    settings: Any,
+    train_seeds: Sequence[int],
+    eval_seeds: Sequence[int],
+    budget: int,
+    plant: PlantParams | None = None,
+    horizon: int = jax_plant.HORIZON,
+) -> JaxDQN:
+    """Compiled DQN (SB3 2.2's semantics) on SortingPlantJax: episodes draw their scenario
+    from `train_seeds`; evaluation plays one episode on each of `eval_seeds`; `budget` env
+    steps give `total_rounds(budget, train_freq)` rounds and set the exploration schedule.
+    `settings`: a DQNSettings (or any object or mapping with its field names, and optionally
+    tau and max_grad_norm); its horizon_as_termination decides the episode end."""
+    config = DQNConfig.from_settings(settings)
+    budget = int(budget)
+    if budget < 1:
+        raise ValueError(f"budget must be at least 1 env step, got {budget}")
+    hat = config.horizon_as_termination
+    env = SortingPlantJax(list(train_seeds), plant, horizon, hat)
+    eval_params = jax_plant.make_env_params(list(eval_seeds), plant, horizon, hat)
+    train_freq, learning_starts = config.train_freq, config.learning_starts
+    interval = config.target_update_interval  # max(target_update_interval // n_envs, 1), one env
+
+    def init(key: jax.Array, env_params: jax_plant.EnvParams) -> TrainState:
+        params_key, reset_key, run_key = jax.random.split(key, 3)
+        params = init_params(params_key, config.net_arch)
+        obs, env_state = env.reset_env(reset_key, env_params)
+        zero = jnp.zeros((), jnp.int32)
+        return TrainState(
+            params=params,
+            target_params=jax.tree.map(jnp.copy, params),
+            opt_state=init_optimizer(params, config),
+            buffer=empty_buffer(config.buffer_size),
+            env_state=env_state,
+            obs=obs,
+            episode_return=jnp.zeros((), jnp.float32),
+            key=run_key,
+            timesteps=zero,
+            rounds=zero,
+            gradient_steps=zero,
+        )
+
+    def collect(state: TrainState, draws: RoundDraws, env_params: jax_plant.EnvParams):
+        """train_freq steps of the exploration policy into the buffer (collect_rollouts)."""
+        params = state.params
+        steps_done = state.timesteps + jnp.arange(train_freq, dtype=jnp.int32)
+        explore = (steps_done < learning_starts) | (draws.coins < exploration_rate(steps_done, budget, config))
+
+        def env_step(carry, inputs):
+            env_state, obs, episode_return, buffer = carry
+            explores, random_action, reset_key = inputs
+            action = jnp.where(explores, random_action, act(params, obs))
+            next_obs, next_state, reward, done, info = env.step_env(reset_key, env_state, action, env_params)
+            # next_obs is the observation the step ended in (SB3's terminal_observation on a done step).
+            buffer = buffer_add(buffer, Batch(obs, action, reward, next_obs, info["terminated"]).rows())
+            episode_return = episode_return + reward
+            # A finished episode starts again on a scenario drawn from the pool (the VecEnv's auto-reset).
+            obs, env_state = lax.cond(
+                done, lambda: env.reset_env(reset_key, env_params), lambda: (next_obs, next_state)
+            )
+            carry = (env_state, obs, jnp.where(done, 0.0, episode_return), buffer)
+            return carry, (done, jnp.where(done, episode_return, 0.0))
+
+        carry = (state.env_state, state.obs, state.episode_return, state.buffer)
+        (env_state, obs, episode_return, buffer), (dones, returns) = lax.scan(
+            env_step, carry, (explore, draws.random_actions, draws.reset_keys)
+        )
+        stats = {
+            "random_actions": explore.sum().astype(jnp.float32),
+            "episodes": dones.sum().astype(jnp.float32),
+            "episode_return_sum": returns.sum(),
+        }
+        state = state._replace(
+            env_state=env_state,
+            obs=obs,
+            episode_return=episode_return,
+            buffer=buffer,
+            timesteps=state.timesteps + train_freq,
+        )
+        return state, stats
+
+    def learn(state: TrainState, index_words: jax.Array):
+        """gradient_steps steps on batches sampled from the buffer (DQN.train)."""
+
+        def one_step(carry, words):
+            params, opt_state = carry
+            batch = buffer_sample(state.buffer, words)
+            params, opt_state, loss, q_mean = gradient_step(params, opt_state, state.target_params, batch, config)
+            return (params, opt_state), (loss, q_mean)
+
+        (params, opt_state), (losses, q_means) = lax.scan(one_step, (state.params, state.opt_state), index_words)
+        return params, opt_state, losses.sum(), q_means.sum()
+
+    def skip(state: TrainState, index_words: jax.Array):
+        return state.params, state.opt_state, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)
+
+    def one_round(state: TrainState, env_params: jax_plant.EnvParams):
+        draws = round_draws(state.key, train_freq, config.gradient_steps, config.batch_size)
+        start = state.timesteps
+        state, stats = collect(state, draws, env_params)
+        # _on_step's target updates at the multiples of the interval this round passed.
+        copies = state.timesteps // interval - start // interval
+        target_params = lax.fori_loop(
+            0, copies, lambda _, target: polyak_update(target, state.params, config.tau), state.target_params
+        )
+        state = state._replace(target_params=target_params)
+        training = state.timesteps > learning_starts
+        params, opt_state, loss_sum, q_sum = lax.cond(training, learn, skip, state, draws.index_words)
+        steps_taken = jnp.where(training, config.gradient_steps, 0).astype(jnp.int32)
+        stats |= {
+            "loss": loss_sum,
+            "q_value": q_sum,
+            "gradient_steps": steps_taken.astype(jnp.float32),
+            "target_updates": copies.astype(jnp.float32),
+        }
+        state = state._replace(
+            params=params,
+            opt_state=opt_state,
+            key=draws.next_key,
+            rounds=state.rounds + 1,
+            gradient_steps=state.gradient_steps + steps_taken,
+        )
+        return state, stats
+
+    def chunk(state: TrainState, n_rounds: jax.Array, env_params: jax_plant.EnvParams):
+        totals = {name: jnp.zeros((), jnp.float32) for name in METRIC_NAMES}
+
+        def body(_, carry):
+            state, totals = carry
+            state, stats = one_round(state, env_params)
+            return state, {name: totals[name] + stats[name] for name in METRIC_NAMES}
+
+        return lax.fori_loop(0, n_rounds, body, (state, totals))
+
+    def evaluate(params: list[dict], env_params: jax_plant.EnvParams):
+        def episode(scenario):
+            def one_step(env_state, _):
+                action = act(params, jax_plant.observe(env_state, env_params))
+                env_state, reward = jax_plant.step_plant(env_state, action, env_params)
+                return env_state, (action, reward)
+
+            _, (actions, rewards) = lax.scan(one_step, jax_plant.initial_env_state(scenario), None, length=horizon)
+            return actions, rewards
+
+        return jax.vmap(episode)(jnp.arange(env_params.seeds.shape[0], dtype=jnp.int32))
+
+    return JaxDQN(
+        config=config,
+        train_params=env.default_params,
+        eval_params=eval_params,
+        eval_seeds=tuple(int(s) for s in eval_seeds),
+        budget=budget,
+        _init=jax.jit(init),
+        _chunk=jax.jit(chunk),
+        # Only the buffer is donated: it is the one array worth not copying, and the caller
+        # keeps the rest of its state (networks to evaluate, counters).
+        _chunk_donating=jax.jit(
+            lambda buffer, state, n_rounds, env_params: chunk(state._replace(buffer=buffer), n_rounds, env_params),
+            donate_argnums=0,
+        ),
+        _evaluate=jax.jit(evaluate),
+    )
+
+
+_act = jax.jit(act)
+
+
+class JaxQAgent:
+    """A JAX Q-network driven like every other agent: predict(obs, deterministic=True) ->
+    (action, state), the greedy action, so that workloads.evaluation plays it on the
+    Gymnasium environment (KeepBest, the benchmark). Exploration is not offered:
+    deterministic=False raises."""
+
+    name = "jax_dqn"
+
+    def __init__(self, params: list[dict]) -> None:
+        self.params = params
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        from workloads.baselines import check_observations
+
+        if not deterministic:
+            raise ValueError("a JAX DQN agent acts greedily (as SB3's evaluation does); pass deterministic=True")
+        batch, single = check_observations(obs, "JAX DQN agent")
+        actions = np.asarray(_act(self.params, jnp.asarray(batch, jnp.float32))).astype(np.int64)
+        return (actions[0] if single else actions), state
+
+
+def load_state(path: Path | str, template: TrainState) -> TrainState:
+    """A state saved by `save_state`, shaped like `template` (a fresh `init_state` of the same
+    settings); read without pickle. ValueError naming a leaf that is missing or differs in
+    shape or dtype (the file is from other settings)."""
+    with np.load(path, allow_pickle=False) as stored:
+        arrays = {name: stored[name] for name in stored.files}
+    expected = state_arrays(template)  # in the order of the template's leaves
+    treedef = jax.tree_util.tree_structure(template)
+    restored = []
+    for name in expected:
+        if name not in arrays:
+            raise ValueError(f"{path}: no array {name!r}; it holds no DQN state of these settings")
+        value, wanted = arrays[name], expected[name]
+        if value.shape != wanted.shape or value.dtype != wanted.dtype:
+            raise ValueError(
+                f"{path}: {name!r} is {value.dtype}{list(value.shape)}, expected {wanted.dtype}{list(wanted.shape)}"
+            )
+        restored.append(jnp.asarray(value))
+    return jax.tree_util.tree_unflatten(treedef, restored)

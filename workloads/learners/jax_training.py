@@ -1,0 +1,212 @@
+"""The paper's learners on the compiled backend ('jax'): one training job, as the SB3 backend
+runs it, around a learner compiled in JAX (`jax_ppo` for ppo and ppobc, `jax_dqn` for dqn and
+dqnrb; bc stays in torch, imitation's, and ppobc starts from its weights).
+
+What the job does is the SB3 backend's, step for step of its schedule: an evaluation on the
+eval seeds at every multiple of eval_freq (with the policy SB3's callback would see there,
+`evaluation_points`), the best kept (`KeepBest`), a checkpoint at the first update (or
+collection round) boundary past each multiple of checkpoint_every (`Checkpoints`: a killed run resumes from it and ends
+with exactly its budget), and the paper's last step, the final and the best policy compared
+on the final evaluation episodes. Between those points the training runs as one compiled
+program (`train_chunk`), so nothing happens per step in Python.
+
+The artifact is `jax_params.npz`, the kept policy's parameters as named arrays (read without
+pickle), with agent.json naming the backend and the networks; `loading.load_agent` plays it.
+Before training, a chunk of no units and one evaluation compile the programs (or load them
+from JAX's persistent cache, envs.jax_runtime); their seconds are metrics.json's `compile_s`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workloads.artifacts import write_agent_metadata
+from workloads.learners.checkpoints import Checkpoints
+from workloads.learners.keep_best import KeepBest
+from workloads.learners.training_job import TrainingJob, finish, make_training_env
+from workloads.run_layout import BEST_PARAMS_FILE, JAX_PARAMS_FILE, JAX_STATE_FILE
+
+
+def save_params(path: Path, params: dict) -> None:
+    """A parameter pytree as named arrays ('pi/0/kernel', ...), written with np.savez."""
+    from workloads.learners import jax_ppo
+
+    with open(path, "wb") as file:
+        np.savez(file, **jax_ppo.state_arrays(params))
+
+
+def load_params(path: Path, template: dict) -> dict:
+    """Parameters written by `save_params`, shaped like `template`; ValueError naming an array
+    that is missing or of another shape (the file is of other settings)."""
+    from workloads.learners import jax_ppo
+
+    return jax_ppo.load_state(path, template)
+
+
+def train_ppo(job: TrainingJob) -> dict:
+    """PPO on the compiled backend (SB3 2.2's semantics, workloads.learners.jax_ppo)."""
+    return _train_ppo(job, "ppo", warm_start=None)
+
+
+def train_ppobc(job: TrainingJob) -> dict:
+    """PPO on the compiled backend whose policy starts from BC run k's weights (job.bc_policy):
+    BC's network is PPO's policy network, so PPO's first policy acts as BC does."""
+    from workloads.learners.loading import load_bc_state
+
+    bc_run = job.require_bc_policy("ppobc")
+    return _train_ppo(job, "ppobc", warm_start=(bc_run, load_bc_state(bc_run)))
+
+
+@dataclass(frozen=True)
+class Compiled:
+    """A compiled learner as the training job drives it."""
+
+    model: Any
+    """Its compiled program: train_chunk(state, n) -> (state, metrics), eval_returns(params)."""
+    module: Any
+    """Its module: save_state(path, state), load_state(path, template)."""
+    agent: Callable[[Any], Any]
+    """Parameters -> an agent with predict(obs, deterministic=True)."""
+    units: int
+    """Units (PPO: updates, DQN: collection rounds) of the whole budget."""
+    steps_per_unit: int
+    """Env steps one unit collects."""
+    done: Callable[[Any], int]
+    """A state -> units it has done."""
+    schedule: list[tuple[int, int]]
+    """(env step, units done) of every evaluation, as SB3's evaluation callback sees them."""
+    network: dict
+    """What agent.json says of the networks, for the loader."""
+
+
+def _ppo(job: TrainingJob) -> tuple[Compiled, Any]:
+    from workloads.learners import jax_ppo
+
+    settings = job.settings.ppo
+    model = jax_ppo.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
+    compiled = Compiled(
+        model=model,
+        module=jax_ppo,
+        agent=jax_ppo.JaxPolicyAgent,
+        units=model.total_updates,
+        steps_per_unit=model.env_steps_per_update,
+        done=lambda state: int(state.updates),
+        schedule=jax_ppo.evaluation_points(job.budget, settings.n_steps, job.settings.eval_freq),
+        network={"network": "actor_critic", "pi_arch": list(settings.pi_arch), "vf_arch": list(settings.vf_arch)},
+    )
+    return compiled, jax_ppo
+
+
+def _train_ppo(job: TrainingJob, learner: str, warm_start) -> dict:
+    job.run_dir.mkdir(parents=True, exist_ok=True)
+    compiled, jax_ppo = _ppo(job)
+    settings = job.settings.ppo
+    params, extra = None, {}
+    if warm_start is not None:
+        bc_run, bc_state = warm_start
+        params = jax_ppo.params_from_state_dict(bc_state, settings.pi_arch, settings.vf_arch)
+        extra = {"warm_start_parameters": len(bc_state), "bc_run": str(bc_run)}
+    return _train_compiled(job, learner, compiled, compiled.model.init_state(job.settings.seed, params), extra)
+
+
+def train_dqn(job: TrainingJob) -> dict:
+    """DQN on the compiled backend (SB3 2.2's semantics, workloads.learners.jax_dqn)."""
+    return _train_dqn(job, "dqn", demonstrations=None)
+
+
+def train_dqnrb(job: TrainingJob) -> dict:
+    """DQN whose replay buffer holds the demonstrations before training starts (they count
+    toward its capacity and are overwritten in turn once it is full, as in SB3)."""
+    return _train_dqn(job, "dqnrb", demonstrations=job.require_demonstrations("dqnrb"))
+
+
+def _train_dqn(job: TrainingJob, learner: str, demonstrations) -> dict:
+    from workloads.learners import jax_dqn
+
+    job.run_dir.mkdir(parents=True, exist_ok=True)
+    settings = job.settings.dqn
+    model = jax_dqn.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
+    compiled = Compiled(
+        model=model,
+        module=jax_dqn,
+        agent=jax_dqn.JaxQAgent,
+        units=model.total_rounds,
+        steps_per_unit=model.env_steps_per_round,
+        done=lambda state: int(state.rounds),
+        schedule=jax_dqn.evaluation_points(job.budget, settings.train_freq, job.settings.eval_freq),
+        network={"network": "q_network", "net_arch": list(settings.net_arch)},
+    )
+    extra = {"preloaded_transitions": len(demonstrations)} if demonstrations is not None else {}
+    return _train_compiled(job, learner, compiled, model.init_state(job.settings.seed, demonstrations), extra)
+
+
+def _train_compiled(job: TrainingJob, learner: str, compiled: Compiled, initial, extra: dict) -> dict:
+    """Train from state `initial` for the whole budget, evaluating at the schedule's points
+    and checkpointing when due, resuming from the run's checkpoint when it has one; write the
+    run directory and return its metrics."""
+    model = compiled.model
+    checkpoints = Checkpoints(job, learner)
+    best_path = job.run_dir / BEST_PARAMS_FILE
+    state = initial
+
+    def snapshot() -> Path:
+        save_params(best_path, state.params)
+        return best_path
+
+    keeper = KeepBest(job, learner, snapshot)
+    resumed = checkpoints.resumed
+    extra = {**(resumed.extra if resumed is not None else {}), **extra, "backend": "jax"}
+    if resumed is not None:
+        state = compiled.module.load_state(resumed.directory / JAX_STATE_FILE, initial)
+        checkpoints.restore_keeper(keeper)
+    started = time.perf_counter()
+    # No units and one evaluation: the programs compile (or load from the cache) here.
+    model.train_chunk(state, 0)
+    model.eval_returns(state.params)
+    compile_s = time.perf_counter() - started
+    done = compiled.done(state)
+    per = compiled.steps_per_unit
+    for step, units in [*compiled.schedule, (None, compiled.units)]:
+        if step is not None and step <= checkpoints.last_step:
+            continue  # evaluated before the checkpoint this run resumed from
+        while done < units:
+            target = _next_stop(done, units, per, checkpoints)
+            state, _ = model.train_chunk(state, target - done)
+            done = target
+            job.report(learner, timesteps=done * per)
+            if checkpoints.due(done * per) and done < compiled.units:
+                _save_checkpoint(checkpoints, keeper, compiled, state, done * per, extra)
+        if step is not None:
+            keeper.record(step, model.eval_returns(state.params))
+    final = compiled.agent(state.params)
+    kept, record = keeper.keep_better(final, lambda path: compiled.agent(load_params(path, state.params)))
+    save_params(job.run_dir / JAX_PARAMS_FILE, kept.params)
+    best_path.unlink(missing_ok=True)
+    write_agent_metadata(
+        job.run_dir, learner, make_training_env(job), JAX_PARAMS_FILE, job.plant, {"backend": "jax", **compiled.network}
+    )
+    metrics = {"env_steps": done * per, "compile_s": compile_s, **record, **extra}
+    return finish(job, learner, keeper.curve, checkpoints.started, metrics, checkpoints)
+
+
+def _next_stop(done: int, until: int, steps_per_update: int, checkpoints: Checkpoints) -> int:
+    """The update count the next chunk trains to: `until`, or earlier where a checkpoint falls
+    due (the first update boundary past a multiple of checkpoint_every)."""
+    if checkpoints.every <= 0:
+        return until
+    step = done * steps_per_update
+    next_multiple = (step // checkpoints.every + 1) * checkpoints.every
+    return min(until, -(-next_multiple // steps_per_update))
+
+
+def _save_checkpoint(checkpoints: Checkpoints, keeper: KeepBest, compiled: Compiled, state, step: int, extra) -> None:
+    def write_files(directory: Path) -> None:
+        compiled.module.save_state(directory / JAX_STATE_FILE, state)
+
+    checkpoints.save(step, keeper, {"units": compiled.done(state)}, write_files, extra)
