@@ -1,0 +1,84 @@
+# The documentation site: `mkdocs serve` to read it while editing, `mkdocs build --strict` to
+# build it into build/site (tests/test_docs_site.py builds it the same way). The reference pages
+# under docs/reference/ are written by `python -m orchestrator.docs_reference`.
+site_name: evodemo
+site_description: GA demonstrations for reinforcement learning on an industrial sorting plant, orchestrated on Ray
+site_dir: build/site
+docs_dir: docs
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - navigation.footer
+    - search.highlight
+    - content.code.copy
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: light mode
+
+extra_css:
+  - stylesheets/extra.css
+
+plugins:
+  - search
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Concepts:
+      - The sorting plant: concepts/plant.md
+      - Demonstrations and the store: concepts/demonstrations.md
+      - The learners: concepts/learners.md
+      - Runs and statistics: concepts/runs-and-statistics.md
+      - Seed sets and the final seeds: concepts/final-seeds.md
+  - Guides:
+      - Writing configs: guides/configs.md
+      - A study on a Ray cluster: guides/cluster.md
+      - Object storage: guides/object-storage.md
+      - Tuning: guides/tuning.md
+      - Adding a learner: guides/adding-a-learner.md
+      - Compare your learner against ours: guides/compare-your-learner.md
+      - Adding a teacher: guides/adding-a-teacher.md
+      - The store from pandas, DuckDB, Ray Data, imitation and Minari: guides/store-from-python.md
+      - Resuming long runs: guides/resuming.md
+  - Reference:
+      - Command line: reference/cli.md
+      - Config: reference/config.md
+      - Demonstration store: reference/store.md
+      - Code layout: reference/layout.md
+  - Results:
+      - The replicated study: results/index.md
+      - "Question 1: the paper's six findings": results/question-1.md
+      - "Question 2: why DQNRB differed": results/question-2.md
+      - "Question 3: bcpi against PPOBC": results/question-3.md
+      - "Question 4: learners beyond the paper": results/question-4.md
+      - "Question 5: a better teacher?": results/question-5.md
+      - "Question 6: where the student stands": results/question-6.md
+      - The teachers and the tuned GA: results/teachers.md
+      - "Older: the single-run study": results/single-run.md
+  - Performance: performance.md
+  - Reliability: reliability.md
+  - Security: security.md
