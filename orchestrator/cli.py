@@ -7,12 +7,12 @@ import contextlib
 import os
 import signal
 import sys
+from dataclasses import replace
 
 import numpy as np
 
 from envs.settings import EvodemoError
 from orchestrator.errors import UserError, environment_refusal
-from orchestrator.run_storage import shown_below
 from orchestrator.store.files import printable, redact
 
 INTERNAL_ERROR = 3
@@ -207,7 +207,21 @@ def _add_cluster_options(parser) -> None:
 def _load_config(args):
     from orchestrator.config import load_config
 
-    return load_config(args.config)
+    config = load_config(args.config)
+    if getattr(args, "backend", None) is not None:
+        config = replace(config, train=replace(config.train, backend=args.backend))
+    return config
+
+
+def _add_backend_option(parser) -> None:
+    from workloads.learners.registry import BACKENDS
+
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        help="train the learners that have it on this backend (overrides train.backend): sb3, the reference; "
+        "jax, the whole training loop compiled",
+    )
 
 
 def _store_location(args, config) -> str:
@@ -474,7 +488,7 @@ def _add_train_command(commands) -> None:
     train = commands.add_parser("train", help="train learners from the demonstration store")
     _add_config_option(train)
     from workloads.learners import registry
-    from workloads.learners.common import MAX_RUNS, MAX_TIMESTEPS
+    from workloads.learners.train_settings import MAX_RUNS, MAX_TIMESTEPS
 
     train.add_argument(
         "--algo",
@@ -489,11 +503,13 @@ def _add_train_command(commands) -> None:
     )
     train.add_argument("--runs", type=_count(MAX_RUNS), help="independent runs per learner (overrides train.runs)")
     train.add_argument("--out", help="directory of the learners' run directories (default runs/<name>/models)")
+    _add_backend_option(train)
     _add_cluster_options(train)
     train.set_defaults(handler=_train)
 
 
 def _train(args) -> int:
+    from orchestrator.run_dir import RunDir
     from orchestrator.train_runs import parse_algos, train
 
     config = _load_config(args)
@@ -513,9 +529,10 @@ def _train(args) -> int:
     if report.skipped:
         print(f"{len(report.skipped)} run(s) already trained with these settings, skipped: {', '.join(report.skipped)}")
     for key, metrics in report.metrics.items():
+        where = RunDir.named(out).child(*key.split("/"))
         print(
             f"{key:>14}: eval return {metrics.get('kept_eval_return', float('nan')):.2f} "
-            f"(kept the {metrics.get('kept')} model), {metrics['wall_s']:.0f} s -> {shown_below(out, *key.split('/'))}"
+            f"(kept the {metrics.get('kept')} model), {metrics['wall_s']:.0f} s -> {where}"
         )
     for key, error in report.failed.items():
         print(f"{key:>14}: FAILED: {redact(error)}", file=sys.stderr)
@@ -524,7 +541,7 @@ def _train(args) -> int:
 
 
 def _add_study_commands(commands) -> None:
-    from workloads.learners.common import MAX_RUNS
+    from workloads.learners.train_settings import MAX_RUNS
 
     benchmark = commands.add_parser("benchmark", help="every agent on the held-out benchmark seeds")
     _add_config_option(benchmark)
@@ -551,6 +568,7 @@ def _add_study_commands(commands) -> None:
     run.add_argument(
         "--final", action="store_true", help="also benchmark on the final test seeds (final_seeds), for the headline"
     )
+    _add_backend_option(run)
     _add_cluster_options(run)
     run.set_defaults(handler=_run)
 
@@ -629,11 +647,13 @@ def _add_tune_command(commands) -> None:
     tune.add_argument("--out", help="study directory (default runs/<name>/tune-<target>)")
     tune.add_argument("--resume", action="store_true", help="continue an interrupted study in --out")
     tune.add_argument("--store", help="demonstration store, for the learners that learn from demonstrations")
+    _add_backend_option(tune)
     tune.add_argument("--address", help="Ray cluster to join")
     tune.set_defaults(handler=_tune)
 
 
 def _tune(args) -> int:
+    from orchestrator.run_dir import RunDir
     from orchestrator.tuning import (
         check_space_limits,
         check_study_demonstrations,
@@ -642,6 +662,7 @@ def _tune(args) -> int:
         parse_space,
         run_tuning_study,
     )
+    from workloads.run_layout import BEST_SETTINGS_FILE, HELD_OUT_FILE
 
     config = _load_config(args)
     where = f"{' + '.join(args.config)}: tune.space"
@@ -664,14 +685,14 @@ def _tune(args) -> int:
         demonstrations=demonstrations,
     )
     print(f"{summary['trials']} trials {summary['statuses']}; best score {summary['best_score']:.3f}")
-    print(f"best settings: {summary['best']} -> {shown_below(out, 'best.yaml')}")
+    print(f"best settings: {summary['best']} -> {RunDir.named(out).located(BEST_SETTINGS_FILE)}")
     if args.target == "ga":
         comparison = compare_ga_on_held_out(config, summary["best"], config.benchmark_seeds, out)
         print(
             f"held-out {comparison['seeds']} seeds at {comparison['budget']} evaluations: tuned GA "
             f"{comparison['tuned_mean']:.2f} vs paper GA {comparison['paper_mean']:.2f}, difference "
             f"{comparison['mean_difference']:.2f} [{comparison['ci_low']:.2f}, {comparison['ci_high']:.2f}] "
-            f"(p={comparison['p_value']:.2g}, {comparison['verdict']}) -> {shown_below(out, 'held_out.json')}"
+            f"(p={comparison['p_value']:.2g}, {comparison['verdict']}) -> {RunDir.named(out).located(HELD_OUT_FILE)}"
         )
     return 0
 
@@ -724,6 +745,12 @@ def _add_compare_command(commands) -> None:
         "run_b changes it",
     )
     compare.add_argument("--final", action="store_true", help="compare on the final test seeds")
+    compare.add_argument(
+        "--differ-in",
+        metavar="WHAT",
+        help="comma-separated: what the two runs may differ in, the condition compared (plant, seeds, "
+        "demonstrations); otherwise compare refuses runs that differ in any of them, naming it",
+    )
     compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
     compare.add_argument("--figure", metavar="FILE", help="also plot the agents under both runs (.png, .svg, .pdf)")
     compare.add_argument(
@@ -732,6 +759,53 @@ def _add_compare_command(commands) -> None:
         help="also plot, per agent pair, the probability that run_b's agent scores above run_a's on a seed",
     )
     compare.set_defaults(handler=_compare)
+
+
+def _add_results_commands(commands) -> None:
+    export = commands.add_parser(
+        "export", help="write a run directory's results folder: what its statistics need, without weights"
+    )
+    export.add_argument("run_dir", help="run directory made by evodemo run (a path or a URI)")
+    export.add_argument("--out", required=True, help="the results folder to write (a local path, e.g. results/quick)")
+    export.set_defaults(handler=_export)
+    results = commands.add_parser("results", help="the study pages' tables and figures, generated from results/")
+    sub = results.add_subparsers(dest="results_command", required=True, parser_class=_Parser)
+    tables = sub.add_parser("tables", help="regenerate the tables and figures of the study pages from results/")
+    tables.add_argument("--results", default="results", help="the directory of results folders (default: results)")
+    tables.add_argument(
+        "--check", action="store_true", help="write nothing; exit 1 naming each page table that differs"
+    )
+    tables.set_defaults(handler=_results_tables)
+
+
+def _export(args) -> int:
+    from orchestrator.results_export import export_results
+
+    outcome = export_results(args.run_dir, args.out)
+    rows = ", ".join(f"{study} {n}" for study, n in outcome.rows.items() if n)
+    print(
+        f"exported {args.run_dir} -> {outcome.out}: {len(outcome.files)} files, {outcome.total_bytes / 1e6:.2f} MB "
+        f"(result rows: {rows or 'none'}), {outcome.wall_s:.1f} s"
+    )
+    return 0
+
+
+def _results_tables(args) -> int:
+    from orchestrator.results_pages import check_pages, write_pages
+
+    if args.check:
+        differing, skipped = check_pages(args.results)
+        for name, need in skipped:
+            print(f"skipped {name}: needs {need}")
+        for where in differing:
+            print(f"differs: {where}", file=sys.stderr)
+        return 1 if differing else 0
+    outcome = write_pages(args.results)
+    for name, need in outcome.skipped:
+        print(f"skipped {name}: needs {need}")
+    for line in outcome.written:
+        print(f"wrote {line}")
+    return 0
 
 
 def _contrasts(text: str | None) -> list[tuple[str, str]]:
@@ -750,14 +824,15 @@ def _contrasts(text: str | None) -> list[tuple[str, str]]:
 def _compare(args) -> int:
     import json
 
-    from orchestrator.report import compare_runs
+    from orchestrator.comparison import compare_runs
 
     _check_output_file(args.json, "--json")
     _check_output_file(args.figure, "--figure", figure=True)
     _check_output_file(args.improvement_figure, "--improvement-figure", figure=True)
     agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
     contrasts = _contrasts(args.contrast)
-    result = compare_runs(args.run_a, args.run_b, agents, contrasts=contrasts, final=args.final)
+    differ_in = tuple(w.strip() for w in args.differ_in.split(",") if w.strip()) if args.differ_in else ()
+    result = compare_runs(args.run_a, args.run_b, agents, contrasts=contrasts, final=args.final, differ_in=differ_in)
     seeds = "final seeds" if args.final else "benchmark seeds"
     print(f"b - a per agent over the {seeds} both benchmarked, over runs (a = {args.run_a}, b = {args.run_b})")
     for row in result["agents"]:
@@ -777,38 +852,14 @@ def _compare(args) -> int:
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(result, handle, indent=2)
-    if args.figure:
+    if args.figure or args.improvement_figure:
+        from orchestrator.comparison import comparison_figure, improvement_figure
         from workloads.evaluation.figures import save_figure_as
-        from workloads.evaluation.run_figures import conditions_figure
 
-        summaries = {f"a: {args.run_a}": result["summaries"]["a"], f"b: {args.run_b}": result["summaries"]["b"]}
-        contrast_rows = [
-            {
-                "label": f"{row['contrast']} " + ("change (b - a)" if row["in"] == "b - a" else f"in {row['in']}"),
-                **{k: row[k] for k in ("mean_difference", "ci_low", "ci_high")},
-            }
-            for row in result["contrasts"]
-        ]
-        title = f"the same agents in two runs, {seeds}"
-        save_figure_as(conditions_figure(summaries, title=title, contrasts=contrast_rows), args.figure)
-        print(f"wrote {args.figure}")
-    if args.improvement_figure:
-        from workloads.evaluation.figures import save_figure_as
-        from workloads.evaluation.run_figures import probability_of_improvement_figure
-
-        pairs = [
-            {
-                "a": f"{row['agent_b']} (b)",
-                "b": f"{row['agent_a']} (a)",
-                "probability": row["probability_b_above_a"],
-                "ci_low": row["probability_ci_low"],
-                "ci_high": row["probability_ci_high"],
-            }
-            for row in result["agents"]
-        ]
-        title = f"probability of improvement, {seeds}\na = {args.run_a}, b = {args.run_b}"
-        save_figure_as(probability_of_improvement_figure(pairs, title), args.improvement_figure)
-        print(f"wrote {args.improvement_figure}")
+        for path, draw in ((args.figure, comparison_figure), (args.improvement_figure, improvement_figure)):
+            if path:
+                save_figure_as(draw(result, args.run_a, args.run_b), path)
+                print(f"wrote {path}")
     return 0
 
 
@@ -848,6 +899,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_tune_command(commands)
     _add_teachers_command(commands)
     _add_compare_command(commands)
+    _add_results_commands(commands)
     _add_config_commands(commands)
     return parser
 
@@ -857,7 +909,7 @@ _WRITES_TO = {
     "generate": ("store",),
     "verify": ("store",),
     "compact": ("store",),
-    "export": ("minari_root",),
+    "export": ("minari_root", "out"),
     "query": ("output",),
     "plot": ("output",),
     "ga": ("plot",),
@@ -904,7 +956,7 @@ def _location_of(error: OSError, args) -> str:
     file the error names, else where the command writes (its option, or the config's default)."""
     if error.filename:
         return repr(printable(os.fsdecode(error.filename)))
-    sub = [getattr(args, f"{name}_command", None) for name in ("demos", "env", "search", "config")]
+    sub = [getattr(args, f"{name}_command", None) for name in ("demos", "env", "search", "config", "results")]
     command = next((name for name in sub if name), getattr(args, "command", None))
     for option in _WRITES_TO.get(command, ()):
         if getattr(args, option, None):

@@ -1,0 +1,267 @@
+"""Results folders: what a study's statistics need, exported from its run directory (local or
+on object storage) into a folder small enough for the repository (`evodemo export`), and read
+back by the report and by compare in place of the run directory, offline and without weights.
+
+A results folder keeps the run directory's layout (workloads.run_layout) for what it holds, so
+that the report reads both alike: config.yaml; benchmark/, the results store with the current
+row of every agent, run and seed of each study (benchmark, short horizon, final) and the
+training reference; models/<learner>/run-<k>/ with each run's records (EXPORTED_RUN_FILES).
+What it holds instead of what it leaves out: export.json (where it came from, and the
+benchmarked agents' fingerprints, which are hashes of the weights it does not keep), demos.json
+(the demonstration store's summary and the fingerprint of what the learners read) and
+demo_episodes.parquet (the store's episodes table, without its transitions).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from orchestrator.benchmark_runs import (
+    BENCHMARK,
+    FINAL,
+    REFERENCE_SCHEMA,
+    RESULTS_SCHEMA,
+    SHORT_HORIZON,
+    TRAINING_REFERENCE,
+    current_fingerprints,
+    latest_results,
+)
+from orchestrator.config import ExperimentConfig
+from orchestrator.errors import UserError, output_directory
+from orchestrator.run_dir import RunDir
+from orchestrator.store import DemoStore, ResultsStore, StoreError
+from workloads.artifacts import write_json
+from workloads.run_layout import (
+    BENCHMARK_DIR,
+    CONFIG_FILE,
+    DEMO_EPISODES_FILE,
+    DEMO_SUMMARY_FILE,
+    DEMONSTRATIONS_FILE,
+    EXPORT_FILE,
+    EXPORTED_RUN_FILES,
+    MODELS_DIR,
+    run_number,
+)
+
+FORMAT = 1
+"""The version of the results folder's layout, in its export.json."""
+STUDIES = (BENCHMARK, SHORT_HORIZON, FINAL)
+RESULTS_TABLE = "results"
+
+
+@dataclass
+class ExportOutcome:
+    out: Path
+    files: dict[str, int] = field(default_factory=dict)
+    """Path relative to the folder -> bytes."""
+    rows: dict[str, int] = field(default_factory=dict)
+    """Study -> result rows exported."""
+    wall_s: float = 0.0
+
+    @property
+    def total_bytes(self) -> int:
+        return sum(self.files.values())
+
+
+@dataclass(frozen=True)
+class Exported:
+    """What a results folder's export.json and demos.json say."""
+
+    fingerprints: dict[tuple, str]
+    """{(agent, run): fingerprint} of the agents its rows are of."""
+    demonstrations: dict | None
+    """{"summary": ..., "fingerprint": ...} of its demonstration store, None when it had none."""
+    source: str
+
+
+def exported(place: RunDir | str | Path) -> Exported | None:
+    """The record of a results folder, None for a run directory (no export.json)."""
+    place = RunDir.named(place)
+    text = place.read_text(EXPORT_FILE)
+    if text is None:
+        return None
+    record = json.loads(text)
+    fingerprints = {(row["agent"], row["run"]): row["fingerprint"] for row in record["fingerprints"]}
+    demos = place.read_text(DEMO_SUMMARY_FILE)
+    return Exported(fingerprints, json.loads(demos) if demos is not None else None, record["source"])
+
+
+def demonstration_episodes(place: RunDir, settings_id: str) -> tuple[dict, pa.Table] | None:
+    """(summary, episodes of `settings_id` by seed) of a study's demonstrations: from a results
+    folder's copy, else from its run directory's store; None when there are none."""
+    record = exported(place)
+    if record is not None:
+        if record.demonstrations is None or not place.is_file(DEMO_EPISODES_FILE):
+            return None
+        episodes = pq.read_table(io.BytesIO(place.read_bytes(DEMO_EPISODES_FILE)))
+        return record.demonstrations["summary"], episodes.filter(pc.field("settings_id") == settings_id)
+    try:
+        store = DemoStore(place.demos.text)
+    except StoreError:
+        return None
+    episodes = store.episodes(pc.field("settings_id") == settings_id).sort_by("seed")
+    if episodes.num_rows == 0:
+        return None
+    return store.summary(settings_id), episodes
+
+
+def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
+    """Write the results folder of the run directory `run_dir` (a path or a URI) into the local
+    directory `out`, replacing an earlier export there; UserError when `run_dir` is no run
+    directory with a benchmark, or `out` is a URI or a directory that is not a results folder."""
+    started = time.perf_counter()
+    place = RunDir.named(run_dir)
+    config = _study_config(place)
+    target = _export_target(out)
+    staging = target.with_name(f".{target.name}.exporting")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    outcome = ExportOutcome(target)
+    models_here = place.models.pull(exact=True) if place.exists(MODELS_DIR) else None
+    fingerprints = current_fingerprints(config, models_here)
+    (staging / CONFIG_FILE).write_text(place.read_text(CONFIG_FILE))
+    outcome.rows = _export_results_store(place, staging / BENCHMARK_DIR, fingerprints)
+    _export_runs(place, staging)
+    demos = _export_demonstrations(place, config, staging)
+    write_json(
+        staging / EXPORT_FILE,
+        {
+            "format": FORMAT,
+            "source": place.shown,
+            "config": config.name,
+            "exported_at": datetime.now(UTC).isoformat(timespec="seconds"),
+            "rows": outcome.rows,
+            "demonstrations": DEMO_SUMMARY_FILE if demos is not None else None,
+            "fingerprints": [
+                {"agent": agent, "run": run, "fingerprint": fingerprint}
+                for (agent, run), fingerprint in sorted(fingerprints.items(), key=lambda kv: (kv[0][0], kv[0][1] or -1))
+            ],
+        },
+    )
+    shutil.rmtree(target, ignore_errors=True)
+    staging.rename(target)
+    outcome.files = {
+        path.relative_to(target).as_posix(): path.stat().st_size for path in sorted(target.rglob("*")) if path.is_file()
+    }
+    outcome.wall_s = time.perf_counter() - started
+    return outcome
+
+
+def _study_config(place: RunDir) -> ExperimentConfig:
+    if not place.exists():
+        raise UserError(f"run directory {place.shown!r} does not exist")
+    config = place.config()
+    if config is None:
+        raise UserError(f"{place}: no {CONFIG_FILE}; give a run directory made by evodemo run")
+    if place.results_location() is None:
+        raise UserError(f"{place}: no {BENCHMARK_DIR}/ results; run evodemo run or evodemo benchmark there first")
+    return config
+
+
+def _export_target(out: str | Path) -> Path:
+    """The local directory to export into: new, empty, or an earlier results folder."""
+    if "://" in str(out):
+        raise UserError(f"--out {out!r}: a results folder is written on this machine (for the repository); give a path")
+    target = output_directory(out, "--out")
+    if target.is_dir() and any(target.iterdir()) and not (target / EXPORT_FILE).is_file():
+        raise UserError(f"--out {str(out)!r} holds files and no {EXPORT_FILE}; give a new or empty directory")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    return target
+
+
+def _export_results_store(place: RunDir, out: Path, fingerprints: dict[tuple, str]) -> dict[str, int]:
+    """The current row of every agent, run and seed of each study, sorted (which Parquet
+    compresses best), as one part; and the training reference as it is."""
+    source = ResultsStore(place.results_location())
+    store = ResultsStore(str(out))
+    tables = [t for t in (latest_results(source, study, fingerprints) for study in STUDIES) if t is not None]
+    rows = {}
+    if tables:
+        table = pa.concat_tables(tables).select(RESULTS_SCHEMA.names).cast(RESULTS_SCHEMA)
+        order = [("study", "ascending"), ("agent", "ascending"), ("run", "ascending"), ("seed", "ascending")]
+        table = table.sort_by(order)
+        store.append(RESULTS_TABLE, table)
+        rows = {study: int(pc.sum(pc.equal(table["study"], study)).as_py() or 0) for study in STUDIES}
+    reference = source.read(TRAINING_REFERENCE, schema=REFERENCE_SCHEMA)
+    if reference is not None and reference.num_rows:
+        store.append(TRAINING_REFERENCE, reference.sort_by([("seed", "ascending"), ("created_at", "ascending")]))
+    return rows
+
+
+def _export_runs(place: RunDir, out: Path) -> None:
+    """Each training run's records (EXPORTED_RUN_FILES), nothing else: no weights, no checkpoints."""
+    if not place.exists(MODELS_DIR):
+        return
+    for relative in place.files(MODELS_DIR):
+        parts = relative.split("/")
+        in_a_run = len(parts) == 2 or (len(parts) == 3 and run_number(parts[1]) is not None)
+        if in_a_run and parts[-1] in EXPORTED_RUN_FILES:
+            target = out / MODELS_DIR / relative
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(place.models.read_bytes(relative))
+
+
+def _export_demonstrations(place: RunDir, config: ExperimentConfig, out: Path) -> dict | None:
+    """demos.json (the store's summary, and the fingerprint of the demonstrations this config's
+    learners read) and demo_episodes.parquet; what went into demos.json (None: no store)."""
+    try:
+        store = DemoStore(place.demos.text)
+    except StoreError:
+        return None
+    settings_id = config.demo_settings_id()
+    episodes = store.episodes(pc.field("settings_id") == settings_id).sort_by("seed")
+    if episodes.num_rows == 0:
+        return None
+    selection = {"seeds": config.demo_seeds, "min_margin": config.demos.min_margin, "settings_id": settings_id}
+    try:
+        fingerprint = store.fingerprint(**selection) | {"settings_id": settings_id}
+    except StoreError:  # no accepted demonstrations: nothing a learner read
+        fingerprint = None
+    record = {"summary": store.summary(settings_id), "fingerprint": fingerprint}
+    write_json(out / DEMO_SUMMARY_FILE, record)
+    pq.write_table(episodes, out / DEMO_EPISODES_FILE, compression="zstd")
+    return record
+
+
+def demonstration_fingerprints(place: RunDir | str | Path) -> dict[str, dict]:
+    """{sha256: fingerprint} of the demonstrations a study's training runs read (their
+    demonstrations.json) and of its own store's for its config (a results folder's demos.json),
+    of a run directory or a results folder alike; empty when it has neither."""
+    place = RunDir.named(place)
+    found = {}
+    for relative in place.files(MODELS_DIR) if place.exists(MODELS_DIR) else []:
+        if relative.rsplit("/", 1)[-1] == DEMONSTRATIONS_FILE:
+            record = json.loads(place.models.read_text(relative))
+            if record and record.get("sha256"):
+                found.setdefault(record["sha256"], record)
+    own = _store_fingerprint(place)
+    if own is not None:
+        found.setdefault(own["sha256"], own)
+    return found
+
+
+def _store_fingerprint(place: RunDir) -> dict | None:
+    """The fingerprint of the demonstrations a study's config selects from its own store."""
+    record = exported(place)
+    if record is not None:
+        return (record.demonstrations or {}).get("fingerprint")
+    config = place.config() if place.exists() else None
+    if config is None:
+        return None
+    try:
+        store = DemoStore(place.demos.text)
+        settings_id = config.demo_settings_id()
+        selection = {"seeds": config.demo_seeds, "min_margin": config.demos.min_margin, "settings_id": settings_id}
+        return store.fingerprint(**selection) | {"settings_id": settings_id}
+    except StoreError:
+        return None

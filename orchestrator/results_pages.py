@@ -1,0 +1,697 @@
+"""The tables and figures of the study pages, generated from the results folders in results/
+(`evodemo results tables [--check]`, or `python -m orchestrator.results_pages [--check]`),
+never typed.
+
+A page holds each generated table between `<!-- table: NAME -->` and `<!-- /table -->`. TABLES
+says, for each NAME, which results folders it needs (results/<folder>/, written by `evodemo
+export`) and which part of their report or of a compare of them it is; FIGURES does the same
+for the files of docs/figures/ that the pages show. A table or figure whose folders are not
+there yet is skipped and named with what it needs; everything else is rebuilt from the folders
+alone (offline, without weights, without Ray).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.comparison import compare_runs, comparison_figure, improvement_figure
+from orchestrator.config import ExperimentConfig
+from orchestrator.errors import UserError
+from orchestrator.report import build_report
+from orchestrator.run_dir import RunDir
+from workloads.evaluation.figures import save_figure_as
+from workloads.learners import registry
+from workloads.run_layout import EXPORT_FILE, FIGURES_DIR, SUMMARY_FILE
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = (
+    "README.md",
+    "docs/getting-started.md",
+    *(f"docs/results/{name}.md" for name in ("question-1", "question-2", "question-3", "question-4", "question-5")),
+    "docs/results/question-6.md",
+    "docs/results/single-run.md",
+    "docs/results/teachers.md",
+)
+"""The pages that may hold generated tables, relative to the repository."""
+FIGURES_OUT = "docs/figures"
+MARKER = re.compile(r"(<!-- table: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /table -->)", flags=re.S)
+
+Rows = tuple[list[str], list[list[str]]]
+
+
+class Studies:
+    """The results folders under one directory, each reported once (in a temporary copy, so
+    that nothing is written into results/) and compared on demand."""
+
+    def __init__(self, results: str | Path) -> None:
+        self.results = Path(results)
+        self._scratch = Path(tempfile.mkdtemp(prefix="evodemo-results-"))
+        self._reported: dict[str, Path] = {}
+
+    def has(self, name: str) -> bool:
+        folder = self.results / name
+        return (folder / EXPORT_FILE).is_file() or any(folder.glob("teachers-T*.json"))
+
+    def folder(self, name: str) -> Path:
+        return self.results / name
+
+    def config(self, name: str) -> ExperimentConfig:
+        return RunDir.named(self.folder(name)).config()
+
+    def reported(self, name: str) -> Path:
+        """A copy of the folder with its report built (report.md, summary.json, figures/)."""
+        if name not in self._reported:
+            copy = self._scratch / name
+            shutil.copytree(self.folder(name), copy)
+            build_report(copy, self.config(name))
+            self._reported[name] = copy
+        return self._reported[name]
+
+    def summary(self, name: str) -> dict:
+        return json.loads((self.reported(name) / SUMMARY_FILE).read_text())
+
+    def compare(self, a: str, b: str, agents: list[str], **options) -> dict:
+        return compare_runs(self.folder(a), self.folder(b), agents, **options)
+
+    def close(self) -> None:
+        shutil.rmtree(self._scratch, ignore_errors=True)
+
+
+@dataclass(frozen=True)
+class PageTable:
+    name: str
+    needs: tuple[str, ...]
+    """The results folders (results/<name>/) it is built from."""
+    source: str
+    """Where its numbers come from, for people."""
+    build: Callable[[Studies], Rows]
+
+
+@dataclass(frozen=True)
+class PageFigure:
+    file: str
+    """Its name in docs/figures/."""
+    needs: tuple[str, ...]
+    source: str
+    draw: Callable[[Studies, Path], None]
+    """Writes the figure at the path given."""
+
+
+def _signed(value: float) -> str:
+    return f"{value:+.2f}"
+
+
+def _ci(row: dict) -> str:
+    return f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}]"
+
+
+def _p(value: float) -> str:
+    return f"{value:.2g}"
+
+
+def _confidence(studies: Studies, name: str) -> str:
+    return f"{studies.config(name).benchmark.confidence:.0%}".replace("%", " %")
+
+
+def _headline(summary: dict) -> tuple[dict, str]:
+    """The final test set's statistics when the study has them, else the benchmark's."""
+    if "final" in summary:
+        return summary["final"], "final"
+    return {"agents": summary.get("agents", []), "comparisons": summary.get("comparisons", [])}, "benchmark"
+
+
+FINDING_LABELS = {"DQNRB vs DQN": 'DQNRB vs DQN ("preloading does not help")'}
+
+
+def _findings(comparisons: list[dict]) -> list[tuple[str, dict]]:
+    """(label, comparison) of the paper's six findings: the five pairs, and the GA against the
+    closest of the paper's learners."""
+    from orchestrator.report import PAPER_FINDINGS
+
+    by_claim = {c["claim"]: c for c in comparisons}
+    found = [
+        (FINDING_LABELS.get(claim, claim), by_claim[claim])
+        for claim, _, b, _ in PAPER_FINDINGS
+        if b and claim in by_claim
+    ]
+    paper = set(registry.paper_learners())
+    ga = [c for c in comparisons if c["claim"].startswith("GA > ") and c["b"] in paper]
+    if ga:
+        closest = min(ga, key=lambda c: c["mean_difference"])
+        found.append((f"GA > every learner (closest paper learner: {closest['b'].upper()})", closest))
+    return found
+
+
+def _finding_cells(c: dict) -> list[str]:
+    return [
+        f"{c['n_runs_a']}, {c['n_runs_b']}",
+        str(c["n_seeds"]),
+        _signed(c["mean_difference"]),
+        _ci(c),
+        _p(c["adjusted_p"]),
+        c["verdict"],
+    ]
+
+
+def _study_findings(name: str) -> Callable[[Studies], Rows]:
+    def build(studies: Studies) -> Rows:
+        statistics, _ = _headline(studies.summary(name))
+        header = ["finding", "runs (a, b)", "seeds", "mean difference", f"{_confidence(studies, name)} CI"]
+        header += ["Holm p", "verdict"]
+        return header, [[label, *_finding_cells(c)] for label, c in _findings(statistics["comparisons"])]
+
+    return build
+
+
+def _study_agents(name: str) -> Callable[[Studies], Rows]:
+    def build(studies: Studies) -> Rows:
+        statistics, _ = _headline(studies.summary(name))
+        level = _confidence(studies, name)
+        rows = [
+            [
+                r["agent"],
+                str(r["n_runs"]),
+                str(r["n_seeds"]),
+                f"{r['mean']:.2f}",
+                f"[{r['mean_ci_low']:.2f}, {r['mean_ci_high']:.2f}]",
+                f"{r['iqm']:.2f}",
+                f"[{r['iqm_ci_low']:.2f}, {r['iqm_ci_high']:.2f}]",
+            ]
+            for r in statistics["agents"]
+        ]
+        return ["agent", "runs", "seeds", "mean", f"mean {level} CI", "IQM", f"IQM {level} CI"], rows
+
+    return build
+
+
+def _single_run_verdict(c: dict | None) -> str:
+    if c is None:
+        return "—"
+    return c["verdict"] if c["verdict"] == "holds" else f"{c['verdict']}, {_signed(c['mean_difference'])}"
+
+
+def _question_1(studies: Studies) -> Rows:
+    header, rows = _study_findings("paper-runs")(studies)
+    single = {c["claim"]: c for c in studies.summary("paper").get("comparisons", [])}
+    labels = {FINDING_LABELS.get(claim, claim): claim for claim in single}
+    for row in rows:
+        claim = labels.get(row[0])
+        if claim is None and row[0].startswith("GA > every learner"):
+            ga = [c for c in single.values() if c["claim"].startswith("GA > ")]
+            row.append(_single_run_verdict(min(ga, key=lambda c: c["mean_difference"]) if ga else None))
+        else:
+            row.append(_single_run_verdict(single.get(claim)))
+    return [*header, "single-run study"], rows
+
+
+def _compare_cells(row: dict, runs: str) -> list[str]:
+    return [runs, str(row["n"]), _signed(row["mean_difference"]), _ci(row), _p(row["adjusted_p"]), row["verdict"]]
+
+
+def _question_2(studies: Studies) -> Rows:
+    result = studies.compare(
+        "paper-runs", "paper-horizon-termination", ["dqn", "dqnrb"], contrasts=[("dqnrb", "dqn")], final=True
+    )
+    runs = {side: {a: s["n_runs"] for a, s in result["summaries"][side].items()} for side in ("a", "b")}
+    labels = {
+        "a": ("DQNRB - DQN, horizon as a truncation (this project)", f"{runs['a']['dqnrb']}, {runs['a']['dqn']}"),
+        "b": (
+            "DQNRB - DQN, horizon as a termination (the published flags)",
+            f"{runs['b']['dqnrb']}, {runs['b']['dqn']}",
+        ),
+        "b - a": (
+            "how much the published flags change DQNRB - DQN",
+            f"{runs['b']['dqnrb']}, {runs['b']['dqn']}, {runs['a']['dqnrb']}, {runs['a']['dqn']}",
+        ),
+    }
+    rows = [[labels[r["in"]][0], *_compare_cells(r, labels[r["in"]][1])] for r in result["contrasts"]]
+    for r in result["agents"]:
+        rows.append(
+            [f"{r['agent'].upper()}, termination - truncation", *_compare_cells(r, f"{r['runs_a']}, {r['runs_b']}")]
+        )
+    header = ["comparison", "runs", "seeds", "mean difference", f"{_confidence(studies, 'paper-runs')} CI"]
+    return [*header, "Holm p", "verdict"], rows
+
+
+def _question_3(studies: Studies) -> Rows:
+    final = studies.summary("paper-runs")["final"]
+    own = next(c for c in final["comparisons"] if c["claim"] == "bcpi > ppobc")
+    at_1m = studies.compare("paper-runs", "paper-bcpi-1m", ["ppobc:bcpi", "bc"], final=True)["agents"][0]
+    at_3m = studies.compare("paper-3m", "paper-3m", ["ppobc:bcpi"], final=True)["agents"][0]
+    rows = [
+        [
+            "each at its own budget",
+            f"{own['n_runs_b']}, {own['n_runs_a']}; {own['n_seeds']}",
+            _signed(own["mean_difference"]),
+            _ci(own),
+            _p(own["adjusted_p"]),
+            own["verdict"],
+            "`evodemo report results/paper-runs`",
+        ]
+    ]
+    for label, row, command in (
+        (
+            "at equal simulated steps, 1M each",
+            at_1m,
+            "`evodemo compare results/paper-runs results/paper-bcpi-1m --agents ppobc:bcpi,bc --final`",
+        ),
+        (
+            "at equal simulated steps, 3M each",
+            at_3m,
+            "`evodemo compare results/paper-3m results/paper-3m --agents ppobc:bcpi --final`",
+        ),
+    ):
+        cells = [f"{row['runs_a']}, {row['runs_b']}; {row['n']}", _signed(row["mean_difference"]), _ci(row)]
+        rows.append([label, *cells, _p(row["adjusted_p"]), row["verdict"], command])
+    for pair in studies.summary("paper-runs").get("training", {}).get("equal_wall_clock", []):
+        if pair[0] == "bcpi - ppobc":
+            rows.append(
+                [
+                    f"at equal wall-clock seconds, {pair[1]:.0f} s of training",
+                    "eval seeds",
+                    _signed(pair[4]),
+                    pair[5],
+                    "—",
+                    "over runs",
+                    "the training table of `evodemo report results/paper-runs`",
+                ]
+            )
+    header = ["comparison", "runs (PPOBC, bcpi), seeds", "bcpi - PPOBC", f"{_confidence(studies, 'paper-runs')} CI"]
+    return [*header, "Holm p", "verdict", "command"], rows
+
+
+QUESTION_4_PAIRS = (
+    "dqnrb:dqn_sym",
+    "ppobc:dqn_sym",
+    "dqn:dqn_sym",
+    "dqnrb:dqfd",
+    "ppobc:dqfd",
+    "dqn:dqfd",
+    "ppobc:ppobc_kl",
+)
+
+
+def _question_4(studies: Studies) -> Rows:
+    replicated = studies.compare("paper-runs", "paper-runs", list(QUESTION_4_PAIRS), final=True)["agents"]
+    single = studies.compare("paper", "paper", list(QUESTION_4_PAIRS))["agents"]
+    rows = []
+    for row, once in zip(replicated, single, strict=True):
+        label = f"{row['agent_b']} vs {row['agent_a'].upper()}"
+        rows.append([label, *_compare_cells(row, f"{row['runs_a']}, {row['runs_b']}"), _single_run_verdict(once)])
+    header = ["comparison", "runs (a, b)", "seeds", "mean difference", f"{_confidence(studies, 'paper-runs')} CI"]
+    return [*header, "Holm p", "verdict", "single-run study"], rows
+
+
+def _question_5(studies: Studies) -> Rows:
+    options = {"final": True, "differ_in": ("demonstrations",)}
+    replicated = studies.compare("paper-runs", "paper-tuned-teacher", ["bc", "ppobc", "dqfd"], **options)["agents"]
+    single = {
+        r["agent"]: r
+        for r in studies.compare("paper", "paper-tuned", ["bc", "ppobc", "dqfd"], differ_in=("demonstrations",))[
+            "agents"
+        ]
+    }
+    rows = []
+    for row in replicated:
+        chance = (
+            f"{row['probability_b_above_a']:.2f} [{row['probability_ci_low']:.2f}, {row['probability_ci_high']:.2f}]"
+        )
+        cells = _compare_cells(row, f"{row['runs_a']}, {row['runs_b']}")
+        rows.append([row["agent"], *cells[:5], chance, cells[5], _single_run_verdict(single.get(row["agent"]))])
+    header = ["learner", "runs (paper GA, tuned GA)", "seeds", "tuned - paper teacher"]
+    header += [f"{_confidence(studies, 'paper-runs')} CI", "Holm p", "P(tuned > paper)", "verdict", "single-run study"]
+    return header, rows
+
+
+def _single_run_agents(studies: Studies) -> Rows:
+    from orchestrator.benchmark_runs import BENCHMARK, latest_results
+    from orchestrator.comparison import score_matrices
+    from orchestrator.report import study_fingerprints
+    from orchestrator.store import ResultsStore
+
+    place = RunDir.named(studies.folder("paper"))
+    config = studies.config("paper")
+    table = latest_results(ResultsStore(place.results_location()), BENCHMARK, study_fingerprints(place, config))
+    matrices, _ = score_matrices(table)
+    summaries = {r["agent"]: r for r in studies.summary("paper")["agents"]}
+    paper = [a for a in summaries if a in ("random", "rule_based", "ga") or a in registry.paper_learners()]
+    rows = []
+    for agent in paper:
+        scores, r = matrices[agent].ravel(), summaries[agent]
+        cells = [f"{scores.mean():.2f}", f"{scores.std(ddof=1):.2f}", f"{np.median(scores):.2f}", f"{r['iqm']:.2f}"]
+        rows.append(
+            ["ga (oracle)" if agent == "ga" else agent, *cells, f"[{r['iqm_ci_low']:.2f}, {r['iqm_ci_high']:.2f}]"]
+        )
+    return ["agent", "mean", "std", "median", "IQM", f"IQM {_confidence(studies, 'paper')} CI"], rows
+
+
+def _single_run_findings(studies: Studies) -> Rows:
+    comparisons = studies.summary("paper").get("comparisons", [])
+    rows = [
+        [label, f"{c['verdict']}: {_signed(c['mean_difference'])} {_ci(c)}, Holm p = {_p(c['adjusted_p'])}"]
+        for label, c in _findings(comparisons)
+    ]
+    return ["finding", "this run"], rows
+
+
+def _single_run_beyond(studies: Studies) -> Rows:
+    summary, config = studies.summary("paper"), studies.config("paper")
+    agents = {r["agent"]: r for r in summary["agents"]}
+    against = {
+        c["a"]: c for c in summary.get("comparisons", []) if c["b"] == "ppobc" and c["claim"].endswith("> ppobc")
+    }
+    rows = []
+    for learner in [a for a in agents if a in registry.names() and a not in registry.paper_learners()]:
+        spec, r, c = registry.get(learner), agents[learner], against.get(learner)
+        budget = f"{spec.budget_of(config.train):,} {spec.budget_unit}s"
+        paired = (
+            "—"
+            if c is None
+            else f"{_signed(c['mean_difference'])} {_ci(c)}, Holm p = {_p(c['adjusted_p'])}: {c['verdict']}"
+        )
+        rows.append(
+            [
+                learner,
+                budget,
+                f"{r['mean']:.2f}",
+                f"{r['iqm']:.2f}",
+                f"[{r['iqm_ci_low']:.2f}, {r['iqm_ci_high']:.2f}]",
+                paired,
+            ]
+        )
+    ppobc = agents.get("ppobc", {}).get("mean", float("nan"))
+    header = ["learner", "budget", "mean", "IQM", f"IQM {_confidence(studies, 'paper')} CI"]
+    return [*header, f"paired against ppobc ({ppobc:.2f})"], rows
+
+
+def _teachers(studies: Studies) -> Rows:
+    short, long = (json.loads((studies.folder("teachers") / f"teachers-T{t}.json").read_text()) for t in (20, 100))
+    at_100 = {row["teacher"]: row for row in long["summary"]}
+    rows = []
+    for row in short["summary"]:
+        other = at_100.get(row["teacher"])
+        cells = (
+            ["—"] * 3
+            if other is None
+            else [f"{other['mean_return']:.2f}", f"{other['mean_gap']:.2f}", f"{other['share_at_reference']:.0%}"]
+        )
+        rows.append([row["teacher"], f"{row['mean_gap']:.3f}", f"{row['share_at_reference']:.0%}", *cells])
+    header = ["teacher", "T = 20: mean gap to the optimum", "at the optimum", "T = 100: mean return"]
+    return [*header, "mean gap to the long GA", "at or above it"], rows
+
+
+TABLES = {
+    table.name: table
+    for table in (
+        PageTable(
+            "quick-findings",
+            ("quick",),
+            "the paper's findings in `evodemo report results/quick` (final seeds)",
+            _study_findings("quick"),
+        ),
+        PageTable(
+            "quick-agents",
+            ("quick",),
+            "the agents table of `evodemo report results/quick` (final seeds)",
+            _study_agents("quick"),
+        ),
+        PageTable(
+            "question-1",
+            ("paper-runs", "paper"),
+            "the final seeds' paired comparisons of `evodemo report results/paper-runs`; the single-run column from "
+            "results/paper's benchmark comparisons",
+            _question_1,
+        ),
+        PageTable(
+            "question-2",
+            ("paper-runs", "paper-horizon-termination"),
+            "`evodemo compare results/paper-runs results/paper-horizon-termination --agents dqn,dqnrb --contrast "
+            "dqnrb-dqn --final`",
+            _question_2,
+        ),
+        PageTable(
+            "question-3",
+            ("paper-runs", "paper-bcpi-1m", "paper-3m"),
+            "bcpi > ppobc of results/paper-runs' report, two compares and its equal-wall-clock row",
+            _question_3,
+        ),
+        PageTable(
+            "question-4",
+            ("paper-runs", "paper"),
+            "`evodemo compare results/paper-runs results/paper-runs --agents ... --final`; single-run column from "
+            "the same compare of results/paper",
+            _question_4,
+        ),
+        PageTable(
+            "question-5",
+            ("paper-runs", "paper-tuned-teacher", "paper", "paper-tuned"),
+            "`evodemo compare results/paper-runs results/paper-tuned-teacher --agents bc,ppobc,dqfd --final "
+            "--differ-in demonstrations`; single-run column from results/paper against results/paper-tuned",
+            _question_5,
+        ),
+        PageTable(
+            "single-run-agents", ("paper",), "the benchmark of results/paper (one run per learner)", _single_run_agents
+        ),
+        PageTable(
+            "single-run-findings",
+            ("paper",),
+            "the paper's findings of `evodemo report results/paper`",
+            _single_run_findings,
+        ),
+        PageTable(
+            "single-run-beyond",
+            ("paper",),
+            "the learners beyond the paper in `evodemo report results/paper`",
+            _single_run_beyond,
+        ),
+        PageTable(
+            "teachers",
+            ("teachers",),
+            "results/teachers/teachers-T20.json and teachers-T100.json of `evodemo teachers`",
+            _teachers,
+        ),
+    )
+}
+"""Every table a page may hold, by the NAME of its markers."""
+
+
+def _report_figure(folder: str, figure: str) -> Callable[[Studies, Path], None]:
+    def draw(studies: Studies, path: Path) -> None:
+        shutil.copyfile(studies.reported(folder) / FIGURES_DIR / f"{figure}.png", path)
+
+    return draw
+
+
+def _compare_figure(a: str, b: str, agents: list[str], kind: str, **options) -> Callable[[Studies, Path], None]:
+    def draw(studies: Studies, path: Path) -> None:
+        result = studies.compare(a, b, agents, **options)
+        picture = comparison_figure if kind == "conditions" else improvement_figure
+        save_figure_as(picture(result, f"results/{a}", f"results/{b}"), path)
+
+    return draw
+
+
+FIGURES = {
+    figure.file: figure
+    for figure in (
+        *(
+            PageFigure(
+                f"runs_{name}.png",
+                ("paper-runs",),
+                f"figures/{report}.png of results/paper-runs' report",
+                _report_figure("paper-runs", report),
+            )
+            for name, report in (
+                ("fig5_agents_final", "fig5_agents_final"),
+                ("learning_curves", "fig_learning_curves"),
+                ("learning_curves_seconds", "fig_learning_curves_seconds"),
+                ("probability_of_improvement_final", "fig_probability_of_improvement_final"),
+                ("performance_profile", "fig_performance_profile"),
+            )
+        ),
+        PageFigure(
+            "runs_learning_curves_3m.png",
+            ("paper-3m",),
+            "fig_learning_curves of results/paper-3m",
+            _report_figure("paper-3m", "fig_learning_curves"),
+        ),
+        PageFigure(
+            "runs_dqnrb_flags.png",
+            ("paper-runs", "paper-horizon-termination"),
+            "--figure of question 2's compare",
+            _compare_figure(
+                "paper-runs",
+                "paper-horizon-termination",
+                ["dqn", "dqnrb"],
+                "conditions",
+                contrasts=[("dqnrb", "dqn")],
+                final=True,
+            ),
+        ),
+        PageFigure(
+            "runs_beyond_paper_improvement.png",
+            ("paper-runs",),
+            "--improvement-figure of question 4's compare",
+            _compare_figure("paper-runs", "paper-runs", list(QUESTION_4_PAIRS), "improvement", final=True),
+        ),
+        *(
+            PageFigure(
+                f"runs_tuned_teacher{suffix}.png",
+                ("paper-runs", "paper-tuned-teacher"),
+                f"{option} of question 5's compare",
+                _compare_figure(
+                    "paper-runs",
+                    "paper-tuned-teacher",
+                    ["bc", "ppobc", "dqfd"],
+                    kind,
+                    final=True,
+                    differ_in=("demonstrations",),
+                ),
+            )
+            for suffix, kind, option in (
+                ("", "conditions", "--figure"),
+                ("_improvement", "improvement", "--improvement-figure"),
+            )
+        ),
+        *(
+            PageFigure(
+                f"paper_{name}.png",
+                ("paper",),
+                f"figures/{name}.png of results/paper's report",
+                _report_figure("paper", name),
+            )
+            for name in ("fig5_agents", "fig4_demonstrations", "fig3_short_horizon")
+        ),
+    )
+}
+"""Every figure of docs/figures/ that results folders rebuild, by file name."""
+
+
+@dataclass
+class PagesOutcome:
+    written: list[str] = field(default_factory=list)
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    """(table or figure, the results folders it needs that are not there)."""
+    differing: list[str] = field(default_factory=list)
+    """page: table whose text differs from what the folders give."""
+
+
+def markdown_table(rows: Rows) -> str:
+    header, body = rows
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(str(cell) for cell in row) + " |" for row in body]) + "\n"
+
+
+def page_markers(root: Path = ROOT) -> list[tuple[str, str]]:
+    """(page, table name) of every table marker on the pages."""
+    return [
+        (page, m["name"])
+        for page in PAGES
+        if (root / page).is_file()
+        for m in MARKER.finditer((root / page).read_text())
+    ]
+
+
+def _missing(studies: Studies, needs: tuple[str, ...]) -> str | None:
+    absent = [f"results/{name}/" for name in needs if not studies.has(name)]
+    return ", ".join(absent) if absent else None
+
+
+def build_tables(studies: Studies, outcome: PagesOutcome) -> dict[str, str]:
+    """{table name: its Markdown} of every table whose results folders are there; the others
+    noted as skipped in `outcome`."""
+    built = {}
+    for name, table in TABLES.items():
+        missing = _missing(studies, table.needs)
+        if missing is not None:
+            outcome.skipped.append((f"table {name}", missing))
+        else:
+            built[name] = markdown_table(table.build(studies))
+    return built
+
+
+def refresh_pages(built: dict[str, str], outcome: PagesOutcome, *, write: bool, root: Path = ROOT) -> None:
+    """Note in `outcome` each page table that differs from `built` (and, with `write`, replace it)."""
+    unknown = [f"{page}: {name}" for page, name in page_markers(root) if name not in TABLES]
+    if unknown:
+        raise UserError(f"table markers without a generator: {', '.join(unknown)}; add them to TABLES in {__name__}")
+    for page in PAGES:
+        _refresh_page(root / page, page, built, outcome, write)
+
+
+def regenerate(
+    results: str | Path = "results", *, write: bool = True, figures: bool = True, root: Path = ROOT
+) -> PagesOutcome:
+    """Rebuild every page table (and, with `figures`, every figure) whose results folders are in
+    `results`; with `write`, into the pages and docs/figures/, else only note the tables that
+    differ. UserError for a marker no table of TABLES has."""
+    studies, outcome = Studies(results), PagesOutcome()
+    try:
+        refresh_pages(build_tables(studies, outcome), outcome, write=write, root=root)
+        for file, figure in FIGURES.items() if figures else ():
+            missing = _missing(studies, figure.needs)
+            if missing is not None:
+                outcome.skipped.append((f"figure {file}", missing))
+            elif write:
+                figure.draw(studies, root / FIGURES_OUT / file)
+                outcome.written.append(f"{FIGURES_OUT}/{file}")
+    finally:
+        studies.close()
+    return outcome
+
+
+def _refresh_page(path: Path, page: str, built: dict[str, str], outcome: PagesOutcome, write: bool) -> None:
+    if not path.is_file():
+        return
+    text = path.read_text()
+
+    def replace(match: re.Match) -> str:
+        name = match["name"]
+        if name not in built:
+            return match[0]
+        if match["body"] != built[name]:
+            outcome.differing.append(f"{page}: {name}")
+        return match[1] + built[name] + match[4]
+
+    new = MARKER.sub(replace, text)
+    if write and new != text:
+        path.write_text(new)
+        outcome.written.append(page)
+
+
+def check_pages(results: str | Path = "results", root: Path = ROOT) -> tuple[list[str], list[tuple[str, str]]]:
+    """(page: table that differs from what results/ gives now, the tables skipped and what
+    they need); nothing is written."""
+    outcome = regenerate(results, write=False, figures=False, root=root)
+    return outcome.differing, [s for s in outcome.skipped if s[0].startswith("table ")]
+
+
+def write_pages(results: str | Path = "results", root: Path = ROOT) -> PagesOutcome:
+    """Every page table and figure that results/ can give, written."""
+    return regenerate(results, root=root)
+
+
+def _main(argv: list[str]) -> int:
+    """`python -m orchestrator.results_pages [--check]`: as `evodemo results tables`."""
+    if "--check" in argv:
+        differing, skipped = check_pages()
+    else:
+        outcome = write_pages()
+        differing, skipped = [], outcome.skipped
+        print("\n".join(f"wrote {line}" for line in outcome.written))
+    print("\n".join(f"skipped {name}: needs {need}" for name, need in skipped))
+    print("\n".join(f"differs: {where}" for where in differing), file=sys.stderr)
+    return 1 if differing else 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))

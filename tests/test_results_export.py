@@ -1,0 +1,279 @@
+"""Results folders (`evodemo export`): a study's evidence without weights, from which the
+report and compare give what the run directory gives, offline; compare's refusal of studies
+that differ in what it rests on; and the study pages' tables generated from results/."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pyarrow.fs as pafs
+import pytest
+import yaml
+from s3_server import s3_server  # noqa: F401  (the session fixture)
+
+from orchestrator.cli import main
+from orchestrator.results_pages import (
+    ROOT,
+    TABLES,
+    PagesOutcome,
+    Studies,
+    build_tables,
+    page_markers,
+    refresh_pages,
+    regenerate,
+)
+from workloads.run_layout import ARTIFACT_FILES, EXPORTED_RUN_FILES
+
+SMALL_STUDY = [
+    "configs/quick.yaml",
+    "tests/tiny.yaml",
+    "tests/tiny-study.yaml",
+    "tests/tiny-final.yaml",
+]
+"""A study with final seeds, small enough to build in a test (about 40 s on two cores)."""
+
+
+def config_args(files=SMALL_STUDY) -> list[str]:
+    return [arg for path in files for arg in ("--config", str(ROOT / path))]
+
+
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory) -> tuple[Path, Path]:
+    """(run directory, its results folder) of the small study, run with --final, serially."""
+    root = tmp_path_factory.mktemp("small-study")
+    run_dir, results = root / "run", root / "results" / "small"
+    assert main(["run", *config_args(), "--out", str(run_dir), "--final", "--no-ray"]) == 0
+    assert main(["export", str(run_dir), "--out", str(results)]) == 0
+    return run_dir, results
+
+
+@pytest.fixture
+def exported_copy(small_study, tmp_path) -> Path:
+    """A copy of the small study's results folder, for a test that changes it."""
+    copy = tmp_path / "copy"
+    shutil.copytree(small_study[1], copy)
+    return copy
+
+
+def _without_paths(text: str, *places: Path) -> str:
+    for place in places:
+        text = text.replace(str(place), "RUN")
+    return text
+
+
+@pytest.mark.slow
+def test_an_export_keeps_every_run_s_records_and_no_weights_nor_checkpoints(small_study):
+    run_dir, results = small_study
+    kept = sorted(p.relative_to(results).as_posix() for p in results.rglob("*") if p.is_file())
+    assert not [p for p in kept if p.rsplit("/", 1)[-1] in ARTIFACT_FILES or "checkpoint" in p]
+    for run in (run_dir / "models").glob("*/run-*"):
+        for name in EXPORTED_RUN_FILES:
+            if (run / name).is_file():
+                assert (results / run.relative_to(run_dir) / name).read_bytes() == (run / name).read_bytes()
+    for name in ("config.yaml", "export.json", "demos.json", "demo_episodes.parquet"):
+        assert name in kept
+    record = json.loads((results / "export.json").read_text())
+    assert record["rows"]["final"] > 0 and record["rows"]["benchmark"] > 0
+    assert json.loads((results / "demos.json").read_text())["fingerprint"]["sha256"]
+
+
+@pytest.mark.slow
+def test_a_results_folder_reports_the_same_tables_as_its_run_directory_without_models_or_ray(
+    small_study, tmp_path, monkeypatch
+):
+    import ray
+
+    from workloads.learners import loading
+
+    run_dir, results = small_study
+    copy = tmp_path / "results"
+    shutil.copytree(results, copy)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the report of a results folder loaded a model or started Ray")
+
+    monkeypatch.setattr(loading, "load_agent", refuse)
+    monkeypatch.setattr(ray, "init", refuse)
+    assert main(["report", str(copy)]) == 0
+    assert _without_paths((copy / "report.md").read_text(), copy) == _without_paths(
+        (run_dir / "report.md").read_text(), run_dir
+    )
+    assert json.loads((copy / "summary.json").read_text()) == json.loads((run_dir / "summary.json").read_text())
+    assert sorted(p.name for p in (copy / "figures").iterdir()) == sorted(
+        p.name for p in (run_dir / "figures").iterdir()
+    )
+
+
+@pytest.mark.slow
+def test_compare_prints_the_same_on_a_run_directory_and_on_its_results_folder(small_study, tmp_path, capsys):
+    run_dir, results = small_study
+    outputs = []
+    for place in (run_dir, results):
+        json_file = tmp_path / f"{place.name}.json"
+        argv = ["compare", str(place), str(place), "--agents", "ppo:ppobc,bc", "--final", "--json", str(json_file)]
+        assert main(argv) == 0
+        outputs.append((_without_paths(capsys.readouterr().out, place), json.loads(json_file.read_text())))
+    assert outputs[0] == outputs[1]
+
+
+@pytest.mark.slow
+def test_an_export_of_a_run_directory_on_a_bucket_equals_the_local_one(small_study, s3_server, tmp_path):  # noqa: F811
+    run_dir, results = small_study
+    bucket = s3_server.create_bucket()
+    uri = s3_server.s3_uri(bucket, "study")
+    remote, path = pafs.FileSystem.from_uri(uri)
+    pafs.copy_files(str(run_dir), path, source_filesystem=pafs.LocalFileSystem(), destination_filesystem=remote)
+    out = tmp_path / "from-bucket"
+    assert main(["export", uri, "--out", str(out)]) == 0
+
+    def files(root: Path) -> dict[str, object]:
+        """Relative path -> bytes (a store's part: its table -> its size, part ids being new)."""
+        skipped = ("export.json", "demos.json")  # they name where they came from
+        found = {}
+        for path in (p for p in root.rglob("*") if p.is_file()):
+            relative = path.relative_to(root).as_posix()
+            if relative.startswith("benchmark/"):
+                found[path.parent.name] = path.stat().st_size
+            elif relative not in skipped:
+                found[relative] = path.read_bytes()
+        return found
+
+    assert files(out) == files(results)
+
+
+def test_export_refuses_a_directory_without_a_benchmark_and_an_out_that_is_no_results_folder(tmp_path, capsys):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "config.yaml").write_text(yaml.safe_dump({"name": "x"}))
+    assert main(["export", str(tmp_path / "run"), "--out", str(tmp_path / "out")]) == 2
+    assert "no benchmark/ results" in capsys.readouterr().err
+    (tmp_path / "run" / "benchmark").mkdir()
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    assert main(["export", str(tmp_path / "run"), "--out", str(tmp_path / "busy")]) == 2
+    assert "holds files and no export.json" in capsys.readouterr().err
+
+
+def _set_config(folder: Path, **fields) -> None:
+    config = yaml.safe_load((folder / "config.yaml").read_text())
+    config.update(fields)
+    (folder / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+
+
+@pytest.mark.slow
+def test_compare_refuses_studies_of_other_final_seeds_naming_them(small_study, exported_copy, capsys):
+    _set_config(exported_copy, final_seeds="900000-900002,900004")
+    assert main(["compare", str(small_study[1]), str(exported_copy), "--final"]) == 2
+    error = capsys.readouterr().err
+    assert "not comparable" in error and "final_seeds: 900000-900003 (4 seeds) in a" in error
+    assert "--differ-in" in error
+
+
+@pytest.mark.slow
+def test_compare_refuses_studies_of_another_plant_naming_the_parameter(small_study, exported_copy, capsys):
+    config = yaml.safe_load((exported_copy / "config.yaml").read_text())
+    name = next(iter(config["plant"]))
+    value = config["plant"][name]
+    config["plant"][name] = [v * 1.01 for v in value] if isinstance(value, list) else value * 1.01
+    (exported_copy / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    assert main(["compare", str(small_study[1]), str(exported_copy), "--final"]) == 2
+    assert f"plant.{name}:" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_compare_refuses_other_demonstrations_unless_they_are_what_it_compares(small_study, exported_copy, capsys):
+    for record in exported_copy.glob("models/*/run-*/demonstrations.json"):
+        fingerprint = json.loads(record.read_text())
+        record.write_text(json.dumps(fingerprint | {"sha256": "0" * 64}))
+    assert main(["compare", str(small_study[1]), str(exported_copy), "--final", "--agents", "bc"]) == 2
+    error = capsys.readouterr().err
+    assert "the demonstrations the learners read" in error and "sha256 000000000000" in error
+    argv = ["compare", str(small_study[1]), str(exported_copy), "--final", "--agents", "bc"]
+    assert main([*argv, "--differ-in", "demonstrations"]) == 0
+    assert main([*argv, "--differ-in", "teacher"]) == 2
+    assert "--differ-in: teacher is none of plant, seeds, demonstrations" in capsys.readouterr().err
+
+
+def test_every_table_marker_on_the_pages_has_a_generator():
+    markers = page_markers()
+    assert {"quick-findings", "quick-agents", "question-1"} <= {name for _, name in markers}
+    assert [f"{page}: {name}" for page, name in markers if name not in TABLES] == []
+
+
+def test_a_table_whose_results_folders_are_missing_is_skipped_naming_them(tmp_path):
+    outcome = regenerate(tmp_path, write=False, figures=False)
+    skipped = dict(outcome.skipped)
+    assert skipped["table question-2"] == "results/paper-runs/, results/paper-horizon-termination/"
+    assert skipped["table quick-findings"] == "results/quick/"
+    assert outcome.differing == []
+
+
+@pytest.fixture(scope="module")
+def generated_tables():
+    """The page tables that results/ gives now (built once: a report of each folder)."""
+    studies, outcome = Studies(ROOT / "results"), PagesOutcome()
+    try:
+        yield build_tables(studies, outcome), outcome.skipped
+    finally:
+        studies.close()
+
+
+@pytest.mark.slow
+def test_the_page_tables_are_what_results_gives_now(generated_tables):
+    built, skipped = generated_tables
+    outcome = PagesOutcome()
+    refresh_pages(built, outcome, write=False)
+    assert outcome.differing == [], f"regenerate them with `evodemo results tables`: {outcome.differing}"
+    assert {"quick-findings", "quick-agents"} <= set(built)
+    assert {name.removeprefix("table ") for name, _ in skipped}.isdisjoint(built)
+
+
+@pytest.mark.slow
+def test_a_changed_number_in_a_page_table_is_found(generated_tables, tmp_path):
+    page = "docs/getting-started.md"
+    (tmp_path / page).parent.mkdir(parents=True)
+    (tmp_path / page).write_text(re.sub(r"\| 500 \|", "| 501 |", (ROOT / page).read_text(), count=1))
+    outcome = PagesOutcome()
+    refresh_pages(generated_tables[0], outcome, write=False, root=tmp_path)
+    assert outcome.differing == [f"{page}: quick-findings"]
+
+
+GUIDE = ROOT / "docs" / "guides" / "compare-your-learner.md"
+
+
+def _guide_blocks(language: str) -> list[str]:
+    from test_readme_snippets import blocks_of
+
+    return [block.code for block in blocks_of(GUIDE) if block.language == language]
+
+
+@pytest.mark.slow
+def test_the_compare_your_learner_guide_runs_on_a_small_study(small_study, tmp_path, monkeypatch, capsys):
+    """The guide's spec, config fragment and two commands, as written, on the small study: its
+    configs get the small study's budgets, results/quick is the small study's results folder."""
+    from workloads.learners import registry
+
+    (spec_code,), (fragment,), (commands,) = (_guide_blocks(language) for language in ("python", "yaml", "bash"))
+    declared = []
+    monkeypatch.setattr(registry, "register", declared.append)
+    exec(compile(spec_code, str(GUIDE), "exec"), {"__name__": "guide"})
+    monkeypatch.undo()
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.yaml").write_text(fragment)
+    (tmp_path / "results").mkdir()
+    shutil.copytree(small_study[1], tmp_path / "results" / "quick")
+    small = " ".join(config_args(SMALL_STUDY[1:]))
+    lines = [line.strip() for line in commands.splitlines() if line.strip()]
+    assert [line.split()[1] for line in lines] == ["run", "compare"]
+    with registry.registered(declared[0]):
+        run = lines[0].replace("--config configs/quick.yaml", f"--config {ROOT / 'configs/quick.yaml'} {small}")
+        run = run.replace("--config mine.yaml", "--config mine.yaml --config runs.yaml")
+        (tmp_path / "runs.yaml").write_text(yaml.safe_dump({"learners": {"mylearner": 2}}))
+        assert main([*run.split()[1:], "--no-ray"]) == 0
+        assert sorted(p.name for p in (tmp_path / "runs/mine/models/mylearner").iterdir()) == ["run-0", "run-1"]
+        capsys.readouterr()
+        assert main(lines[1].split()[1:]) == 0
+    printed = capsys.readouterr().out
+    assert re.search(r"ppobc:mylearner: .* \(2 and 2 runs, 4 seeds\)", printed), printed
