@@ -1,19 +1,26 @@
-"""PPO's two training backends on the same machine: stable-baselines3 (the paper's) and PPO
-compiled in JAX (workloads/learners/jax_ppo.py), with the paper's PPO settings, seeds and
-plant (configs/paper.yaml); and the JAX plant's own speed, one environment in a scan and
-1,024 vmapped.
+"""The two training backends on the same machine: stable-baselines3 (the paper's) and the
+learners compiled in JAX (workloads/learners/jax_ppo.py, jax_dqn.py), for PPO and DQN with
+the paper's settings, seeds and plant (configs/paper.yaml); and the JAX plant's own speed,
+one environment in a scan and 1,024 vmapped.
 
     python benchmarks/bench_backends.py                    # 100,000 env steps each, a few minutes
     python benchmarks/bench_backends.py --timesteps 20000  # quicker
     python benchmarks/bench_backends.py --warm-cache       # keep JAX's persistent compilation cache
     python benchmarks/bench_backends.py --runs 3           # three seeds of each: their eval returns
+    python benchmarks/bench_backends.py --only dqn         # one learner (ppo or dqn)
 
 Both backends run on one core (torch threads 1; envs.jax_runtime bounds XLA to one thread).
 The JAX compile time is measured apart from the training: by default in an empty compilation
-cache, so it is what a first run pays. Speeds are env steps per second of wall time (the
-fastest of the runs); the evaluation returns (deterministic policy on the eval seeds, the
-numba core's returns, one per run) are a sanity check that both learn alike, not the
-equivalence test of the two (that is over many runs on the final seeds).
+cache, so it is what a first run pays. Speeds are env steps per second of wall time and of
+the process's CPU time (the fastest of the runs; on a shared machine the CPU time is the
+steadier figure, since the other processes slow the wall clock); the evaluation returns
+(deterministic policy on the eval seeds, the numba core's returns, one per run) are a sanity
+check that both learn alike, not the equivalence test of the two (that is over many runs on
+the final seeds). DQN (SB3's defaults) acts at random for its first 50,000 steps
+(learning_starts) and trains every fourth step after them, so at 100,000 steps half of the
+budget is warm-up; the paper's million steps are nearly all training. Its JAX chunk donates
+the state, as a training that evaluates between chunks does, so the replay buffer is not
+copied.
 """
 
 from __future__ import annotations
@@ -33,35 +40,52 @@ PLANT_STEPS = 100_000
 VMAPPED_ENVS = 1024
 
 
+def timed(run):
+    """(run(), wall seconds, CPU seconds of this process): on a shared machine the CPU time is
+    the steadier figure, the wall time the one a user waits."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    value = run()
+    return value, time.perf_counter() - wall, time.process_time() - cpu
+
+
+def speeds(env_steps: int, walls: list[float], cpus: list[float]) -> dict:
+    """Wall and CPU seconds of the fastest run, and env steps per second of each."""
+    wall, cpu = min(walls), min(cpus)
+    return {
+        "seconds": round(wall, 2),
+        "env_steps_per_s": round(env_steps / wall),
+        "cpu_seconds": round(cpu, 2),
+        "env_steps_per_cpu_s": round(env_steps / cpu),
+    }
+
+
 def paper_setup():
     from orchestrator.config import load_config
 
     config = load_config([str(PAPER_CONFIG)])
-    return config.train.ppo, list(config.train_seeds), list(config.eval_seeds), config.plant
+    return config.train, list(config.train_seeds), list(config.eval_seeds), config.plant
 
 
-def measure_sb3(settings, train_seeds, eval_seeds, plant, timesteps: int, seeds: list[int]) -> dict:
+def measure_sb3(algorithm: str, settings, train_seeds, eval_seeds, plant, timesteps: int, seeds: list[int]) -> dict:
     import gymnasium as gym
+    import stable_baselines3
     import torch
-    from stable_baselines3 import PPO
 
     import envs
-    from workloads.learners.common import evaluate
+    from workloads.learners.keep_best import evaluate
 
     torch.set_num_threads(1)
     runs = []
     for seed in seeds:
         env = gym.make(envs.ENV_ID, seed_pool=train_seeds, params=plant)
-        model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **settings.sb3_kwargs())
-        started = time.perf_counter()
-        model.learn(timesteps)
-        seconds = time.perf_counter() - started
-        runs.append((model.num_timesteps, seconds, float(evaluate(model, eval_seeds, plant).mean())))
-    env_steps, seconds = runs[0][0], min(run[1] for run in runs)
+        model = getattr(stable_baselines3, algorithm)(
+            "MlpPolicy", env, seed=seed, device="cpu", verbose=0, **settings.sb3_kwargs()
+        )
+        _, wall, cpu = timed(lambda model=model: model.learn(timesteps))
+        runs.append((wall, cpu, float(evaluate(model, eval_seeds, plant).mean())))
     return {
-        "env_steps": int(env_steps),
-        "seconds": round(seconds, 2),
-        "env_steps_per_s": round(env_steps / seconds),
+        "env_steps": int(model.num_timesteps),
+        **speeds(model.num_timesteps, [run[0] for run in runs], [run[1] for run in runs]),
         "eval_mean_return_per_run": [round(run[2], 3) for run in runs],
     }
 
@@ -81,20 +105,57 @@ def measure_jax(settings, train_seeds, eval_seeds, plant, timesteps: int, seeds:
     runs = []
     for seed in seeds:
         state = jax.block_until_ready(trainer.init_state(seed))
-        started = time.perf_counter()
-        state, metrics = jax.block_until_ready(trainer.train_chunk(state, trainer.total_updates))
-        seconds = time.perf_counter() - started
+        (state, metrics), wall, cpu = timed(
+            lambda state=state: jax.block_until_ready(trainer.train_chunk(state, trainer.total_updates))
+        )
         actions, _ = trainer.evaluate(state.params)
         eval_return = float(jax_ppo.core_returns(eval_seeds, np.asarray(actions), plant).mean())
-        runs.append((seconds, eval_return, float(metrics["episode_return_sum"] / metrics["episodes"])))
-    env_steps, seconds = trainer.total_updates * trainer.env_steps_per_update, min(run[0] for run in runs)
+        runs.append((wall, cpu, eval_return, float(metrics["episode_return_sum"] / metrics["episodes"])))
+    env_steps = trainer.total_updates * trainer.env_steps_per_update
     return {
         "env_steps": env_steps,
-        "seconds": round(seconds, 2),
-        "env_steps_per_s": round(env_steps / seconds),
+        **speeds(env_steps, [run[0] for run in runs], [run[1] for run in runs]),
         "compile_seconds": round(compile_seconds, 2),
-        "eval_mean_return_per_run": [round(run[1], 3) for run in runs],
-        "training_episode_mean_return_per_run": [round(run[2], 3) for run in runs],
+        "eval_mean_return_per_run": [round(run[2], 3) for run in runs],
+        "training_episode_mean_return_per_run": [round(run[3], 3) for run in runs],
+    }
+
+
+def measure_jax_dqn(settings, train_seeds, eval_seeds, plant, timesteps: int, seeds: list[int]) -> dict:
+    import jax
+    import numpy as np
+
+    from workloads.learners import jax_dqn
+
+    trainer = jax_dqn.make_train(settings, train_seeds, eval_seeds, timesteps, plant)
+    started = time.perf_counter()
+    state = jax.block_until_ready(trainer.init_state(seeds[0]))
+    # Zero rounds: the chunk's compile (its round count is an argument, so this is the only one).
+    jax.block_until_ready(trainer.train_chunk(state, 0, donate=True))
+    compile_seconds = time.perf_counter() - started
+    runs = []
+    for seed in seeds:
+        state = jax.block_until_ready(trainer.init_state(seed))
+        (state, metrics), wall, cpu = timed(
+            lambda state=state: jax.block_until_ready(trainer.train_chunk(state, trainer.total_rounds, donate=True))
+        )
+        actions, _ = trainer.evaluate(state.params)
+        eval_return = float(jax_dqn.core_returns(eval_seeds, np.asarray(actions), plant).mean())
+        runs.append((wall, cpu, eval_return, float(metrics["episode_return_sum"] / metrics["episodes"])))
+    env_steps = trainer.total_rounds * trainer.env_steps_per_round
+    return {
+        "env_steps": env_steps,
+        **speeds(env_steps, [run[0] for run in runs], [run[1] for run in runs]),
+        "compile_seconds": round(compile_seconds, 2),
+        "eval_mean_return_per_run": [round(run[2], 3) for run in runs],
+        "training_episode_mean_return_per_run": [round(run[3], 3) for run in runs],
+    }
+
+
+def ratios(jax_figures: dict, sb3_figures: dict) -> dict:
+    return {
+        f"jax_over_sb3_{speed}": round(jax_figures[speed] / sb3_figures[speed], 1)
+        for speed in ("env_steps_per_s", "env_steps_per_cpu_s")
     }
 
 
@@ -149,25 +210,33 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1, help="training runs of each backend, seeds 0 .. runs-1")
     parser.add_argument("--warm-cache", action="store_true", help="use JAX's persistent compilation cache")
     parser.add_argument("--skip-sb3", action="store_true", help="time the JAX backend and the plant only")
+    parser.add_argument("--only", choices=("ppo", "dqn"), help="time one learner (default: both)")
     args = parser.parse_args()
     if not args.warm_cache:
         os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="bench-backends-jax-")
-    settings, train_seeds, eval_seeds, plant = paper_setup()
+    train, train_seeds, eval_seeds, plant = paper_setup()
+    ppo, dqn = train.ppo, train.dqn
     figures = {
         "timesteps": args.timesteps,
-        "ppo_settings": {**vars(settings), "pi_arch": list(settings.pi_arch), "vf_arch": list(settings.vf_arch)},
         "train_seeds": len(train_seeds),
         "eval_seeds": len(eval_seeds),
         "jax_compilation_cache": "warm" if args.warm_cache else "cold (empty directory)",
         "load_average_before": list(os.getloadavg()),
     }
     seeds = list(range(args.runs))
-    figures["jax"] = measure_jax(settings, train_seeds, eval_seeds, plant, args.timesteps, seeds)
-    if not args.skip_sb3:
-        figures["sb3"] = measure_sb3(settings, train_seeds, eval_seeds, plant, args.timesteps, seeds)
-        figures["jax_over_sb3_env_steps_per_s"] = round(
-            figures["jax"]["env_steps_per_s"] / figures["sb3"]["env_steps_per_s"], 1
-        )
+    if args.only in (None, "ppo"):
+        figures["ppo_settings"] = {**vars(ppo), "pi_arch": list(ppo.pi_arch), "vf_arch": list(ppo.vf_arch)}
+        figures["jax"] = measure_jax(ppo, train_seeds, eval_seeds, plant, args.timesteps, seeds)
+        if not args.skip_sb3:
+            figures["sb3"] = measure_sb3("PPO", ppo, train_seeds, eval_seeds, plant, args.timesteps, seeds)
+            figures |= ratios(figures["jax"], figures["sb3"])
+    if args.only in (None, "dqn"):
+        figures["dqn_settings"] = {**vars(dqn), "net_arch": list(dqn.net_arch)}
+        row = {"jax": measure_jax_dqn(dqn, train_seeds, eval_seeds, plant, args.timesteps, seeds)}
+        if not args.skip_sb3:
+            row["sb3"] = measure_sb3("DQN", dqn, train_seeds, eval_seeds, plant, args.timesteps, seeds)
+            row |= ratios(row["jax"], row["sb3"])
+        figures["dqn"] = row
     figures["jax_plant"] = measure_plant(train_seeds, plant)
     figures["load_average_after"] = list(os.getloadavg())
     write_results("bench_backends", figures)

@@ -68,7 +68,9 @@ class Compiled:
     """A compiled learner as the training job drives it."""
 
     model: Any
-    """Its compiled program: train_chunk(state, n) -> (state, metrics), eval_returns(params)."""
+    """Its compiled program: eval_returns(params) -> (E,) returns on the eval seeds."""
+    chunk: Callable[[Any, int], Any]
+    """(state, n) -> (state, metrics): n more units; the state passed in is not used again."""
     module: Any
     """Its module: save_state(path, state), load_state(path, template)."""
     agent: Callable[[Any], Any]
@@ -92,6 +94,7 @@ def _ppo(job: TrainingJob) -> tuple[Compiled, Any]:
     model = jax_ppo.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
     compiled = Compiled(
         model=model,
+        chunk=model.train_chunk,
         module=jax_ppo,
         agent=jax_ppo.JaxPolicyAgent,
         units=model.total_updates,
@@ -134,6 +137,9 @@ def _train_dqn(job: TrainingJob, learner: str, demonstrations) -> dict:
     model = jax_dqn.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
     compiled = Compiled(
         model=model,
+        # The replay buffer is written in place: a copy per chunk would cost a tenth of a second
+        # or more for a million transitions.
+        chunk=lambda state, n: model.train_chunk(state, n, donate=True),
         module=jax_dqn,
         agent=jax_dqn.JaxQAgent,
         units=model.total_rounds,
@@ -167,7 +173,7 @@ def _train_compiled(job: TrainingJob, learner: str, compiled: Compiled, initial,
         checkpoints.restore_keeper(keeper)
     started = time.perf_counter()
     # No units and one evaluation: the programs compile (or load from the cache) here.
-    model.train_chunk(state, 0)
+    state, _ = compiled.chunk(state, 0)
     model.eval_returns(state.params)
     compile_s = time.perf_counter() - started
     done = compiled.done(state)
@@ -177,7 +183,7 @@ def _train_compiled(job: TrainingJob, learner: str, compiled: Compiled, initial,
             continue  # evaluated before the checkpoint this run resumed from
         while done < units:
             target = _next_stop(done, units, per, checkpoints)
-            state, _ = model.train_chunk(state, target - done)
+            state, _ = compiled.chunk(state, target - done)
             done = target
             job.report(learner, timesteps=done * per)
             if checkpoints.due(done * per) and done < compiled.units:
