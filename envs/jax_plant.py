@@ -403,3 +403,20 @@ def rollout(params: EnvParams, scenarios: jax.Array, actions: jax.Array) -> Traj
         return Trajectory(plants, quality, observations, rewards, terminated, truncated)
 
     return jax.vmap(one_plant)(scenarios, actions)
+
+
+def play_every_seed(policy, env_params: EnvParams, horizon: int) -> tuple[jax.Array, jax.Array]:
+    """One episode from a reset on each seed of `env_params` with `policy` (an observation
+    (OBS_SIZE,) float32 -> an action), vmapped over the seeds: (actions (P, horizon) int32,
+    rewards (P, horizon) float32). How the compiled learners evaluate their policies."""
+
+    def episode(scenario):
+        def one_step(env_state, _):
+            action = policy(observe(env_state, env_params))
+            env_state, reward = step_plant(env_state, action, env_params)
+            return env_state, (action, reward)
+
+        _, (actions, rewards) = lax.scan(one_step, initial_env_state(scenario), None, length=horizon)
+        return actions, rewards
+
+    return jax.vmap(episode)(jnp.arange(env_params.seeds.shape[0], dtype=jnp.int32))

@@ -89,12 +89,12 @@ from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE  # noqa: E402
 from envs.settings import above_zero, probability  # noqa: E402
+from workloads.learners import jax_arrays  # noqa: E402
+from workloads.learners.jax_arrays import JaxAgent, save_state, state_arrays  # noqa: E402
 from workloads.learners.jax_ppo import (  # noqa: E402
     clip_by_global_norm_like_torch,
     core_returns,
     episode_returns,
-    save_state,
-    state_arrays,
 )
 from workloads.learners.sb3_settings import DQNSettings  # noqa: E402
 
@@ -103,14 +103,17 @@ if TYPE_CHECKING:
     from workloads.demos import Transitions
 
 __all__ = [
+    "METRIC_NAMES",
     "DQNConfig",
     "JaxDQN",
     "JaxQAgent",
     "TrainState",
     "core_returns",
     "evaluation_points",
+    "exploration_rate",
     "load_state",
     "make_train",
+    "params_from_state_dict",
     "save_state",
     "state_arrays",
     "total_rounds",
@@ -708,16 +711,7 @@ def make_train(
         return lax.fori_loop(0, n_rounds, body, (state, totals))
 
     def evaluate(params: list[dict], env_params: jax_plant.EnvParams):
-        def episode(scenario):
-            def one_step(env_state, _):
-                action = act(params, jax_plant.observe(env_state, env_params))
-                env_state, reward = jax_plant.step_plant(env_state, action, env_params)
-                return env_state, (action, reward)
-
-            _, (actions, rewards) = lax.scan(one_step, jax_plant.initial_env_state(scenario), None, length=horizon)
-            return actions, rewards
-
-        return jax.vmap(episode)(jnp.arange(env_params.seeds.shape[0], dtype=jnp.int32))
+        return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
 
     return JaxDQN(
         config=config,
@@ -737,46 +731,15 @@ def make_train(
     )
 
 
-_act = jax.jit(act)
-
-
-class JaxQAgent:
-    """A JAX Q-network driven like every other agent: predict(obs, deterministic=True) ->
-    (action, state), the greedy action, so that workloads.evaluation plays it on the
-    Gymnasium environment (KeepBest, the benchmark). Exploration is not offered:
-    deterministic=False raises."""
+class JaxQAgent(JaxAgent):
+    """A JAX Q-network as an agent: the greedy action."""
 
     name = "jax_dqn"
-
-    def __init__(self, params: list[dict]) -> None:
-        self.params = params
-
-    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        from workloads.baselines import check_observations
-
-        if not deterministic:
-            raise ValueError("a JAX DQN agent acts greedily (as SB3's evaluation does); pass deterministic=True")
-        batch, single = check_observations(obs, "JAX DQN agent")
-        actions = np.asarray(_act(self.params, jnp.asarray(batch, jnp.float32))).astype(np.int64)
-        return (actions[0] if single else actions), state
+    label = "JAX DQN agent"
+    act = staticmethod(jax.jit(act))
 
 
 def load_state(path: Path | str, template: TrainState) -> TrainState:
-    """A state saved by `save_state`, shaped like `template` (a fresh `init_state` of the same
-    settings); read without pickle. ValueError naming a leaf that is missing or differs in
-    shape or dtype (the file is from other settings)."""
-    with np.load(path, allow_pickle=False) as stored:
-        arrays = {name: stored[name] for name in stored.files}
-    expected = state_arrays(template)  # in the order of the template's leaves
-    treedef = jax.tree_util.tree_structure(template)
-    restored = []
-    for name in expected:
-        if name not in arrays:
-            raise ValueError(f"{path}: no array {name!r}; it holds no DQN state of these settings")
-        value, wanted = arrays[name], expected[name]
-        if value.shape != wanted.shape or value.dtype != wanted.dtype:
-            raise ValueError(
-                f"{path}: {name!r} is {value.dtype}{list(value.shape)}, expected {wanted.dtype}{list(wanted.shape)}"
-            )
-        restored.append(jnp.asarray(value))
-    return jax.tree_util.tree_unflatten(treedef, restored)
+    """A DQN state saved by `save_state`, shaped like `template` (a fresh `init_state` of the
+    same settings); ValueError naming the first array of other settings."""
+    return jax_arrays.load_state(path, template, "DQN state")

@@ -63,6 +63,8 @@ from jax import lax  # noqa: E402
 from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE, PlantParams  # noqa: E402
+from workloads.learners import jax_arrays  # noqa: E402
+from workloads.learners.jax_arrays import JaxAgent, save_state, state_arrays  # noqa: E402, F401
 from workloads.learners.sb3_settings import PPOSettings  # noqa: E402
 
 N_ACTIONS = 2
@@ -427,29 +429,12 @@ class JaxPPO:
         return episode_returns(np.asarray(rewards))
 
 
-_act = jax.jit(act)
-
-
-class JaxPolicyAgent:
-    """JAX parameters driven like every other agent: predict(obs, deterministic=True) ->
-    (action, state), so that workloads.evaluation plays it on the Gymnasium environment
-    (KeepBest, the benchmark). Sampling is not offered: deterministic=False raises."""
+class JaxPolicyAgent(JaxAgent):
+    """A JAX PPO policy as an agent: the argmax of its action probabilities."""
 
     name = "jax_ppo"
-
-    def __init__(self, params: dict) -> None:
-        self.params = params
-
-    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        from workloads.baselines import check_observations
-
-        if not deterministic:
-            raise ValueError(
-                "a JAX PPO agent acts deterministically (as SB3's evaluation does); pass deterministic=True"
-            )
-        batch, single = check_observations(obs, "JAX PPO agent")
-        actions = np.asarray(_act(self.params, jnp.asarray(batch, jnp.float32))).astype(np.int64)
-        return (actions[0] if single else actions), state
+    label = "JAX PPO agent"
+    act = staticmethod(jax.jit(act))
 
 
 def episode_returns(rewards: np.ndarray) -> np.ndarray:
@@ -604,17 +589,7 @@ def make_train(
         return rollout, rewards, advantages, returns
 
     def evaluate(params: dict, env_params: jax_plant.EnvParams):
-        def episode(scenario):
-            def one_step(env_state, _):
-                obs = jax_plant.observe(env_state, env_params)
-                action = act(params, obs)
-                env_state, reward = jax_plant.step_plant(env_state, action, env_params)
-                return env_state, (action, reward)
-
-            _, (actions, rewards) = lax.scan(one_step, jax_plant.initial_env_state(scenario), None, length=horizon)
-            return actions, rewards
-
-        return jax.vmap(episode)(jnp.arange(env_params.seeds.shape[0], dtype=jnp.int32))
+        return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
 
     return JaxPPO(
         config=config,
@@ -631,49 +606,10 @@ def make_train(
     )
 
 
-# Saving a state as named arrays.
-
-
-def _path_name(path) -> str:
-    parts = []
-    for entry in path:
-        for attribute in ("key", "idx", "name"):
-            if hasattr(entry, attribute):
-                parts.append(str(getattr(entry, attribute)))
-                break
-        else:
-            parts.append(str(entry))
-    return "/".join(parts)
-
-
-def state_arrays(state: TrainState) -> dict[str, np.ndarray]:
-    """The state as {path name: numpy array}, e.g. 'params/pi/0/kernel'."""
-    leaves, _ = jax.tree_util.tree_flatten_with_path(state)
-    return {_path_name(path): np.asarray(leaf) for path, leaf in leaves}
-
-
-def save_state(path: Path | str, state: TrainState) -> None:
-    """Write a state with np.savez (one array per leaf, named by its path)."""
-    with open(path, "wb") as file:
-        np.savez(file, **state_arrays(state))
+# Saving a state as named arrays (workloads.learners.jax_arrays).
 
 
 def load_state(path: Path | str, template: TrainState) -> TrainState:
-    """A state saved by `save_state`, shaped like `template` (a fresh `init_state` of the same
-    settings); read without pickle. ValueError naming a leaf that is missing or differs in
-    shape or dtype (the file is from other settings)."""
-    with np.load(path, allow_pickle=False) as stored:
-        arrays = {name: stored[name] for name in stored.files}
-    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
-    restored = []
-    for leaf_path, leaf in leaves:
-        name = _path_name(leaf_path)
-        if name not in arrays:
-            raise ValueError(f"{path}: no array {name!r}; it holds no PPO state of these settings")
-        value, expected = arrays[name], np.asarray(leaf)
-        if value.shape != expected.shape or value.dtype != expected.dtype:
-            raise ValueError(
-                f"{path}: {name!r} is {value.dtype}{list(value.shape)}, expected {expected.dtype}{list(expected.shape)}"
-            )
-        restored.append(jnp.asarray(value))
-    return jax.tree_util.tree_unflatten(treedef, restored)
+    """A PPO state saved by `save_state`, shaped like `template` (a fresh `init_state` of the
+    same settings); ValueError naming the first array of other settings."""
+    return jax_arrays.load_state(path, template, "PPO state")
