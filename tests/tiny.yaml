@@ -2,6 +2,10 @@
 name: tiny
 demo_seeds: "10108-10113"
 train:
+  # stable-baselines3, the reference: at budgets of a few hundred steps it has no compile to
+  # amortise, and the suite starts many fresh processes. The compiled backend is tested by
+  # name (tests/test_jax_training.py, the learner contract's jax cases).
+  backend: sb3
   runs: 1
   timesteps: 600
   eval_freq: 300
