@@ -91,45 +91,11 @@ def export_minari(
     transitions = store.transitions(seeds=scenario_seeds, settings_id=chosen_settings)
     buffers = _episode_buffers(store, scenario_seeds, transitions)
 
-    horizon = int(episodes["horizon"][0].as_py())
-    plant_params = json.loads(episodes["plant_params"][0].as_py())
-    ga_settings = json.loads(episodes["ga_settings"][0].as_py())
-    package_versions = sorted(set(episodes["package_version"].to_pylist()))
-    git_revisions = sorted({r for r in episodes["git_revision"].to_pylist() if r})
-    env = gym.make(ENV_ID, max_episode_steps=horizon, **plant_params)
-    selection = f"margin over rule-based >= {min_margin}" if min_margin is not None else "every accepted seed"
-    description = (
-        f"GA demonstrations on {ENV_ID} exported from the evodemo store {store_identity(store.place.text)}: "
-        f"{len(buffers)} scenario seeds ({selection}) of settings id {chosen_settings}, horizon {horizon}, "
-        f"GA {json.dumps(ga_settings, sort_keys=True)}. Each episode's seed is its scenario seed: "
-        "env.reset(seed=seed) starts the same scenario."
-    )
-    dataset_metadata = {
-        "env_id": ENV_ID,
-        "settings_id": chosen_settings,
-        "ga_settings": ga_settings,
-        "plant_params": plant_params,
-        "horizon": horizon,
-        "min_margin": min_margin,
-        "lowest_margin": float(pc.min(episodes["margin"]).as_py()),
-        "package_versions": package_versions,
-        "git_revisions": git_revisions,
-        "scenario_seeds": scenario_seeds,
-        "source_store": store_identity(store.place.text),
-        "exported_by": f"evodemo {_installed_version()}",
-    }
-    episode_metadata = [
-        {
-            "settings_id": row["settings_id"],
-            "ga_return": row["ga_return"],
-            "rule_based_return": row["rule_based_return"],
-            "margin": row["margin"],
-            "package_version": row["package_version"],
-        }
-        for row in episodes.to_pylist()
-    ]
-    known_versions = [v for v in package_versions if v != "unknown"]
-    requirements = [f"evodemo=={known_versions[0]}"] if len(known_versions) == 1 else None
+    dataset_metadata = _dataset_metadata(store, episodes, min_margin)
+    description = _description(store, dataset_metadata, len(buffers))
+    episode_metadata = _episode_metadata(episodes)
+    requirements = _requirements(dataset_metadata["package_versions"])
+    env = gym.make(ENV_ID, max_episode_steps=dataset_metadata["horizon"], **dataset_metadata["plant_params"])
 
     staging_root = datasets_root / f".evodemo-export-{uuid.uuid4().hex}"
     try:
@@ -163,6 +129,58 @@ def export_minari(
         "settings_id": chosen_settings,
         "seeds": scenario_seeds,
     }
+
+
+def _dataset_metadata(store: DemoStore, episodes: pa.Table, min_margin: float | None) -> dict:
+    """The dataset's metadata: the settings the selected episodes (of one settings id) share,
+    the selection, and where they come from."""
+    package_versions = sorted(set(episodes["package_version"].to_pylist()))
+    return {
+        "env_id": ENV_ID,
+        "settings_id": episodes["settings_id"][0].as_py(),
+        "ga_settings": json.loads(episodes["ga_settings"][0].as_py()),
+        "plant_params": json.loads(episodes["plant_params"][0].as_py()),
+        "horizon": int(episodes["horizon"][0].as_py()),
+        "min_margin": min_margin,
+        "lowest_margin": float(pc.min(episodes["margin"]).as_py()),
+        "package_versions": package_versions,
+        "git_revisions": sorted({r for r in episodes["git_revision"].to_pylist() if r}),
+        "scenario_seeds": episodes["seed"].to_pylist(),
+        "source_store": store_identity(store.place.text),
+        "exported_by": f"evodemo {_installed_version()}",
+    }
+
+
+def _description(store: DemoStore, dataset_metadata: dict, n_episodes: int) -> str:
+    """The dataset's description for Minari, from its metadata."""
+    min_margin = dataset_metadata["min_margin"]
+    selection = f"margin over rule-based >= {min_margin}" if min_margin is not None else "every accepted seed"
+    return (
+        f"GA demonstrations on {ENV_ID} exported from the evodemo store {store_identity(store.place.text)}: "
+        f"{n_episodes} scenario seeds ({selection}) of settings id {dataset_metadata['settings_id']}, "
+        f"horizon {dataset_metadata['horizon']}, GA {json.dumps(dataset_metadata['ga_settings'], sort_keys=True)}. "
+        "Each episode's seed is its scenario seed: env.reset(seed=seed) starts the same scenario."
+    )
+
+
+def _episode_metadata(episodes: pa.Table) -> list[dict]:
+    """Each episode's own metadata, in the order of `episodes`."""
+    return [
+        {
+            "settings_id": row["settings_id"],
+            "ga_return": row["ga_return"],
+            "rule_based_return": row["rule_based_return"],
+            "margin": row["margin"],
+            "package_version": row["package_version"],
+        }
+        for row in episodes.to_pylist()
+    ]
+
+
+def _requirements(package_versions: list[str]) -> list[str] | None:
+    """The evodemo release the demonstrations were made with, when they name exactly one."""
+    known_versions = [v for v in package_versions if v != "unknown"]
+    return [f"evodemo=={known_versions[0]}"] if len(known_versions) == 1 else None
 
 
 def _import_minari():

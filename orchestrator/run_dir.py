@@ -117,6 +117,32 @@ class RunDir:
         """The paths (relative to `relative`) of every file below it."""
         return list(self.storage.files(relative))
 
+    def updating(self, relative: str):
+        """A context manager over one small file read and replaced as one step as far as the
+        storage allows. It yields an update with `data` (the bytes, None when there is no file),
+        `write(data)` (whole), `delete()` and, after the block, `settled(settle_s)`: what the
+        file holds once other writers had `settle_s` seconds. On a disk the file is under an
+        exclusive lock for the block, so no other writer comes between and `settled` is what
+        the block left; on object storage (no conditional put) the last writer wins and
+        `settled` reads the object again after waiting."""
+        return self.storage.updating(relative)
+
+    # Making the directory and removing what was made of it.
+
+    @property
+    def identity(self) -> str:
+        """What names the directory whatever credentials reach it (a resolved path on a disk)."""
+        return self.storage.identity
+
+    def make(self) -> tuple[Path, ...]:
+        """Make the directory where directories are made (on a disk, with its missing parents);
+        what was made, for `remove_if_empty`."""
+        return self.storage.make()
+
+    def remove_if_empty(self, made: tuple[Path, ...]) -> None:
+        """Remove what `make` made while it is still empty."""
+        self.storage.remove_if_empty(made)
+
     # The working copy on this node: the directory itself, or its copy in the node's cache.
 
     @property

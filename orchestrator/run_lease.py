@@ -34,11 +34,10 @@ import time
 import uuid
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from urllib.parse import urlsplit
 
 from orchestrator.errors import UserError
+from orchestrator.run_dir import RunDir
 from orchestrator.run_storage import RemoteDir
-from orchestrator.store.files import locked_file
 
 LEASE_FILE = ".lease.json"
 RENEW_S = 20.0
@@ -175,127 +174,64 @@ def _judge(shown: str, lease_shown: str, current: Holder | None, unreadable: boo
     print(f"taking over the lease of {shown}: {reason}", file=sys.stderr)
 
 
-class _LocalPlace:
-    """A lease file on a local (or shared) disk, read and written under its own lock."""
+class _Place:
+    """The lease file of one run directory, read and replaced through the directory's storage
+    (RunDir.updating: under a lock of the file on a disk, written whole and read back after
+    SETTLE_S on object storage)."""
 
-    def __init__(self, directory: Path) -> None:
+    def __init__(self, directory: RunDir) -> None:
         self.directory = directory
-        self.path = directory / LEASE_FILE
-        self.shown = str(directory)
-        self.key = f"file:{directory}"
-        self.lease_shown = str(self.path)
-        self.made: list[Path] = []
-        """The directories taking the lease made (it and its missing parents), deepest first."""
-
-    @contextlib.contextmanager
-    def _locked(self):
-        """The lease file under its lock: (handle, its holder or None, whether it is not empty)."""
-        with locked_file(str(self.path)) as handle:
-            handle.seek(0)
-            data = handle.read()
-            yield handle, (Holder.parse(data.encode()) if data else None), bool(data)
-
-    @staticmethod
-    def _write(handle, holder: Holder) -> None:
-        handle.truncate(0)
-        handle.write(holder.encode().decode())
-        handle.flush()
-        os.fsync(handle.fileno())
+        self.shown = directory.shown  # credentials masked
+        self.key = directory.identity
+        self.lease_shown = str(directory.located(LEASE_FILE))
+        self.made: tuple[Path, ...] = ()
+        """What taking the lease made of the directory (on a disk: it and its missing parents)."""
 
     def take(self, holder: Holder) -> None:
-        self.made = [d for d in (self.directory, *self.directory.parents) if not d.exists()]
-        self.directory.mkdir(parents=True, exist_ok=True)
+        self.made = self.directory.make()
         try:
-            with self._locked() as (handle, current, nonempty):
-                _judge(self.shown, self.lease_shown, current, nonempty and current is None, holder)
-                self._write(handle, holder)
+            with self.directory.updating(LEASE_FILE) as lease_file:
+                current = _holder_in(lease_file.data)
+                _judge(self.shown, self.lease_shown, current, lease_file.data is not None and current is None, holder)
+                lease_file.write(holder.encode())
+            back = _holder_in(lease_file.settled(SETTLE_S))
+            if back is None or back.token != holder.token:
+                # Another writer wrote after us: it holds the lease (or it is gone already).
+                if back is not None and back.gone() is None:
+                    _judge(self.shown, self.lease_shown, back, False, holder)
+                raise UserError(
+                    f"{self.shown}: another command took the lease at the same time; run this one again "
+                    "once it has finished"
+                )
         except UserError:
-            self._remove_if_made_empty()
+            self.directory.remove_if_empty(self.made)
             raise
 
     def renew(self, holder: Holder) -> Holder | None:
-        with self._locked() as (handle, current, _):
+        with self.directory.updating(LEASE_FILE) as lease_file:
+            current = _holder_in(lease_file.data)
             if current is None or current.token != holder.token:
                 return None
             renewed = holder.renewed()
-            self._write(handle, renewed)
+            lease_file.write(renewed.encode())
             return renewed
 
     def release(self, holder: Holder) -> None:
-        with self._locked() as (_, current, nonempty):
-            # An empty lease file is nobody's: a writer fills it before it lets go of the lock.
-            if not nonempty or (current is not None and current.token == holder.token):
-                self.path.unlink()
-        self._remove_if_made_empty()
-
-    def _remove_if_made_empty(self) -> None:
-        """Leave no empty directory that only the lease made (a parent only once it is empty too)."""
-        for directory in self.made:
-            try:
-                directory.rmdir()
-            except OSError:  # not empty: the command wrote there, or another did
-                break
+        with self.directory.updating(LEASE_FILE) as lease_file:
+            current = _holder_in(lease_file.data)
+            if current is not None and current.token == holder.token:
+                lease_file.delete()
+        self.directory.remove_if_empty(self.made)
 
 
-class _RemotePlace:
-    """A lease object on object storage, written whole and read back."""
-
-    def __init__(self, remote: RemoteDir) -> None:
-        self.remote = remote
-        self.shown = str(remote)  # credentials masked
-        self.key = f"{self.shown}|{remote.path}"
-        self.lease_shown = str(remote.child(LEASE_FILE))
-
-    def _read(self) -> tuple[Holder | None, bool]:
-        """The holder the lease object names (None when there is none or it is not whole), and
-        whether there is an object that is not a whole lease."""
-        data = self.remote.read_bytes(LEASE_FILE)
-        current = Holder.parse(data) if data is not None else None
-        return current, data is not None and current is None
-
-    def take(self, holder: Holder) -> None:
-        current, unreadable = self._read()
-        _judge(self.shown, self.lease_shown, current, unreadable, holder)
-        self.remote.write_bytes(LEASE_FILE, holder.encode())
-        time.sleep(SETTLE_S)
-        back, _ = self._read()
-        if back is None or back.token != holder.token:
-            # Another writer wrote after us: it holds the lease (or it is gone already).
-            if back is not None and back.gone() is None:
-                _judge(self.shown, self.lease_shown, back, False, holder)
-            raise UserError(
-                f"{self.shown}: another command took the lease at the same time; run this one again "
-                "once it has finished"
-            )
-
-    def renew(self, holder: Holder) -> Holder | None:
-        current, _ = self._read()
-        if current is None or current.token != holder.token:
-            return None
-        renewed = holder.renewed()
-        self.remote.write_bytes(LEASE_FILE, renewed.encode())
-        return renewed
-
-    def release(self, holder: Holder) -> None:
-        current, _ = self._read()
-        if current is not None and current.token == holder.token:
-            self.remote.delete(LEASE_FILE)
-
-
-def _place_of(location: str | os.PathLike | RemoteDir) -> _LocalPlace | _RemotePlace:
-    if isinstance(location, RemoteDir):
-        return _RemotePlace(location)
-    remote = RemoteDir.parse(location)
-    if remote is not None:
-        return _RemotePlace(remote)
-    text = str(location)
-    return _LocalPlace(Path(urlsplit(text).path if "://" in text else text).expanduser().resolve())
+def _holder_in(data: bytes | None) -> Holder | None:
+    return Holder.parse(data) if data is not None else None
 
 
 class _Lease:
     """A lease this process took, renewed by a daemon thread until it is released."""
 
-    def __init__(self, place: _LocalPlace | _RemotePlace, holder: Holder) -> None:
+    def __init__(self, place: _Place, holder: Holder) -> None:
         self.place, self.holder, self.depth = place, holder, 1
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._keep, name=f"lease {place.shown}", daemon=True)
@@ -328,8 +264,8 @@ _held_guard = threading.Lock()
 
 
 @contextlib.contextmanager
-def hold_lease(*locations: str | os.PathLike | RemoteDir, command: str):
-    """Hold the lease of each directory in `locations` (local paths, URIs or RemoteDirs) while
+def hold_lease(*locations: str | os.PathLike | RunDir | RemoteDir, command: str):
+    """Hold the lease of each directory in `locations` (RunDirs, local paths, URIs or RemoteDirs) while
     the block runs, for `command` (as a person would name it: 'evodemo train'); directories
     are made as needed. UserError, before anything is written there, when another process
     holds one of them; a lease whose holder is gone is taken over with a message on stderr.
@@ -337,12 +273,12 @@ def hold_lease(*locations: str | os.PathLike | RemoteDir, command: str):
     Each lease is released at the end of its block, whatever ends it."""
     with contextlib.ExitStack() as stack:
         for location in locations:
-            stack.enter_context(_hold(_place_of(location), command))
+            stack.enter_context(_hold(_Place(RunDir.at(location, "run directory")), command))
         yield
 
 
 @contextlib.contextmanager
-def _hold(place: _LocalPlace | _RemotePlace, command: str):
+def _hold(place: _Place, command: str):
     with _held_guard:
         lease = _held.get(place.key)
         if lease is not None:

@@ -27,10 +27,12 @@ do nothing.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import shutil
+import time
 import uuid
 from dataclasses import dataclass
 from functools import cached_property
@@ -40,7 +42,15 @@ from urllib.parse import urlsplit, urlunsplit
 import pyarrow.fs as pafs
 
 from orchestrator.errors import UserError
-from orchestrator.store.files import Location, StoreError, first_line, opening_text, printable, store_identity
+from orchestrator.store.files import (
+    Location,
+    StoreError,
+    first_line,
+    locked_file,
+    opening_text,
+    printable,
+    store_identity,
+)
 from workloads.run_layout import BUCKET_CHECKPOINTS, CHECKPOINT_DIR, CHECKPOINT_MANIFEST, METRICS_FILE
 
 CACHE_ENV = "EVODEMO_CACHE_DIR"
@@ -172,6 +182,13 @@ class RemoteDir:
         elif kind == pafs.FileType.Directory:
             self.fs.delete_dir(key)
 
+    @contextlib.contextmanager
+    def updating(self, relative: str):
+        """One small object, read and replaced (or deleted) by the block: plainly, as object
+        storage has no conditional put, so of writers racing for it the last one wins
+        (`settled` says which)."""
+        yield _ObjectUpdate(self, relative)
+
     # Mirroring between the bucket and this node's cache.
 
     def download(self, relative: str, target: Path) -> None:
@@ -235,6 +252,18 @@ class RemoteDir:
     def is_root(self) -> bool:
         return not self.path.strip("/")
 
+    @property
+    def identity(self) -> str:
+        """What names the directory whatever credentials reach it."""
+        return store_identity(self.text)
+
+    def make(self) -> tuple[Path, ...]:
+        """Nothing to make: a prefix is there once an object is below it."""
+        return ()
+
+    def remove_if_empty(self, made: tuple[Path, ...]) -> None:
+        pass  # a prefix with no object below it is no longer there
+
     def is_dir(self) -> bool:
         return self.exists()
 
@@ -263,6 +292,56 @@ class RemoteDir:
             "storage_filesystem": self.fs,
             "sync_config": tune.SyncConfig(sync_artifacts=True),
         }
+
+
+class _ObjectUpdate:
+    """One object being updated (RemoteDir.updating); `data` is what it holds as far as this
+    update knows (None: no object)."""
+
+    def __init__(self, remote: RemoteDir, relative: str) -> None:
+        self.remote, self.relative = remote, relative
+        self.data = remote.read_bytes(relative)
+
+    def write(self, data: bytes) -> None:
+        self.remote.write_bytes(self.relative, data)
+        self.data = data
+
+    def delete(self) -> None:
+        self.remote.delete(self.relative)
+        self.data = None
+
+    def settled(self, settle_s: float) -> bytes | None:
+        """What the object holds `settle_s` seconds after the update: another writer's bytes
+        when it wrote after this update."""
+        time.sleep(settle_s)
+        return self.remote.read_bytes(self.relative)
+
+
+class _LockedFileUpdate:
+    """One local file being updated under its exclusive lock (LocalDir.updating); `data` is
+    what it holds as far as this update knows (None: no file, or an empty one)."""
+
+    def __init__(self, path: Path, handle) -> None:
+        self.path, self.handle = path, handle
+        handle.seek(0)
+        # An empty file is nobody's: the lock made it, and a writer fills it before letting go.
+        self.data = handle.read().encode() or None
+
+    def write(self, data: bytes) -> None:
+        self.handle.truncate(0)
+        self.handle.write(data.decode())
+        self.handle.flush()
+        os.fsync(self.handle.fileno())
+        self.data = data
+
+    def delete(self) -> None:
+        self.path.unlink()
+        self.data = None
+
+    def settled(self, settle_s: float) -> bytes | None:
+        """What the file holds after the update: what the update left, as the lock kept every
+        other writer out (no wait)."""
+        return self.data
 
 
 def _skipped(relative: str, skip: tuple[str, ...]) -> bool:
@@ -379,6 +458,26 @@ class LocalDir:
         return self.path == Path(self.path.anchor)
 
     @property
+    def identity(self) -> str:
+        """What names the directory: its resolved path."""
+        return f"file:{self.path.resolve()}"
+
+    def make(self) -> tuple[Path, ...]:
+        """Make the directory (and its missing parents); the directories made, deepest first."""
+        made = tuple(d for d in (self.path, *self.path.parents) if not d.exists())
+        self.path.mkdir(parents=True, exist_ok=True)
+        return made
+
+    def remove_if_empty(self, made: tuple[Path, ...]) -> None:
+        """Remove the directories `make` made while they are empty (a parent only once it is
+        empty too)."""
+        for directory in made:
+            try:
+                directory.rmdir()
+            except OSError:  # not empty: something was written there
+                break
+
+    @property
     def local(self) -> Path:
         return self.path
 
@@ -421,6 +520,20 @@ class LocalDir:
             shutil.rmtree(target)
         elif target.exists():
             target.unlink()
+
+    @contextlib.contextmanager
+    def updating(self, relative: str):
+        """One small file, read and replaced (or deleted) by the block under an exclusive lock
+        of the file (orchestrator.store.files.locked_file), so that no other writer comes
+        between; an empty file is no file (one the block leaves empty is removed)."""
+        target = self.path / relative
+        with locked_file(str(target)) as handle:
+            update = _LockedFileUpdate(target, handle)
+            try:
+                yield update
+            finally:
+                if update.data is None and target.is_file() and target.stat().st_size == 0:
+                    target.unlink()  # made by the lock and left empty: no file, as on object storage
 
     def fetch(self, relative: str) -> Path | None:
         path = self.path / relative

@@ -29,14 +29,6 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("envs", "workloads", "orchestrator")
 OWNER = ROOT / "workloads" / "run_layout.py"
 MAX_FUNCTION_LINES = 80
-LONG_BY_DESIGN = {
-    # A compiled training loop is one function returning one program (PureJaxRL's make_train).
-    ("workloads/learners/jax_ppo.py", "make_train"),
-    ("workloads/learners/jax_dqn.py", "make_train"),
-    # Not yet split; each is one algorithm read top to bottom.
-    ("workloads/learners/bcpi.py", "train_bcpi"),
-    ("orchestrator/minari_export.py", "export_minari"),
-}
 
 
 def sources() -> list[Path]:
@@ -102,9 +94,8 @@ def test_no_function_is_longer_than_80_lines():
         for node in ast.walk(tree):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 lines = node.end_lineno - node.lineno + 1
-                where = (path.relative_to(ROOT).as_posix(), node.name)
-                if lines > MAX_FUNCTION_LINES and where not in LONG_BY_DESIGN:
-                    found.append(f"{where[0]}:{node.lineno}: {node.name} has {lines} lines")
+                if lines > MAX_FUNCTION_LINES:
+                    found.append(f"{path.relative_to(ROOT).as_posix()}:{node.lineno}: {node.name} has {lines} lines")
     assert not found, f"functions over {MAX_FUNCTION_LINES} lines:\n" + "\n".join(found)
 
 

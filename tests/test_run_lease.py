@@ -21,6 +21,7 @@ from s3_server import s3_server  # noqa: F401  (the session fixture)
 from orchestrator import run_lease
 from orchestrator.cli import main
 from orchestrator.errors import UserError
+from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import LEASE_FILE, Holder, hold_lease
 from orchestrator.run_storage import CACHE_ENV, RemoteDir
 
@@ -343,3 +344,36 @@ def test_of_two_writers_racing_for_a_lease_on_the_bucket_the_later_one_holds_it(
     finally:
         racer.join()
     assert Holder.parse(study.read_bytes(LEASE_FILE)) == rival  # the winner's lease is left alone
+
+
+# ---- the one-file update a lease is made of, alike on a disk and on the bucket
+
+
+@pytest.fixture(params=["disk", "bucket"])
+def run_directory(request, tmp_path) -> RunDir:
+    if request.param == "disk":
+        directory = RunDir.at(tmp_path / "run")
+        directory.make()
+        return directory
+    server = request.getfixturevalue("s3_server")
+    return RunDir.at(server.s3_uri(server.create_bucket(), "study"))
+
+
+def test_a_file_updated_in_a_run_directory_is_read_replaced_and_deleted_alike_on_either_storage(run_directory):
+    with run_directory.updating("probe.json") as probe:
+        assert probe.data is None
+        probe.write(b"first")
+    assert probe.settled(0.0) == b"first"
+    with run_directory.updating("probe.json") as probe:
+        assert probe.data == b"first"
+        probe.write(b"second")
+    assert run_directory.read_bytes("probe.json") == b"second"
+    with run_directory.updating("probe.json") as probe:
+        probe.delete()
+    assert not run_directory.exists("probe.json")
+
+
+def test_an_update_that_writes_nothing_leaves_no_file_on_either_storage(run_directory):
+    with run_directory.updating("probe.json") as probe:
+        assert probe.data is None
+    assert not run_directory.exists("probe.json")

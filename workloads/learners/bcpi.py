@@ -181,14 +181,7 @@ def train_bcpi(job: TrainingJob) -> dict:
     bc_run = job.require_bc_policy("bcpi")
     checkpoints = Checkpoints(job, "bcpi")
     settings = job.settings.bcpi
-    budget = bcpi_budget(job.settings, job.timesteps)
-    branches = min(settings.branches_per_episode or HORIZON, HORIZON)
-    episode_cost = plant_steps_per_episode(HORIZON, branches)
-    if budget < episode_cost:
-        raise SettingError(
-            "timesteps",
-            f"bcpi needs at least {episode_cost} simulator steps (one branched episode); the budget is {budget}",
-        )
+    budget, branches, episode_cost = _budget_of(job)
     env = make_training_env(job)
     policy = bc_policy_for(env, job.settings.seed)
     policy.load_state_dict(load_bc_state(bc_run))
@@ -201,14 +194,8 @@ def train_bcpi(job: TrainingJob) -> dict:
     observations, labels, weights, iterations = [], [], [], []
     used = evaluated = 0
     if (resumed := checkpoints.resumed) is not None:
-        state = resumed.state
-        policy.load_state_dict(state["policy"])
-        optimizer.load_state_dict(state["optimizer"])
-        generator.set_state(state["generator"])
-        seed_rng.bit_generator.state = state["seed_rng"]
-        # The aggregate as one block: np.concatenate of it and the new blocks is the same array.
-        observations, labels, weights = ([state[name].numpy()] for name in ("observations", "labels", "weights"))
-        iterations, used, evaluated = list(state["iterations"]), state["used"], state["evaluated"]
+        resumed_state = _resume(resumed.state, policy, optimizer, generator, seed_rng)
+        observations, labels, weights, iterations, used, evaluated = resumed_state
         checkpoints.restore_keeper(keeper)
         checkpoints.restore_random_state()
     else:
@@ -241,34 +228,11 @@ def train_bcpi(job: TrainingJob) -> dict:
         if used // job.settings.eval_freq > evaluated // job.settings.eval_freq or last_iteration:
             evaluated = used
             eval_mean = keeper.evaluate(policy, used)
-        iterations.append(
-            {
-                "simulator_steps": used,
-                "episodes": episodes,
-                "rollout_return": float(np.mean([r.episode_return for r in rollouts])),
-                "improvable_share": float(np.mean([np.mean(r.advantages > 0) for r in rollouts])),
-                "loss": loss,
-                "eval_mean": eval_mean,
-            }
-        )
+        iterations.append(_iteration_record(used, episodes, rollouts, loss, eval_mean))
         job.report("bcpi", timesteps=used, **({} if eval_mean is None else {"eval_return": eval_mean}))
         if checkpoints.due(used) and not last_iteration:
-            checkpoints.save(
-                used,
-                keeper,
-                {
-                    "policy": policy.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "generator": generator.get_state(),
-                    "seed_rng": seed_rng.bit_generator.state,
-                    "observations": torch.from_numpy(np.concatenate(observations)),
-                    "labels": torch.from_numpy(np.concatenate(labels)),
-                    "weights": torch.from_numpy(np.concatenate(weights)),
-                    "iterations": iterations,
-                    "used": used,
-                    "evaluated": evaluated,
-                },
-            )
+            aggregate = (observations, labels, weights, iterations, used, evaluated)
+            checkpoints.save(used, keeper, _checkpoint_state(policy, optimizer, generator, seed_rng, *aggregate))
     kept, record = keeper.keep_better(policy, restore_state(policy))
     save_policy_state(job, "bcpi", policy, env, kept)
     return finish(
@@ -286,3 +250,60 @@ def train_bcpi(job: TrainingJob) -> dict:
         },
         checkpoints,
     )
+
+
+def _budget_of(job: TrainingJob) -> tuple[int, int, int]:
+    """(budget in simulator steps, branches per episode, simulator steps of one branched
+    episode); SettingError when the budget does not pay for one episode."""
+    budget = bcpi_budget(job.settings, job.timesteps)
+    branches = min(job.settings.bcpi.branches_per_episode or HORIZON, HORIZON)
+    episode_cost = plant_steps_per_episode(HORIZON, branches)
+    if budget < episode_cost:
+        raise SettingError(
+            "timesteps",
+            f"bcpi needs at least {episode_cost} simulator steps (one branched episode); the budget is {budget}",
+        )
+    return budget, branches, episode_cost
+
+
+def _iteration_record(used: int, episodes: int, rollouts: list[Branches], loss: float, eval_mean) -> dict:
+    """What one iteration reports in metrics.json."""
+    return {
+        "simulator_steps": used,
+        "episodes": episodes,
+        "rollout_return": float(np.mean([r.episode_return for r in rollouts])),
+        "improvable_share": float(np.mean([np.mean(r.advantages > 0) for r in rollouts])),
+        "loss": loss,
+        "eval_mean": eval_mean,
+    }
+
+
+def _checkpoint_state(
+    policy, optimizer, generator, seed_rng, observations, labels, weights, iterations, used: int, evaluated: int
+) -> dict:
+    """Everything a resumed training needs: the learner's state, its random streams, the
+    labelled states so far (each as one tensor) and the iterations' records."""
+    return {
+        "policy": policy.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "generator": generator.get_state(),
+        "seed_rng": seed_rng.bit_generator.state,
+        "observations": torch.from_numpy(np.concatenate(observations)),
+        "labels": torch.from_numpy(np.concatenate(labels)),
+        "weights": torch.from_numpy(np.concatenate(weights)),
+        "iterations": iterations,
+        "used": used,
+        "evaluated": evaluated,
+    }
+
+
+def _resume(state: dict, policy, optimizer, generator, seed_rng) -> tuple[list, list, list, list, int, int]:
+    """Load a `_checkpoint_state` into the learner and its random streams; (observations,
+    labels, weights, iterations, used, evaluated) as the checkpoint left them."""
+    policy.load_state_dict(state["policy"])
+    optimizer.load_state_dict(state["optimizer"])
+    generator.set_state(state["generator"])
+    seed_rng.bit_generator.state = state["seed_rng"]
+    # The aggregate as one block: np.concatenate of it and the new blocks is the same array.
+    observations, labels, weights = ([state[name].numpy()] for name in ("observations", "labels", "weights"))
+    return observations, labels, weights, list(state["iterations"]), state["used"], state["evaluated"]

@@ -67,6 +67,7 @@ Q-network at each multiple of eval_freq.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -588,7 +589,12 @@ def make_train(
     from `train_seeds`; evaluation plays one episode on each of `eval_seeds`; `budget` env
     steps give `total_rounds(budget, train_freq)` rounds and set the exploration schedule.
     `settings`: a DQNSettings (or any object or mapping with its field names, and optionally
-    tau and max_grad_norm); its horizon_as_termination decides the episode end."""
+    tau and max_grad_norm); its horizon_as_termination decides the episode end.
+
+    The program is the functions below, in the order a training runs them: `init_train_state`,
+    then per round `collect_round` and `learn_from_buffer` (`dqn_round`), rounds looped by
+    `train_rounds`; each takes the config (and the environment and the budget where it needs them)
+    explicitly."""
     config = DQNConfig.from_settings(settings)
     budget = int(budget)
     if budget < 1:
@@ -596,130 +602,14 @@ def make_train(
     hat = config.horizon_as_termination
     env = SortingPlantJax(list(train_seeds), plant, horizon, hat)
     eval_params = jax_plant.make_env_params(list(eval_seeds), plant, horizon, hat)
-    train_freq, learning_starts = config.train_freq, config.learning_starts
-    interval = config.target_update_interval  # max(target_update_interval // n_envs, 1), one env
-
-    def init(key: jax.Array, env_params: jax_plant.EnvParams) -> TrainState:
-        params_key, reset_key, run_key = jax.random.split(key, 3)
-        params = init_params(params_key, config.net_arch)
-        obs, env_state = env.reset_env(reset_key, env_params)
-        zero = jnp.zeros((), jnp.int32)
-        return TrainState(
-            params=params,
-            target_params=jax.tree.map(jnp.copy, params),
-            opt_state=init_optimizer(params, config),
-            buffer=empty_buffer(config.buffer_size),
-            env_state=env_state,
-            obs=obs,
-            episode_return=jnp.zeros((), jnp.float32),
-            key=run_key,
-            timesteps=zero,
-            rounds=zero,
-            gradient_steps=zero,
-        )
-
-    def collect(state: TrainState, draws: RoundDraws, env_params: jax_plant.EnvParams):
-        """train_freq steps of the exploration policy into the buffer (collect_rollouts)."""
-        params = state.params
-        steps_done = state.timesteps + jnp.arange(train_freq, dtype=jnp.int32)
-        explore = (steps_done < learning_starts) | (draws.coins < exploration_rate(steps_done, budget, config))
-
-        def env_step(carry, inputs):
-            env_state, obs, episode_return, buffer = carry
-            explores, random_action, reset_key = inputs
-            action = jnp.where(explores, random_action, act(params, obs))
-            next_obs, next_state, reward, done, info = env.step_env(reset_key, env_state, action, env_params)
-            # next_obs is the observation the step ended in (SB3's terminal_observation on a done step).
-            buffer = buffer_add(buffer, Batch(obs, action, reward, next_obs, info["terminated"]).rows())
-            episode_return = episode_return + reward
-            # A finished episode starts again on a scenario drawn from the pool (the VecEnv's auto-reset).
-            obs, env_state = lax.cond(
-                done, lambda: env.reset_env(reset_key, env_params), lambda: (next_obs, next_state)
-            )
-            carry = (env_state, obs, jnp.where(done, 0.0, episode_return), buffer)
-            return carry, (done, jnp.where(done, episode_return, 0.0))
-
-        carry = (state.env_state, state.obs, state.episode_return, state.buffer)
-        (env_state, obs, episode_return, buffer), (dones, returns) = lax.scan(
-            env_step, carry, (explore, draws.random_actions, draws.reset_keys)
-        )
-        stats = {
-            "random_actions": explore.sum().astype(jnp.float32),
-            "episodes": dones.sum().astype(jnp.float32),
-            "episode_return_sum": returns.sum(),
-        }
-        state = state._replace(
-            env_state=env_state,
-            obs=obs,
-            episode_return=episode_return,
-            buffer=buffer,
-            timesteps=state.timesteps + train_freq,
-        )
-        return state, stats
-
-    def learn(state: TrainState, index_words: jax.Array):
-        """gradient_steps steps on batches sampled from the buffer (DQN.train)."""
-
-        def one_step(carry, words):
-            params, opt_state = carry
-            batch = buffer_sample(state.buffer, words)
-            params, opt_state, loss, q_mean = gradient_step(params, opt_state, state.target_params, batch, config)
-            return (params, opt_state), (loss, q_mean)
-
-        (params, opt_state), (losses, q_means) = lax.scan(one_step, (state.params, state.opt_state), index_words)
-        return params, opt_state, losses.sum(), q_means.sum()
-
-    def skip(state: TrainState, index_words: jax.Array):
-        return state.params, state.opt_state, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)
-
-    def one_round(state: TrainState, env_params: jax_plant.EnvParams):
-        draws = round_draws(state.key, train_freq, config.gradient_steps, config.batch_size)
-        start = state.timesteps
-        state, stats = collect(state, draws, env_params)
-        # _on_step's target updates at the multiples of the interval this round passed.
-        copies = state.timesteps // interval - start // interval
-        target_params = lax.fori_loop(
-            0, copies, lambda _, target: polyak_update(target, state.params, config.tau), state.target_params
-        )
-        state = state._replace(target_params=target_params)
-        training = state.timesteps > learning_starts
-        params, opt_state, loss_sum, q_sum = lax.cond(training, learn, skip, state, draws.index_words)
-        steps_taken = jnp.where(training, config.gradient_steps, 0).astype(jnp.int32)
-        stats |= {
-            "loss": loss_sum,
-            "q_value": q_sum,
-            "gradient_steps": steps_taken.astype(jnp.float32),
-            "target_updates": copies.astype(jnp.float32),
-        }
-        state = state._replace(
-            params=params,
-            opt_state=opt_state,
-            key=draws.next_key,
-            rounds=state.rounds + 1,
-            gradient_steps=state.gradient_steps + steps_taken,
-        )
-        return state, stats
-
-    def chunk(state: TrainState, n_rounds: jax.Array, env_params: jax_plant.EnvParams):
-        totals = {name: jnp.zeros((), jnp.float32) for name in METRIC_NAMES}
-
-        def body(_, carry):
-            state, totals = carry
-            state, stats = one_round(state, env_params)
-            return state, {name: totals[name] + stats[name] for name in METRIC_NAMES}
-
-        return lax.fori_loop(0, n_rounds, body, (state, totals))
-
-    def evaluate(params: list[dict], env_params: jax_plant.EnvParams):
-        return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
-
+    chunk = functools.partial(train_rounds, config, env, budget)
     return JaxDQN(
         config=config,
         train_params=env.default_params,
         eval_params=eval_params,
         eval_seeds=tuple(int(s) for s in eval_seeds),
         budget=budget,
-        _init=jax.jit(init),
+        _init=jax.jit(functools.partial(init_train_state, config, env)),
         _chunk=jax.jit(chunk),
         # Only the buffer is donated: it is the one array worth not copying, and the caller
         # keeps the rest of its state (networks to evaluate, counters).
@@ -727,8 +617,155 @@ def make_train(
             lambda buffer, state, n_rounds, env_params: chunk(state._replace(buffer=buffer), n_rounds, env_params),
             donate_argnums=0,
         ),
-        _evaluate=jax.jit(evaluate),
+        _evaluate=jax.jit(functools.partial(play_greedy, horizon)),
     )
+
+
+def init_train_state(
+    config: DQNConfig, env: SortingPlantJax, key: jax.Array, env_params: jax_plant.EnvParams
+) -> TrainState:
+    """The state before the first round: a Q-network and the run's key from `key`, its copy as
+    the target, a fresh Adam, an empty replay buffer, a reset plant."""
+    params_key, reset_key, run_key = jax.random.split(key, 3)
+    params = init_params(params_key, config.net_arch)
+    obs, env_state = env.reset_env(reset_key, env_params)
+    zero = jnp.zeros((), jnp.int32)
+    return TrainState(
+        params=params,
+        target_params=jax.tree.map(jnp.copy, params),
+        opt_state=init_optimizer(params, config),
+        buffer=empty_buffer(config.buffer_size),
+        env_state=env_state,
+        obs=obs,
+        episode_return=jnp.zeros((), jnp.float32),
+        key=run_key,
+        timesteps=zero,
+        rounds=zero,
+        gradient_steps=zero,
+    )
+
+
+def collect_round(
+    config: DQNConfig,
+    env: SortingPlantJax,
+    budget: int,
+    state: TrainState,
+    draws: RoundDraws,
+    env_params: jax_plant.EnvParams,
+):
+    """train_freq steps of the exploration policy into the buffer (collect_rollouts): (state
+    after them, their statistics)."""
+    params = state.params
+    steps_done = state.timesteps + jnp.arange(config.train_freq, dtype=jnp.int32)
+    explore = (steps_done < config.learning_starts) | (draws.coins < exploration_rate(steps_done, budget, config))
+
+    def env_step(carry, inputs):
+        env_state, obs, episode_return, buffer = carry
+        explores, random_action, reset_key = inputs
+        action = jnp.where(explores, random_action, act(params, obs))
+        next_obs, next_state, reward, done, info = env.step_env(reset_key, env_state, action, env_params)
+        # next_obs is the observation the step ended in (SB3's terminal_observation on a done step).
+        buffer = buffer_add(buffer, Batch(obs, action, reward, next_obs, info["terminated"]).rows())
+        episode_return = episode_return + reward
+        # A finished episode starts again on a scenario drawn from the pool (the VecEnv's auto-reset).
+        obs, env_state = lax.cond(done, lambda: env.reset_env(reset_key, env_params), lambda: (next_obs, next_state))
+        carry = (env_state, obs, jnp.where(done, 0.0, episode_return), buffer)
+        return carry, (done, jnp.where(done, episode_return, 0.0))
+
+    carry = (state.env_state, state.obs, state.episode_return, state.buffer)
+    (env_state, obs, episode_return, buffer), (dones, returns) = lax.scan(
+        env_step, carry, (explore, draws.random_actions, draws.reset_keys)
+    )
+    stats = {
+        "random_actions": explore.sum().astype(jnp.float32),
+        "episodes": dones.sum().astype(jnp.float32),
+        "episode_return_sum": returns.sum(),
+    }
+    state = state._replace(
+        env_state=env_state,
+        obs=obs,
+        episode_return=episode_return,
+        buffer=buffer,
+        timesteps=state.timesteps + config.train_freq,
+    )
+    return state, stats
+
+
+def learn_from_buffer(config: DQNConfig, state: TrainState, index_words: jax.Array):
+    """gradient_steps steps on batches sampled from the buffer (DQN.train): (params,
+    opt_state, sum of the losses, sum of the mean Q(s, a))."""
+
+    def one_step(carry, words):
+        params, opt_state = carry
+        batch = buffer_sample(state.buffer, words)
+        params, opt_state, loss, q_mean = gradient_step(params, opt_state, state.target_params, batch, config)
+        return (params, opt_state), (loss, q_mean)
+
+    (params, opt_state), (losses, q_means) = lax.scan(one_step, (state.params, state.opt_state), index_words)
+    return params, opt_state, losses.sum(), q_means.sum()
+
+
+def skip_learning(state: TrainState, index_words: jax.Array):
+    """What `learn_from_buffer` returns before learning starts: the networks unchanged, no losses."""
+    return state.params, state.opt_state, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)
+
+
+def dqn_round(config: DQNConfig, env: SortingPlantJax, budget: int, state: TrainState, env_params: jax_plant.EnvParams):
+    """One round: train_freq steps collected, the target updates they pass, then (past
+    learning_starts) gradient_steps gradient steps; (state, its statistics)."""
+    interval = config.target_update_interval  # max(target_update_interval // n_envs, 1), one env
+    draws = round_draws(state.key, config.train_freq, config.gradient_steps, config.batch_size)
+    start = state.timesteps
+    state, stats = collect_round(config, env, budget, state, draws, env_params)
+    # _on_step's target updates at the multiples of the interval this round passed.
+    copies = state.timesteps // interval - start // interval
+    target_params = lax.fori_loop(
+        0, copies, lambda _, target: polyak_update(target, state.params, config.tau), state.target_params
+    )
+    state = state._replace(target_params=target_params)
+    training = state.timesteps > config.learning_starts
+    learn = functools.partial(learn_from_buffer, config)
+    params, opt_state, loss_sum, q_sum = lax.cond(training, learn, skip_learning, state, draws.index_words)
+    steps_taken = jnp.where(training, config.gradient_steps, 0).astype(jnp.int32)
+    stats |= {
+        "loss": loss_sum,
+        "q_value": q_sum,
+        "gradient_steps": steps_taken.astype(jnp.float32),
+        "target_updates": copies.astype(jnp.float32),
+    }
+    state = state._replace(
+        params=params,
+        opt_state=opt_state,
+        key=draws.next_key,
+        rounds=state.rounds + 1,
+        gradient_steps=state.gradient_steps + steps_taken,
+    )
+    return state, stats
+
+
+def train_rounds(
+    config: DQNConfig,
+    env: SortingPlantJax,
+    budget: int,
+    state: TrainState,
+    n_rounds: jax.Array,
+    env_params: jax_plant.EnvParams,
+):
+    """`n_rounds` rounds from `state` (a traced count: one program for any): (state, the
+    METRIC_NAMES summed over them)."""
+    totals = {name: jnp.zeros((), jnp.float32) for name in METRIC_NAMES}
+
+    def body(_, carry):
+        state, totals = carry
+        state, stats = dqn_round(config, env, budget, state, env_params)
+        return state, {name: totals[name] + stats[name] for name in METRIC_NAMES}
+
+    return lax.fori_loop(0, n_rounds, body, (state, totals))
+
+
+def play_greedy(horizon: int, params: list[dict], env_params: jax_plant.EnvParams):
+    """(actions, rewards) (E, T) of the greedy policy, one episode per seed of `env_params`."""
+    return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
 
 
 class JaxQAgent(JaxAgent):

@@ -43,6 +43,7 @@ policy at each multiple of eval_freq.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -470,127 +471,16 @@ def make_train(
     from `train_seeds`; evaluation plays one episode on each of `eval_seeds`; `budget` env
     steps give `total_updates(budget, n_steps)` updates. `settings`: a PPOSettings (or any
     object or mapping with its field names, and optionally max_grad_norm, clip_range_vf,
-    normalize_advantage, target_kl)."""
+    normalize_advantage, target_kl).
+
+    The program is the functions below, in the order a training runs them: `init_train_state`,
+    then per update `collect_rollout` and `learn_from_rollout` (`ppo_update`), updates looped
+    by `train_updates`; each takes the config (and the environment where it needs it) explicitly."""
     config = PPOConfig.from_settings(settings)
     env = SortingPlantJax(list(train_seeds), plant, horizon, horizon_as_termination)
     eval_params = jax_plant.make_env_params(list(eval_seeds), plant, horizon, horizon_as_termination)
-    optimizer = _optimizer(config)
-    n_steps, batch_size, n_minibatches = config.n_steps, config.batch_size, config.n_minibatches
-
-    def init(key: jax.Array, env_params: jax_plant.EnvParams) -> TrainState:
-        params_key, reset_key, run_key = jax.random.split(key, 3)
-        params = init_params(params_key, config.pi_arch, config.vf_arch)
-        obs, env_state = env.reset_env(reset_key, env_params)
-        return TrainState(
-            params=params,
-            opt_state=optimizer.init(params),
-            env_state=env_state,
-            obs=obs,
-            episode_return=jnp.zeros((), jnp.float32),
-            key=run_key,
-            updates=jnp.zeros((), jnp.int32),
-        )
-
-    def collect(state: TrainState, key: jax.Array, env_params: jax_plant.EnvParams):
-        """One rollout of n_steps with the current policy (SB3's collect_rollouts)."""
-        params = state.params
-
-        def env_step(carry, step_key):
-            env_state, obs, episode_return = carry
-            action_key, reset_key = jax.random.split(step_key)
-            logits, value = logits_and_value(params, obs)
-            action = jax.random.categorical(action_key, logits).astype(jnp.int32)
-            log_prob = jax.nn.log_softmax(logits)[action]
-            next_obs, next_state, reward, done, info = env.step_env(action_key, env_state, action, env_params)
-            episode_return = episode_return + reward
-            reset_obs, reset_state = env.reset_env(reset_key, env_params)
-            env_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
-            transition = Transition(
-                obs=obs,
-                action=action,
-                reward=reward,
-                done=done,
-                truncated=info["truncated"] & ~info["terminated"],
-                value=value,
-                log_prob=log_prob,
-                next_obs=next_obs,
-                episode_return=jnp.where(done, episode_return, 0.0),
-            )
-            carry = (env_state, jnp.where(done, reset_obs, next_obs), jnp.where(done, 0.0, episode_return))
-            return carry, transition
-
-        carry = (state.env_state, state.obs, state.episode_return)
-        (env_state, obs, episode_return), rollout = lax.scan(env_step, carry, jax.random.split(key, n_steps))
-        # TimeLimit.truncated: reward += gamma * V(terminal observation) (collect_rollouts, GH #633).
-        terminal_values = value_of(params, rollout.next_obs)
-        rewards = rollout.reward + config.gamma * terminal_values * rollout.truncated.astype(jnp.float32)
-        advantages, returns = compute_gae(
-            rewards, rollout.value, rollout.done, value_of(params, obs), config.gamma, config.gae_lambda
-        )
-        state = state._replace(env_state=env_state, obs=obs, episode_return=episode_return)
-        return state, rollout, rewards, advantages, returns
-
-    def learn(state: TrainState, key: jax.Array, data):
-        """n_epochs passes over shuffled minibatches (PPO.train)."""
-        padded = n_minibatches * batch_size
-        mask = (jnp.arange(padded) < n_steps).astype(jnp.float32).reshape(n_minibatches, batch_size)
-
-        def epoch(carry, epoch_key):
-            permutation = jax.random.permutation(epoch_key, n_steps)
-            indices = jnp.concatenate([permutation, jnp.zeros(padded - n_steps, permutation.dtype)])
-            indices = indices.reshape(n_minibatches, batch_size)
-
-            def minibatch(carry, inputs):
-                params, opt_state, going = carry
-                batch_indices, batch_mask = inputs
-                batch = jax.tree.map(lambda x: x[batch_indices], data)
-                new_params, new_opt_state, stats, step_going = minibatch_update(
-                    params, opt_state, batch, batch_mask, config
-                )
-                # After an early stop (target_kl) no minibatch of the update steps any more.
-                params, opt_state = jax.tree.map(
-                    lambda new, old: jnp.where(going, new, old), (new_params, new_opt_state), (params, opt_state)
-                )
-                # SB3 logs the losses of the minibatch that stops the training too.
-                stats = {name: value * going for name, value in stats.items()} | {
-                    "minibatches": going * 1.0,
-                    "gradient_steps": (going & step_going) * 1.0,
-                }
-                return (params, opt_state, going & step_going), stats
-
-            return lax.scan(minibatch, carry, (indices, mask))
-
-        carry = (state.params, state.opt_state, jnp.bool_(True))
-        (params, opt_state, _), stats = lax.scan(epoch, carry, jax.random.split(key, config.n_epochs))
-        return state._replace(params=params, opt_state=opt_state), jax.tree.map(jnp.sum, stats)
-
-    def update(state: TrainState, env_params: jax_plant.EnvParams):
-        key, rollout_key, learn_key = jax.random.split(state.key, 3)
-        state, rollout, _, advantages, returns = collect(state, rollout_key, env_params)
-        data = Minibatch(rollout.obs, rollout.action, rollout.value, rollout.log_prob, advantages, returns)
-        state, stats = learn(state, learn_key, data)
-        stats["episodes"] = rollout.done.sum().astype(jnp.float32)
-        stats["episode_return_sum"] = rollout.episode_return.sum()
-        return state._replace(key=key, updates=state.updates + 1), stats
-
-    def chunk(state: TrainState, n_updates: jax.Array, env_params: jax_plant.EnvParams):
-        totals = {name: jnp.zeros((), jnp.float32) for name in METRIC_NAMES}
-
-        def body(_, carry):
-            state, totals = carry
-            state, stats = update(state, env_params)
-            return state, {name: totals[name] + stats[name] for name in METRIC_NAMES}
-
-        return lax.fori_loop(0, n_updates, body, (state, totals))
-
-    def first_rollout(state: TrainState, env_params: jax_plant.EnvParams):
-        _, rollout_key, _ = jax.random.split(state.key, 3)
-        _, rollout, rewards, advantages, returns = collect(state, rollout_key, env_params)
-        return rollout, rewards, advantages, returns
-
-    def evaluate(params: dict, env_params: jax_plant.EnvParams):
-        return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
-
+    init = functools.partial(init_train_state, config, env)
+    chunk = functools.partial(train_updates, config, env)
     return JaxPPO(
         config=config,
         train_params=env.default_params,
@@ -599,11 +489,148 @@ def make_train(
         budget=int(budget),
         _init=jax.jit(init),
         _chunk=jax.jit(chunk),
-        _rollout=jax.jit(first_rollout),
-        _evaluate=jax.jit(evaluate),
+        _rollout=jax.jit(functools.partial(first_rollout, config, env)),
+        _evaluate=jax.jit(functools.partial(play_deterministic, horizon)),
         _init_many=jax.jit(jax.vmap(init, in_axes=(0, None))),
         _chunk_many=jax.jit(jax.vmap(chunk, in_axes=(0, None, None))),
     )
+
+
+def init_train_state(
+    config: PPOConfig, env: SortingPlantJax, key: jax.Array, env_params: jax_plant.EnvParams
+) -> TrainState:
+    """The state before the first update: networks and the run's key from `key`, a fresh
+    Adam, a reset plant."""
+    params_key, reset_key, run_key = jax.random.split(key, 3)
+    params = init_params(params_key, config.pi_arch, config.vf_arch)
+    obs, env_state = env.reset_env(reset_key, env_params)
+    return TrainState(
+        params=params,
+        opt_state=_optimizer(config).init(params),
+        env_state=env_state,
+        obs=obs,
+        episode_return=jnp.zeros((), jnp.float32),
+        key=run_key,
+        updates=jnp.zeros((), jnp.int32),
+    )
+
+
+def collect_rollout(
+    config: PPOConfig, env: SortingPlantJax, state: TrainState, key: jax.Array, env_params: jax_plant.EnvParams
+):
+    """One rollout of n_steps with the current policy (SB3's collect_rollouts): (state after
+    it, transitions, rewards with the truncation bootstrap, advantages, returns)."""
+    params = state.params
+
+    def env_step(carry, step_key):
+        env_state, obs, episode_return = carry
+        action_key, reset_key = jax.random.split(step_key)
+        logits, value = logits_and_value(params, obs)
+        action = jax.random.categorical(action_key, logits).astype(jnp.int32)
+        log_prob = jax.nn.log_softmax(logits)[action]
+        next_obs, next_state, reward, done, info = env.step_env(action_key, env_state, action, env_params)
+        episode_return = episode_return + reward
+        reset_obs, reset_state = env.reset_env(reset_key, env_params)
+        env_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), reset_state, next_state)
+        transition = Transition(
+            obs=obs,
+            action=action,
+            reward=reward,
+            done=done,
+            truncated=info["truncated"] & ~info["terminated"],
+            value=value,
+            log_prob=log_prob,
+            next_obs=next_obs,
+            episode_return=jnp.where(done, episode_return, 0.0),
+        )
+        carry = (env_state, jnp.where(done, reset_obs, next_obs), jnp.where(done, 0.0, episode_return))
+        return carry, transition
+
+    carry = (state.env_state, state.obs, state.episode_return)
+    (env_state, obs, episode_return), rollout = lax.scan(env_step, carry, jax.random.split(key, config.n_steps))
+    # TimeLimit.truncated: reward += gamma * V(terminal observation) (collect_rollouts, GH #633).
+    terminal_values = value_of(params, rollout.next_obs)
+    rewards = rollout.reward + config.gamma * terminal_values * rollout.truncated.astype(jnp.float32)
+    advantages, returns = compute_gae(
+        rewards, rollout.value, rollout.done, value_of(params, obs), config.gamma, config.gae_lambda
+    )
+    state = state._replace(env_state=env_state, obs=obs, episode_return=episode_return)
+    return state, rollout, rewards, advantages, returns
+
+
+def learn_from_rollout(config: PPOConfig, state: TrainState, key: jax.Array, data: Minibatch):
+    """n_epochs passes over shuffled minibatches of the rollout `data` (PPO.train): (state
+    with the new networks, the minibatches' statistics summed)."""
+    n_steps, batch_size, n_minibatches = config.n_steps, config.batch_size, config.n_minibatches
+    padded = n_minibatches * batch_size
+    mask = (jnp.arange(padded) < n_steps).astype(jnp.float32).reshape(n_minibatches, batch_size)
+
+    def epoch(carry, epoch_key):
+        permutation = jax.random.permutation(epoch_key, n_steps)
+        indices = jnp.concatenate([permutation, jnp.zeros(padded - n_steps, permutation.dtype)])
+        indices = indices.reshape(n_minibatches, batch_size)
+
+        def minibatch(carry, inputs):
+            params, opt_state, going = carry
+            batch_indices, batch_mask = inputs
+            batch = jax.tree.map(lambda x: x[batch_indices], data)
+            new_params, new_opt_state, stats, step_going = minibatch_update(
+                params, opt_state, batch, batch_mask, config
+            )
+            # After an early stop (target_kl) no minibatch of the update steps any more.
+            params, opt_state = jax.tree.map(
+                lambda new, old: jnp.where(going, new, old), (new_params, new_opt_state), (params, opt_state)
+            )
+            # SB3 logs the losses of the minibatch that stops the training too.
+            stats = {name: value * going for name, value in stats.items()} | {
+                "minibatches": going * 1.0,
+                "gradient_steps": (going & step_going) * 1.0,
+            }
+            return (params, opt_state, going & step_going), stats
+
+        return lax.scan(minibatch, carry, (indices, mask))
+
+    carry = (state.params, state.opt_state, jnp.bool_(True))
+    (params, opt_state, _), stats = lax.scan(epoch, carry, jax.random.split(key, config.n_epochs))
+    return state._replace(params=params, opt_state=opt_state), jax.tree.map(jnp.sum, stats)
+
+
+def ppo_update(config: PPOConfig, env: SortingPlantJax, state: TrainState, env_params: jax_plant.EnvParams):
+    """One update: a rollout, then learning from it; (state, its statistics)."""
+    key, rollout_key, learn_key = jax.random.split(state.key, 3)
+    state, rollout, _, advantages, returns = collect_rollout(config, env, state, rollout_key, env_params)
+    data = Minibatch(rollout.obs, rollout.action, rollout.value, rollout.log_prob, advantages, returns)
+    state, stats = learn_from_rollout(config, state, learn_key, data)
+    stats["episodes"] = rollout.done.sum().astype(jnp.float32)
+    stats["episode_return_sum"] = rollout.episode_return.sum()
+    return state._replace(key=key, updates=state.updates + 1), stats
+
+
+def train_updates(
+    config: PPOConfig, env: SortingPlantJax, state: TrainState, n_updates: jax.Array, env_params: jax_plant.EnvParams
+):
+    """`n_updates` updates from `state` (a traced count: one program for any): (state, the
+    METRIC_NAMES summed over them)."""
+    totals = {name: jnp.zeros((), jnp.float32) for name in METRIC_NAMES}
+
+    def body(_, carry):
+        state, totals = carry
+        state, stats = ppo_update(config, env, state, env_params)
+        return state, {name: totals[name] + stats[name] for name in METRIC_NAMES}
+
+    return lax.fori_loop(0, n_updates, body, (state, totals))
+
+
+def first_rollout(config: PPOConfig, env: SortingPlantJax, state: TrainState, env_params: jax_plant.EnvParams):
+    """The rollout the next update of `state` collects: (transitions, rewards, advantages, returns)."""
+    _, rollout_key, _ = jax.random.split(state.key, 3)
+    _, rollout, rewards, advantages, returns = collect_rollout(config, env, state, rollout_key, env_params)
+    return rollout, rewards, advantages, returns
+
+
+def play_deterministic(horizon: int, params: dict, env_params: jax_plant.EnvParams):
+    """(actions, rewards) (E, T) of the deterministic policy, one episode per seed of `env_params`."""
+    return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
 
 
 # Saving a state as named arrays (workloads.learners.jax_arrays).
