@@ -23,7 +23,7 @@ from orchestrator.run_lease import hold_lease
 from orchestrator.store.files import CREDENTIALS_HINT, has_credentials
 from orchestrator.train_runs import job_from_config
 from workloads.evaluation import figures
-from workloads.evaluation.statistics import paired_comparison
+from workloads.evaluation.run_statistics import compare_runs_paired
 from workloads.learners import registry
 from workloads.run_layout import (
     BEST_SETTINGS_FILE,
@@ -570,8 +570,14 @@ def parameter_importance(rows: list[dict], names: list[str]) -> dict[str, float]
 
 
 def compare_ga_on_held_out(config: ExperimentConfig, tuned: dict, seeds, out_dir: str | Path | None = None) -> dict:
-    """Tuned GA against the paper's GA at the same evaluation budget on held-out seeds (paired);
-    written to OUT_DIR/held_out.json when out_dir is given."""
+    """Tuned GA against the paper's GA at the same evaluation budget on held-out seeds, written to
+    OUT_DIR/held_out.json when out_dir is given.
+
+    The claim "tuned GA > paper GA" is tested as the report tests its claims
+    (run_statistics.compare_runs_paired at the benchmark's bootstrap settings): each GA is one run,
+    so the interval and the p-value come from a bootstrap over the paired seeds, and the verdict
+    is one of run_statistics.VERDICTS. Returns seeds, budget, tuned_mean, paper_mean and the
+    comparison's fields."""
 
     budget = config.tune.evaluations_per_seed
     tuned_config = ga_config_within_budget(config.ga, tuned, budget)
@@ -582,14 +588,14 @@ def compare_ga_on_held_out(config: ExperimentConfig, tuned: dict, seeds, out_dir
     paper_returns = [
         run_ga(int(s), paper_config, horizon=config.horizon, params=config.plant).best_return for s in seeds
     ]
-    comparison = paired_comparison(
+    comparison = compare_runs_paired(
         "tuned GA > paper GA",
         "tuned",
         "paper",
         tuned_returns,
         paper_returns,
-        config.benchmark.bootstrap_samples,
-        config.benchmark.confidence,
+        samples=config.benchmark.bootstrap_samples,
+        confidence=config.benchmark.confidence,
     )
     outcome = {
         "seeds": len(seeds),

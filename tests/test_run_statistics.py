@@ -190,6 +190,34 @@ def test_a_learner_is_compared_with_a_single_run_baseline():
     assert result.verdict == "holds"
 
 
+def test_one_run_a_side_is_compared_by_a_plain_bootstrap_of_the_paired_differences(monkeypatch):
+    # Two single runs (the tuned and the paper's GA) over the same seeds: only the seeds are
+    # redrawn, once for both, so the interval is the percentile bootstrap of per-seed differences.
+    monkeypatch.setattr(run_statistics, "_CHUNK_CELLS", 10**9)  # one chunk: the plain bootstrap draws once too
+    rng = np.random.default_rng(11)
+    b = rng.normal(30, 5, size=60)
+    a = b + rng.normal(1.0, 2.0, size=60)
+    draws = np.random.default_rng(4).integers(0, 60, size=(2000, 60))
+    estimates = (a - b)[draws].mean(axis=1)
+    result = compare_runs_paired("a > b", "a", "b", a, b, samples=2000, seed=4)
+    assert (result.n_runs_a, result.n_runs_b, result.n_seeds) == (1, 1, 60)
+    assert result.mean_difference == pytest.approx((a - b).mean())
+    assert (result.ci_low, result.ci_high) == pytest.approx(tuple(np.quantile(estimates, [0.025, 0.975])), rel=1e-9)
+    centred = estimates - (a - b).mean()
+    assert result.p_value == pytest.approx((1 + np.count_nonzero(np.abs(centred) >= abs((a - b).mean()))) / 2001)
+
+
+@pytest.mark.parametrize("shift, verdict", [(1.0, "holds"), (-1.0, "reversed"), (0.0, "no difference")])
+def test_one_run_a_side_holds_is_reversed_or_shows_no_difference(shift, verdict):
+    rng = np.random.default_rng(1)
+    b = rng.normal(10, 5, size=100)
+    a = b + shift + rng.normal(0, 0.1, size=100)
+    result = compare_runs_paired("a > b", "a", "b", a, b, samples=2000)
+    assert result.verdict == verdict
+    if shift:
+        assert result.p_value == pytest.approx(1 / 2001)  # no resample as far from the observed as 0
+
+
 def test_a_two_term_contrast_is_the_paired_comparison():
     a, b = _synthetic_pair(np.random.default_rng(8))
     pair = compare_runs_paired("a > b", "a", "b", a, b, samples=1500, seed=3)

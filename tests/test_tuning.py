@@ -21,6 +21,7 @@ from orchestrator.errors import UserError
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import load_demonstrations
 from orchestrator.tuning import parse_space, run_tuning_study, targets
+from workloads.evaluation.run_statistics import VERDICTS, compare_runs_paired
 from workloads.learners import registry
 from workloads.search.ga import GAConfig, run_ga
 from workloads.search.objectives import ga_config_within_budget
@@ -110,6 +111,22 @@ def test_tune_ga_writes_a_best_config_that_evodemo_uses_and_a_held_out_compariso
     assert held_out["paper_mean"] == pytest.approx(np.mean(paper))
     assert held_out["mean_difference"] == pytest.approx(np.mean(tuned) - np.mean(paper))
     assert held_out["ci_low"] <= held_out["mean_difference"] <= held_out["ci_high"]
+    # tested as the report tests its claims: one run a side, bootstrapped over the paired seeds
+    bench = config.benchmark
+    expected = compare_runs_paired(
+        "tuned GA > paper GA",
+        "tuned",
+        "paper",
+        tuned,
+        paper,
+        samples=bench.bootstrap_samples,
+        confidence=bench.confidence,
+    )
+    assert (held_out["n_runs_a"], held_out["n_runs_b"], held_out["n_seeds"]) == (1, 1, len(seeds))
+    assert (held_out["ci_low"], held_out["ci_high"], held_out["p_value"]) == pytest.approx(
+        (expected.ci_low, expected.ci_high, expected.p_value)
+    )
+    assert held_out["verdict"] == expected.verdict and held_out["verdict"] in VERDICTS
     assert f"-> {out}/held_out.json" in capsys.readouterr().out
 
     history = saved_figures["optimisation_history"].axes[0]
