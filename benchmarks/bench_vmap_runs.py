@@ -40,39 +40,39 @@ def _model(timesteps: int):
     return jax_ppo.make_train(config.train.ppo, config.train_seeds, config.eval_seeds, timesteps, config.plant)
 
 
-def time_sequential(seeds: list[int], timesteps: int) -> dict:
-    """The runs of `seeds` one after another; compile timed on the first."""
+def _measured(seeds: list[int], timesteps: int, train) -> dict:
+    """`train(model, seeds, updates)` timed twice: with no updates (the compile) and with the
+    whole budget; the env steps of all the runs and both times."""
     model = _model(timesteps)
     started = time.perf_counter()
-    model.train_chunk(model.init_state(seeds[0]), 0)[0].updates.block_until_ready()
+    train(model, seeds, 0)
     compile_s = time.perf_counter() - started
     started = time.perf_counter()
-    for seed in seeds:
-        state, _ = model.train_chunk(model.init_state(seed), model.total_updates)
-        state.updates.block_until_ready()
+    train(model, seeds, model.total_updates)
     seconds = time.perf_counter() - started
-    return {
-        "env_steps": len(seeds) * model.total_updates * model.env_steps_per_update,
-        "seconds": seconds,
-        "compile_s": compile_s,
-    }
+    env_steps = len(seeds) * model.total_updates * model.env_steps_per_update
+    return {"env_steps": env_steps, "seconds": seconds, "compile_s": compile_s}
+
+
+def _one_after_another(model, seeds: list[int], updates: int) -> None:
+    for seed in seeds if updates else seeds[:1]:  # the compile needs one run
+        state, _ = model.train_chunk(model.init_state(seed), updates)
+        state.updates.block_until_ready()
+
+
+def _vmapped(model, seeds: list[int], updates: int) -> None:
+    states, _ = model.train_chunks(model.init_states(seeds), updates)
+    states.updates.block_until_ready()
+
+
+def time_sequential(seeds: list[int], timesteps: int) -> dict:
+    """The runs of `seeds` one after another (compile timed on the first)."""
+    return _measured(seeds, timesteps, _one_after_another)
 
 
 def time_vmapped(seeds: list[int], timesteps: int) -> dict:
     """The runs of `seeds` as one vmapped program."""
-    model = _model(timesteps)
-    started = time.perf_counter()
-    model.train_chunks(model.init_states(seeds), 0)[0].updates.block_until_ready()
-    compile_s = time.perf_counter() - started
-    started = time.perf_counter()
-    states, _ = model.train_chunks(model.init_states(seeds), model.total_updates)
-    states.updates.block_until_ready()
-    seconds = time.perf_counter() - started
-    return {
-        "env_steps": len(seeds) * model.total_updates * model.env_steps_per_update,
-        "seconds": seconds,
-        "compile_s": compile_s,
-    }
+    return _measured(seeds, timesteps, _vmapped)
 
 
 def in_child(mode: str, seeds: list[int], timesteps: int, xla_flags: str | None = None) -> subprocess.Popen:
