@@ -754,6 +754,11 @@ def _add_compare_command(commands) -> None:
     compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
     compare.add_argument("--figure", metavar="FILE", help="also plot the agents under both runs (.png, .svg, .pdf)")
     compare.add_argument(
+        "--curves-figure",
+        metavar="FILE",
+        help="also plot, per learner compared, its learning curves over runs under both runs on one panel",
+    )
+    compare.add_argument(
         "--improvement-figure",
         metavar="FILE",
         help="also plot, per agent pair, the probability that run_b's agent scores above run_a's on a seed",
@@ -829,6 +834,7 @@ def _compare(args) -> int:
     _check_output_file(args.json, "--json")
     _check_output_file(args.figure, "--figure", figure=True)
     _check_output_file(args.improvement_figure, "--improvement-figure", figure=True)
+    _check_output_file(args.curves_figure, "--curves-figure", figure=True)
     agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
     contrasts = _contrasts(args.contrast)
     differ_in = tuple(w.strip() for w in args.differ_in.split(",") if w.strip()) if args.differ_in else ()
@@ -852,11 +858,12 @@ def _compare(args) -> int:
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(result, handle, indent=2)
-    if args.figure or args.improvement_figure:
-        from orchestrator.comparison import comparison_figure, improvement_figure
+    if args.figure or args.improvement_figure or args.curves_figure:
+        from orchestrator.comparison import comparison_figure, curves_figure, improvement_figure
         from workloads.evaluation.figures import save_figure_as
 
-        for path, draw in ((args.figure, comparison_figure), (args.improvement_figure, improvement_figure)):
+        drawn = ((args.figure, comparison_figure), (args.improvement_figure, improvement_figure))
+        for path, draw in (*drawn, (args.curves_figure, curves_figure)):
             if path:
                 save_figure_as(draw(result, args.run_a, args.run_b), path)
                 print(f"wrote {path}")
@@ -919,7 +926,7 @@ _WRITES_TO = {
     "tune": ("out",),
     "teachers": ("out",),
     "report": ("run_dir",),
-    "compare": ("json", "figure", "improvement_figure"),
+    "compare": ("json", "figure", "improvement_figure", "curves_figure"),
     "schema": ("output",),
 }
 

@@ -16,7 +16,14 @@ from orchestrator.run_dir import RunDir
 from orchestrator.seeds import format_seeds
 from orchestrator.store import ResultsStore
 from workloads.evaluation import figures
-from workloads.evaluation.run_statistics import apply_holm, contrast, probability_of_improvement, summarise_runs
+from workloads.evaluation.run_statistics import (
+    apply_holm,
+    contrast,
+    curve_band,
+    probability_of_improvement,
+    summarise_runs,
+)
+from workloads.run_layout import LEARNING_CURVE_FILE, run_number
 
 Runs = dict[int | None, dict[int, float]]
 """run -> {seed: return} of one agent (run None: an agent without training runs)."""
@@ -293,6 +300,49 @@ def comparison_figure(result: dict, run_a, run_b):
         for row in result["contrasts"]
     ]
     return conditions_figure(summaries, title=f"the same agents in two runs, {seeds}", contrasts=contrast_rows)
+
+
+def learning_curves(run: str | Path | RunDir, learner: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(timesteps, eval returns) of every training run of `learner` in a run directory or a
+    results folder that holds a learning curve, in run order."""
+    import pyarrow.parquet as pq
+
+    models = RunDir.named(run).models
+    found = []
+    for relative in models.files(learner):
+        folder, _, name = relative.rpartition("/")
+        number = run_number(folder) if folder else 0
+        if name != LEARNING_CURVE_FILE or number is None or "/" in folder:
+            continue
+        table = pq.read_table(models.fetch(f"{learner}/{relative}"))
+        if table.num_rows:
+            found.append((number, table["timesteps"].to_numpy(), table["eval_mean"].to_numpy()))
+    return [(steps, values) for _, steps, values in sorted(found, key=lambda r: r[0])]
+
+
+def curves_figure(result: dict, run_a, run_b, shown: tuple[str, str] | None = None):
+    """Per agent pair of a compare_runs result that trained with a learning curve in both runs,
+    one panel with its curves over runs under a and under b, as a Figure; UserError when no
+    compared agent has curves in both. `shown` names the two runs in the legend (default:
+    as given)."""
+    from workloads.evaluation.run_figures import curves_per_learner_figure
+
+    confidence = benchmark_settings_of(run_a).confidence
+    shown_a, shown_b = shown or (run_a, run_b)
+    panels = {}
+    for row in result["agents"]:
+        a, b = learning_curves(run_a, row["agent_a"]), learning_curves(run_b, row["agent_b"])
+        if a and b:
+            panels[row["agent"]] = {
+                f"a: {shown_a} ({len(a)} runs)": curve_band(a, confidence),
+                f"b: {shown_b} ({len(b)} runs)": curve_band(b, confidence),
+            }
+    if not panels:
+        raise UserError(
+            f"--curves-figure: none of the agents compared ({', '.join(r['agent'] for r in result['agents'])}) "
+            f"has learning curves in both {shown_a} and {shown_b}"
+        )
+    return curves_per_learner_figure(panels, f"learning curves over runs, {confidence:.0%} band of the mean")
 
 
 def improvement_figure(result: dict, run_a, run_b):

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.comparison import compare_runs, comparison_figure, improvement_figure
+from orchestrator.comparison import compare_runs, comparison_figure, curves_figure, improvement_figure
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
 from orchestrator.report import build_report
@@ -38,6 +38,7 @@ PAGES = (
     "docs/getting-started.md",
     *(f"docs/results/{name}.md" for name in ("question-1", "question-2", "question-3", "question-4", "question-5")),
     "docs/results/question-6.md",
+    "docs/results/backends.md",
     "docs/results/single-run.md",
     "docs/results/teachers.md",
 )
@@ -332,6 +333,83 @@ def _question_5(studies: Studies) -> Rows:
     return header, rows
 
 
+BACKEND_LEARNERS = ("dqn", "dqnrb", "ppo", "ppobc")
+"""The learners with a compiled backend, compared across the two backends' studies."""
+
+
+def _backends_equivalence(studies: Studies) -> Rows:
+    """Each compiled learner of results/paper-runs-jax against the same learner of
+    results/paper-runs (stable-baselines3), on the final seeds, one Holm family."""
+    result = studies.compare("paper-runs", "paper-runs-jax", list(BACKEND_LEARNERS), final=True)
+    rows = []
+    for row in result["agents"]:
+        cells = _compare_cells(row, f"{row['runs_a']}, {row['runs_b']}")
+        means = f"{row['mean_a']:.2f}, {row['mean_b']:.2f}"
+        rows.append([row["agent"].upper(), means, *cells[:5], _p(row["adjusted_equivalence_p"]), cells[5]])
+    header = ["learner", "mean: SB3, JAX", "runs (SB3, JAX)", "seeds", "JAX - SB3"]
+    header += [f"{_confidence(studies, 'paper-runs')} CI", "Holm p (difference)", "Holm p (within +/-1)", "verdict"]
+    return header, rows
+
+
+def _question_1_backends(studies: Studies) -> Rows:
+    """The paper's six findings on the final seeds with each backend's runs, side by side."""
+    found = {}
+    for name in ("paper-runs", "paper-runs-jax"):
+        statistics, _ = _headline(studies.summary(name))
+        found[name] = dict(_findings(statistics["comparisons"]))
+
+    def cell(c: dict | None) -> str:
+        return "—" if c is None else f"{_signed(c['mean_difference'])} {_ci(c)}: {c['verdict']}"
+
+    def claim(label: str) -> str:
+        return "GA > every learner" if label.startswith("GA > every learner") else label
+
+    labels = list(dict.fromkeys([*found["paper-runs"], *found["paper-runs-jax"]]))
+    by_claim = {name: {claim(label): c for label, c in found[name].items()} for name in found}
+    rows = []
+    for label in dict.fromkeys(claim(label) for label in labels):
+        rows.append([label, *(cell(by_claim[name].get(label)) for name in ("paper-runs", "paper-runs-jax"))])
+    level = _confidence(studies, "paper-runs")
+    return ["finding", f"SB3: difference [{level} CI]: verdict", f"JAX: difference [{level} CI]: verdict"], rows
+
+
+def _training_seconds(studies: Studies) -> Rows:
+    """Per backend, the paper's five learners' training time summed over their runs (each run's
+    wall_s in metrics.json), the RL learners' environment steps per second, and the compile time."""
+    rows = []
+    for name, backend in (("paper-runs", "SB3"), ("paper-runs-jax", "JAX")):
+        runs = [m for m in _run_metrics(studies.folder(name)) if m.get("learner") in registry.paper_learners()]
+        rl = [m for m in runs if m.get("learner") in BACKEND_LEARNERS]
+        speeds = [m["env_steps_per_s"] for m in rl if m.get("env_steps_per_s")]
+        if not speeds:  # runs trained before metrics recorded it: steps over wall time
+            speeds = [m["env_steps"] / m["wall_s"] for m in rl if m.get("env_steps") and m.get("wall_s")]
+        compile_s = [m["compile_s"] for m in rl if m.get("compile_s") is not None]
+        rows.append(
+            [
+                backend,
+                str(len(runs)),
+                f"{sum(m['wall_s'] for m in runs):,.0f}",
+                f"{sum(m['wall_s'] for m in rl):,.0f}",
+                f"{np.mean(speeds):,.0f}" if speeds else "—",
+                f"{np.mean(compile_s):.1f}" if compile_s else "—",
+            ]
+        )
+    header = ["backend", "runs", "training s, summed over runs", "of it DQN, DQNRB, PPO, PPOBC"]
+    return [*header, "env steps/s per run (mean)", "compile s per run (mean)"], rows
+
+
+def _run_metrics(folder: Path) -> list[dict]:
+    """The metrics.json of every finished training run of a results folder or run directory."""
+    from workloads.run_layout import METRICS_FILE, run_folders
+
+    found = []
+    for run in run_folders(folder / "models"):
+        metrics = run.path / METRICS_FILE
+        if metrics.is_file():
+            found.append(json.loads(metrics.read_text()))
+    return found
+
+
 def _single_run_agents(studies: Studies) -> Rows:
     from orchestrator.benchmark_runs import BENCHMARK, latest_results
     from orchestrator.comparison import score_matrices
@@ -459,6 +537,24 @@ TABLES = {
             _question_5,
         ),
         PageTable(
+            "backends-equivalence",
+            ("paper-runs", "paper-runs-jax"),
+            "`evodemo compare results/paper-runs results/paper-runs-jax --agents dqn,dqnrb,ppo,ppobc --final`",
+            _backends_equivalence,
+        ),
+        PageTable(
+            "question-1-backends",
+            ("paper-runs", "paper-runs-jax"),
+            "the paper's findings of `evodemo report results/paper-runs` and `evodemo report results/paper-runs-jax`",
+            _question_1_backends,
+        ),
+        PageTable(
+            "backends-training",
+            ("paper-runs", "paper-runs-jax"),
+            "the runs' metrics.json in results/paper-runs and results/paper-runs-jax",
+            _training_seconds,
+        ),
+        PageTable(
             "single-run-agents", ("paper",), "the benchmark of results/paper (one run per learner)", _single_run_agents
         ),
         PageTable(
@@ -494,8 +590,12 @@ def _report_figure(folder: str, figure: str) -> Callable[[Studies, Path], None]:
 def _compare_figure(a: str, b: str, agents: list[str], kind: str, **options) -> Callable[[Studies, Path], None]:
     def draw(studies: Studies, path: Path) -> None:
         result = studies.compare(a, b, agents, **options)
-        picture = comparison_figure if kind == "conditions" else improvement_figure
-        save_figure_as(picture(result, f"results/{a}", f"results/{b}"), path)
+        shown = (f"results/{a}", f"results/{b}")
+        if kind == "curves":
+            drawn = curves_figure(result, studies.folder(a), studies.folder(b), shown)
+        else:
+            drawn = (comparison_figure if kind == "conditions" else improvement_figure)(result, *shown)
+        save_figure_as(drawn, path)
 
     return draw
 
@@ -561,6 +661,12 @@ FIGURES = {
                 ("", "conditions", "--figure"),
                 ("_improvement", "improvement", "--improvement-figure"),
             )
+        ),
+        PageFigure(
+            "backends_learning_curves.png",
+            ("paper-runs", "paper-runs-jax"),
+            "--curves-figure of the backends' compare",
+            _compare_figure("paper-runs", "paper-runs-jax", list(BACKEND_LEARNERS), "curves", final=True),
         ),
         *(
             PageFigure(

@@ -277,3 +277,30 @@ def test_the_compare_your_learner_guide_runs_on_a_small_study(small_study, tmp_p
         assert main(lines[1].split()[1:]) == 0
     printed = capsys.readouterr().out
     assert re.search(r"ppobc:mylearner: .* \(2 and 2 runs, 4 seeds\)", printed), printed
+
+
+def test_the_backends_page_compares_each_compiled_learner_of_two_studies(small_study, tmp_path):
+    """The backends page's tables and figure from two results folders: the same study twice,
+    so every learner's difference is exactly 0, and both columns of the findings agree."""
+    from orchestrator.results_pages import BACKEND_LEARNERS, FIGURES
+
+    for name in ("paper-runs", "paper-runs-jax"):
+        shutil.copytree(small_study[1], tmp_path / "results" / name)
+    studies = Studies(tmp_path / "results")
+    try:
+        header, rows = TABLES["backends-equivalence"].build(studies)
+        assert [row[0] for row in rows] == [learner.upper() for learner in BACKEND_LEARNERS]
+        column = dict(zip(header, zip(*rows, strict=True), strict=True))
+        # Two runs on four seeds: too few for every equivalence test to decide, never a difference.
+        assert set(column["JAX - SB3"]) == {"+0.00"} and set(column["verdict"]) <= {"no difference", "inconclusive"}
+        assert all(float(p) == 1.0 for p in column["Holm p (difference)"])
+        assert set(column["runs (SB3, JAX)"]) == {"2, 2"} and set(column["seeds"]) == {"4"}
+        _, findings = TABLES["question-1-backends"].build(studies)
+        assert len(findings) == 6 and all(row[1] == row[2] != "—" for row in findings)
+        _, costs = TABLES["backends-training"].build(studies)
+        assert [row[0] for row in costs] == ["SB3", "JAX"] and costs[0][1:] == costs[1][1:]
+        assert costs[0][1] == "10"  # bc, dqn, dqnrb, ppo, ppobc: two runs each
+        FIGURES["backends_learning_curves.png"].draw(studies, tmp_path / "curves.png")
+        assert (tmp_path / "curves.png").read_bytes().startswith(b"\x89PNG")
+    finally:
+        studies.close()

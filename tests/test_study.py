@@ -442,6 +442,29 @@ def test_compare_pairs_an_agent_of_one_run_with_another_agent_of_the_other(study
     assert row["mean_b"] == pytest.approx(np.mean([ga[s] for s in (1, 2, 3)]))
 
 
+def test_compare_draws_each_learners_curves_under_both_runs_on_one_panel(study, study_copy, tmp_path, capsys):
+    from orchestrator.comparison import learning_curves
+
+    ppobc = learning_curves(study.run_dir, "ppobc")
+    assert len(ppobc) == 2  # its two runs, in run order
+    for k, (steps, values) in enumerate(ppobc):
+        table = pq.read_table(study.run_dir / "models" / "ppobc" / f"run-{k}" / "learning_curve.parquet")
+        assert steps.tolist() == table["timesteps"].to_pylist() and values.tolist() == table["eval_mean"].to_pylist()
+    assert learning_curves(study.run_dir, "ga") == []  # the GA does not train
+    # One run fewer in b: its band is over the runs it has.
+    shutil.rmtree(study_copy / "models" / "ppobc" / "run-1")
+    figure = tmp_path / "curves.svg"
+    argv = ["compare", str(study.run_dir), str(study_copy), "--agents", "ppobc,ga,dqn"]
+    assert main([*argv, "--curves-figure", str(figure)]) == 0
+    drawn = figure.read_text()
+    assert f"a: {study.run_dir} (2 runs)" in drawn and f"b: {study_copy} (1 runs)" in drawn
+    assert "<!-- ppobc -->" in drawn and "<!-- ga -->" not in drawn  # a panel per learner that trained
+    assert f"wrote {figure}" in capsys.readouterr().out
+    assert main([*argv[:-1], "ga", "--curves-figure", str(tmp_path / "none.svg")]) == 2
+    assert "none of the agents compared (ga) has learning curves in both" in capsys.readouterr().err
+    assert not (tmp_path / "none.svg").exists()
+
+
 @pytest.mark.slow
 def test_compare_contrasts_a_difference_between_two_runs_and_plots_them(study, other_run, tmp_path, capsys):
     out, figure = tmp_path / "compare.json", tmp_path / "compare.png"

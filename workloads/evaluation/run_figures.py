@@ -142,6 +142,50 @@ def learning_curve_bands_figure(
     return figure
 
 
+def curves_per_learner_figure(
+    panels: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]],
+    title: str = "",
+    xlabel: str = STEPS_LABEL,
+) -> Figure:
+    """One panel per learner, each with that learner's learning curves under two or more
+    conditions (e.g. the same learner trained by two backends): per condition the mean over runs
+    with its confidence band (run_statistics.curve_band's grid, mean, low, high), on a log step
+    axis as in learning_curve_bands_figure. panels maps a learner to {condition: band}; the
+    conditions keep one colour across panels. Raises ValueError for no learners or a learner
+    without a condition."""
+    if not panels:
+        raise ValueError("curves_per_learner_figure needs at least one learner")
+    empty = [learner for learner, bands in panels.items() if not bands]
+    if empty:
+        raise ValueError(f"curves_per_learner_figure: {', '.join(empty)} has no condition's curves")
+    conditions = list(dict.fromkeys(label for bands in panels.values() for label in bands))
+    colours = {label: f"C{i % 10}" for i, label in enumerate(conditions)}
+    columns = min(len(panels), 3)
+    rows = -(-len(panels) // columns)
+    figure, axes = plt.subplots(
+        rows, columns, figsize=(4.6 * columns, 3.4 * rows), squeeze=False, sharey=True, constrained_layout=True
+    )
+    for ax, (learner, bands) in zip(axes.flat, panels.items()):
+        for label, (grid, mean, low, high) in bands.items():
+            grid, mean, low, high = (np.asarray(v, dtype=float) for v in (grid, mean, low, high))
+            shown = grid > 0
+            ax.plot(grid[shown], mean[shown], color=colours[label], label=label)
+            banded = shown & np.isfinite(low) & np.isfinite(high)
+            if banded.any():
+                ax.fill_between(grid[banded], low[banded], high[banded], color=colours[label], alpha=0.15)
+        ax.set_xscale("log")
+        ax.set_title(learner)
+        ax.grid(alpha=0.3)
+        ax.set_xlabel(xlabel, fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("eval return, mean over runs")
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    axes.flat[0].legend(loc="lower right", fontsize=8)
+    figure.suptitle(title)
+    return figure
+
+
 CONTRAST_KEYS = ("label", "mean_difference", "ci_low", "ci_high")
 
 
