@@ -304,3 +304,28 @@ def test_the_backends_page_compares_each_compiled_learner_of_two_studies(small_s
         assert (tmp_path / "curves.png").read_bytes().startswith(b"\x89PNG")
     finally:
         studies.close()
+
+
+@pytest.mark.slow
+def test_a_results_folders_config_retrains_its_runs_to_the_same_policies(small_study, tmp_path):
+    """What the README promises instead of published weights: `evodemo run --config
+    results/<study>/config.yaml` trains the study again, and each run comes out acting as the
+    one exported: run 0 of every learner plays every episode of the benchmark action for action
+    (an SB3 model.zip records when it was made, so its bytes, the benchmark's fingerprint,
+    differ; a JAX run's bytes are equal too, tests/test_jax_training.py)."""
+    from orchestrator.benchmark_runs import BENCHMARK, FINAL, latest_results
+    from orchestrator.store import ResultsStore
+
+    _, results = small_study
+    retrained = tmp_path / "again"
+    argv = ["run", "--config", str(results / "config.yaml"), "--out", str(retrained), "--runs", "1", "--final"]
+    assert main([*argv, "--no-ray"]) == 0
+    for study in (BENCHMARK, FINAL):
+        episodes = []
+        for place in (results, retrained):
+            table = latest_results(ResultsStore(place / "benchmark"), study).to_pydict()
+            rows = zip(table["agent"], table["run"], table["seed"], table["return"], table["actions"], strict=True)
+            episodes.append({(a, r, s): (ret, act) for a, r, s, ret, act in rows if r in (0, None)})
+        published, again = episodes
+        assert {agent for agent, run, _ in again if run == 0} >= {"bc", "dqn", "dqnrb", "ppo", "ppobc"}
+        assert again == {key: published[key] for key in again}, study
