@@ -165,7 +165,7 @@ def curves_per_learner_figure(
     figure, axes = plt.subplots(
         rows, columns, figsize=(4.6 * columns, 3.4 * rows), squeeze=False, sharey=True, constrained_layout=True
     )
-    for ax, (learner, bands) in zip(axes.flat, panels.items()):
+    for ax, (learner, bands) in zip(axes.flat, panels.items(), strict=False):  # the grid may have spare axes
         for label, (grid, mean, low, high) in bands.items():
             grid, mean, low, high = (np.asarray(v, dtype=float) for v in (grid, mean, low, high))
             shown = grid > 0
