@@ -1,6 +1,7 @@
 # The paper's study with replicates (issue 15): merge over configs/paper.yaml. Five independent
-# training runs of each of the paper's five learners and of bcpi (at its paper.yaml budget,
-# 10M plant steps), three of each other learner beyond the paper; the statistics and verdicts
+# training runs of each of the paper's five learners (ten of PPO, whose runs differ most) and
+# of bcpi (at its paper.yaml budget, 10M plant steps), three of each other learner beyond the
+# paper; the statistics and verdicts
 # are over runs and seeds, the headline on the final seeds:
 #   evodemo run --config configs/paper.yaml --config configs/paper-runs.yaml --final --workers 1
 name: paper-runs
@@ -10,7 +11,7 @@ learners:
   bc: 5
   dqn: 5
   dqnrb: 5
-  ppo: 5
+  ppo: 10      # ten: five left the backends' equivalence test too wide (docs/results/backends.md)
   ppobc: 5
   dqn_sym: 3    # beyond the paper
   dqfd: 3       # beyond the paper

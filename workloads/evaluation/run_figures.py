@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 
 PROBABILITY_KEYS = ("a", "b", "probability", "ci_low", "ci_high")
 SUMMARY_KEYS = ("agent", "mean", "mean_ci_low", "mean_ci_high", "iqm", "iqm_ci_low", "iqm_ci_high", "run_means")
@@ -174,6 +175,7 @@ def curves_per_learner_figure(
             if banded.any():
                 ax.fill_between(grid[banded], low[banded], high[banded], color=colours[label], alpha=0.15)
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())  # a panel within one decade labels no minor ticks
         ax.set_title(learner)
         ax.grid(alpha=0.3)
         ax.set_xlabel(xlabel, fontsize=8)
