@@ -1,5 +1,5 @@
 # The paper's study with replicates (issue 15): merge over configs/paper.yaml. Five independent
-# training runs of each of the paper's five learners (ten of PPO, whose runs differ most) and
+# training runs of each of the paper's five learners (ten of PPO, whose runs differ most, and of DQNRB) and
 # of bcpi (at its paper.yaml budget, 10M plant steps), three of each other learner beyond the
 # paper; the statistics and verdicts
 # are over runs and seeds, the headline on the final seeds:
@@ -10,7 +10,7 @@ train:
 learners:
   bc: 5
   dqn: 5
-  dqnrb: 5
+  dqnrb: 10    # ten: with five a side its equivalence interval just crossed -1 (docs/results/backends.md)
   ppo: 10      # ten: five left the backends' equivalence test too wide (docs/results/backends.md)
   ppobc: 5
   dqn_sym: 3    # beyond the paper

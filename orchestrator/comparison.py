@@ -333,9 +333,10 @@ def curves_figure(result: dict, run_a, run_b, shown: tuple[str, str] | None = No
     for row in result["agents"]:
         a, b = learning_curves(run_a, row["agent_a"]), learning_curves(run_b, row["agent_b"])
         if a and b:
-            panels[row["agent"]] = {
-                f"a: {shown_a} ({len(a)} runs)": curve_band(a, confidence),
-                f"b: {shown_b} ({len(b)} runs)": curve_band(b, confidence),
+            # One colour per side across the panels; each panel says how many runs it averages.
+            panels[f"{row['agent']}: {len(a)} runs in a, {len(b)} in b"] = {
+                f"a: {shown_a}": curve_band(a, confidence),
+                f"b: {shown_b}": curve_band(b, confidence),
             }
     if not panels:
         raise UserError(

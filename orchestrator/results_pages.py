@@ -65,6 +65,20 @@ class Studies:
     def folder(self, name: str) -> Path:
         return self.results / name
 
+    def unfinished(self, name: str) -> list[str]:
+        """The runs `name`'s config plans that its folder holds no finished run of
+        (learner/run-k), e.g. a study exported while its last learners still train."""
+        from workloads.run_layout import METRICS_FILE
+
+        config = self.config(name)
+        models = self.folder(name) / "models"
+        return [
+            f"{learner}/run-{k}"
+            for learner, runs in config.run_plan().items()
+            for k in range(runs)
+            if not (models / learner / f"run-{k}" / METRICS_FILE).is_file()
+        ]
+
     def config(self, name: str) -> ExperimentConfig:
         return RunDir.named(self.folder(name)).config()
 
@@ -95,6 +109,9 @@ class PageTable:
     source: str
     """Where its numbers come from, for people."""
     build: Callable[[Studies], Rows]
+    partial: bool = False
+    """Built from its folders also while their studies are unfinished (it names its runs);
+    otherwise it waits until every run their configs plan is there."""
 
 
 @dataclass(frozen=True)
@@ -105,6 +122,8 @@ class PageFigure:
     source: str
     draw: Callable[[Studies, Path], None]
     """Writes the figure at the path given."""
+    partial: bool = False
+    """As PageTable.partial."""
 
 
 def _signed(value: float) -> str:
@@ -541,18 +560,21 @@ TABLES = {
             ("paper-runs", "paper-runs-jax"),
             "`evodemo compare results/paper-runs results/paper-runs-jax --agents dqn,dqnrb,ppo,ppobc --final`",
             _backends_equivalence,
+            partial=True,
         ),
         PageTable(
             "question-1-backends",
             ("paper-runs", "paper-runs-jax"),
             "the paper's findings of `evodemo report results/paper-runs` and `evodemo report results/paper-runs-jax`",
             _question_1_backends,
+            partial=True,
         ),
         PageTable(
             "backends-training",
             ("paper-runs", "paper-runs-jax"),
             "the runs' metrics.json in results/paper-runs and results/paper-runs-jax",
             _training_seconds,
+            partial=True,
         ),
         PageTable(
             "single-run-agents", ("paper",), "the benchmark of results/paper (one run per learner)", _single_run_agents
@@ -667,6 +689,7 @@ FIGURES = {
             ("paper-runs", "paper-runs-jax"),
             "--curves-figure of the backends' compare",
             _compare_figure("paper-runs", "paper-runs-jax", list(BACKEND_LEARNERS), "curves", final=True),
+            partial=True,
         ),
         *(
             PageFigure(
@@ -707,8 +730,15 @@ def page_markers(root: Path = ROOT) -> list[tuple[str, str]]:
     ]
 
 
-def _missing(studies: Studies, needs: tuple[str, ...]) -> str | None:
+def _missing(studies: Studies, needs: tuple[str, ...], partial: bool = False) -> str | None:
+    """What of `needs` is not there yet: folders, or (unless `partial`) runs of their plans."""
     absent = [f"results/{name}/" for name in needs if not studies.has(name)]
+    if not absent and not partial:
+        for name in needs:
+            unfinished = studies.unfinished(name)
+            if unfinished:
+                shown = ", ".join(unfinished[:3]) + (f" and {len(unfinished) - 3} more" if len(unfinished) > 3 else "")
+                absent.append(f"results/{name}/ finished ({shown} not yet)")
     return ", ".join(absent) if absent else None
 
 
@@ -717,7 +747,7 @@ def build_tables(studies: Studies, outcome: PagesOutcome) -> dict[str, str]:
     noted as skipped in `outcome`."""
     built = {}
     for name, table in TABLES.items():
-        missing = _missing(studies, table.needs)
+        missing = _missing(studies, table.needs, table.partial)
         if missing is not None:
             outcome.skipped.append((f"table {name}", missing))
         else:
@@ -744,7 +774,7 @@ def regenerate(
     try:
         refresh_pages(build_tables(studies, outcome), outcome, write=write, root=root)
         for file, figure in FIGURES.items() if figures else ():
-            missing = _missing(studies, figure.needs)
+            missing = _missing(studies, figure.needs, figure.partial)
             if missing is not None:
                 outcome.skipped.append((f"figure {file}", missing))
             elif write:

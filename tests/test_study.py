@@ -457,8 +457,8 @@ def test_compare_draws_each_learners_curves_under_both_runs_on_one_panel(study, 
     argv = ["compare", str(study.run_dir), str(study_copy), "--agents", "ppobc,ga,dqn"]
     assert main([*argv, "--curves-figure", str(figure)]) == 0
     drawn = figure.read_text()
-    assert f"a: {study.run_dir} (2 runs)" in drawn and f"b: {study_copy} (1 runs)" in drawn
-    assert "<!-- ppobc -->" in drawn and "<!-- ga -->" not in drawn  # a panel per learner that trained
+    assert f"a: {study.run_dir}" in drawn and f"b: {study_copy}" in drawn
+    assert "<!-- ppobc: 2 runs in a, 1 in b -->" in drawn and "<!-- ga" not in drawn  # a panel per learner that trained
     assert f"wrote {figure}" in capsys.readouterr().out
     assert main([*argv[:-1], "ga", "--curves-figure", str(tmp_path / "none.svg")]) == 2
     assert "none of the agents compared (ga) has learning curves in both" in capsys.readouterr().err
