@@ -329,3 +329,16 @@ def test_a_results_folders_config_retrains_its_runs_to_the_same_policies(small_s
         published, again = episodes
         assert {agent for agent, run, _ in again if run == 0} >= {"bc", "dqn", "dqnrb", "ppo", "ppobc"}
         assert again == {key: published[key] for key in again}, study
+
+
+def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(small_study, tmp_path):
+    """A results folder counts for a page only when every run its config plans is there (an
+    export of a study whose last learners still train must not replace a finished study's
+    numbers), but for the tables that say they may be built from a partial study."""
+    for name in ("quick", "paper-runs", "paper-runs-jax"):
+        shutil.copytree(small_study[1], tmp_path / name)
+    for name in ("quick", "paper-runs"):
+        (tmp_path / name / "models" / "dqn" / "run-1" / "metrics.json").unlink()
+    skipped = dict(regenerate(tmp_path, write=False, figures=False).skipped)
+    assert skipped["table quick-findings"] == "results/quick/ finished (dqn/run-1 not yet)"
+    assert "table backends-equivalence" not in skipped  # partial: it names its runs per side
