@@ -66,17 +66,16 @@ class Studies:
         return self.results / name
 
     def unfinished(self, name: str) -> list[str]:
-        """The runs `name`'s config plans that its folder holds no finished run of
-        (learner/run-k), e.g. a study exported while its last learners still train."""
-        from workloads.run_layout import METRICS_FILE
+        """The runs `name`'s config plans that its folder holds no finished run of (their
+        run_key), e.g. a study exported while its last learners still train."""
+        from workloads.run_layout import METRICS_FILE, MODELS_DIR, run_key, run_path
 
-        config = self.config(name)
-        models = self.folder(name) / "models"
+        models = self.folder(name) / MODELS_DIR
         return [
-            f"{learner}/run-{k}"
-            for learner, runs in config.run_plan().items()
+            run_key(learner, k)
+            for learner, runs in self.config(name).run_plan().items()
             for k in range(runs)
-            if not (models / learner / f"run-{k}" / METRICS_FILE).is_file()
+            if not (run_path(models, learner, k) / METRICS_FILE).is_file()
         ]
 
     def config(self, name: str) -> ExperimentConfig:
@@ -419,10 +418,10 @@ def _training_seconds(studies: Studies) -> Rows:
 
 def _run_metrics(folder: Path) -> list[dict]:
     """The metrics.json of every finished training run of a results folder or run directory."""
-    from workloads.run_layout import METRICS_FILE, run_folders
+    from workloads.run_layout import METRICS_FILE, MODELS_DIR, run_folders
 
     found = []
-    for run in run_folders(folder / "models"):
+    for run in run_folders(folder / MODELS_DIR):
         metrics = run.path / METRICS_FILE
         if metrics.is_file():
             found.append(json.loads(metrics.read_text()))
