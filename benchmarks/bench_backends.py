@@ -90,59 +90,35 @@ def measure_sb3(algorithm: str, settings, train_seeds, eval_seeds, plant, timest
     }
 
 
-def measure_jax(settings, train_seeds, eval_seeds, plant, timesteps: int, seeds: list[int]) -> dict:
+def measure_jax(learner: str, settings, train_seeds, eval_seeds, plant, timesteps: int, seeds: list[int]) -> dict:
+    """One compiled learner ('ppo': jax_ppo, chunks of updates; 'dqn': jax_dqn, chunks of rounds
+    with the buffer donated): its compile time apart, then each seed's whole training."""
+    import importlib
+
     import jax
     import numpy as np
 
-    from workloads.learners import jax_ppo
-
-    trainer = jax_ppo.make_train(settings, train_seeds, eval_seeds, timesteps, plant)
+    module = importlib.import_module(f"workloads.learners.jax_{learner}")
+    trainer = module.make_train(settings, train_seeds, eval_seeds, timesteps, plant)
+    if learner == "dqn":
+        chunks, steps_per_chunk, options = trainer.total_rounds, trainer.env_steps_per_round, {"donate": True}
+    else:
+        chunks, steps_per_chunk, options = trainer.total_updates, trainer.env_steps_per_update, {}
     started = time.perf_counter()
     state = jax.block_until_ready(trainer.init_state(seeds[0]))
-    # Zero updates: the chunk's compile (its update count is an argument, so this is the only one).
-    jax.block_until_ready(trainer.train_chunk(state, 0))
+    # A chunk of zero: its compile (the chunk's length is an argument, so this is the only one).
+    jax.block_until_ready(trainer.train_chunk(state, 0, **options))
     compile_seconds = time.perf_counter() - started
     runs = []
     for seed in seeds:
         state = jax.block_until_ready(trainer.init_state(seed))
         (state, metrics), wall, cpu = timed(
-            lambda state=state: jax.block_until_ready(trainer.train_chunk(state, trainer.total_updates))
+            lambda state=state: jax.block_until_ready(trainer.train_chunk(state, chunks, **options))
         )
         actions, _ = trainer.evaluate(state.params)
-        eval_return = float(jax_ppo.core_returns(eval_seeds, np.asarray(actions), plant).mean())
+        eval_return = float(module.core_returns(eval_seeds, np.asarray(actions), plant).mean())
         runs.append((wall, cpu, eval_return, float(metrics["episode_return_sum"] / metrics["episodes"])))
-    env_steps = trainer.total_updates * trainer.env_steps_per_update
-    return {
-        "env_steps": env_steps,
-        **speeds(env_steps, [run[0] for run in runs], [run[1] for run in runs]),
-        "compile_seconds": round(compile_seconds, 2),
-        "eval_mean_return_per_run": [round(run[2], 3) for run in runs],
-        "training_episode_mean_return_per_run": [round(run[3], 3) for run in runs],
-    }
-
-
-def measure_jax_dqn(settings, train_seeds, eval_seeds, plant, timesteps: int, seeds: list[int]) -> dict:
-    import jax
-    import numpy as np
-
-    from workloads.learners import jax_dqn
-
-    trainer = jax_dqn.make_train(settings, train_seeds, eval_seeds, timesteps, plant)
-    started = time.perf_counter()
-    state = jax.block_until_ready(trainer.init_state(seeds[0]))
-    # Zero rounds: the chunk's compile (its round count is an argument, so this is the only one).
-    jax.block_until_ready(trainer.train_chunk(state, 0, donate=True))
-    compile_seconds = time.perf_counter() - started
-    runs = []
-    for seed in seeds:
-        state = jax.block_until_ready(trainer.init_state(seed))
-        (state, metrics), wall, cpu = timed(
-            lambda state=state: jax.block_until_ready(trainer.train_chunk(state, trainer.total_rounds, donate=True))
-        )
-        actions, _ = trainer.evaluate(state.params)
-        eval_return = float(jax_dqn.core_returns(eval_seeds, np.asarray(actions), plant).mean())
-        runs.append((wall, cpu, eval_return, float(metrics["episode_return_sum"] / metrics["episodes"])))
-    env_steps = trainer.total_rounds * trainer.env_steps_per_round
+    env_steps = chunks * steps_per_chunk
     return {
         "env_steps": env_steps,
         **speeds(env_steps, [run[0] for run in runs], [run[1] for run in runs]),
@@ -226,13 +202,13 @@ def main() -> None:
     seeds = list(range(args.runs))
     if args.only in (None, "ppo"):
         figures["ppo_settings"] = {**vars(ppo), "pi_arch": list(ppo.pi_arch), "vf_arch": list(ppo.vf_arch)}
-        figures["jax"] = measure_jax(ppo, train_seeds, eval_seeds, plant, args.timesteps, seeds)
+        figures["jax"] = measure_jax("ppo", ppo, train_seeds, eval_seeds, plant, args.timesteps, seeds)
         if not args.skip_sb3:
             figures["sb3"] = measure_sb3("PPO", ppo, train_seeds, eval_seeds, plant, args.timesteps, seeds)
             figures |= ratios(figures["jax"], figures["sb3"])
     if args.only in (None, "dqn"):
         figures["dqn_settings"] = {**vars(dqn), "net_arch": list(dqn.net_arch)}
-        row = {"jax": measure_jax_dqn(dqn, train_seeds, eval_seeds, plant, args.timesteps, seeds)}
+        row = {"jax": measure_jax("dqn", dqn, train_seeds, eval_seeds, plant, args.timesteps, seeds)}
         if not args.skip_sb3:
             row["sb3"] = measure_sb3("DQN", dqn, train_seeds, eval_seeds, plant, args.timesteps, seeds)
             row |= ratios(row["jax"], row["sb3"])
