@@ -501,7 +501,9 @@ def _add_train_command(commands) -> None:
     train.add_argument(
         "--timesteps", type=_count(MAX_TIMESTEPS), help="RL budget per learner (overrides train.timesteps)"
     )
-    train.add_argument("--runs", type=_count(MAX_RUNS), help="independent runs per learner (overrides train.runs)")
+    train.add_argument(
+        "--runs", type=_count(MAX_RUNS), help="independent runs per learner (overrides train.runs and learners)"
+    )
     train.add_argument("--out", help="directory of the learners' run directories (default runs/<name>/models)")
     _add_backend_option(train)
     _add_cluster_options(train)
@@ -522,6 +524,8 @@ def _train(args) -> int:
         _store_location(args, config),
         timesteps=args.timesteps,
         runs=args.runs,
+        # A config's `learners` plan counts here as in `evodemo run`; --runs overrides every count.
+        runs_of=config.learners if args.runs is None else None,
         address=args.address,
         workers=args.workers,
         use_ray=not args.no_ray,

@@ -102,6 +102,20 @@ def test_a_model_that_trained_on_benchmark_seeds_is_refused(tmp_path, tiny_bc_ru
     assert not (tmp_path / "bench").exists()
 
 
+@pytest.mark.slow
+def test_train_follows_the_configs_plan_of_runs_and_runs_overrides_it(tmp_path, tiny_bc_run, capsys):
+    plan = tmp_path / "plan.yaml"
+    plan.write_text("learners:\n  bc: 2\n")
+    models = tmp_path / "models"
+    argv = ["train", "--config", QUICK, "--config", str(ROOT / "tests" / "tiny.yaml"), "--config", str(plan)]
+    argv += ["--algo", "bc", "--store", str(tiny_bc_run / "demos"), "--out", str(models), "--no-ray"]
+    assert main(argv) == 0
+    assert sorted(p.name for p in (models / "bc").iterdir()) == ["run-0", "run-1"]  # train.runs is 1
+    assert main([*argv, "--runs", "3"]) == 0
+    assert sorted(p.name for p in (models / "bc").iterdir()) == ["run-0", "run-1", "run-2"]
+    assert "2 run(s) already trained with these settings, skipped: bc/run-0, bc/run-1" in capsys.readouterr().out
+
+
 def test_the_final_seeds_are_used_only_with_final(tmp_path, tiny_bc_run):
     final = list(TINY.final_seeds)
     with pytest.raises(UserError, match="final seeds; the final test set is used only with --final"):
