@@ -4,6 +4,7 @@ import json
 import multiprocessing
 import os
 import shutil
+import statistics
 
 import numpy as np
 import pyarrow.compute as pc
@@ -112,6 +113,21 @@ def test_transitions_without_their_episodes_file_are_ignored(tmp_path):
     pq.write_table(store.transitions().slice(0, 5), os.path.join(store.root, "transitions", "part-orphan.parquet"))
     assert store.transitions().num_rows == 100
     assert store.summary()["transitions"] == 100
+
+
+def test_summary_means_do_not_depend_on_the_order_parts_were_committed_in(tmp_path):
+    # Demonstration tasks commit in the order they finish; five margins whose plain running
+    # mean differs by order (checked when this test was written).
+    parts = [demo_chunk([seed], QUICK, QUICK.demo_settings_id(), provenance())[0] for seed in [*SEEDS, 10112]]
+    summaries = []
+    for name, order in (("forward", parts), ("backward", parts[::-1]), ("mixed", [parts[i] for i in (2, 4, 0, 3, 1)])):
+        store = DemoStore(tmp_path / name, create=True)
+        for part in order:
+            store.commit(part)
+        summaries.append(store.summary() | {"store": None})
+    assert summaries[0] == summaries[1] == summaries[2]
+    margins = [part.episodes["margin"][0].as_py() for part in parts]
+    assert summaries[0]["mean_margin"] == statistics.fmean(margins)
 
 
 def test_store_path_that_is_a_file_is_refused(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 import time
 from collections.abc import Callable
@@ -496,7 +497,9 @@ class DemoStore(ParquetDirectory):
         accepted = int(pc.sum(table["accepted"]).as_py() or 0) if n else 0
 
         def mean(column: str):
-            return float(np.mean(table[column].to_numpy())) if n else None
+            # fsum rounds once, so the mean does not depend on the order the parts were committed
+            # in (that follows which demonstration task finished first).
+            return math.fsum(table[column].to_pylist()) / n if n else None
 
         return {
             "store": self.location,
