@@ -1,5 +1,7 @@
-"""What the compiled learners share outside their algorithms: a training state (any pytree of
-arrays) written and read as named arrays, and an agent over a jitted action function.
+"""What the compiled learners share outside their algorithms: their settings read from the
+SB3 backend's, the compiled programs of one plant and seed pools with the evaluation on the
+eval seeds, a training state (any pytree of arrays) written and read as named arrays, and an
+agent over a jitted action function.
 
 A state is saved with np.savez, one array per leaf named by its path ('params/pi/0/kernel'),
 and read back with allow_pickle=False into the shape of a template (a fresh state of the same
@@ -8,12 +10,73 @@ settings), so a file of other settings is refused naming the first array that di
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+
+def settings_values(config_class: type, settings: Any, widths: Sequence[str]) -> dict[str, Any]:
+    """The fields of the dataclass `config_class` that `settings` (a settings object or a
+    mapping) gives, the network widths among them (`widths`) as tuples of ints."""
+    names = [f.name for f in dataclasses.fields(config_class)]
+    if isinstance(settings, Mapping):
+        values = {name: settings[name] for name in names if name in settings}
+    else:
+        values = {name: getattr(settings, name) for name in names if hasattr(settings, name)}
+    for name in widths:
+        if name in values:
+            values[name] = tuple(int(width) for width in values[name])
+    return values
+
+
+def episode_returns(rewards: np.ndarray) -> np.ndarray:
+    """Returns (E,) float64 of float32 plant rewards (E, T): each reward is the float32 of a
+    whole number of hundredths, summed exactly in hundredths, so a return equals the core's
+    float64 return of the same actions to rounding."""
+    hundredths = np.rint(np.asarray(rewards, np.float64) * 100).astype(np.int64)
+    return hundredths.sum(axis=1) / 100
+
+
+def core_returns(eval_seeds: Sequence[int], actions: np.ndarray, plant=None) -> np.ndarray:
+    """The numba core's returns (E,) float64 of actions (E, T) replayed on the eval seeds (a
+    PlantParams `plant`, default the paper's): the authority every reported return comes from."""
+    import envs
+
+    actions = np.asarray(actions)
+    return np.array([envs.simulate(int(s), actions[n], params=plant).returns[0] for n, s in enumerate(eval_seeds)])
+
+
+@dataclass(frozen=True)
+class CompiledLearner:
+    """The compiled programs of one learner for one plant, seed pools and settings: `config`
+    (the learner's settings), the scenarios of the training and of the eval seeds, `budget`
+    env steps, and the jitted init, chunk and evaluation programs; a learner's make_train
+    builds its subclass. evaluate(params) -> (actions (E, T) int32, rewards (E, T) float32)
+    of the deterministic policy, one episode per eval seed from a reset."""
+
+    config: Any
+    train_params: Any
+    eval_params: Any
+    eval_seeds: tuple[int, ...]
+    budget: int
+    _init: Any
+    _chunk: Any
+    _evaluate: Any
+
+    def evaluate(self, params) -> tuple[jax.Array, jax.Array]:
+        return self._evaluate(params, self.eval_params)
+
+    def eval_returns(self, params) -> np.ndarray:
+        """Returns (E,) float64 of the deterministic policy on the eval seeds (`episode_returns`):
+        the numba core's returns of the same actions (the learners' tests replay them)."""
+        _, rewards = self.evaluate(params)
+        return episode_returns(np.asarray(rewards))
 
 
 def _path_name(path) -> str:

@@ -66,7 +66,6 @@ Q-network at each multiple of eval_freq.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
@@ -91,12 +90,8 @@ from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE  # noqa: E402
 from envs.settings import above_zero, probability  # noqa: E402
 from workloads.learners import jax_arrays  # noqa: E402
-from workloads.learners.jax_arrays import JaxAgent, save_state, state_arrays  # noqa: E402
-from workloads.learners.jax_ppo import (  # noqa: E402
-    clip_by_global_norm_like_torch,
-    core_returns,
-    episode_returns,
-)
+from workloads.learners.jax_arrays import CompiledLearner, JaxAgent, core_returns, save_state, state_arrays  # noqa: E402
+from workloads.learners.jax_ppo import clip_by_global_norm_like_torch  # noqa: E402
 from workloads.learners.sb3_settings import DQNSettings  # noqa: E402
 
 if TYPE_CHECKING:
@@ -145,14 +140,7 @@ class DQNConfig(DQNSettings):
 
     @classmethod
     def from_settings(cls, settings: Any) -> DQNConfig:
-        names = [f.name for f in dataclasses.fields(cls)]
-        if isinstance(settings, Mapping):
-            values = {name: settings[name] for name in names if name in settings}
-        else:
-            values = {name: getattr(settings, name) for name in names if hasattr(settings, name)}
-        if "net_arch" in values:
-            values["net_arch"] = tuple(int(width) for width in values["net_arch"])
-        return cls(**values)
+        return cls(**jax_arrays.settings_values(cls, settings, ("net_arch",)))
 
 
 def total_rounds(budget: int, train_freq: int) -> int:
@@ -508,7 +496,7 @@ def round_draws(key: jax.Array, train_freq: int, gradient_steps: int, batch_size
 
 
 @dataclass(frozen=True)
-class JaxDQN:
+class JaxDQN(CompiledLearner):
     """A compiled DQN for one plant, seed pools and settings (see `make_train`).
 
     init_state(seed, demonstrations=None, params=None) -> TrainState; train_chunk(state,
@@ -520,14 +508,7 @@ class JaxDQN:
     """
 
     config: DQNConfig
-    train_params: jax_plant.EnvParams
-    eval_params: jax_plant.EnvParams
-    eval_seeds: tuple[int, ...]
-    budget: int
-    _init: Any
-    _chunk: Any
     _chunk_donating: Any
-    _evaluate: Any
 
     @property
     def total_rounds(self) -> int:
@@ -566,15 +547,6 @@ class JaxDQN:
         if donate:
             return self._chunk_donating(state.buffer, state._replace(buffer=None), n_rounds, self.train_params)
         return self._chunk(state, n_rounds, self.train_params)
-
-    def evaluate(self, params: list[dict]) -> tuple[jax.Array, jax.Array]:
-        return self._evaluate(params, self.eval_params)
-
-    def eval_returns(self, params: list[dict]) -> np.ndarray:
-        """Returns (E,) float64 of the greedy policy on the eval seeds, summed exactly in
-        hundredths (jax_ppo.episode_returns): the core's returns of the same actions."""
-        _, rewards = self.evaluate(params)
-        return episode_returns(np.asarray(rewards))
 
 
 def make_train(

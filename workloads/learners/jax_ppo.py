@@ -42,7 +42,6 @@ policy at each multiple of eval_freq.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
@@ -65,7 +64,14 @@ from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE, PlantParams  # noqa: E402
 from workloads.learners import jax_arrays  # noqa: E402
-from workloads.learners.jax_arrays import JaxAgent, save_state, state_arrays  # noqa: E402, F401
+from workloads.learners.jax_arrays import (  # noqa: E402, F401
+    CompiledLearner,
+    JaxAgent,
+    core_returns,
+    episode_returns,
+    save_state,
+    state_arrays,
+)
 from workloads.learners.sb3_settings import PPOSettings  # noqa: E402
 
 N_ACTIONS = 2
@@ -92,15 +98,7 @@ class PPOConfig(PPOSettings):
 
     @classmethod
     def from_settings(cls, settings: Any) -> PPOConfig:
-        names = [f.name for f in dataclasses.fields(cls)]
-        if isinstance(settings, Mapping):
-            values = {name: settings[name] for name in names if name in settings}
-        else:
-            values = {name: getattr(settings, name) for name in names if hasattr(settings, name)}
-        for name in ("pi_arch", "vf_arch"):
-            if name in values:
-                values[name] = tuple(int(width) for width in values[name])
-        return cls(**values)
+        return cls(**jax_arrays.settings_values(cls, settings, ("pi_arch", "vf_arch")))
 
     @property
     def n_minibatches(self) -> int:
@@ -361,7 +359,7 @@ def minibatch_update(params: dict, opt_state, batch: Minibatch, mask: jax.Array,
 
 
 @dataclass(frozen=True)
-class JaxPPO:
+class JaxPPO(CompiledLearner):
     """A compiled PPO for one plant, seed pools and settings (see `make_train`).
 
     init_state(seed, params=None) -> TrainState; train_chunk(state, n_updates) -> (state,
@@ -372,14 +370,7 @@ class JaxPPO:
     """
 
     config: PPOConfig
-    train_params: jax_plant.EnvParams
-    eval_params: jax_plant.EnvParams
-    eval_seeds: tuple[int, ...]
-    budget: int
-    _init: Any
-    _chunk: Any
     _rollout: Any
-    _evaluate: Any
     _init_many: Any
     _chunk_many: Any
 
@@ -419,16 +410,6 @@ class JaxPPO:
         rewards with the truncation bootstrap, advantages, returns), each (n_steps, ...)."""
         return self._rollout(state, self.train_params)
 
-    def evaluate(self, params: dict) -> tuple[jax.Array, jax.Array]:
-        return self._evaluate(params, self.eval_params)
-
-    def eval_returns(self, params: dict) -> np.ndarray:
-        """Returns (E,) float64 of the deterministic policy on the eval seeds; the plant's
-        rewards are whole hundredths, so the sum is taken in hundredths and equals the core's
-        float64 return to rounding (tests/test_jax_ppo.py checks it against a core replay)."""
-        _, rewards = self.evaluate(params)
-        return episode_returns(np.asarray(rewards))
-
 
 class JaxPolicyAgent(JaxAgent):
     """A JAX PPO policy as an agent: the argmax of its action probabilities."""
@@ -436,22 +417,6 @@ class JaxPolicyAgent(JaxAgent):
     name = "jax_ppo"
     label = "JAX PPO agent"
     act = staticmethod(jax.jit(act))
-
-
-def episode_returns(rewards: np.ndarray) -> np.ndarray:
-    """Returns (E,) float64 of float32 plant rewards (E, T): each reward is the float32 of a
-    whole number of hundredths, summed exactly in hundredths."""
-    hundredths = np.rint(np.asarray(rewards, np.float64) * 100).astype(np.int64)
-    return hundredths.sum(axis=1) / 100
-
-
-def core_returns(eval_seeds: Sequence[int], actions: np.ndarray, plant: PlantParams | None = None) -> np.ndarray:
-    """The numba core's returns (E,) float64 of actions (E, T) replayed on the eval seeds: the
-    authority every reported return comes from."""
-    import envs
-
-    actions = np.asarray(actions)
-    return np.array([envs.simulate(int(s), actions[n], params=plant).returns[0] for n, s in enumerate(eval_seeds)])
 
 
 def _optimizer(config: PPOConfig) -> optax.GradientTransformation:
