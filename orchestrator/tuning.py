@@ -431,24 +431,35 @@ def _new_tuner(trainable, scheduler, parameters, storage: RunDir, config: Experi
     """A new study of `parameters` kept in `storage`: TPE (Optuna) with at most `concurrency`
     trials at once (default tune.concurrency), `trials` trials (default tune.trials)."""
     from ray import tune
-    from ray.tune.search import ConcurrencyLimiter
-    from ray.tune.search.optuna import OptunaSearch
 
-    searcher = ConcurrencyLimiter(
-        OptunaSearch(metric="score", mode="max", seed=config.tune.seed),
-        max_concurrent=concurrency or config.tune.concurrency,
-    )
     return tune.Tuner(
         trainable,
         param_space={p.name: p.to_tune() for p in parameters},
         tune_config=tune.TuneConfig(
-            search_alg=searcher,
+            search_alg=study_searcher(config, concurrency),
             scheduler=scheduler,
             num_samples=trials or config.tune.trials,
             metric="score",
             mode="max",
         ),
         run_config=tune.RunConfig(name=TUNING_STUDY_NAME, verbose=1, **storage.tune_run_options()),
+    )
+
+
+def study_searcher(config: ExperimentConfig, concurrency: int | None = None):
+    """Optuna's TPE seeded with tune.seed, asked for `concurrency` trials (default
+    tune.concurrency) at a time: the next batch is asked only when every trial of the one
+    before has finished, so what TPE suggests depends on the seed and the scores, not on which
+    trial finished first (the first GA study and its rerun had found other settings). A GA
+    study is then determined by its config; a learner study's ASHA still stops trials in the
+    order they reach a rung."""
+    from ray.tune.search import ConcurrencyLimiter
+    from ray.tune.search.optuna import OptunaSearch
+
+    return ConcurrencyLimiter(
+        OptunaSearch(metric="score", mode="max", seed=config.tune.seed),
+        max_concurrent=concurrency or config.tune.concurrency,
+        batch=True,
     )
 
 

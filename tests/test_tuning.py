@@ -20,7 +20,7 @@ from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import load_demonstrations
-from orchestrator.tuning import parse_space, run_tuning_study, targets
+from orchestrator.tuning import parse_space, run_tuning_study, study_searcher, targets
 from workloads.evaluation.run_statistics import VERDICTS, compare_runs_paired
 from workloads.learners import registry
 from workloads.search.ga import GAConfig, run_ga
@@ -75,6 +75,37 @@ def test_a_bigger_population_is_not_a_free_win():
     assert ga_config_within_budget(GAConfig(), {"generations": 5}, 2600).generations == 5
     with pytest.raises(ValueError, match="exceeds the budget"):
         ga_config_within_budget(GAConfig(), {"population_size": 3000}, 2600)
+
+
+def _suggested(config, finish_newest_first: bool, trials: int = 16) -> list[dict]:
+    """What the study's searcher suggests over `trials` trials run two at a time, each scored
+    by a fixed function of its settings, when a free slot is filled as soon as one trial ends
+    and the trials end oldest first or newest first (as their durations decide in a study)."""
+    space = {p.name: p.to_tune() for p in parse_space("ga", config.tune.space)}
+    searcher = study_searcher(config, 2)
+    searcher.set_search_properties("score", "max", space)
+    asked, running = [], []
+    while len(asked) < trials:
+        while len(running) < 2 and len(asked) < trials:
+            settings = searcher.suggest(f"trial-{len(asked)}")
+            if settings is None:  # the searcher waits for the running trials
+                break
+            running.append((f"trial-{len(asked)}", settings))
+            asked.append(settings)
+        trial, settings = running.pop(-1 if finish_newest_first else 0)
+        score = settings["population_size"] / 100 - abs(np.log(settings["mutation_rate"] / 0.05)) + settings["elitism"]
+        searcher.on_trial_complete(trial, {"score": score})
+    return asked
+
+
+def test_what_a_study_suggests_does_not_depend_on_which_trial_finished_first():
+    # TPE samples its first ten trials at random (its seed decides them); from then on it
+    # models the finished trials, so a study that asked whenever a slot freed would model
+    # other trials when they end in another order.
+    config = load_config(GA_QUICK)
+    oldest_first = _suggested(config, finish_newest_first=False)
+    assert _suggested(config, finish_newest_first=True) == oldest_first
+    assert _suggested(replace(config, tune=replace(config.tune, seed=1)), False) != oldest_first
 
 
 def test_tune_ga_writes_a_best_config_that_evodemo_uses_and_a_held_out_comparison(
