@@ -1,5 +1,5 @@
 # The paper's five learners on the compiled backend (issue 24): merge over configs/paper.yaml.
-# Five independent runs of each (ten of PPO and DQNRB), with the paper's settings, seeds and demonstrations, trained
+# Independent runs of each as many as paper-runs.yaml trains, with the paper's settings, seeds and demonstrations, trained
 # by JAX instead of stable-baselines3 (bc has one backend, imitation's, and trains as in
 # paper-runs.yaml). Compared with question 1's SB3 study on the final seeds:
 #   evodemo run --config configs/paper.yaml --config configs/paper-runs-jax.yaml --final --workers 2
@@ -10,7 +10,7 @@ train:
   backend: jax
 learners:
   bc: 5
-  dqn: 5
-  dqnrb: 10    # ten: with five a side its equivalence interval just crossed -1 (docs/results/backends.md)
-  ppo: 10      # as in paper-runs.yaml: PPO's runs differ most, five left the equivalence test too wide
+  dqn: 10      # ten, fifteen, twenty: with fewer, the backends' equivalence tests could not decide (docs/results/backends.md)
+  dqnrb: 15
+  ppo: 20      # PPO's runs differ most (final-seed means 18.2 to 22.6)
   ppobc: 5

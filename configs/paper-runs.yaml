@@ -1,5 +1,6 @@
 # The paper's study with replicates (issue 15): merge over configs/paper.yaml. Five independent
-# training runs of each of the paper's five learners (ten of PPO, whose runs differ most, and of DQNRB) and
+# training runs of each of the paper's five learners (more of DQN, DQNRB and PPO: the backends'
+# equivalence tests needed them, docs/results/backends.md) and
 # of bcpi (at its paper.yaml budget, 10M plant steps), three of each other learner beyond the
 # paper; the statistics and verdicts
 # are over runs and seeds, the headline on the final seeds:
@@ -9,9 +10,9 @@ train:
   runs: 5
 learners:
   bc: 5
-  dqn: 5
-  dqnrb: 10    # ten: with five a side its equivalence interval just crossed -1 (docs/results/backends.md)
-  ppo: 10      # ten: five left the backends' equivalence test too wide (docs/results/backends.md)
+  dqn: 10      # ten, fifteen, twenty: with fewer, the backends' equivalence tests could not decide (docs/results/backends.md)
+  dqnrb: 15
+  ppo: 20      # PPO's runs differ most (final-seed means 18.2 to 22.6)
   ppobc: 5
   dqn_sym: 3    # beyond the paper
   dqfd: 3       # beyond the paper
