@@ -130,7 +130,7 @@ class TuneSettings:
     trials: int = 40
     """Trials of the study."""
     concurrency: int = 2
-    """Trials running at once (OptunaSearch behind a ConcurrencyLimiter)."""
+    """Trials running at once: TPE is asked for this many, and for the next ones when all have finished."""
     seed: int = 0
     """Seed of Optuna's TPE sampler."""
     evaluations_per_seed: int = 2600

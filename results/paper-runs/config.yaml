@@ -38,6 +38,7 @@ train:
   runs: 5
   torch_threads: 1
   checkpoint_every: 200000
+  backend: sb3
   bc:
     epochs: 100
     batch_size: 256
@@ -117,8 +118,8 @@ tune:
 learners:
   bc: 5
   dqn: 5
-  dqnrb: 5
-  ppo: 5
+  dqnrb: 10
+  ppo: 10
   ppobc: 5
   dqn_sym: 3
   dqfd: 3
