@@ -81,11 +81,13 @@ def _paired(by_agent, a: str, b: str):
     return [by_agent[a][s] for s in seeds], [by_agent[b][s] for s in seeds]
 
 
-def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path | str:
+def build_report(run_dir: str | Path, config: ExperimentConfig, *, draw_figures: bool = True) -> Path | str:
     """(Re)build report.md, report.html, summary.json and figures/ of a run directory or of a
     results folder (orchestrator.results_export: read alike, without weights); its report.md
     (a URI's credentials masked). A run directory on object storage is read there (its models
-    pulled into this node's cache, its stores read in place) and the report is pushed back to it."""
+    pulled into this node's cache, its stores read in place) and the report is pushed back to it.
+    draw_figures=False: a report without its figures, for its numbers (drawing them is most of the
+    time)."""
     place = RunDir.at(run_dir, "run directory")
     if not place.exists():
         raise UserError(f"run directory {place.shown!r} does not exist; run evodemo run --config ... --out there first")
@@ -94,7 +96,7 @@ def build_report(run_dir: str | Path, config: ExperimentConfig) -> Path | str:
         place.here.mkdir(parents=True, exist_ok=True)
         if place.exists(MODELS_DIR):
             place.models.pull(exact=True)
-        _build_report(place, config)
+        _build_report(place, config, draw_figures)
         place.push(REPORT_FILES)
     return place.located(REPORT_MARKDOWN)
 
@@ -106,12 +108,12 @@ def study_fingerprints(place: RunDir, config: ExperimentConfig) -> dict[tuple, s
     return record.fingerprints if record is not None else current_fingerprints(config, place.here / MODELS_DIR)
 
 
-def _build_report(place: RunDir, config: ExperimentConfig) -> Path:
+def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = True) -> Path:
     """The report of a run directory (or results folder), built in this node's copy of it, its
     models there already."""
     run_dir = place.here
     (run_dir / FIGURES_DIR).mkdir(exist_ok=True)
-    report = Report(run_dir)
+    report = Report(run_dir, draw_figures)
     summary: dict = {"config": config.name}
     report.heading(f"evodemo report: {config.name}", 1)
     report.paragraph(

@@ -9,6 +9,7 @@ import html
 from dataclasses import dataclass
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from workloads.evaluation import figures
@@ -52,11 +53,13 @@ HTML_HEAD = (
 
 class Report:
     """The blocks of a report of the run directory `run_dir` (on this node's disk), in order;
-    a figure is saved to run_dir/figures/ when it is added."""
+    a figure is saved to run_dir/figures/ when it is added, or, with figures=False (a report
+    wanted for its numbers only), left out unsaved."""
 
-    def __init__(self, run_dir: Path) -> None:
+    def __init__(self, run_dir: Path, figures: bool = True) -> None:
         self.run_dir = run_dir
         self.blocks: list[Block] = []
+        self.figures = figures
 
     def heading(self, text: str, level: int = 2) -> None:
         self.blocks.append(Heading(text, level))
@@ -68,6 +71,9 @@ class Report:
         self.blocks.append(Table(header, rows))
 
     def figure(self, figure, name: str, caption: str) -> None:
+        if not self.figures:
+            plt.close(figure)
+            return
         figures.save_figure(figure, self.run_dir / FIGURES_DIR / name)
         self.blocks.append(Figure(f"{FIGURES_DIR}/{name}.png", caption))
 

@@ -53,8 +53,10 @@ class Studies:
     """The results folders under one directory, each reported once (in a temporary copy, so
     that nothing is written into results/) and compared on demand."""
 
-    def __init__(self, results: str | Path) -> None:
+    def __init__(self, results: str | Path, figures: bool = True) -> None:
         self.results = Path(results)
+        self.figures = figures
+        """False: reports without figures, when only page tables are wanted."""
         self._scratch = Path(tempfile.mkdtemp(prefix="evodemo-results-"))
         self._reported: dict[str, Path] = {}
 
@@ -86,7 +88,7 @@ class Studies:
         if name not in self._reported:
             copy = self._scratch / name
             shutil.copytree(self.folder(name), copy)
-            build_report(copy, self.config(name))
+            build_report(copy, self.config(name), draw_figures=self.figures)
             self._reported[name] = copy
         return self._reported[name]
 
@@ -769,7 +771,7 @@ def regenerate(
     """Rebuild every page table (and, with `figures`, every figure) whose results folders are in
     `results`; with `write`, into the pages and docs/figures/, else only note the tables that
     differ. UserError for a marker no table of TABLES has."""
-    studies, outcome = Studies(results), PagesOutcome()
+    studies, outcome = Studies(results, figures), PagesOutcome()
     try:
         refresh_pages(build_tables(studies, outcome), outcome, write=write, root=root)
         for file, figure in FIGURES.items() if figures else ():

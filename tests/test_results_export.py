@@ -212,8 +212,9 @@ def test_a_table_whose_results_folders_are_missing_is_skipped_naming_them(tmp_pa
 
 @pytest.fixture(scope="module")
 def generated_tables():
-    """The page tables that results/ gives now (built once: a report of each folder)."""
-    studies, outcome = Studies(ROOT / "results"), PagesOutcome()
+    """The page tables that results/ gives now (built once: a report of each folder, without
+    figures: drawing them is most of a report's time)."""
+    studies, outcome = Studies(ROOT / "results", figures=False), PagesOutcome()
     try:
         yield build_tables(studies, outcome), outcome.skipped
     finally:
