@@ -150,7 +150,7 @@ def _short_horizon_section(report: Report, config: ExperimentConfig, short, summ
     by_agent = _returns_by_agent(short)
     report.heading(f"Short horizon ({bench.short_horizon_steps} steps): the GA against the exact optimum")
     report.figure(
-        figures.returns_boxplot_figure(
+        lambda: figures.returns_boxplot_figure(
             {a: np.array(list(v.values())) for a, v in by_agent.items()},
             f"{bench.short_horizon_steps}-step returns on {len(by_agent['random'])} seeds",
         ),
@@ -185,12 +185,12 @@ def _demonstration_section(report: Report, place: RunDir, config: ExperimentConf
     first = episodes.slice(0, 1).to_pylist()[0]
     history = np.stack([first["history_max"], first["history_mean"], first["history_min"]], axis=1)
     report.figure(
-        figures.ga_fitness_figure(history, f"GA fitness on demonstration seed {first['seed']}"),
+        lambda: figures.ga_fitness_figure(history, f"GA fitness on demonstration seed {first['seed']}"),
         "fig3_ga_fitness",
         "Figure 3 (left): GA fitness over generations (max, mean, min; best marked).",
     )
     report.figure(
-        figures.demonstration_study_figure(
+        lambda: figures.demonstration_study_figure(
             episodes["seed"].to_numpy(),
             {
                 "random": episodes["random_return"].to_numpy(),
@@ -295,16 +295,20 @@ def _benchmark_section(report: Report, run_dir: Path, config: ExperimentConfig, 
     )
     _agents_table(report, rows, bench.confidence)
     report.figure(
-        run_figures.agents_over_runs_figure(rows, bench.confidence, "agents on the benchmark seeds"),
+        lambda: run_figures.agents_over_runs_figure(rows, bench.confidence, "agents on the benchmark seeds"),
         "fig5_agents",
         "Figure 5: mean and IQM per agent over runs and seeds with bootstrap CIs; each dot is one run's mean.",
     )
-    taus = np.linspace(min(m.min() for m in matrices.values()), max(m.max() for m in matrices.values()), 61)
-    profiles = performance_profile(
-        {a: matrices[a] for a in figures.agent_order(matrices)}, taus, bench.bootstrap_samples, bench.confidence
-    )
+
+    def profiles_figure():
+        taus = np.linspace(min(m.min() for m in matrices.values()), max(m.max() for m in matrices.values()), 61)
+        profiles = performance_profile(
+            {a: matrices[a] for a in figures.agent_order(matrices)}, taus, bench.bootstrap_samples, bench.confidence
+        )
+        return run_figures.performance_profile_figure(taus, profiles, "performance profiles")
+
     report.figure(
-        run_figures.performance_profile_figure(taus, profiles, "performance profiles"),
+        profiles_figure,
         "fig_performance_profile",
         "Performance profiles: the share of an agent's (run, seed) returns above each threshold, with bootstrap bands.",
     )
@@ -360,18 +364,18 @@ def _findings(comparisons: list) -> list[list[str]]:
 
 def _episodes_figure(report: Report, table, matrices: dict, seed: int, config: ExperimentConfig) -> None:
     """Figure 6: the stored actions of each agent's first run on `seed`, replayed for their trace."""
-    episodes = {}
-    for agent in figures.agent_order(matrices):
-        actions = _actions_of(table, agent, seed)
-        if actions is not None:
-            observations, trace = replay_trace(seed, actions, config.plant)
-            episodes[agent] = (observations, trace, actions)
-    if episodes:
-        report.figure(
-            figures.agent_episodes_figure(seed, episodes, config.plant),
-            "fig6_episodes",
-            f"Figure 6: one episode of each agent on benchmark seed {seed} (run 0 of each learner).",
-        )
+
+    def draw():
+        episodes = {}
+        for agent in figures.agent_order(matrices):
+            actions = _actions_of(table, agent, seed)
+            if actions is not None:
+                episodes[agent] = (*replay_trace(seed, actions, config.plant), actions)
+        return figures.agent_episodes_figure(seed, episodes, config.plant) if episodes else None
+
+    report.figure(
+        draw, "fig6_episodes", f"Figure 6: one episode of each agent on benchmark seed {seed} (run 0 of each learner)."
+    )
 
 
 def _final_section(report: Report, config: ExperimentConfig, table, summary: dict) -> None:
@@ -386,7 +390,7 @@ def _final_section(report: Report, config: ExperimentConfig, table, summary: dic
     bench = config.benchmark
     _agents_table(report, rows, bench.confidence)
     report.figure(
-        run_figures.agents_over_runs_figure(rows, bench.confidence, f"agents on the {len(seeds)} final seeds"),
+        lambda: run_figures.agents_over_runs_figure(rows, bench.confidence, f"agents on the {len(seeds)} final seeds"),
         "fig5_agents_final",
         "Figure 5 on the final seeds: mean and IQM per agent over runs and seeds with bootstrap CIs; each dot is "
         "one run's mean.",
@@ -411,7 +415,7 @@ def _improvements(report: Report, matrices, comparisons: list, bench: BenchmarkS
     if improvements:
         seeds = "final seeds" if suffix else "benchmark seeds"
         report.figure(
-            run_figures.probability_of_improvement_figure(improvements, f"probability of improvement, {seeds}"),
+            lambda: run_figures.probability_of_improvement_figure(improvements, f"probability of improvement, {seeds}"),
             f"fig_probability_of_improvement{suffix}",
             f"Probability of improvement P(a > b) for each claim's pair on the {seeds}, over runs and seeds, with "
             "bootstrap CIs.",
@@ -562,7 +566,7 @@ def _learning_curves_section(
     if "ppobc" in per_run and "ppo" in per_run:
         _ppobc_converges_faster(report, per_run, bench, summary)
     report.figure(
-        run_figures.learning_curve_bands_figure(bands, "learning curves over runs"),
+        lambda: run_figures.learning_curve_bands_figure(bands, "learning curves over runs"),
         "fig_learning_curves",
         "Learning curves: eval return during training, the mean over runs with a CI band, against simulated steps.",
     )
@@ -633,7 +637,7 @@ def _equal_wall_clock(report: Report, timed: dict[str, list], bench: BenchmarkSe
             continue
     if bands:
         report.figure(
-            run_figures.learning_curve_bands_figure(
+            lambda: run_figures.learning_curve_bands_figure(
                 bands, "learning curves over runs", "wall-clock seconds of training"
             ),
             "fig_learning_curves_seconds",

@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import base64
 import html
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure as MplFigure
 
 from workloads.evaluation import figures
 from workloads.run_layout import FIGURES_DIR
@@ -53,8 +54,8 @@ HTML_HEAD = (
 
 class Report:
     """The blocks of a report of the run directory `run_dir` (on this node's disk), in order;
-    a figure is saved to run_dir/figures/ when it is added, or, with figures=False (a report
-    wanted for its numbers only), left out unsaved."""
+    a figure is drawn and saved to run_dir/figures/ when it is added, or, with figures=False (a
+    report wanted for its numbers only), neither drawn nor saved."""
 
     def __init__(self, run_dir: Path, figures: bool = True) -> None:
         self.run_dir = run_dir
@@ -70,11 +71,15 @@ class Report:
     def table(self, header: list[str], rows: list[list]) -> None:
         self.blocks.append(Table(header, rows))
 
-    def figure(self, figure, name: str, caption: str) -> None:
+    def figure(self, draw: Callable[[], MplFigure | None], name: str, caption: str) -> None:
+        """Add figure `name` that `draw()` makes (None: nothing to show, no figure); what only
+        the figure needs belongs inside `draw`, so a report without figures does not compute it."""
         if not self.figures:
-            plt.close(figure)
             return
-        figures.save_figure(figure, self.run_dir / FIGURES_DIR / name)
+        drawn = draw()
+        if drawn is None:
+            return
+        figures.save_figure(drawn, self.run_dir / FIGURES_DIR / name)
         self.blocks.append(Figure(f"{FIGURES_DIR}/{name}.png", caption))
 
     def markdown(self) -> str:

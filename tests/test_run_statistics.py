@@ -484,3 +484,36 @@ def test_learning_curve_bands_figure_draws_a_mean_per_learner_and_bands_over_run
     np.testing.assert_array_equal(ax.get_lines()[0].get_xdata(), steps[1:])  # step 0 has no place on a log axis
     assert sum(isinstance(c, PolyCollection) for c in ax.collections) == 1
     figure.savefig(tmp_path / "curves.png")
+
+
+def test_every_bootstrap_runs_blas_on_one_thread_and_gives_the_caller_its_threads_back(monkeypatch):
+    # Beside other work, OpenBLAS's threads waiting for a core made the bootstrap's small products
+    # several times slower; the threads a caller set must hold again afterwards.
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads() -> set[int]:
+        return {pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"}
+
+    seen, counts = [], run_statistics._counts
+
+    def spy(*args):
+        seen.append(blas_threads())
+        return counts(*args)
+
+    monkeypatch.setattr(run_statistics, "_counts", spy)
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(20, 5, (4, 60)), rng.normal(19, 5, (3, 60))
+    with threadpool_limits(2, user_api="blas"):
+        before = blas_threads()
+        calls = {
+            "summarise_runs": lambda: summarise_runs(x, samples=300),
+            "aggregate_ci": lambda: aggregate_ci(x, samples=300),
+            "probability_of_improvement": lambda: probability_of_improvement(x, y, samples=300),
+            "performance_profile": lambda: performance_profile({"x": x}, [15.0, 20.0], samples=300),
+            "compare_runs_paired": lambda: compare_runs_paired("x > y", "x", "y", x, y, samples=300),
+        }
+        for name, call in calls.items():
+            seen.clear()
+            call()
+            assert seen and all(threads == {1} for threads in seen), (name, seen)
+        assert blas_threads() == before

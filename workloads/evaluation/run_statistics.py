@@ -17,7 +17,8 @@ redraws whole runs (rows) and, independently, seeds (columns). With R = 1 only t
 redrawn: a plain seed bootstrap.
 
 Intervals are percentile intervals of the bootstrap estimates; resamples are drawn in chunks so
-memory stays bounded (`_CHUNK_CELLS` floats per array) whatever `samples` is.
+memory stays bounded (`_CHUNK_CELLS` floats per array) whatever `samples` is. Their products run
+with BLAS on one thread (`_one_blas_thread`).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
+from threadpoolctl import ThreadpoolController
 
 VERDICTS = ("holds", "reversed", "inconclusive", "no difference")
 TRIM = 0.25
@@ -35,6 +37,11 @@ TRIM = 0.25
 _CHUNK_CELLS = 250_000
 """Resampled cells held at once: 2 MB per float64 array, small enough to stay in cache, whatever
 the number of resamples."""
+_one_blas_thread = ThreadpoolController().wrap(limits=1, user_api="blas")
+"""Decorates a bootstrap: its products are of a few hundred rows, which BLAS threads do not speed
+up, and beside other work (a report next to a training, the tests' two processes) OpenBLAS's
+threads waiting for a core made them slower: a page-table build took 57 s of wall time with
+OpenBLAS's threads and 26 s with one, on two cores busy with training."""
 
 
 def as_score_matrix(values: ArrayLike, name: str = "scores") -> np.ndarray:
@@ -129,6 +136,7 @@ def summarise_runs(matrix: ArrayLike, samples: int = 10_000, confidence: float =
     }
 
 
+@_one_blas_thread
 def probability_of_improvement(
     x: ArrayLike, y: ArrayLike, samples: int = 10_000, confidence: float = 0.95, seed: int = 0
 ) -> tuple[float, float, float]:
@@ -154,6 +162,7 @@ def probability_of_improvement(
     return (float(pairs.mean()), *_percentile_interval(np.concatenate(estimates), confidence))
 
 
+@_one_blas_thread
 def performance_profile(
     matrices: Mapping[str, ArrayLike],
     taus: ArrayLike,
@@ -317,6 +326,7 @@ class Contrast(TestedClaim):
     estimate: float
 
 
+@_one_blas_thread
 def contrast(
     claim: str,
     terms: Sequence[tuple[float, str, ArrayLike]],
@@ -482,6 +492,7 @@ def value_at(timesteps: ArrayLike, values: ArrayLike, at: float) -> float | None
     return float(values[index]) if index >= 0 else None
 
 
+@_one_blas_thread
 def _bootstrap_aggregates(matrix: np.ndarray, samples: int, rng: np.random.Generator, with_iqm: bool) -> dict:
     """Bootstrap estimates {'mean': (samples,), 'iqm': (samples,) when with_iqm} of a matrix.
 
