@@ -231,13 +231,19 @@ def test_the_page_tables_are_what_results_gives_now(generated_tables):
     assert {name.removeprefix("table ") for name, _ in skipped}.isdisjoint(built)
 
 
-@pytest.mark.slow
-def test_a_changed_number_in_a_page_table_is_found(generated_tables, tmp_path):
+def test_a_changed_number_in_a_page_table_is_found(tmp_path):
+    # results/quick alone gives the getting-started page's tables, in seconds.
+    shutil.copytree(ROOT / "results" / "quick", tmp_path / "results" / "quick")
+    studies = Studies(tmp_path / "results", figures=False)
+    try:
+        built = build_tables(studies, PagesOutcome())
+    finally:
+        studies.close()
     page = "docs/getting-started.md"
     (tmp_path / page).parent.mkdir(parents=True)
     (tmp_path / page).write_text(re.sub(r"\| 500 \|", "| 501 |", (ROOT / page).read_text(), count=1))
     outcome = PagesOutcome()
-    refresh_pages(generated_tables[0], outcome, write=False, root=tmp_path)
+    refresh_pages(built, outcome, write=False, root=tmp_path)
     assert outcome.differing == [f"{page}: quick-findings"]
 
 
