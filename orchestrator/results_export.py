@@ -4,8 +4,9 @@ back by the report and by compare in place of the run directory, offline and wit
 
 A results folder keeps the run directory's layout (workloads.run_layout) for what it holds, so
 that the report reads both alike: config.yaml; benchmark/, the results store with the current
-row of every agent, run and seed of each study (benchmark, short horizon, final) and the
-training reference; models/<learner>/run-<k>/ with each run's records (EXPORTED_RUN_FILES).
+row of every agent, run and seed of each study (benchmark, short horizon, final), its per-step
+rewards left out (null: four fifths of the bytes, and a replay of the row's actions on its seed
+gives them back), and the training reference; models/<learner>/run-<k>/ with each run's records (EXPORTED_RUN_FILES).
 What it holds instead of what it leaves out: export.json (where it came from, and the
 benchmarked agents' fingerprints, which are hashes of the weights it does not keep), demos.json
 (the demonstration store's summary and the fingerprint of what the learners read) and
@@ -53,8 +54,9 @@ from workloads.run_layout import (
     run_number,
 )
 
-FORMAT = 1
-"""The version of the results folder's layout, in its export.json."""
+FORMAT = 2
+"""The version of the results folder's layout, in its export.json (2: results rows without
+per-step rewards)."""
 STUDIES = (BENCHMARK, SHORT_HORIZON, FINAL)
 RESULTS_TABLE = "results"
 
@@ -181,7 +183,7 @@ def _export_target(out: str | Path) -> Path:
 
 def _export_results_store(place: RunDir, out: Path, fingerprints: dict[tuple, str]) -> dict[str, int]:
     """The current row of every agent, run and seed of each study, sorted (which Parquet
-    compresses best), as one part; and the training reference as it is."""
+    compresses best), its rewards null, as one part; and the training reference as it is."""
     source = ResultsStore(place.results_location())
     store = ResultsStore(str(out))
     tables = [t for t in (latest_results(source, study, fingerprints) for study in STUDIES) if t is not None]
@@ -190,6 +192,8 @@ def _export_results_store(place: RunDir, out: Path, fingerprints: dict[tuple, st
         table = pa.concat_tables(tables).select(RESULTS_SCHEMA.names).cast(RESULTS_SCHEMA)
         order = [("study", "ascending"), ("agent", "ascending"), ("run", "ascending"), ("seed", "ascending")]
         table = table.sort_by(order)
+        rewards = table.schema.get_field_index("rewards")
+        table = table.set_column(rewards, table.field(rewards), pa.nulls(table.num_rows, table.field(rewards).type))
         store.append(RESULTS_TABLE, table)
         rows = {study: int(pc.sum(pc.equal(table["study"], study)).as_py() or 0) for study in STUDIES}
     reference = source.read(TRAINING_REFERENCE, schema=REFERENCE_SCHEMA)

@@ -81,6 +81,28 @@ def test_an_export_keeps_every_run_s_records_and_no_weights_nor_checkpoints(smal
 
 
 @pytest.mark.slow
+def test_an_export_leaves_out_per_step_rewards_and_a_replay_of_each_row_s_actions_gives_them_back(small_study):
+    import numpy as np
+
+    import envs
+    from orchestrator.benchmark_runs import read_results
+    from orchestrator.config import load_config
+    from orchestrator.store import ResultsStore
+
+    run_dir, results = small_study
+    plant = load_config(results / "config.yaml").plant
+    exported = read_results(ResultsStore(str(results / "benchmark")))
+    assert exported.num_rows > 0 and exported["rewards"].null_count == exported.num_rows
+    source = read_results(ResultsStore(str(run_dir / "benchmark"))).to_pylist()
+    rewards_of = {(r["study"], r["agent"], r["run"], r["seed"], r["agent_fingerprint"]): r["rewards"] for r in source}
+    for row in exported.to_pylist():
+        replayed = envs.simulate(row["seed"], np.asarray([row["actions"]], np.int64), params=plant).rewards[0]
+        key = (row["study"], row["agent"], row["run"], row["seed"], row["agent_fingerprint"])
+        assert replayed.tolist() == rewards_of[key], key
+        assert float(sum(replayed.tolist())) == row["return"], key
+
+
+@pytest.mark.slow
 def test_a_results_folder_reports_the_same_tables_as_its_run_directory_without_models_or_ray(
     small_study, tmp_path, monkeypatch
 ):
