@@ -117,9 +117,9 @@ tune:
   space: {}
 learners:
   bc: 5
-  dqn: 5
-  dqnrb: 10
-  ppo: 10
+  dqn: 10
+  dqnrb: 15
+  ppo: 20
   ppobc: 5
   dqn_sym: 3
   dqfd: 3
