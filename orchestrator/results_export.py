@@ -6,7 +6,8 @@ A results folder keeps the run directory's layout (workloads.run_layout) for wha
 that the report reads both alike: config.yaml; benchmark/, the results store with the current
 row of every agent, run and seed of each study (benchmark, short horizon, final), its per-step
 rewards left out (null: four fifths of the bytes, and a replay of the row's actions on its seed
-gives them back), and the training reference; models/<learner>/run-<k>/ with each run's records (EXPORTED_RUN_FILES).
+gives them back), and the training reference; models/<learner>/run-<k>/ with each run's
+records (EXPORTED_RUN_FILES).
 What it holds instead of what it leaves out: export.json (where it came from, and the
 benchmarked agents' fingerprints, which are hashes of the weights it does not keep), demos.json
 (the demonstration store's summary and the fingerprint of what the learners read) and
