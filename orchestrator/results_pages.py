@@ -418,6 +418,47 @@ def _training_seconds(studies: Studies) -> Rows:
     return [*header, "env steps/s per run (mean)", "compile s per run (mean)"], rows
 
 
+def _backends_kept_models(studies: Studies) -> Rows:
+    """Per compiled learner and backend: the mean of its runs' learning curves (eval return on
+    the eval seeds) over the first fifth of the budget and over the rest, and how many runs
+    kept (keep-best on the eval seeds) a model from the first fifth."""
+    import pyarrow.parquet as pq
+
+    from workloads.run_layout import LEARNING_CURVE_FILE, METRICS_FILE, MODELS_DIR, run_folders
+
+    def runs_of(name: str, learner: str) -> list[tuple[np.ndarray, np.ndarray, dict]]:
+        found = []
+        for run in run_folders(studies.folder(name) / MODELS_DIR):
+            if run.learner_dir != learner or not (run.path / METRICS_FILE).is_file():
+                continue  # another learner's, or a run still training
+            metrics = json.loads((run.path / METRICS_FILE).read_text())
+            curve = pq.read_table(run.path / LEARNING_CURVE_FILE)
+            found.append((curve["timesteps"].to_numpy(), curve["eval_mean"].to_numpy(), metrics))
+        return found
+
+    def cells(runs: list) -> tuple[str, str, str]:
+        early, late, kept_early = [], [], 0
+        for steps, values, metrics in runs:
+            fifth = metrics["timesteps"] / 5
+            early.append(values[steps <= fifth].mean())
+            late.append(values[steps > fifth].mean())
+            kept_step = steps[int(np.argmax(values))] if metrics.get("kept") == "best" else steps[-1]
+            kept_early += bool(kept_step <= fifth)
+        return f"{np.mean(early):.2f}", f"{np.mean(late):.2f}", f"{kept_early} of {len(runs)}"
+
+    rows = []
+    for learner in BACKEND_LEARNERS:
+        sb3, jax = (cells(runs_of(name, learner)) for name in ("paper-runs", "paper-runs-jax"))
+        rows.append([learner.upper(), *(f"{a}, {b}" for a, b in zip(sb3, jax, strict=True))])
+    header = [
+        "learner",
+        "curve, first fifth: SB3, JAX",
+        "curve, the rest: SB3, JAX",
+        "kept from the first fifth: SB3, JAX",
+    ]
+    return header, rows
+
+
 def _run_metrics(folder: Path) -> list[dict]:
     """The metrics.json of every finished training run of a results folder or run directory."""
     from workloads.run_layout import METRICS_FILE, MODELS_DIR, run_folders
@@ -568,6 +609,13 @@ TABLES = {
             ("paper-runs", "paper-runs-jax"),
             "the paper's findings of `evodemo report results/paper-runs` and `evodemo report results/paper-runs-jax`",
             _question_1_backends,
+            partial=True,
+        ),
+        PageTable(
+            "backends-kept-models",
+            ("paper-runs", "paper-runs-jax"),
+            "the runs' learning curves and metrics.json in results/paper-runs and results/paper-runs-jax",
+            _backends_kept_models,
             partial=True,
         ),
         PageTable(

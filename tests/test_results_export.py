@@ -371,3 +371,4 @@ def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(sm
     skipped = dict(regenerate(tmp_path, write=False, figures=False).skipped)
     assert skipped["table quick-findings"] == "results/quick/ finished (dqn/run-1 not yet)"
     assert "table backends-equivalence" not in skipped  # partial: it names its runs per side
+    assert "table backends-kept-models" not in skipped
