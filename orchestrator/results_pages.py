@@ -30,7 +30,16 @@ from orchestrator.report import build_report
 from orchestrator.run_dir import RunDir
 from workloads.evaluation.figures import save_figure_as
 from workloads.learners import registry
-from workloads.run_layout import EXPORT_FILE, FIGURES_DIR, SUMMARY_FILE
+from workloads.run_layout import (
+    EXPORT_FILE,
+    FIGURES_DIR,
+    LEARNING_CURVE_FILE,
+    METRICS_FILE,
+    MODELS_DIR,
+    SUMMARY_FILE,
+    RunFolder,
+    run_folders,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = (
@@ -424,16 +433,12 @@ def _backends_kept_models(studies: Studies) -> Rows:
     kept (keep-best on the eval seeds) a model from the first fifth."""
     import pyarrow.parquet as pq
 
-    from workloads.run_layout import LEARNING_CURVE_FILE, METRICS_FILE, MODELS_DIR, run_folders
-
     def runs_of(name: str, learner: str) -> list[tuple[np.ndarray, np.ndarray, dict]]:
         found = []
-        for run in run_folders(studies.folder(name) / MODELS_DIR):
-            if run.learner_dir != learner or not (run.path / METRICS_FILE).is_file():
-                continue  # another learner's, or a run still training
-            metrics = json.loads((run.path / METRICS_FILE).read_text())
-            curve = pq.read_table(run.path / LEARNING_CURVE_FILE)
-            found.append((curve["timesteps"].to_numpy(), curve["eval_mean"].to_numpy(), metrics))
+        for run, metrics in _finished_runs(studies.folder(name)):
+            if run.learner_dir == learner:
+                curve = pq.read_table(run.path / LEARNING_CURVE_FILE)
+                found.append((curve["timesteps"].to_numpy(), curve["eval_mean"].to_numpy(), metrics))
         return found
 
     def cells(runs: list) -> tuple[str, str, str]:
@@ -459,16 +464,19 @@ def _backends_kept_models(studies: Studies) -> Rows:
     return header, rows
 
 
+def _finished_runs(folder: Path) -> list[tuple[RunFolder, dict]]:
+    """Every finished training run of a results folder or run directory (one with its
+    metrics.json) and its metrics."""
+    return [
+        (run, json.loads((run.path / METRICS_FILE).read_text()))
+        for run in run_folders(folder / MODELS_DIR)
+        if (run.path / METRICS_FILE).is_file()
+    ]
+
+
 def _run_metrics(folder: Path) -> list[dict]:
     """The metrics.json of every finished training run of a results folder or run directory."""
-    from workloads.run_layout import METRICS_FILE, MODELS_DIR, run_folders
-
-    found = []
-    for run in run_folders(folder / MODELS_DIR):
-        metrics = run.path / METRICS_FILE
-        if metrics.is_file():
-            found.append(json.loads(metrics.read_text()))
-    return found
+    return [metrics for _, metrics in _finished_runs(folder)]
 
 
 def _single_run_agents(studies: Studies) -> Rows:
