@@ -25,7 +25,7 @@ from orchestrator.run_lease import hold_lease
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
 from orchestrator.store.files import printable
-from workloads.artifacts import read_json
+from workloads.artifacts import read_json, restored_record
 from workloads.evaluation.benchmark import BASELINES, AgentSpec, benchmark_rows, find_learners, generator_seed
 from workloads.progress import progress_bar
 from workloads.run_layout import METRICS_FILE, run_key
@@ -100,7 +100,9 @@ def _task(chunk: Chunk, config: ExperimentConfig) -> pa.Table:
     return pa.Table.from_pylist([{**row, "study": study, "created_at": now} for row in rows], schema=RESULTS_SCHEMA)
 
 
-def _done(store: ResultsStore) -> set[tuple]:
+def stored_keys(store: ResultsStore) -> set[tuple]:
+    """(study, agent, run, seed, agent fingerprint) of every row the store holds: what the
+    benchmark does not play again."""
     table = read_results(store)
     if table is None:
         return set()
@@ -232,24 +234,31 @@ def _benchmark_into(
     """run_benchmark() of `learners` (played from `sources` on object storage) into `out_dir`,
     whose lease the caller holds."""
     store = ResultsStore(out_dir.text)
-    done = _done(store)
+    done = stored_keys(store)
     studies = [(study, [*baseline_specs(config, ("random", "rule_based", "ga")), *learners], seeds, config.horizon)]
     if not final:
         short = baseline_specs(config, BASELINES)
         studies.append(
             (SHORT_HORIZON, short, seeds[: config.benchmark.short_horizon_seeds], config.benchmark.short_horizon_steps)
         )
-    work = []
+    work, unplayable = [], {}
     for study_name, specs, study_seeds, horizon in studies:
         for spec in specs:
             fingerprint = _fingerprint(spec, config)
             todo = [s for s in study_seeds if (study_name, spec.name, spec.run, s, fingerprint) not in done]
+            restored = restored_record(Path(spec.run_dir)) if spec.run_dir is not None and todo else None
+            if restored is not None:  # its rows came with it; without weights it plays no others
+                unplayable[f"{study_name}/{run_key(spec.name, spec.run)}"] = (
+                    f"restored from {restored.get('from')!r} without its weights and without rows for "
+                    f"{len(todo)} of these seeds; remove {spec.run_dir} and run again to train it"
+                )
+                continue
             size = config.benchmark.chunk_size
             source = sources.get((spec.name, spec.run)) if spec.run_dir is not None else None
             work += [Chunk(study_name, spec, todo[i : i + size], horizon, source) for i in range(0, len(todo), size)]
     if not final:
         record_training_reference(store, config)
-    report = BenchmarkOutcome(out=str(out_dir), rows_skipped=len(done))  # str(): credentials masked
+    report = BenchmarkOutcome(out=str(out_dir), rows_skipped=len(done), failed=unplayable)  # str(): credentials masked
     bar = progress_bar(sum(len(chunk.seeds) for chunk in work), "benchmark", "episodes", enabled=progress)
 
     def record(chunk: Chunk, outcome) -> None:

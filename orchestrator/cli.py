@@ -572,6 +572,12 @@ def _add_study_commands(commands) -> None:
     run.add_argument(
         "--final", action="store_true", help="also benchmark on the final test seeds (final_seeds), for the headline"
     )
+    run.add_argument(
+        "--from",
+        dest="from_results",
+        metavar="RESULTS",
+        help="a results folder of this study (evodemo export): its runs and rows are taken over, only the others train",
+    )
     _add_backend_option(run)
     _add_cluster_options(run)
     run.set_defaults(handler=_run)
@@ -617,6 +623,7 @@ def _run(args) -> int:
         address=args.address,
         workers=args.workers,
         use_ray=not args.no_ray,
+        restore_from=args.from_results,
     )
     timings = outcome["timings"]
     failures = {**outcome["demonstrations"].failed, **outcome["training"].failed, **outcome["benchmark"].failed}
@@ -948,6 +955,7 @@ _LOCATION_OPTIONS = {
     "plot": "--plot",
     "tuned": "--tuned",
     "run_dir": "RUN_DIR",
+    "from_results": "--from",
     "run_a": "RUN_A",
     "run_b": "RUN_B",
 }

@@ -15,6 +15,7 @@ from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.report import build_report
+from orchestrator.results_export import check_restorable, restore_runs
 from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
 from orchestrator.store import DemoStore
@@ -37,15 +38,21 @@ def run_stages(
     workers: int | None = None,
     use_ray: bool = True,
     progress: bool = True,
+    restore_from: str | Path | None = None,
 ) -> dict:
     """Run every stage into the run directory; each stage skips the work already there. The
-    learners and their runs are config.run_plan(runs); `final` also benchmarks the final seeds."""
+    learners and their runs are config.run_plan(runs); `final` also benchmarks the final seeds.
+    `restore_from`, a results folder of this study, gives its runs and rows to the run directory
+    once its demonstrations are made (results_export.restore_runs): only the others train."""
     started = time.perf_counter()
     plan = config.run_plan(runs)
     if runs is not None:
         config = replace(config, train=replace(config.train, runs=runs))
-    # Before the demonstrations are made: a learner whose settings cannot train is said now.
+    # Before the demonstrations are made: a learner whose settings cannot train is said now,
+    # and a results folder of another study.
     check_trainable(config, plan)
+    if restore_from is not None:
+        check_restorable(restore_from, config)
     run_dir = RunDir.at(out or f"runs/{config.name}")
     # Its stages' directories too, so that no train or benchmark into them starts meanwhile.
     with hold_lease(run_dir, run_dir.models, run_dir.benchmark, command="evodemo run"):
@@ -59,6 +66,7 @@ def run_stages(
             workers=workers,
             use_ray=use_ray,
             progress=progress,
+            restore_from=restore_from,
         )
 
 
@@ -73,6 +81,7 @@ def _run_stages(
     workers: int | None,
     use_ray: bool,
     progress: bool,
+    restore_from: str | Path | None,
 ) -> dict:
     """The stages of run_stages into `run_dir`, whose leases the caller holds."""
     plain = config.to_dict()
@@ -91,6 +100,17 @@ def _run_stages(
         store = DemoStore(run_dir.demos.text, create=True)
         demos = generate(config, store, use_ray=use_ray, progress=progress)
         timings["demonstrations_s"] = time.perf_counter() - t
+        restored = restore_runs(restore_from, run_dir, config) if restore_from is not None else None
+        if restored is not None:
+            print(
+                f"restored {len(restored.runs)} runs and {restored.rows} result rows from {restored.source} "
+                "(records and rows, no weights)",
+                file=sys.stderr,
+                flush=True,
+            )
+            if restored.not_restored:
+                shown = ", ".join(restored.not_restored)
+                print(f"not restored (no rows there), trained here: {shown}", file=sys.stderr)
         _stage(2, "training")
         t = time.perf_counter()
         trained = train(
@@ -125,6 +145,7 @@ def _run_stages(
         "demonstrations": demos,
         "training": trained,
         "benchmark": bench,
+        "restored": restored,
         "timings": timings,
     }
 

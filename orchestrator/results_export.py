@@ -12,6 +12,10 @@ What it holds instead of what it leaves out: export.json (where it came from, an
 benchmarked agents' fingerprints, which are hashes of the weights it does not keep), demos.json
 (the demonstration store's summary and the fingerprint of what the learners read) and
 demo_episodes.parquet (the store's episodes table, without its transitions).
+
+A study goes on from its results folder on another machine (`evodemo run --from`): its runs
+and rows are restored into a run directory, so that only the runs the folder does not have
+train, and an export of that directory holds the old runs and the new.
 """
 
 from __future__ import annotations
@@ -37,12 +41,15 @@ from orchestrator.benchmark_runs import (
     TRAINING_REFERENCE,
     current_fingerprints,
     latest_results,
+    read_results,
+    stored_keys,
 )
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError, output_directory
 from orchestrator.run_dir import RunDir
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.artifacts import write_json
+from workloads.evaluation.benchmark import find_learners
 from workloads.run_layout import (
     BENCHMARK_DIR,
     CONFIG_FILE,
@@ -51,7 +58,10 @@ from workloads.run_layout import (
     DEMONSTRATIONS_FILE,
     EXPORT_FILE,
     EXPORTED_RUN_FILES,
+    METRICS_FILE,
     MODELS_DIR,
+    RESTORED_FILE,
+    run_key,
     run_number,
 )
 
@@ -227,12 +237,8 @@ def _export_demonstrations(place: RunDir, config: ExperimentConfig, out: Path) -
     episodes = store.episodes(pc.field("settings_id") == settings_id).sort_by("seed")
     if episodes.num_rows == 0:
         return None
-    selection = {"seeds": config.demo_seeds, "min_margin": config.demos.min_margin, "settings_id": settings_id}
-    try:
-        fingerprint = store.fingerprint(**selection) | {"settings_id": settings_id}
-    except StoreError:  # no accepted demonstrations: nothing a learner read
-        fingerprint = None
-    record = {"summary": store.summary(settings_id), "fingerprint": fingerprint}
+    # None without accepted demonstrations: nothing a learner read.
+    record = {"summary": store.summary(settings_id), "fingerprint": _selected_fingerprint(place, config)}
     write_json(out / DEMO_SUMMARY_FILE, record)
     pq.write_table(episodes, out / DEMO_EPISODES_FILE, compression="zstd")
     return record
@@ -261,8 +267,11 @@ def _store_fingerprint(place: RunDir) -> dict | None:
     if record is not None:
         return (record.demonstrations or {}).get("fingerprint")
     config = place.config() if place.exists() else None
-    if config is None:
-        return None
+    return None if config is None else _selected_fingerprint(place, config)
+
+
+def _selected_fingerprint(place: RunDir, config: ExperimentConfig) -> dict | None:
+    """The fingerprint of the demonstrations `config` selects from a run directory's store."""
     try:
         store = DemoStore(place.demos.text)
         settings_id = config.demo_settings_id()
@@ -270,3 +279,123 @@ def _store_fingerprint(place: RunDir) -> dict | None:
         return store.fingerprint(**selection) | {"settings_id": settings_id}
     except StoreError:
         return None
+
+
+PLAN = (("learners",), ("train", "runs"), ("benchmark", "ga_runs"), ("demos", "store"), ("tune",))
+"""What a study may change and go on from its results folder: how many runs of what, where its
+demonstration store is, its tuning. Everything else decides its runs or its rows."""
+
+
+@dataclass
+class RestoreOutcome:
+    source: str
+    runs: list[str] = field(default_factory=list)
+    """'learner/run-k' of each training run restored (its records, no weights)."""
+    rows: int = 0
+    """Result rows restored."""
+    not_restored: list[str] = field(default_factory=list)
+    """Runs of the folder that no benchmark row is of: they train again."""
+
+
+def check_restorable(results: str | Path, config: ExperimentConfig) -> Exported:
+    """The record of the results folder `results` when `config` is its study (up to PLAN);
+    UserError otherwise, naming what differs."""
+    place = RunDir.named(results)
+    record = exported(place) if place.exists() else None
+    if record is None:
+        raise UserError(
+            f"--from {str(results)!r}: no results folder there (no {EXPORT_FILE}); give one that evodemo export wrote"
+        )
+    theirs = place.config()
+    if theirs is None:
+        raise UserError(f"--from {str(results)!r}: no {CONFIG_FILE}; the results folder is incomplete, export it again")
+    differences = _differences(_study_of(theirs.to_dict()), _study_of(config.to_dict()))
+    if differences:
+        shown = "; ".join(differences[:4]) + (f"; and {len(differences) - 4} more" if len(differences) > 4 else "")
+        raise UserError(
+            f"--from {str(results)!r}: that study differs from this config in {shown}. Go on with the study's own "
+            "settings: only learners, train.runs, benchmark.ga_runs, demos.store and tune may change"
+        )
+    return record
+
+
+def restore_runs(results: str | Path, run_dir: RunDir, config: ExperimentConfig) -> RestoreOutcome:
+    """Put the results folder's training runs (their records, with RESTORED_FILE naming the
+    fingerprint of their weights) and its result rows into `run_dir`, whose demonstration
+    store is made already: runs it has finished and rows it holds are left as they are.
+    UserError when the folder's study is not `config`'s (check_restorable) or its
+    demonstrations are not the ones made here."""
+    record = check_restorable(results, config)
+    place = RunDir.named(results)
+    _check_same_demonstrations(record, run_dir, config, results)
+    outcome = RestoreOutcome(place.shown)
+    # Rows first: a row whose run is not restored yet is of no agent here, a run without its
+    # rows could not be benchmarked.
+    source = read_results(ResultsStore(place.results_location())) if place.results_location() else None
+    if source is not None and source.num_rows:
+        target = ResultsStore(run_dir.benchmark.text)
+        have = stored_keys(target)
+        columns = [source[c].to_pylist() for c in ("study", "agent", "run", "seed", "agent_fingerprint")]
+        missing = pa.array([key not in have for key in zip(*columns, strict=True)], pa.bool_())
+        table = source.filter(missing)
+        if table.num_rows:
+            target.append(RESULTS_TABLE, table)
+        outcome.rows = table.num_rows
+    models = place.here / MODELS_DIR
+    for spec in find_learners(models) if models.is_dir() else []:
+        key = run_key(spec.name, spec.run)
+        relative = Path(spec.run_dir).relative_to(models).as_posix()
+        if run_dir.models.is_file(f"{relative}/{METRICS_FILE}"):
+            continue
+        fingerprint = record.fingerprints.get((spec.name, spec.run))
+        folder = Path(spec.run_dir)
+        if fingerprint is None or not (folder / METRICS_FILE).is_file():
+            outcome.not_restored.append(key)
+            continue
+        for name in EXPORTED_RUN_FILES:
+            if name != METRICS_FILE and (folder / name).is_file():
+                run_dir.models.write_bytes(f"{relative}/{name}", (folder / name).read_bytes())
+        restored = {"from": place.shown, "fingerprint": fingerprint}
+        run_dir.models.write_text(f"{relative}/{RESTORED_FILE}", json.dumps(restored, indent=2) + "\n")
+        # metrics.json last: a run is finished when it is there.
+        run_dir.models.write_bytes(f"{relative}/{METRICS_FILE}", (folder / METRICS_FILE).read_bytes())
+        outcome.runs.append(key)
+    return outcome
+
+
+def _check_same_demonstrations(
+    record: Exported, run_dir: RunDir, config: ExperimentConfig, results: str | Path
+) -> None:
+    """UserError when the demonstrations the config selects from `run_dir`'s store are not
+    those the results folder's learners read."""
+    published = (record.demonstrations or {}).get("fingerprint") or {}
+    made = _selected_fingerprint(run_dir, config) or {}
+    if (published.get("sha256"), published.get("settings_id")) != (made.get("sha256"), made.get("settings_id")):
+        raise UserError(
+            f"--from {str(results)!r}: the demonstrations made in {run_dir.shown} (sha256 "
+            f"{str(made.get('sha256'))[:12]}) are not those of the results folder (sha256 "
+            f"{str(published.get('sha256'))[:12]}); the study cannot go on from it on this machine"
+        )
+
+
+def _study_of(plain: dict) -> dict:
+    """A config's plain data without what PLAN says a study may change."""
+    plain = json.loads(json.dumps(plain))
+    for path in PLAN:
+        section = plain
+        for name in path[:-1]:
+            section = section.get(name, {})
+        section.pop(path[-1], None)
+    return plain
+
+
+def _differences(theirs, ours, prefix: str = "") -> list[str]:
+    """'field (x there, y here)' for every leaf of two plain configs that differs."""
+    if isinstance(theirs, dict) and isinstance(ours, dict):
+        found = []
+        for name in sorted(set(theirs) | set(ours)):
+            found += _differences(theirs.get(name), ours.get(name), f"{prefix}{name}.")
+        return found
+    if theirs == ours:
+        return []
+    return [f"{prefix.rstrip('.')} ({json.dumps(theirs)} there, {json.dumps(ours)} here)"]

@@ -23,12 +23,14 @@ from orchestrator.run_storage import LocalDir, RemoteDir
 from orchestrator.store.files import Location, first_line
 from workloads.artifacts import write_json
 from workloads.run_layout import (
+    ARTIFACT_FILES,
     BENCHMARK_DIR,
     CONFIG_FILE,
     DEMONSTRATIONS_FILE,
     DEMOS_DIR,
     METRICS_FILE,
     MODELS_DIR,
+    RESTORED_FILE,
     run_key,
     run_name,
 )
@@ -112,6 +114,10 @@ class RunDir:
     def write_text(self, relative: str, text: str) -> None:
         """Write a file whole: it appears complete or not at all."""
         self.storage.write_text(relative, text)
+
+    def write_bytes(self, relative: str, data: bytes) -> None:
+        """Write a file whole: it appears complete or not at all."""
+        self.storage.write_bytes(relative, data)
 
     def files(self, relative: str = "") -> list[str]:
         """The paths (relative to `relative`) of every file below it."""
@@ -233,6 +239,21 @@ class TrainingRun:
 
     def finished(self) -> bool:
         return self.directory.is_file(METRICS_FILE)
+
+    def restored(self) -> bool:
+        """Taken from a results folder (evodemo run --from): finished, its records here and its
+        weights not."""
+        return (
+            self.finished()
+            and self.directory.is_file(RESTORED_FILE)
+            and not any(self.directory.is_file(name) for name in ARTIFACT_FILES)
+        )
+
+    def forget_restored(self) -> None:
+        """Make a restored run unfinished, so that it trains (metrics.json goes first: a run
+        without it is not finished, whatever else it holds)."""
+        for name in (METRICS_FILE, RESTORED_FILE):
+            self.directory.storage.delete(name)
 
     def decided_by(self) -> dict | None:
         """The record of what decided the finished run (its config.yaml), None when it has not

@@ -400,6 +400,12 @@ def _train_into(
             report.skipped.append(run_key(name, k))
         else:
             todo.append((name, k))
+    todo = _with_restored_bc(todo, out_dir)
+    report.skipped = [key for key in report.skipped if key not in {run_key(*pair) for pair in todo}]
+    for name, k in todo:
+        job_configs.setdefault((name, k), _job_config(config, timesteps, name, k))
+        if out_dir.run(name, k).restored():
+            out_dir.run(name, k).forget_restored()
     if not todo:
         report.wall_s = time.perf_counter() - started
         return report
@@ -460,6 +466,17 @@ def _runs_to_have(
     elif "bc" in counts:
         counts["bc"] = max(counts["bc"], bc_runs)
     return [(name, k) for name in algos for k in range(counts[name])]
+
+
+def _with_restored_bc(todo: list[tuple[str, int]], out_dir: RunDir) -> list[tuple[str, int]]:
+    """`todo` with, first, BC run k wherever a run of it starts from BC run k and that run was
+    restored from a results folder (its records without its weights: trained again; a BC run
+    is seconds, and the same seed gives the same weights on the same machine kind)."""
+    needed = sorted(
+        {k for name, k in todo if registry.get(name).starts_from_bc and out_dir.run("bc", k).restored()}
+        - {k for name, k in todo if name == "bc"}
+    )
+    return [("bc", k) for k in needed] + todo
 
 
 def _train_here(todo, keys, job_for, places, job_configs, report: TrainingOutcome, display) -> None:

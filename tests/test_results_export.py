@@ -27,6 +27,10 @@ from orchestrator.results_pages import (
 )
 from workloads.run_layout import ARTIFACT_FILES, EXPORTED_RUN_FILES
 
+# One worker takes the whole module (pyproject's --dist loadgroup), so that its module
+# fixtures, the small study and every study's page tables, are built once, not once per worker.
+pytestmark = pytest.mark.xdist_group("results_folders")
+
 SMALL_STUDY = [
     "configs/quick.yaml",
     "tests/tiny.yaml",
@@ -164,6 +168,94 @@ def test_an_export_of_a_run_directory_on_a_bucket_equals_the_local_one(small_stu
         return found
 
     assert files(out) == files(results)
+
+
+def _extra_config(tmp_path: Path, **fields) -> list[str]:
+    """The small study's config arguments and one more file holding `fields`."""
+    extra = tmp_path / "extra.yaml"
+    extra.write_text(yaml.safe_dump(fields))
+    return [*config_args(), "--config", str(extra)]
+
+
+def _fingerprints(results: Path) -> dict[tuple, str]:
+    record = json.loads((results / "export.json").read_text())
+    return {(row["agent"], row["run"]): row["fingerprint"] for row in record["fingerprints"]}
+
+
+def _final_returns(results: Path) -> dict[tuple, float]:
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(results / "benchmark" / "results").to_pylist()
+    return {(r["agent"], r["run"], r["seed"]): r["return"] for r in table if r["study"] == "final"}
+
+
+@pytest.mark.slow
+def test_a_study_goes_on_from_its_results_folder_training_only_the_runs_it_lacks(small_study, tmp_path, capsys):
+    _, results = small_study
+    run_dir, merged = tmp_path / "run", tmp_path / "merged"
+    argv = _extra_config(tmp_path, learners={"ppobc_kl": 1})
+    assert main(["run", *argv, "--out", str(run_dir), "--final", "--no-ray", "--from", str(results)]) == 0
+    assert "restored 10 runs" in capsys.readouterr().err
+    trained = {
+        f"{p.parent.parent.name}/{p.parent.name}"
+        for p in (run_dir / "models").glob("*/run-*/*")
+        if p.name in ARTIFACT_FILES
+    }
+    # The new run, and BC run 0 again: ppobc_kl run 0 starts from its weights.
+    assert trained == {"ppobc_kl/run-0", "bc/run-0"}
+    for old in ("dqn/run-0", "ppo/run-1", "bc/run-1"):
+        assert (run_dir / "models" / old / "metrics.json").read_bytes() == (
+            results / "models" / old / "metrics.json"
+        ).read_bytes()
+    assert main(["export", str(run_dir), "--out", str(merged)]) == 0
+    before, after = _fingerprints(results), _fingerprints(merged)
+    # Every published run keeps its fingerprint (BC run 0 trained again gives the same weights),
+    # and its rows; the new runs are benchmarked beside them.
+    assert {key: after[key] for key in before} == before
+    assert ("ppobc_kl", 0) in after
+    old_rows, new_rows = _final_returns(results), _final_returns(merged)
+    assert {key: new_rows[key] for key in old_rows} == old_rows
+    assert {seed for agent, run, seed in new_rows if agent == "ppobc_kl"} == {900000, 900001, 900002, 900003}
+
+
+def test_a_study_refuses_to_go_on_from_a_results_folder_of_other_settings_naming_them(small_study, tmp_path, capsys):
+    argv = _extra_config(tmp_path, train={"timesteps": 900})
+    assert main(["run", *argv, "--out", str(tmp_path / "run"), "--no-ray", "--from", str(small_study[1])]) == 2
+    error = capsys.readouterr().err
+    assert "train.timesteps (600 there, 900 here)" in error
+    assert not (tmp_path / "run" / "demos").exists()  # refused before anything was made
+
+
+def test_a_study_refuses_to_go_on_from_a_results_folder_of_other_demonstrations(exported_copy, tmp_path, capsys):
+    record = json.loads((exported_copy / "demos.json").read_text())
+    record["fingerprint"]["sha256"] = "0" * 64
+    (exported_copy / "demos.json").write_text(json.dumps(record))
+    run_dir = tmp_path / "run"
+    assert main(["run", *config_args(), "--out", str(run_dir), "--no-ray", "--from", str(exported_copy)]) == 2
+    assert "are not those of the results folder (sha256 000000000000)" in capsys.readouterr().err
+    assert not (run_dir / "models").exists()
+
+
+def test_a_restored_run_without_rows_for_the_seeds_asked_is_reported_not_played(small_study, tmp_path, capsys):
+    from orchestrator.pipeline import config_of_run
+    from orchestrator.results_export import restore_runs
+    from orchestrator.run_dir import RunDir
+    from workloads.artifacts import AgentLoadError
+    from workloads.learners.loading import load_agent
+
+    run_dir, results = small_study
+    target = RunDir.at(tmp_path / "run")
+    shutil.copytree(run_dir / "demos", tmp_path / "run" / "demos")
+    restored = restore_runs(results, target, config_of_run(results))
+    import pyarrow.parquet as pq
+
+    assert "ppo/run-1" in restored.runs
+    assert restored.rows == pq.read_table(results / "benchmark" / "results").num_rows
+    with pytest.raises(AgentLoadError, match="without its weights"):
+        load_agent(tmp_path / "run" / "models" / "ppo" / "run-1")
+    argv = ["benchmark", *config_args(), "--models", str(tmp_path / "run" / "models"), "--seeds", "7-8", "--no-ray"]
+    assert main(argv) == 1
+    assert "benchmark/ppo/run-1 failed: restored from" in capsys.readouterr().err
 
 
 def test_export_refuses_a_directory_without_a_benchmark_and_an_out_that_is_no_results_folder(tmp_path, capsys):

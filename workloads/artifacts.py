@@ -29,7 +29,15 @@ from envs import ENV_ID, SortingPlantEnv
 from envs.settings import EvodemoError
 
 # The layout's names are workloads.run_layout's; these are also read from here by older imports.
-from workloads.run_layout import AGENT_FILE, BC_POLICY_FILE, CHECKPOINT_DIR, METRICS_FILE, SB3_MODEL_FILE  # noqa: F401
+from workloads.run_layout import (  # noqa: F401
+    AGENT_FILE,
+    ARTIFACT_FILES,
+    BC_POLICY_FILE,
+    CHECKPOINT_DIR,
+    METRICS_FILE,
+    RESTORED_FILE,
+    SB3_MODEL_FILE,
+)
 
 
 class AgentLoadError(EvodemoError, ValueError):
@@ -174,6 +182,12 @@ def read_metadata(run_dir: Path, expected_learner: str | None = None) -> dict:
     path = Path(run_dir) / AGENT_FILE
     if not path.is_file():
         raise AgentLoadError(f"{run_dir}: no {AGENT_FILE}; this is not a trained learner's run directory")
+    restored = restored_record(Path(run_dir))
+    if restored is not None:
+        raise AgentLoadError(
+            f"{run_dir}: restored from the results folder {restored.get('from')!r} without its weights; "
+            "remove this run's folder and run the study again to train it"
+        )
     try:
         meta = json.loads(path.read_text())
     except ValueError:
@@ -196,6 +210,22 @@ def read_metadata(run_dir: Path, expected_learner: str | None = None) -> dict:
             "retrain it, or load it with the version that wrote it"
         )
     return meta
+
+
+def restored_record(run_dir: Path) -> dict | None:
+    """What a training run restored from a results folder records (RESTORED_FILE: where from,
+    the fingerprint of its weights), None for a run that holds weights or was never restored."""
+    run_dir = Path(run_dir)
+    if not (run_dir / RESTORED_FILE).is_file() or any((run_dir / name).is_file() for name in ARTIFACT_FILES):
+        return None
+    record = read_json(run_dir / RESTORED_FILE)
+    return record if isinstance(record, dict) else None
+
+
+def restored_fingerprint(run_dir: Path) -> str | None:
+    """The fingerprint a restored training run's benchmark rows carry (restored_record)."""
+    record = restored_record(run_dir)
+    return None if record is None else record.get("fingerprint")
 
 
 def learner_of(run_dir: Path) -> str | None:

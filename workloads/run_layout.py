@@ -16,6 +16,8 @@ is read as run 0):
     demonstrations.json                      the demonstrations' fingerprint (learners that read them)
     learning_curve.parquet, learning_curve.csv
     metrics.json                             written last: a run is finished when it is there
+    restored.json                            a run taken from a results folder (evodemo run
+                                             --from): its records and this, no weights
     checkpoint/ (checkpoint.json, state.pt)  while it trains; on a bucket, checkpoints/step-<N>/
 
 A results folder (`evodemo export RUN --out results/<study>`): what a study's statistics need,
@@ -95,6 +97,9 @@ EXPORTED_RUN_FILES = (
     LEARNING_CURVE_CSV,
 )
 """What a results folder keeps of a training run: its description and records, never weights."""
+RESTORED_FILE = "restored.json"
+"""In a training run that `evodemo run --from` took from a results folder, without its weights:
+the folder it came from and the fingerprint of the weights its benchmark rows were played with."""
 
 TUNING_STORAGE_DIR = "ray_tune"
 TUNING_STUDY_NAME = "study"
@@ -126,6 +131,7 @@ FILE_NAMES = (
     EXPORT_FILE,
     DEMO_SUMMARY_FILE,
     DEMO_EPISODES_FILE,
+    RESTORED_FILE,
 )
 """Every file name of the layout: no other module writes one of them as a literal."""
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from envs.params import PlantParams
 from envs.settings import InputError
-from workloads.artifacts import learner_of
+from workloads.artifacts import learner_of, restored_fingerprint
 from workloads.baselines import RandomPolicy, RuleBasedPolicy
 from workloads.evaluation.episodes import play
 from workloads.learners.loading import load_agent
@@ -40,8 +40,12 @@ class AgentSpec:
     def fingerprint(self, ga: GAConfig, seed: int) -> str:
         """Identity of the agent's behaviour: artifact hash for learners, settings for the rest."""
         if self.run_dir is not None:
+            artifacts = sorted(p.name for p in Path(self.run_dir).iterdir() if p.name in ARTIFACT_FILES)
+            restored = restored_fingerprint(Path(self.run_dir))
+            if restored is not None:  # no weights here: the rows it was benchmarked with carry this
+                return restored
             digest = hashlib.sha256()
-            for name in sorted(p.name for p in Path(self.run_dir).iterdir() if p.name in ARTIFACT_FILES):
+            for name in artifacts:
                 digest.update((Path(self.run_dir) / name).read_bytes())
             return digest.hexdigest()[:16]
         key = {"agent": self.name, "seed": seed}
