@@ -429,9 +429,11 @@ def _training_seconds(studies: Studies) -> Rows:
 
 def _backends_kept_models(studies: Studies) -> Rows:
     """Per compiled learner and backend: the mean of its runs' learning curves (eval return on
-    the eval seeds) over the first fifth of the budget and over the rest, and how many runs
-    kept (keep-best on the eval seeds) a model from the first fifth."""
+    the eval seeds) over the first fifth of the budget and over the rest; how many runs kept
+    (keep-best on the eval seeds) a model from the first fifth, with Fisher's exact p of the two
+    counts; and the mean eval return of the runs' final models, with Welch's p."""
     import pyarrow.parquet as pq
+    from scipy import stats
 
     def runs_of(name: str, learner: str) -> list[tuple[np.ndarray, np.ndarray, dict]]:
         found = []
@@ -441,7 +443,9 @@ def _backends_kept_models(studies: Studies) -> Rows:
                 found.append((curve["timesteps"].to_numpy(), curve["eval_mean"].to_numpy(), metrics))
         return found
 
-    def cells(runs: list) -> tuple[str, str, str]:
+    def phases(runs: list) -> tuple[float, float, int, list[float]]:
+        """(mean curve over the first fifth, over the rest, runs that kept a first-fifth model,
+        each run's final model's eval return)."""
         early, late, kept_early = [], [], 0
         for steps, values, metrics in runs:
             fifth = metrics["timesteps"] / 5
@@ -449,17 +453,30 @@ def _backends_kept_models(studies: Studies) -> Rows:
             late.append(values[steps > fifth].mean())
             kept_step = steps[int(np.argmax(values))] if metrics.get("kept") == "best" else steps[-1]
             kept_early += bool(kept_step <= fifth)
-        return f"{np.mean(early):.2f}", f"{np.mean(late):.2f}", f"{kept_early} of {len(runs)}"
+        return float(np.mean(early)), float(np.mean(late)), kept_early, [m["final_eval_return"] for *_, m in runs]
 
     rows = []
     for learner in BACKEND_LEARNERS:
-        sb3, jax = (cells(runs_of(name, learner)) for name in ("paper-runs", "paper-runs-jax"))
-        rows.append([learner.upper(), *(f"{a}, {b}" for a, b in zip(sb3, jax, strict=True))])
+        runs = [runs_of(name, learner) for name in ("paper-runs", "paper-runs-jax")]
+        (early_a, late_a, kept_a, final_a), (early_b, late_b, kept_b, final_b) = (phases(r) for r in runs)
+        n_a, n_b = (len(r) for r in runs)
+        fisher = stats.fisher_exact([[kept_a, n_a - kept_a], [kept_b, n_b - kept_b]]).pvalue
+        welch = stats.ttest_ind(final_a, final_b, equal_var=False).pvalue if min(n_a, n_b) > 1 else float("nan")
+        rows.append(
+            [
+                learner.upper(),
+                f"{early_a:.2f}, {early_b:.2f}",
+                f"{late_a:.2f}, {late_b:.2f}",
+                f"{kept_a} of {n_a}, {kept_b} of {n_b} (p = {_p(fisher)})",
+                f"{np.mean(final_a):.2f}, {np.mean(final_b):.2f} (p = {_p(welch)})",
+            ]
+        )
     header = [
         "learner",
         "curve, first fifth: SB3, JAX",
         "curve, the rest: SB3, JAX",
-        "kept from the first fifth: SB3, JAX",
+        "kept from the first fifth: SB3, JAX (Fisher's exact p)",
+        "final model on the eval seeds: SB3, JAX (Welch's p)",
     ]
     return header, rows
 

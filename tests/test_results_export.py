@@ -421,6 +421,11 @@ def test_the_backends_page_compares_each_compiled_learner_of_two_studies(small_s
         _, costs = TABLES["backends-training"].build(studies)
         assert [row[0] for row in costs] == ["SB3", "JAX"] and costs[0][1:] == costs[1][1:]
         assert costs[0][1] == "10"  # bc, dqn, dqnrb, ppo, ppobc: two runs each
+        _, kept = TABLES["backends-kept-models"].build(studies)
+        for learner, early, rest, kept_early, final in kept:  # each backend's half equal, each test's p 1
+            assert early.split(", ")[0] == early.split(", ")[1] and rest.split(", ")[0] == rest.split(", ")[1]
+            assert re.fullmatch(r"(\d) of 2, \1 of 2 \(p = 1\)", kept_early), (learner, kept_early)
+            assert re.fullmatch(r"(-?[\d.]+), \1 \(p = (1|nan)\)", final), (learner, final)
         FIGURES["backends_learning_curves.png"].draw(studies, tmp_path / "curves.png")
         assert (tmp_path / "curves.png").read_bytes().startswith(b"\x89PNG")
     finally:
