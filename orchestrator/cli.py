@@ -781,7 +781,9 @@ def _add_results_commands(commands) -> None:
     export = commands.add_parser(
         "export", help="write a run directory's results folder: what its statistics need, without weights"
     )
-    export.add_argument("run_dir", help="run directory made by evodemo run (a path or a URI)")
+    export.add_argument(
+        "run_dir", help="run directory made by evodemo run, or a tuning study's of evodemo tune (a path or a URI)"
+    )
     export.add_argument("--out", required=True, help="the results folder to write (a local path, e.g. results/quick)")
     export.set_defaults(handler=_export)
     results = commands.add_parser("results", help="the study pages' tables and figures, generated from results/")

@@ -52,15 +52,19 @@ from workloads.artifacts import write_json
 from workloads.evaluation.benchmark import find_learners
 from workloads.run_layout import (
     BENCHMARK_DIR,
+    BEST_SETTINGS_FILE,
     CONFIG_FILE,
     DEMO_EPISODES_FILE,
     DEMO_SUMMARY_FILE,
     DEMONSTRATIONS_FILE,
     EXPORT_FILE,
     EXPORTED_RUN_FILES,
+    HELD_OUT_FILE,
     METRICS_FILE,
     MODELS_DIR,
     RESTORED_FILE,
+    SUMMARY_FILE,
+    TRIALS_FILE,
     run_key,
     run_number,
 )
@@ -69,6 +73,9 @@ FORMAT = 2
 """The version of the results folder's layout, in its export.json (2: results rows without
 per-step rewards)."""
 STUDIES = (BENCHMARK, SHORT_HORIZON, FINAL)
+TUNING_RECORDS = (BEST_SETTINGS_FILE, HELD_OUT_FILE, SUMMARY_FILE, TRIALS_FILE)
+"""What a tuning study's results folder keeps: the best settings, the held-out comparison, the
+summary (best score, parameter importance) and every trial."""
 RESULTS_TABLE = "results"
 
 
@@ -104,7 +111,8 @@ def exported(place: RunDir | str | Path) -> Exported | None:
     if text is None:
         return None
     record = json.loads(text)
-    fingerprints = {(row["agent"], row["run"]): row["fingerprint"] for row in record["fingerprints"]}
+    # A tuning study's folder benchmarks no agents.
+    fingerprints = {(row["agent"], row["run"]): row["fingerprint"] for row in record.get("fingerprints", [])}
     demos = place.read_text(DEMO_SUMMARY_FILE)
     return Exported(fingerprints, json.loads(demos) if demos is not None else None, record["source"])
 
@@ -134,11 +142,11 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
     directory with a benchmark, or `out` is a URI or a directory that is not a results folder."""
     started = time.perf_counter()
     place = RunDir.named(run_dir)
+    if place.exists() and place.is_file(TRIALS_FILE) and not place.is_file(CONFIG_FILE):
+        return _export_tuning(place, out, started)
     config = _study_config(place)
     target = _export_target(out)
-    staging = target.with_name(f".{target.name}.exporting")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
+    staging = _staging(target)
     outcome = ExportOutcome(target)
     models_here = place.models.pull(exact=True) if place.exists(MODELS_DIR) else None
     fingerprints = current_fingerprints(config, models_here)
@@ -161,6 +169,21 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
             ],
         },
     )
+    return _published(staging, outcome, started)
+
+
+def _staging(target: Path) -> Path:
+    """An empty directory beside `target` to write its export into."""
+    staging = target.with_name(f".{target.name}.exporting")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    return staging
+
+
+def _published(staging: Path, outcome: ExportOutcome, started: float) -> ExportOutcome:
+    """The export written in `staging` put in place of outcome.out (an earlier export there
+    replaced), and its files listed."""
+    target = outcome.out
     shutil.rmtree(target, ignore_errors=True)
     staging.rename(target)
     outcome.files = {
@@ -168,6 +191,27 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
     }
     outcome.wall_s = time.perf_counter() - started
     return outcome
+
+
+def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutcome:
+    """The results folder of a tuning study (evodemo tune): its records (TUNING_RECORDS), not
+    Ray Tune's own state nor the figures, which the records redraw."""
+    if not place.is_file(BEST_SETTINGS_FILE):
+        raise UserError(f"{place}: no {BEST_SETTINGS_FILE}; the tuning study has not finished (evodemo tune --resume)")
+    target = _export_target(out)
+    staging = _staging(target)
+    for name in TUNING_RECORDS:
+        data = place.read_bytes(name)
+        if data is not None:
+            (staging / name).write_bytes(data)
+    record = {
+        "format": FORMAT,
+        "kind": "tuning",
+        "source": place.shown,
+        "exported_at": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+    write_json(staging / EXPORT_FILE, record)
+    return _published(staging, ExportOutcome(target), started)
 
 
 def _study_config(place: RunDir) -> ExperimentConfig:

@@ -31,8 +31,10 @@ from orchestrator.run_dir import RunDir
 from workloads.evaluation.figures import save_figure_as
 from workloads.learners import registry
 from workloads.run_layout import (
+    CONFIG_FILE,
     EXPORT_FILE,
     FIGURES_DIR,
+    HELD_OUT_FILE,
     LEARNING_CURVE_FILE,
     METRICS_FILE,
     MODELS_DIR,
@@ -82,6 +84,8 @@ class Studies:
         from workloads.run_layout import METRICS_FILE, MODELS_DIR, run_key, run_path
 
         models = self.folder(name) / MODELS_DIR
+        if not self.folder(name).joinpath(CONFIG_FILE).is_file():  # a GA study's: no runs to wait for
+            return []
         return [
             run_key(learner, k)
             for learner, runs in self.config(name).run_plan().items()
@@ -148,8 +152,12 @@ def _p(value: float) -> str:
     return f"{value:.2g}"
 
 
+def _percent(share: float) -> str:
+    return f"{share:.0%}".replace("%", " %")
+
+
 def _confidence(studies: Studies, name: str) -> str:
-    return f"{studies.config(name).benchmark.confidence:.0%}".replace("%", " %")
+    return _percent(studies.config(name).benchmark.confidence)
 
 
 def _headline(summary: dict) -> tuple[dict, str]:
@@ -557,6 +565,55 @@ def _single_run_beyond(studies: Studies) -> Rows:
     return [*header, f"paired against ppobc ({ppobc:.2f})"], rows
 
 
+GA_COLUMNS = (
+    ("population", "population_size"),
+    ("generations", "generations"),
+    ("crossover", "crossover_rate"),
+    ("mutation rate", "mutation_rate"),
+    ("mutation", "mutation"),
+    ("tournament", "tournament_size"),
+    ("elitism", "elitism"),
+)
+"""(column, GA setting) of the tuned-GA table."""
+
+
+def _ga_cell(value) -> str:
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
+
+
+def _tuned_ga(studies: Studies) -> Rows:
+    """The paper's GA settings and the GA study's best, and their held-out comparison at the
+    study's budget (results/tune-ga: summary.json, held_out.json)."""
+    from orchestrator.config import load_config
+
+    folder = studies.folder("tune-ga")
+    held_out = json.loads((folder / HELD_OUT_FILE).read_text())
+    paper = load_config(ROOT / "configs" / "paper.yaml").ga.to_dict()
+    # The settings a study did not tune are the paper's.
+    best = {**paper, **json.loads((folder / SUMMARY_FILE).read_text())["best"]}
+    difference = (
+        f"{_signed(held_out['mean_difference'])} {_ci(held_out)}, p = {_p(held_out['p_value'])}: {held_out['verdict']}"
+    )
+    rows = [
+        ["paper", *(_ga_cell(paper[key]) for _, key in GA_COLUMNS), f"{held_out['paper_mean']:.2f}", ""],
+        ["tuned", *(_ga_cell(best[key]) for _, key in GA_COLUMNS), f"{held_out['tuned_mean']:.2f}", difference],
+    ]
+    seeds, budget = held_out["seeds"], held_out["budget"]
+    return [
+        "GA",
+        *(name for name, _ in GA_COLUMNS),
+        f"mean on {seeds} seeds at {budget:,} evaluations",
+        "tuned - paper",
+    ], rows
+
+
+def _tuned_ga_importance(studies: Studies) -> Rows:
+    """How much of the GA study's score each setting explained (Optuna's importance)."""
+    importance = json.loads((studies.folder("tune-ga") / SUMMARY_FILE).read_text())["parameter_importance"]
+    ordered = sorted(importance.items(), key=lambda kv: -kv[1])
+    return ["setting", "importance"], [[name, f"{value:.2f}"] for name, value in ordered]
+
+
 def _teachers(studies: Studies) -> Rows:
     short, long = (json.loads((studies.folder("teachers") / f"teachers-T{t}.json").read_text()) for t in (20, 100))
     at_100 = {row["teacher"]: row for row in long["summary"]}
@@ -566,9 +623,10 @@ def _teachers(studies: Studies) -> Rows:
         cells = (
             ["—"] * 3
             if other is None
-            else [f"{other['mean_return']:.2f}", f"{other['mean_gap']:.2f}", f"{other['share_at_reference']:.0%}"]
+            else [f"{other['mean_return']:.2f}", f"{other['mean_gap']:.2f}", _percent(other["share_at_reference"])]
         )
-        rows.append([row["teacher"], f"{row['mean_gap']:.3f}", f"{row['share_at_reference']:.0%}", *cells])
+        label = "tuned (for T = 100)" if row["teacher"] == "tuned" else row["teacher"]
+        rows.append([label, f"{row['mean_gap']:.3f}", _percent(row["share_at_reference"]), *cells])
     header = ["teacher", "T = 20: mean gap to the optimum", "at the optimum", "T = 100: mean return"]
     return [*header, "mean gap to the long GA", "at or above it"], rows
 
@@ -664,6 +722,18 @@ TABLES = {
             ("paper",),
             "the learners beyond the paper in `evodemo report results/paper`",
             _single_run_beyond,
+        ),
+        PageTable(
+            "tuned-ga",
+            ("tune-ga",),
+            "results/tune-ga/summary.json and held_out.json of `evodemo tune ga --config configs/tune-ga.yaml`",
+            _tuned_ga,
+        ),
+        PageTable(
+            "tuned-ga-importance",
+            ("tune-ga",),
+            "the parameter importance in results/tune-ga/summary.json",
+            _tuned_ga_importance,
         ),
         PageTable(
             "teachers",

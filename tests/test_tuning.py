@@ -175,6 +175,23 @@ def test_tune_ga_writes_a_best_config_that_evodemo_uses_and_a_held_out_compariso
     for name in ("optimisation_history", "parameter_importance"):
         assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
 
+    # Its results folder (evodemo export) keeps the records and gives the teachers page's table.
+    from orchestrator.results_pages import TABLES, Studies
+
+    results = tmp_path / "results"
+    assert main(["export", str(out), "--out", str(results / "tune-ga")]) == 0
+    assert sorted(p.name for p in (results / "tune-ga").iterdir()) == [
+        "best.yaml",
+        "export.json",
+        "held_out.json",
+        "summary.json",
+        "trials.parquet",
+    ]
+    header, rows = TABLES["tuned-ga"].build(Studies(results, figures=False))
+    assert [row[0] for row in rows] == ["paper", "tuned"]
+    assert rows[1][header.index("population")] == str(summary["best"]["population_size"])
+    assert rows[1][-1].startswith(f"{held_out['mean_difference']:+.2f} [") and rows[1][-1].endswith(held_out["verdict"])
+
 
 def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     config = load_config(["configs/quick.yaml", "tests/tiny.yaml", "tests/tune-tiny.yaml"])
