@@ -406,6 +406,12 @@ def _train_into(
         job_configs.setdefault((name, k), _job_config(config, timesteps, name, k))
         if out_dir.run(name, k).restored():
             out_dir.run(name, k).forget_restored()
+            print(
+                f"{run_key(name, k)} was restored without its weights and trains again (a run to train "
+                "starts from it or its settings changed); if its weights differ from the published ones "
+                "(another machine's floating point), it is benchmarked again and replaces them",
+                file=sys.stderr,
+            )
     if not todo:
         report.wall_s = time.perf_counter() - started
         return report
@@ -470,8 +476,9 @@ def _runs_to_have(
 
 def _with_restored_bc(todo: list[tuple[str, int]], out_dir: RunDir) -> list[tuple[str, int]]:
     """`todo` with, first, BC run k wherever a run of it starts from BC run k and that run was
-    restored from a results folder (its records without its weights: trained again; a BC run
-    is seconds, and the same seed gives the same weights on the same machine kind)."""
+    restored from a results folder (its records without its weights: trained again, a minute;
+    the same seed gives the same weights on the machine that trained it, on another they can
+    differ in their last bits, and then the new BC run is a new run of the study)."""
     needed = sorted(
         {k for name, k in todo if registry.get(name).starts_from_bc and out_dir.run("bc", k).restored()}
         - {k for name, k in todo if name == "bc"}
