@@ -11,7 +11,7 @@ import numpy as np
 from orchestrator.benchmark_runs import BENCHMARK, FINAL, latest_results
 from orchestrator.config import BenchmarkSettings
 from orchestrator.errors import UserError
-from orchestrator.results_export import demonstration_fingerprints
+from orchestrator.results_export import demonstration_fingerprints, refuse_tuning_folder
 from orchestrator.run_dir import RunDir
 from orchestrator.seeds import format_seeds
 from orchestrator.store import ResultsStore
@@ -107,6 +107,8 @@ def compare_runs(
     names its entry as "agent" and its two sides as "agent_a" and "agent_b"; summaries:
     summarise_runs of each agent compared, for the figure)."""
     study = FINAL if final else BENCHMARK
+    for run in (run_a, run_b):
+        refuse_tuning_folder(run)
     check_comparable(run_a, run_b, final=final, differ_in=differ_in)
     by_a, by_b = (_benchmarked(run, study, final) for run in (run_a, run_b))
     common = [a for a in figures.agent_order(by_a) if a in by_b]

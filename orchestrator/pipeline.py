@@ -15,7 +15,7 @@ from orchestrator.config import ExperimentConfig, load_config
 from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.report import build_report
-from orchestrator.results_export import check_restorable, restore_runs
+from orchestrator.results_export import check_restorable, refuse_tuning_folder, restore_runs
 from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
 from orchestrator.store import DemoStore
@@ -155,6 +155,7 @@ def config_of_run(run_dir: str | Path, configs: list[str] | None = None) -> Expe
     if configs:
         return load_config(configs)
     place = RunDir.named(run_dir)
+    refuse_tuning_folder(place)
     config = place.config()
     if config is None:
         raise UserError(f"{place}: no {CONFIG_FILE}; pass --config, or give a directory made by evodemo run")

@@ -117,6 +117,18 @@ def exported(place: RunDir | str | Path) -> Exported | None:
     return Exported(fingerprints, json.loads(demos) if demos is not None else None, record["source"])
 
 
+def refuse_tuning_folder(place: RunDir | str | Path) -> None:
+    """UserError when `place` is a tuning study's results folder, which holds no study to
+    report or compare (its records: TUNING_RECORDS)."""
+    place = RunDir.named(place)
+    text = place.read_text(EXPORT_FILE) if place.exists() else None
+    if text is not None and json.loads(text).get("kind") == "tuning":
+        raise UserError(
+            f"{place}: the results folder of a tuning study ({', '.join(TUNING_RECORDS)}); report and compare "
+            "read a study's run directory or results folder"
+        )
+
+
 def demonstration_episodes(place: RunDir, settings_id: str) -> tuple[dict, pa.Table] | None:
     """(summary, episodes of `settings_id` by seed) of a study's demonstrations: from a results
     folder's copy, else from its run directory's store; None when there are none."""

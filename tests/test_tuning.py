@@ -191,6 +191,9 @@ def test_tune_ga_writes_a_best_config_that_evodemo_uses_and_a_held_out_compariso
     assert [row[0] for row in rows] == ["paper", "tuned"]
     assert rows[1][header.index("population")] == str(summary["best"]["population_size"])
     assert rows[1][-1].startswith(f"{held_out['mean_difference']:+.2f} [") and rows[1][-1].endswith(held_out["verdict"])
+    capsys.readouterr()
+    assert main(["report", str(results / "tune-ga")]) == 2  # a GA study: nothing to report as a study
+    assert "the results folder of a tuning study" in capsys.readouterr().err
 
 
 def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
