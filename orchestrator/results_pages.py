@@ -47,6 +47,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PAGES = (
     "README.md",
     "docs/getting-started.md",
+    "docs/results/index.md",
     *(f"docs/results/{name}.md" for name in ("question-1", "question-2", "question-3", "question-4", "question-5")),
     "docs/results/question-6.md",
     "docs/results/backends.md",
@@ -565,6 +566,31 @@ def _single_run_beyond(studies: Studies) -> Rows:
     return [*header, f"paired against ppobc ({ppobc:.2f})"], rows
 
 
+def _results_folders(studies: Studies) -> Rows:
+    """Each folder of results/: what it is, its runs finished of those its config plans (a
+    tuning study's trials, a teachers study's horizons), when it was exported; and each folder
+    a page table needs that is not there yet."""
+    rows, present = [], set()
+    for folder in sorted(p for p in studies.results.iterdir() if p.is_dir() and studies.has(p.name)):
+        name = folder.name
+        present.add(name)
+        record = json.loads((folder / EXPORT_FILE).read_text()) if (folder / EXPORT_FILE).is_file() else {}
+        exported_on = record.get("exported_at", "")[:10] or "—"
+        if record.get("kind") == "tuning":
+            trials = json.loads((folder / SUMMARY_FILE).read_text())["trials"]
+            rows.append([f"`{name}`", "a GA or learner tuning study", f"{trials} trials", exported_on])
+        elif not (folder / CONFIG_FILE).is_file():
+            horizons = sorted(int(p.stem.removeprefix("teachers-T")) for p in folder.glob("teachers-T*.json"))
+            rows.append([f"`{name}`", "teachers against the optimum", f"T = {', '.join(map(str, horizons))}", "—"])
+        else:
+            planned = sum(studies.config(name).run_plan().values())
+            finished = planned - len(studies.unfinished(name))
+            rows.append([f"`{name}`", "a study", f"{finished} of {planned} runs", exported_on])
+    needed = sorted({need for table in TABLES.values() for need in table.needs} - present)
+    rows += [[f"`{name}`", "not exported yet", "—", "—"] for name in needed]
+    return ["results folder", "what", "finished", "exported"], rows
+
+
 GA_COLUMNS = (
     ("population", "population_size"),
     ("generations", "generations"),
@@ -634,6 +660,12 @@ def _teachers(studies: Studies) -> Rows:
 TABLES = {
     table.name: table
     for table in (
+        PageTable(
+            "results-folders",
+            (),
+            "the folders of results/ and their configs, and the folders the other tables need",
+            _results_folders,
+        ),
         PageTable(
             "quick-findings",
             ("quick",),

@@ -469,3 +469,12 @@ def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(sm
     assert skipped["table quick-findings"] == "results/quick/ finished (dqn/run-1 not yet)"
     assert "table backends-equivalence" not in skipped  # partial: it names its runs per side
     assert "table backends-kept-models" not in skipped
+    studies = Studies(tmp_path, figures=False)
+    try:
+        _, rows = TABLES["results-folders"].build(studies)
+    finally:
+        studies.close()
+    finished = {row[0]: row[2] for row in rows}
+    assert finished["`quick`"] == finished["`paper-runs`"] == "9 of 10 runs"
+    assert finished["`paper-runs-jax`"] == "10 of 10 runs"
+    assert ["`paper-3m`", "not exported yet", "—", "—"] in rows  # a folder a page needs, not there
