@@ -79,9 +79,10 @@ class Studies:
     def folder(self, name: str) -> Path:
         return self.results / name
 
-    def unfinished(self, name: str) -> list[str]:
-        """The runs `name`'s config plans that its folder holds no finished run of (their
-        run_key), e.g. a study exported while its last learners still train."""
+    def unfinished(self, name: str, learners: tuple[str, ...] | None = None) -> list[str]:
+        """The runs `name`'s config plans (of `learners` only, when given) that its folder holds
+        no finished run of (their run_key), e.g. a study exported while its last learners still
+        train."""
         from workloads.run_layout import METRICS_FILE, MODELS_DIR, run_key, run_path
 
         models = self.folder(name) / MODELS_DIR
@@ -90,6 +91,7 @@ class Studies:
         return [
             run_key(learner, k)
             for learner, runs in self.config(name).run_plan().items()
+            if learners is None or learner in learners
             for k in range(runs)
             if not (run_path(models, learner, k) / METRICS_FILE).is_file()
         ]
@@ -127,6 +129,9 @@ class PageTable:
     partial: bool = False
     """Built from its folders also while their studies are unfinished (it names its runs);
     otherwise it waits until every run their configs plan is there."""
+    learners: tuple[str, ...] | None = None
+    """The learners it reads, when it waits only for their runs (a compare of those agents is
+    one Holm family of its own); None: every learner (a report's family holds them all)."""
 
 
 @dataclass(frozen=True)
@@ -138,6 +143,8 @@ class PageFigure:
     draw: Callable[[Studies, Path], None]
     """Writes the figure at the path given."""
     partial: bool = False
+    learners: tuple[str, ...] | None = None
+    """As PageTable.learners."""
     """As PageTable.partial."""
 
 
@@ -691,6 +698,7 @@ TABLES = {
             "`evodemo compare results/paper-runs results/paper-horizon-termination --agents dqn,dqnrb --contrast "
             "dqnrb-dqn --final`",
             _question_2,
+            learners=("dqn", "dqnrb"),
         ),
         PageTable(
             "question-3",
@@ -834,6 +842,7 @@ FIGURES = {
                 contrasts=[("dqnrb", "dqn")],
                 final=True,
             ),
+            learners=("dqn", "dqnrb"),
         ),
         PageFigure(
             "runs_beyond_paper_improvement.png",
@@ -906,12 +915,15 @@ def page_markers(root: Path = ROOT) -> list[tuple[str, str]]:
     ]
 
 
-def _missing(studies: Studies, needs: tuple[str, ...], partial: bool = False) -> str | None:
-    """What of `needs` is not there yet: folders, or (unless `partial`) runs of their plans."""
+def _missing(
+    studies: Studies, needs: tuple[str, ...], partial: bool = False, learners: tuple[str, ...] | None = None
+) -> str | None:
+    """What of `needs` is not there yet: folders, or (unless `partial`) runs of their plans (of
+    `learners` only, when given)."""
     absent = [f"results/{name}/" for name in needs if not studies.has(name)]
     if not absent and not partial:
         for name in needs:
-            unfinished = studies.unfinished(name)
+            unfinished = studies.unfinished(name, learners)
             if unfinished:
                 shown = ", ".join(unfinished[:3]) + (f" and {len(unfinished) - 3} more" if len(unfinished) > 3 else "")
                 absent.append(f"results/{name}/ finished ({shown} not yet)")
@@ -923,7 +935,7 @@ def build_tables(studies: Studies, outcome: PagesOutcome) -> dict[str, str]:
     noted as skipped in `outcome`."""
     built = {}
     for name, table in TABLES.items():
-        missing = _missing(studies, table.needs, table.partial)
+        missing = _missing(studies, table.needs, table.partial, table.learners)
         if missing is not None:
             outcome.skipped.append((f"table {name}", missing))
         else:
@@ -950,7 +962,7 @@ def regenerate(
     try:
         refresh_pages(build_tables(studies, outcome), outcome, write=write, root=root)
         for file, figure in FIGURES.items() if figures else ():
-            missing = _missing(studies, figure.needs, figure.partial)
+            missing = _missing(studies, figure.needs, figure.partial, figure.learners)
             if missing is not None:
                 outcome.skipped.append((f"figure {file}", missing))
             elif write:

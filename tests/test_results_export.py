@@ -461,12 +461,15 @@ def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(sm
     """A results folder counts for a page only when every run its config plans is there (an
     export of a study whose last learners still train must not replace a finished study's
     numbers), but for the tables that say they may be built from a partial study."""
-    for name in ("quick", "paper-runs", "paper-runs-jax"):
+    for name in ("quick", "paper-runs", "paper-runs-jax", "paper-horizon-termination"):
         shutil.copytree(small_study[1], tmp_path / name)
     for name in ("quick", "paper-runs"):
         (tmp_path / name / "models" / "dqn" / "run-1" / "metrics.json").unlink()
+    (tmp_path / "paper-horizon-termination" / "models" / "ppo" / "run-1" / "metrics.json").unlink()
     skipped = dict(regenerate(tmp_path, write=False, figures=False).skipped)
     assert skipped["table quick-findings"] == "results/quick/ finished (dqn/run-1 not yet)"
+    # Question 2 compares DQN and DQNRB alone: it waits for their runs, not for PPO's.
+    assert skipped["table question-2"] == "results/paper-runs/ finished (dqn/run-1 not yet)"
     assert "table backends-equivalence" not in skipped  # partial: it names its runs per side
     assert "table backends-kept-models" not in skipped
     studies = Studies(tmp_path, figures=False)
@@ -476,5 +479,5 @@ def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(sm
         studies.close()
     finished = {row[0]: row[2] for row in rows}
     assert finished["`quick`"] == finished["`paper-runs`"] == "9 of 10 runs"
-    assert finished["`paper-runs-jax`"] == "10 of 10 runs"
+    assert finished["`paper-runs-jax`"] == "10 of 10 runs" and finished["`paper-horizon-termination`"] == "9 of 10 runs"
     assert ["`paper-3m`", "not exported yet", "—", "—"] in rows  # a folder a page needs, not there
