@@ -766,13 +766,13 @@ TABLES = {
         PageTable(
             "tuned-ga",
             ("tune-ga",),
-            "results/tune-ga/summary.json and held_out.json of `evodemo tune ga --config configs/tune-ga.yaml`",
+            f"results/tune-ga/{SUMMARY_FILE} and {HELD_OUT_FILE} of `evodemo tune ga --config configs/tune-ga.yaml`",
             _tuned_ga,
         ),
         PageTable(
             "tuned-ga-importance",
             ("tune-ga",),
-            "the parameter importance in results/tune-ga/summary.json",
+            f"the parameter importance in results/tune-ga/{SUMMARY_FILE}",
             _tuned_ga_importance,
         ),
         PageTable(

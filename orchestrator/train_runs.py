@@ -404,14 +404,7 @@ def _train_into(
     report.skipped = [key for key in report.skipped if key not in {run_key(*pair) for pair in todo}]
     for name, k in todo:
         job_configs.setdefault((name, k), _job_config(config, timesteps, name, k))
-        if out_dir.run(name, k).restored():
-            out_dir.run(name, k).forget_restored()
-            print(
-                f"{run_key(name, k)} was restored without its weights and trains again (a run to train "
-                "starts from it or its settings changed); if its weights differ from the published ones "
-                "(another machine's floating point), it is benchmarked again and replaces them",
-                file=sys.stderr,
-            )
+    _forget_restored(todo, out_dir)
     if not todo:
         report.wall_s = time.perf_counter() - started
         return report
@@ -484,6 +477,19 @@ def _with_restored_bc(todo: list[tuple[str, int]], out_dir: RunDir) -> list[tupl
         - {k for name, k in todo if name == "bc"}
     )
     return [("bc", k) for k in needed] + todo
+
+
+def _forget_restored(todo: list[tuple[str, int]], out_dir: RunDir) -> None:
+    """Make each restored run of `todo` unfinished, so that it trains, and say so."""
+    for name, k in todo:
+        if out_dir.run(name, k).restored():
+            out_dir.run(name, k).forget_restored()
+            print(
+                f"{run_key(name, k)} was restored without its weights and trains again (a run to train "
+                "starts from it or its settings changed); if its weights differ from the published ones "
+                "(another machine's floating point), it is benchmarked again and replaces them",
+                file=sys.stderr,
+            )
 
 
 def _train_here(todo, keys, job_for, places, job_configs, report: TrainingOutcome, display) -> None:

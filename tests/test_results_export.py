@@ -321,7 +321,8 @@ def test_a_table_whose_results_folders_are_missing_is_skipped_naming_them(tmp_pa
     skipped = dict(outcome.skipped)
     assert skipped["table question-2"] == "results/paper-runs/, results/paper-horizon-termination/"
     assert skipped["table quick-findings"] == "results/quick/"
-    assert outcome.differing == []
+    # The skipped tables keep their pages; only the table of what results/ holds is built.
+    assert outcome.differing == ["docs/results/index.md: results-folders"]
 
 
 @pytest.fixture(scope="module")
