@@ -15,17 +15,23 @@ CLUSTER_FIXTURES = frozenset({"ray_local", "cluster", "study", "other_run"})
 Ray it starts): a test that uses one is marked `cluster`."""
 SLOW_FIXTURES = frozenset({"tiny_bc_run", "demo_store"})
 """Fixtures that train or generate before the test (seconds to tens of seconds): `slow`."""
+ONE_WORKER_FIXTURES = frozenset({"small_study"})
+"""Module fixtures that build a whole study: the tests using one go to one xdist worker
+(pyproject's --dist loadgroup), which builds it once instead of once per worker."""
 
 
 def pytest_collection_modifyitems(items):
     """Marks derived from the fixtures a test uses, so that the fast lane
-    (`-m "not slow and not cluster"`) never pays for a cluster or a training it does not see."""
+    (`-m "not slow and not cluster"`) never pays for a cluster or a training it does not see,
+    and a study fixture is built on one worker."""
     for item in items:
         used = set(getattr(item, "fixturenames", ()))
         if used & CLUSTER_FIXTURES:
             item.add_marker(pytest.mark.cluster)
         if used & SLOW_FIXTURES:
             item.add_marker(pytest.mark.slow)
+        for name in sorted(used & ONE_WORKER_FIXTURES):
+            item.add_marker(pytest.mark.xdist_group(name))
 
 
 @pytest.fixture(scope="session")

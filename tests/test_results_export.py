@@ -27,10 +27,6 @@ from orchestrator.results_pages import (
 )
 from workloads.run_layout import ARTIFACT_FILES, EXPORTED_RUN_FILES
 
-# One worker takes the whole module (pyproject's --dist loadgroup), so that its module
-# fixtures, the small study and every study's page tables, are built once, not once per worker.
-pytestmark = pytest.mark.xdist_group("results_folders")
-
 SMALL_STUDY = [
     "configs/quick.yaml",
     "tests/tiny.yaml",
