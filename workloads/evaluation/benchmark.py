@@ -41,7 +41,7 @@ class AgentSpec:
         """Identity of the agent's behaviour: artifact hash for learners, settings for the rest."""
         if self.run_dir is not None:
             artifacts = sorted(p.name for p in Path(self.run_dir).iterdir() if p.name in ARTIFACT_FILES)
-            restored = restored_fingerprint(Path(self.run_dir))
+            restored = None if artifacts else restored_fingerprint(Path(self.run_dir))
             if restored is not None:  # no weights here: the rows it was benchmarked with carry this
                 return restored
             digest = hashlib.sha256()
