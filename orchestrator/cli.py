@@ -762,6 +762,12 @@ def _add_compare_command(commands) -> None:
         help="comma-separated: what the two runs may differ in, the condition compared (plant, seeds, "
         "demonstrations); otherwise compare refuses runs that differ in any of them, naming it",
     )
+    compare.add_argument(
+        "--runs",
+        metavar="K",
+        help="only these training runs of each learner, e.g. 0 (what one run per learner, as in the paper, "
+        "would have said) or 0-2; agents without training runs are kept (default: every run)",
+    )
     compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
     compare.add_argument("--figure", metavar="FILE", help="also plot the agents under both runs (.png, .svg, .pdf)")
     compare.add_argument(
@@ -843,6 +849,7 @@ def _compare(args) -> int:
     import json
 
     from orchestrator.comparison import compare_runs
+    from orchestrator.seeds import parse_seeds
 
     _check_output_file(args.json, "--json")
     _check_output_file(args.figure, "--figure", figure=True)
@@ -851,9 +858,12 @@ def _compare(args) -> int:
     agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
     contrasts = _contrasts(args.contrast)
     differ_in = tuple(w.strip() for w in args.differ_in.split(",") if w.strip()) if args.differ_in else ()
-    result = compare_runs(args.run_a, args.run_b, agents, contrasts=contrasts, final=args.final, differ_in=differ_in)
+    runs = parse_seeds(args.runs, "--runs") if args.runs else None
+    options = {"contrasts": contrasts, "final": args.final, "differ_in": differ_in, "runs": runs}
+    result = compare_runs(args.run_a, args.run_b, agents, **options)
     seeds = "final seeds" if args.final else "benchmark seeds"
-    print(f"b - a per agent over the {seeds} both benchmarked, over runs (a = {args.run_a}, b = {args.run_b})")
+    over = f"runs {args.runs} of each learner" if runs else "runs"
+    print(f"b - a per agent over the {seeds} both benchmarked, over {over} (a = {args.run_a}, b = {args.run_b})")
     for row in result["agents"]:
         print(
             f"{row['agent']:>10}: {row['mean_a']:.2f} -> {row['mean_b']:.2f}, difference {row['mean_difference']:+.2f} "

@@ -91,6 +91,7 @@ def compare_runs(
     contrasts: list[tuple[str, str]] | None = None,
     final: bool = False,
     differ_in: tuple[str, ...] = (),
+    runs: tuple[int, ...] | None = None,
 ) -> dict:
     """Agents of two run directories paired over their common seeds, over their training runs.
 
@@ -102,7 +103,9 @@ def compare_runs(
     (x - y)_A, the part of a difference that the condition B differs by explains. Every row of
     one call is a family for Holm. `final` compares the final test set. The two studies must
     share what the comparison rests on (`check_comparable`), but for what `differ_in` names.
-    Run directories and results folders (orchestrator.results_export) are read alike. Returns {"study",
+    `runs` keeps only those training runs of each agent that has runs (e.g. (0,): what one run
+    per learner, as in the paper, would have said); UserError when an agent compared has none of
+    them. Run directories and results folders (orchestrator.results_export) are read alike. Returns {"study",
     "agents": [...], "contrasts": [...], "summaries": {"a": {...}, "b": {...}}} (an agents row
     names its entry as "agent" and its two sides as "agent_a" and "agent_b"; summaries:
     summarise_runs of each agent compared, for the figure)."""
@@ -114,6 +117,9 @@ def compare_runs(
     common = [a for a in figures.agent_order(by_a) if a in by_b]
     pairs = [tuple(entry.split(":", 1)) if ":" in entry else (entry, entry) for entry in (agents or common)]
     _check_agents(pairs, contrasts or [], (run_a, by_a), (run_b, by_b))
+    if runs is not None:
+        _check_runs(pairs, contrasts or [], runs, (run_a, by_a), (run_b, by_b))
+        by_a, by_b = _only_runs(by_a, runs), _only_runs(by_b, runs)
     comparing = _Comparing(study, benchmark_settings_of(run_a))
     rows = [comparing.agents(in_a, in_b, by_a[in_a], by_b[in_b]) for in_a, in_b in pairs]
     for x, y in contrasts or []:
@@ -125,6 +131,7 @@ def compare_runs(
     plain = [row for row, _ in rows]
     return {
         "study": study,
+        "runs": None if runs is None else list(runs),
         "agents": [r for r in plain if "agent" in r],
         "contrasts": [r for r in plain if "contrast" in r],
         "summaries": _summaries(pairs, contrasts or [], by_a, by_b, comparing.bench),
@@ -204,12 +211,37 @@ def _benchmarked(run: str | Path, study: str, final: bool) -> dict[str, Runs]:
     return runs_of_agents(table)
 
 
-def _check_agents(pairs, contrasts, *sides: tuple[str | Path, dict[str, Runs]]) -> None:
-    """UserError naming an agent asked for that a run directory has not benchmarked."""
+def _only_runs(present: dict[str, Runs], runs: tuple[int, ...]) -> dict[str, Runs]:
+    """Each agent's runs among `runs`; an agent without training runs (run None) as it is."""
+    kept = set(runs)
+    return {
+        agent: agent_runs if None in agent_runs else {r: s for r, s in agent_runs.items() if r in kept}
+        for agent, agent_runs in present.items()
+    }
+
+
+def _check_runs(pairs, contrasts, runs: tuple[int, ...], *sides: tuple[str | Path, dict[str, Runs]]) -> None:
+    """UserError naming an agent compared (with training runs) that has none of `runs`."""
+    for agent, run, present in _agents_asked(pairs, contrasts, *sides):
+        has = present[agent]
+        if None not in has and not set(has) & set(runs):
+            asked = ",".join(str(r) for r in runs)
+            raise UserError(
+                f"--runs {asked}: agent {agent!r} of {run} has no benchmarked run of those; it has runs "
+                f"{format_seeds(sorted(has))}"
+            )
+
+
+def _agents_asked(pairs, contrasts, *sides: tuple[str | Path, dict[str, Runs]]) -> list[tuple]:
+    """(agent, run directory, its agents) of every agent a comparison reads, side by side."""
     side_a, side_b = sides
     wanted = [(agent, *side) for in_a, in_b in pairs for agent, side in ((in_a, side_a), (in_b, side_b))]
-    wanted += [(agent, run, present) for pair in contrasts for agent in pair for run, present in sides]
-    for agent, run, present in wanted:
+    return wanted + [(agent, run, present) for pair in contrasts for agent in pair for run, present in sides]
+
+
+def _check_agents(pairs, contrasts, *sides: tuple[str | Path, dict[str, Runs]]) -> None:
+    """UserError naming an agent asked for that a run directory has not benchmarked."""
+    for agent, run, present in _agents_asked(pairs, contrasts, *sides):
         if agent not in present:
             raise UserError(
                 f"agent {agent!r} is not benchmarked in {run}; it has: {', '.join(figures.agent_order(present))}"
@@ -304,9 +336,11 @@ def comparison_figure(result: dict, run_a, run_b):
     return conditions_figure(summaries, title=f"the same agents in two runs, {seeds}", contrasts=contrast_rows)
 
 
-def learning_curves(run: str | Path | RunDir, learner: str) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(timesteps, eval returns) of every training run of `learner` in a run directory or a
-    results folder that holds a learning curve, in run order."""
+def learning_curves(
+    run: str | Path | RunDir, learner: str, runs: list[int] | None = None
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(timesteps, eval returns) of every training run of `learner` (of `runs` only, when given)
+    in a run directory or a results folder that holds a learning curve, in run order."""
     import pyarrow.parquet as pq
 
     models = RunDir.named(run).models
@@ -314,7 +348,7 @@ def learning_curves(run: str | Path | RunDir, learner: str) -> list[tuple[np.nda
     for relative in models.files(learner):
         folder, _, name = relative.rpartition("/")
         number = run_number(folder) if folder else 0
-        if name != LEARNING_CURVE_FILE or number is None or "/" in folder:
+        if name != LEARNING_CURVE_FILE or number is None or "/" in folder or (runs is not None and number not in runs):
             continue
         table = pq.read_table(models.fetch(f"{learner}/{relative}"))
         if table.num_rows:
@@ -333,7 +367,8 @@ def curves_figure(result: dict, run_a, run_b, shown: tuple[str, str] | None = No
     shown_a, shown_b = shown or (run_a, run_b)
     panels = {}
     for row in result["agents"]:
-        a, b = learning_curves(run_a, row["agent_a"]), learning_curves(run_b, row["agent_b"])
+        kept = result.get("runs")
+        a, b = learning_curves(run_a, row["agent_a"], kept), learning_curves(run_b, row["agent_b"], kept)
         if a and b:
             # One colour per side across the panels; each panel says how many runs it averages.
             panels[f"{row['agent']}: {len(a)} runs in a, {len(b)} in b"] = {

@@ -497,6 +497,33 @@ def test_compare_contrasts_a_difference_between_two_runs_and_plots_them(study, o
     assert "agent 'ppobc' is not benchmarked in" in capsys.readouterr().err
 
 
+def _run_returns(run_dir: Path, agent: str, run: int) -> dict[int, float]:
+    table = latest_results(ResultsStore(run_dir / "benchmark"), BENCHMARK)
+    columns = ("agent", "run", "seed", "return")
+    rows = zip(*(table[c].to_pylist() for c in columns), strict=True)
+    return {seed: value for name, k, seed, value in rows if name == agent and k == run}
+
+
+def test_compare_with_runs_keeps_only_those_runs_of_each_learner(study, study_copy, tmp_path, capsys):
+    out, figure = tmp_path / "compare.json", tmp_path / "curves.svg"
+    argv = ["compare", str(study.run_dir), str(study_copy), "--agents", "rule_based:ppobc,ppobc", "--runs", "1"]
+    assert main([*argv, "--json", str(out), "--curves-figure", str(figure)]) == 0
+    result = json.loads(out.read_text())
+    assert result["runs"] == [1]
+    against_rule_based, itself = result["agents"]
+    # ppobc's run 1 alone, paired over the seeds with the rule-based agent (which has no runs).
+    assert (against_rule_based["runs_a"], against_rule_based["runs_b"]) == (1, 1)
+    run_1, rule_based = _run_returns(study.run_dir, "ppobc", 1), _returns(study.run_dir, "rule_based")
+    assert against_rule_based["mean_b"] == pytest.approx(np.mean(list(run_1.values())))
+    assert against_rule_based["mean_a"] == pytest.approx(np.mean(list(rule_based.values())))
+    assert itself["mean_difference"] == 0 and itself["runs_a"] == 1
+    assert "<!-- ppobc: 1 runs in a, 1 in b -->" in figure.read_text()  # the curves of run 1 only
+    assert "over runs 1 of each learner" in capsys.readouterr().out
+    assert main([*argv[:-1], "2-3"]) == 2
+    assert "--runs 2,3: agent 'rule_based'" not in (err := capsys.readouterr().err)
+    assert "agent 'ppobc' of " in err and "has no benchmarked run of those; it has runs 0-1" in err
+
+
 def _all_runs(run_dir: Path, agent: str) -> list[tuple[int, float]]:
     table = latest_results(ResultsStore(run_dir / "benchmark"), BENCHMARK)
     rows = zip(table["agent"].to_pylist(), table["seed"].to_pylist(), table["return"].to_pylist(), strict=True)
