@@ -79,7 +79,6 @@ nav:
       - "Question 6: where the student stands": results/question-6.md
       - The teachers and the tuned GA: results/teachers.md
       - "The two backends: SB3 and JAX": results/backends.md
-      - "Older: the single-run study": results/single-run.md
   - Performance: performance.md
   - Reliability: reliability.md
   - Security: security.md

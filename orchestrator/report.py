@@ -615,7 +615,8 @@ def _ppobc_converges_faster(report: Report, per_run: dict, bench: BenchmarkSetti
         a, b = per_run["ppobc"][measure], per_run["ppo"][measure]
         if all(v is not None for v in (*a, *b)):
             point, low, high = difference_of_means_ci(a, b, bench.bootstrap_samples, bench.confidence)
-            claims.append([f"PPOBC - PPO, {label}", len(a), len(b), point, f"[{low:.2f}, {high:.2f}]"])
+            shown = ",.0f" if measure == "steps_to_rule_based" else ".2f"
+            claims.append([f"PPOBC - PPO, {label}", len(a), len(b), point, f"[{low:{shown}}, {high:{shown}}]"])
         else:
             never = sum(v is None for v in b)
             claims.append(

@@ -51,7 +51,6 @@ PAGES = (
     *(f"docs/results/{name}.md" for name in ("question-1", "question-2", "question-3", "question-4", "question-5")),
     "docs/results/question-6.md",
     "docs/results/backends.md",
-    "docs/results/single-run.md",
     "docs/results/teachers.md",
 )
 """The pages that may hold generated tables, relative to the repository."""
@@ -239,24 +238,48 @@ def _study_agents(name: str) -> Callable[[Studies], Rows]:
     return build
 
 
-def _single_run_verdict(c: dict | None) -> str:
+RUN_0 = (0,)
+"""The runs of the "run 0 alone" columns: one network per learner, as in the paper's study."""
+
+
+def _run_0_verdict(c: dict | None) -> str:
     if c is None:
         return "—"
     return c["verdict"] if c["verdict"] == "holds" else f"{c['verdict']}, {_signed(c['mean_difference'])}"
 
 
 def _question_1(studies: Studies) -> Rows:
+    """The paper's findings over runs (the report's final seeds) and, beside each, its verdict
+    with run 0 of every learner alone (one compare, its own Holm family)."""
+    from orchestrator.report import PAPER_FINDINGS
+
     header, rows = _study_findings("paper-runs")(studies)
-    single = {c["claim"]: c for c in studies.summary("paper").get("comparisons", [])}
-    labels = {FINDING_LABELS.get(claim, claim): claim for claim in single}
+    learners = [name for name in registry.paper_learners() if name != "bc"]
+    entries = {claim: f"{b}:{a}" for claim, a, b, _ in PAPER_FINDINGS if b is not None}
+    entries |= {f"GA > {learner}": f"{learner}:ga" for learner in learners}
+    compared = studies.compare("paper-runs", "paper-runs", list(entries.values()), final=True, runs=RUN_0)
+    alone = dict(zip(entries, compared["agents"], strict=True))
+    labels = {FINDING_LABELS.get(claim, claim): claim for claim in alone}
+    ga = [row for claim, row in alone.items() if claim.startswith("GA > ")]
     for row in rows:
-        claim = labels.get(row[0])
-        if claim is None and row[0].startswith("GA > every learner"):
-            ga = [c for c in single.values() if c["claim"].startswith("GA > ")]
-            row.append(_single_run_verdict(min(ga, key=lambda c: c["mean_difference"]) if ga else None))
+        if row[0].startswith("GA > every learner"):
+            row.append(_run_0_verdict(min(ga, key=lambda c: c["mean_difference"])))
         else:
-            row.append(_single_run_verdict(single.get(claim)))
-    return [*header, "single-run study"], rows
+            row.append(_run_0_verdict(alone.get(labels.get(row[0], ""))))
+    return [*header, "run 0 alone"], rows
+
+
+def _question_1_convergence(studies: Studies) -> Rows:
+    """Does PPOBC converge faster than PPO: the report's differences over runs of their learning
+    curves (area under the curve, steps to the rule-based agent's eval return)."""
+    training = studies.summary("paper-runs")["training"]
+    rows = []
+    for measure, runs_a, runs_b, point, interval in training["ppobc_vs_ppo"]:
+        shown = "—" if np.isnan(point) else f"{point:+,.{0 if 'steps' in measure else 2}f}"
+        rows.append([measure, f"{runs_a}, {runs_b}", shown, interval])
+    threshold = f"{training['rule_based_eval_return']:.2f}"
+    header = ["measure (rule-based eval return: " + threshold + ")", "runs (PPOBC, PPO)", "difference"]
+    return [*header, f"{_confidence(studies, 'paper-runs')} CI"], rows
 
 
 def _compare_cells(row: dict, runs: str) -> list[str]:
@@ -348,33 +371,29 @@ QUESTION_4_PAIRS = (
 
 def _question_4(studies: Studies) -> Rows:
     replicated = studies.compare("paper-runs", "paper-runs", list(QUESTION_4_PAIRS), final=True)["agents"]
-    single = studies.compare("paper", "paper", list(QUESTION_4_PAIRS))["agents"]
+    alone = studies.compare("paper-runs", "paper-runs", list(QUESTION_4_PAIRS), final=True, runs=RUN_0)["agents"]
     rows = []
-    for row, once in zip(replicated, single, strict=True):
+    for row, once in zip(replicated, alone, strict=True):
         label = f"{row['agent_b']} vs {row['agent_a'].upper()}"
-        rows.append([label, *_compare_cells(row, f"{row['runs_a']}, {row['runs_b']}"), _single_run_verdict(once)])
+        rows.append([label, *_compare_cells(row, f"{row['runs_a']}, {row['runs_b']}"), _run_0_verdict(once)])
     header = ["comparison", "runs (a, b)", "seeds", "mean difference", f"{_confidence(studies, 'paper-runs')} CI"]
-    return [*header, "Holm p", "verdict", "single-run study"], rows
+    return [*header, "Holm p", "verdict", "run 0 alone"], rows
 
 
 def _question_5(studies: Studies) -> Rows:
     options = {"final": True, "differ_in": ("demonstrations",)}
     replicated = studies.compare("paper-runs", "paper-tuned-teacher", ["bc", "ppobc", "dqfd"], **options)["agents"]
-    single = {
-        r["agent"]: r
-        for r in studies.compare("paper", "paper-tuned", ["bc", "ppobc", "dqfd"], differ_in=("demonstrations",))[
-            "agents"
-        ]
-    }
+    alone = studies.compare("paper-runs", "paper-tuned-teacher", ["bc", "ppobc", "dqfd"], **options, runs=RUN_0)
+    single = {r["agent"]: r for r in alone["agents"]}
     rows = []
     for row in replicated:
         chance = (
             f"{row['probability_b_above_a']:.2f} [{row['probability_ci_low']:.2f}, {row['probability_ci_high']:.2f}]"
         )
         cells = _compare_cells(row, f"{row['runs_a']}, {row['runs_b']}")
-        rows.append([row["agent"], *cells[:5], chance, cells[5], _single_run_verdict(single.get(row["agent"]))])
+        rows.append([row["agent"], *cells[:5], chance, cells[5], _run_0_verdict(single.get(row["agent"]))])
     header = ["learner", "runs (paper GA, tuned GA)", "seeds", "tuned - paper teacher"]
-    header += [f"{_confidence(studies, 'paper-runs')} CI", "Holm p", "P(tuned > paper)", "verdict", "single-run study"]
+    header += [f"{_confidence(studies, 'paper-runs')} CI", "Holm p", "P(tuned > paper)", "verdict", "run 0 alone"]
     return header, rows
 
 
@@ -512,67 +531,6 @@ def _run_metrics(folder: Path) -> list[dict]:
     return [metrics for _, metrics in _finished_runs(folder)]
 
 
-def _single_run_agents(studies: Studies) -> Rows:
-    from orchestrator.benchmark_runs import BENCHMARK, latest_results
-    from orchestrator.comparison import score_matrices
-    from orchestrator.report import study_fingerprints
-    from orchestrator.store import ResultsStore
-
-    place = RunDir.named(studies.folder("paper"))
-    config = studies.config("paper")
-    table = latest_results(ResultsStore(place.results_location()), BENCHMARK, study_fingerprints(place, config))
-    matrices, _ = score_matrices(table)
-    summaries = {r["agent"]: r for r in studies.summary("paper")["agents"]}
-    paper = [a for a in summaries if a in ("random", "rule_based", "ga") or a in registry.paper_learners()]
-    rows = []
-    for agent in paper:
-        scores, r = matrices[agent].ravel(), summaries[agent]
-        cells = [f"{scores.mean():.2f}", f"{scores.std(ddof=1):.2f}", f"{np.median(scores):.2f}", f"{r['iqm']:.2f}"]
-        rows.append(
-            ["ga (oracle)" if agent == "ga" else agent, *cells, f"[{r['iqm_ci_low']:.2f}, {r['iqm_ci_high']:.2f}]"]
-        )
-    return ["agent", "mean", "std", "median", "IQM", f"IQM {_confidence(studies, 'paper')} CI"], rows
-
-
-def _single_run_findings(studies: Studies) -> Rows:
-    comparisons = studies.summary("paper").get("comparisons", [])
-    rows = [
-        [label, f"{c['verdict']}: {_signed(c['mean_difference'])} {_ci(c)}, Holm p = {_p(c['adjusted_p'])}"]
-        for label, c in _findings(comparisons)
-    ]
-    return ["finding", "this run"], rows
-
-
-def _single_run_beyond(studies: Studies) -> Rows:
-    summary, config = studies.summary("paper"), studies.config("paper")
-    agents = {r["agent"]: r for r in summary["agents"]}
-    against = {
-        c["a"]: c for c in summary.get("comparisons", []) if c["b"] == "ppobc" and c["claim"].endswith("> ppobc")
-    }
-    rows = []
-    for learner in [a for a in agents if a in registry.names() and a not in registry.paper_learners()]:
-        spec, r, c = registry.get(learner), agents[learner], against.get(learner)
-        budget = f"{spec.budget_of(config.train):,} {spec.budget_unit}s"
-        paired = (
-            "—"
-            if c is None
-            else f"{_signed(c['mean_difference'])} {_ci(c)}, Holm p = {_p(c['adjusted_p'])}: {c['verdict']}"
-        )
-        rows.append(
-            [
-                learner,
-                budget,
-                f"{r['mean']:.2f}",
-                f"{r['iqm']:.2f}",
-                f"[{r['iqm_ci_low']:.2f}, {r['iqm_ci_high']:.2f}]",
-                paired,
-            ]
-        )
-    ppobc = agents.get("ppobc", {}).get("mean", float("nan"))
-    header = ["learner", "budget", "mean", "IQM", f"IQM {_confidence(studies, 'paper')} CI"]
-    return [*header, f"paired against ppobc ({ppobc:.2f})"], rows
-
-
 def _results_folders(studies: Studies) -> Rows:
     """Each folder of results/: what it is, its runs finished of those its config plans (a
     tuning study's trials, a teachers study's horizons), when it was exported; and each folder
@@ -687,10 +645,24 @@ TABLES = {
         ),
         PageTable(
             "question-1",
-            ("paper-runs", "paper"),
-            "the final seeds' paired comparisons of `evodemo report results/paper-runs`; the single-run column from "
-            "results/paper's benchmark comparisons",
+            ("paper-runs",),
+            "the final seeds' paired comparisons of `evodemo report results/paper-runs`; the run-0 column from "
+            "`evodemo compare results/paper-runs results/paper-runs --agents ... --final --runs 0`",
             _question_1,
+        ),
+        PageTable(
+            "question-1-agents",
+            ("paper-runs",),
+            "the agents table of `evodemo report results/paper-runs` (final seeds)",
+            _study_agents("paper-runs"),
+            partial=True,
+        ),
+        PageTable(
+            "question-1-convergence",
+            ("paper-runs",),
+            "the PPOBC - PPO training table of `evodemo report results/paper-runs`",
+            _question_1_convergence,
+            learners=("ppo", "ppobc"),
         ),
         PageTable(
             "question-2",
@@ -708,16 +680,16 @@ TABLES = {
         ),
         PageTable(
             "question-4",
-            ("paper-runs", "paper"),
-            "`evodemo compare results/paper-runs results/paper-runs --agents ... --final`; single-run column from "
-            "the same compare of results/paper",
+            ("paper-runs",),
+            "`evodemo compare results/paper-runs results/paper-runs --agents ... --final`; the run-0 column with "
+            "`--runs 0`",
             _question_4,
         ),
         PageTable(
             "question-5",
-            ("paper-runs", "paper-tuned-teacher", "paper", "paper-tuned"),
+            ("paper-runs", "paper-tuned-teacher"),
             "`evodemo compare results/paper-runs results/paper-tuned-teacher --agents bc,ppobc,dqfd --final "
-            "--differ-in demonstrations`; single-run column from results/paper against results/paper-tuned",
+            "--differ-in demonstrations`; the run-0 column with `--runs 0`",
             _question_5,
         ),
         PageTable(
@@ -747,21 +719,6 @@ TABLES = {
             "the runs' metrics.json in results/paper-runs and results/paper-runs-jax",
             _training_seconds,
             partial=True,
-        ),
-        PageTable(
-            "single-run-agents", ("paper",), "the benchmark of results/paper (one run per learner)", _single_run_agents
-        ),
-        PageTable(
-            "single-run-findings",
-            ("paper",),
-            "the paper's findings of `evodemo report results/paper`",
-            _single_run_findings,
-        ),
-        PageTable(
-            "single-run-beyond",
-            ("paper",),
-            "the learners beyond the paper in `evodemo report results/paper`",
-            _single_run_beyond,
         ),
         PageTable(
             "tuned-ga",
@@ -875,15 +832,6 @@ FIGURES = {
             "--curves-figure of the backends' compare",
             _compare_figure("paper-runs", "paper-runs-jax", list(BACKEND_LEARNERS), "curves", final=True),
             partial=True,
-        ),
-        *(
-            PageFigure(
-                f"paper_{name}.png",
-                ("paper",),
-                f"figures/{name}.png of results/paper's report",
-                _report_figure("paper", name),
-            )
-            for name in ("fig5_agents", "fig4_demonstrations", "fig3_short_horizon")
         ),
     )
 }

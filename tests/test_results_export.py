@@ -9,6 +9,7 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pyarrow.fs as pafs
 import pytest
 import yaml
@@ -395,6 +396,36 @@ def test_the_compare_your_learner_guide_runs_on_a_small_study(small_study, tmp_p
         assert main(lines[1].split()[1:]) == 0
     printed = capsys.readouterr().out
     assert re.search(r"ppobc:mylearner: .* \(2 and 2 runs, 4 seeds\)", printed), printed
+
+
+def test_question_1_s_run_0_column_is_the_same_findings_with_run_0_of_each_learner_alone(small_study, tmp_path):
+    from orchestrator.benchmark_runs import FINAL, latest_results
+    from orchestrator.store import ResultsStore
+
+    folder = tmp_path / "results" / "paper-runs"
+    shutil.copytree(small_study[1], folder)
+    studies = Studies(tmp_path / "results", figures=False)
+    try:
+        header, rows = TABLES["question-1"].build(studies)
+    finally:
+        studies.close()
+    assert header[-1] == "run 0 alone" and len(rows) == 6
+    assert [row[1] for row in rows[1:]] == ["2, 1", "2, 1", "2, 2", "2, 2", "1, 2"]  # the verdicts over both runs
+    table = latest_results(ResultsStore(str(folder / "benchmark")), FINAL)
+    columns = zip(*(table[c].to_pylist() for c in ("agent", "run", "seed", "return")), strict=True)
+    run_0 = {}
+    for agent, run, _, value in columns:
+        if run in (None, 0):
+            run_0.setdefault(agent, []).append(value)
+    checked = 0
+    pairs = (("dqn", "rule_based"), ("ppo", "rule_based"), ("dqnrb", "dqn"), ("ppobc", "ppo"))
+    for row, (a, b) in zip(rows[1:5], pairs, strict=True):
+        verdict, _, shown = row[-1].partition(", ")
+        assert verdict in ("holds", "reversed", "inconclusive", "no difference"), row
+        if shown:  # the difference of run 0 alone, not of the runs' mean
+            assert float(shown) == pytest.approx(np.mean(run_0[a]) - np.mean(run_0[b]), abs=0.005), row
+            checked += 1
+    assert checked  # four seeds: too few for every run-0 finding to hold
 
 
 def test_the_backends_page_compares_each_compiled_learner_of_two_studies(small_study, tmp_path):
