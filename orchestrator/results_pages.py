@@ -397,6 +397,27 @@ def _question_5(studies: Studies) -> Rows:
     return header, rows
 
 
+def _question_6(studies: Studies) -> Rows:
+    """Where the student stands: the best learner (chosen on the benchmark seeds) against the GA
+    on the final seeds, and how much the GA's own luck moves it (the report's student section)."""
+    student = studies.summary("paper-runs")["final"]["student"]
+    gap, means = student["gap"], student["ga_run_means"]
+    rows = [
+        [
+            f"GA - {student['best_learner']} (the best learner, chosen on the {student['chosen_on']} seeds)",
+            f"{_signed(gap['mean_difference'])} {_ci(gap)}, p {_p(gap['p_value'])} (its own test): {gap['verdict']}",
+        ],
+        [f"the means of the GA's {student['ga_runs']} runs", f"{min(means):.2f} to {max(means):.2f}"],
+        ["their standard deviation", f"{student['ga_run_mean_sd']:.2f}"],
+        ["best minus worst GA run on one seed, on average", f"{student['ga_per_seed_range']:.2f}"],
+        [
+            f"the best of the {student['ga_runs']} GA runs on each seed, on average",
+            f"{student['ga_best_of_runs_mean']:.2f}",
+        ],
+    ]
+    return ["on the final seeds", "value"], rows
+
+
 BACKEND_LEARNERS = ("dqn", "dqnrb", "ppo", "ppobc")
 """The learners with a compiled backend, compared across the two backends' studies."""
 
@@ -529,6 +550,31 @@ def _finished_runs(folder: Path) -> list[tuple[RunFolder, dict]]:
 def _run_metrics(folder: Path) -> list[dict]:
     """The metrics.json of every finished training run of a results folder or run directory."""
     return [metrics for _, metrics in _finished_runs(folder)]
+
+
+def _training_times(name: str, learners: tuple[str, ...] | None = None) -> Callable[[Studies], Rows]:
+    """Per learner of a study (of `learners` only, when given): its finished runs, the wall-clock
+    seconds one run took (wall_s of its metrics.json) and their sum."""
+
+    def build(studies: Studies) -> Rows:
+        walls: dict[str, list[float]] = {}
+        for run, metrics in _finished_runs(studies.folder(name)):
+            learner = metrics.get("learner", run.learner_dir)
+            if (learners is None or learner in learners) and metrics.get("wall_s") is not None:
+                walls.setdefault(learner, []).append(metrics["wall_s"])
+        order = [learner for learner in (learners or sorted(walls)) if learner in walls]
+        rows = [
+            [
+                learner,
+                str(len(walls[learner])),
+                f"{min(walls[learner]):,.0f} to {max(walls[learner]):,.0f}",
+                f"{sum(walls[learner]):,.0f}",
+            ]
+            for learner in order
+        ]
+        return ["learner", "runs", "one run took, s", "summed, s"], rows
+
+    return build
 
 
 def _results_folders(studies: Studies) -> Rows:
@@ -665,6 +711,25 @@ TABLES = {
             learners=("ppo", "ppobc"),
         ),
         PageTable(
+            "question-2-training",
+            ("paper-horizon-termination",),
+            "the runs' metrics.json (wall_s) in results/paper-horizon-termination",
+            _training_times("paper-horizon-termination"),
+        ),
+        PageTable(
+            "question-4-training",
+            ("paper-runs",),
+            "the runs' metrics.json (wall_s) in results/paper-runs",
+            _training_times("paper-runs", ("dqn_sym", "dqfd", "ppobc_kl")),
+            learners=("dqn_sym", "dqfd", "ppobc_kl"),
+        ),
+        PageTable(
+            "question-5-training",
+            ("paper-tuned-teacher",),
+            "the runs' metrics.json (wall_s) in results/paper-tuned-teacher",
+            _training_times("paper-tuned-teacher"),
+        ),
+        PageTable(
             "question-2",
             ("paper-runs", "paper-horizon-termination"),
             "`evodemo compare results/paper-runs results/paper-horizon-termination --agents dqn,dqnrb --contrast "
@@ -691,6 +756,12 @@ TABLES = {
             "`evodemo compare results/paper-runs results/paper-tuned-teacher --agents bc,ppobc,dqfd --final "
             "--differ-in demonstrations`; the run-0 column with `--runs 0`",
             _question_5,
+        ),
+        PageTable(
+            "question-6",
+            ("paper-runs",),
+            "the student section of `evodemo report results/paper-runs` (final seeds)",
+            _question_6,
         ),
         PageTable(
             "backends-equivalence",
