@@ -399,22 +399,24 @@ def _question_5(studies: Studies) -> Rows:
 
 def _question_6(studies: Studies) -> Rows:
     """Where the student stands: the best learner (chosen on the benchmark seeds) against the GA
-    on the final seeds, and how much the GA's own luck moves it (the report's student section)."""
+    on the final seeds, and how much the GA's own luck moves it (the report's student section;
+    the GA's spread with more than one GA run)."""
     student = studies.summary("paper-runs")["final"]["student"]
-    gap, means = student["gap"], student["ga_run_means"]
+    gap, means, runs = student["gap"], student["ga_run_means"], student["ga_runs"]
     rows = [
         [
-            f"GA - {student['best_learner']} (the best learner, chosen on the {student['chosen_on']} seeds)",
+            f"GA - {student['best_learner']} (the best learner, chosen on the {student['chosen_on']} seeds; "
+            f"{gap['n_runs_a']} and {gap['n_runs_b']} runs)",
             f"{_signed(gap['mean_difference'])} {_ci(gap)}, p {_p(gap['p_value'])} (its own test): {gap['verdict']}",
         ],
-        [f"the means of the GA's {student['ga_runs']} runs", f"{min(means):.2f} to {max(means):.2f}"],
-        ["their standard deviation", f"{student['ga_run_mean_sd']:.2f}"],
-        ["best minus worst GA run on one seed, on average", f"{student['ga_per_seed_range']:.2f}"],
-        [
-            f"the best of the {student['ga_runs']} GA runs on each seed, on average",
-            f"{student['ga_best_of_runs_mean']:.2f}",
-        ],
+        [f"the means of the GA's {runs} runs", f"{min(means):.2f} to {max(means):.2f}"],
     ]
+    if runs > 1:
+        rows += [
+            ["their standard deviation", f"{student['ga_run_mean_sd']:.2f}"],
+            ["best minus worst GA run on one seed, on average", f"{student['ga_per_seed_range']:.2f}"],
+            [f"the best of the {runs} GA runs on each seed, on average", f"{student['ga_best_of_runs_mean']:.2f}"],
+        ]
     return ["on the final seeds", "value"], rows
 
 
@@ -695,6 +697,7 @@ TABLES = {
             "the final seeds' paired comparisons of `evodemo report results/paper-runs`; the run-0 column from "
             "`evodemo compare results/paper-runs results/paper-runs --agents ... --final --runs 0`",
             _question_1,
+            partial=True,
         ),
         PageTable(
             "question-1-agents",
@@ -762,6 +765,7 @@ TABLES = {
             ("paper-runs",),
             "the student section of `evodemo report results/paper-runs` (final seeds)",
             _question_6,
+            partial=True,
         ),
         PageTable(
             "backends-equivalence",
