@@ -741,6 +741,8 @@ def _teachers(args) -> int:
 
 
 def _add_compare_command(commands) -> None:
+    from workloads.learners.train_settings import MAX_RUNS
+
     compare = commands.add_parser("compare", help="the same agents in two run directories, paired over seeds")
     compare.add_argument("run_a", help="run directory (e.g. demonstrations from the paper's GA)")
     compare.add_argument("run_b", help="run directory (e.g. demonstrations from the tuned GA)")
@@ -764,9 +766,9 @@ def _add_compare_command(commands) -> None:
     )
     compare.add_argument(
         "--runs",
-        metavar="K",
-        help="only these training runs of each learner, e.g. 0 (what one run per learner, as in the paper, "
-        "would have said) or 0-2; agents without training runs are kept (default: every run)",
+        type=_count(MAX_RUNS),
+        help="compare the first RUNS runs of each learner, e.g. 1: what one run per learner, as in the paper, "
+        "would have said; agents without training runs are kept (default: all)",
     )
     compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
     compare.add_argument("--figure", metavar="FILE", help="also plot the agents under both runs (.png, .svg, .pdf)")
@@ -849,7 +851,6 @@ def _compare(args) -> int:
     import json
 
     from orchestrator.comparison import compare_runs
-    from orchestrator.seeds import parse_seeds
 
     _check_output_file(args.json, "--json")
     _check_output_file(args.figure, "--figure", figure=True)
@@ -858,11 +859,10 @@ def _compare(args) -> int:
     agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
     contrasts = _contrasts(args.contrast)
     differ_in = tuple(w.strip() for w in args.differ_in.split(",") if w.strip()) if args.differ_in else ()
-    runs = parse_seeds(args.runs, "--runs") if args.runs else None
-    options = {"contrasts": contrasts, "final": args.final, "differ_in": differ_in, "runs": runs}
+    options = {"contrasts": contrasts, "final": args.final, "differ_in": differ_in, "runs": args.runs}
     result = compare_runs(args.run_a, args.run_b, agents, **options)
     seeds = "final seeds" if args.final else "benchmark seeds"
-    over = f"runs {args.runs} of each learner" if runs else "runs"
+    over = f"the first {args.runs} run(s) of each learner" if args.runs else "runs"
     print(f"b - a per agent over the {seeds} both benchmarked, over {over} (a = {args.run_a}, b = {args.run_b})")
     for row in result["agents"]:
         print(

@@ -91,7 +91,7 @@ def compare_runs(
     contrasts: list[tuple[str, str]] | None = None,
     final: bool = False,
     differ_in: tuple[str, ...] = (),
-    runs: tuple[int, ...] | None = None,
+    runs: int | None = None,
 ) -> dict:
     """Agents of two run directories paired over their common seeds, over their training runs.
 
@@ -103,9 +103,9 @@ def compare_runs(
     (x - y)_A, the part of a difference that the condition B differs by explains. Every row of
     one call is a family for Holm. `final` compares the final test set. The two studies must
     share what the comparison rests on (`check_comparable`), but for what `differ_in` names.
-    `runs` keeps only those training runs of each agent that has runs (e.g. (0,): what one run
-    per learner, as in the paper, would have said); UserError when an agent compared has none of
-    them. Run directories and results folders (orchestrator.results_export) are read alike. Returns {"study",
+    `runs` keeps only the first `runs` training runs of each agent that has runs (e.g. 1: what one
+    run per learner, as in the paper, would have said); UserError when an agent compared has none
+    of them. Run directories and results folders (orchestrator.results_export) are read alike. Returns {"study",
     "agents": [...], "contrasts": [...], "summaries": {"a": {...}, "b": {...}}} (an agents row
     names its entry as "agent" and its two sides as "agent_a" and "agent_b"; summaries:
     summarise_runs of each agent compared, for the figure)."""
@@ -131,7 +131,7 @@ def compare_runs(
     plain = [row for row, _ in rows]
     return {
         "study": study,
-        "runs": None if runs is None else list(runs),
+        "runs": runs,
         "agents": [r for r in plain if "agent" in r],
         "contrasts": [r for r in plain if "contrast" in r],
         "summaries": _summaries(pairs, contrasts or [], by_a, by_b, comparing.bench),
@@ -211,24 +211,22 @@ def _benchmarked(run: str | Path, study: str, final: bool) -> dict[str, Runs]:
     return runs_of_agents(table)
 
 
-def _only_runs(present: dict[str, Runs], runs: tuple[int, ...]) -> dict[str, Runs]:
-    """Each agent's runs among `runs`; an agent without training runs (run None) as it is."""
-    kept = set(runs)
+def _only_runs(present: dict[str, Runs], runs: int) -> dict[str, Runs]:
+    """Each agent's first `runs` runs; an agent without training runs (run None) as it is."""
     return {
-        agent: agent_runs if None in agent_runs else {r: s for r, s in agent_runs.items() if r in kept}
+        agent: agent_runs if None in agent_runs else {r: s for r, s in agent_runs.items() if r < runs}
         for agent, agent_runs in present.items()
     }
 
 
-def _check_runs(pairs, contrasts, runs: tuple[int, ...], *sides: tuple[str | Path, dict[str, Runs]]) -> None:
-    """UserError naming an agent compared (with training runs) that has none of `runs`."""
+def _check_runs(pairs, contrasts, runs: int, *sides: tuple[str | Path, dict[str, Runs]]) -> None:
+    """UserError naming an agent compared (with training runs) that has none of its first `runs`."""
     for agent, run, present in _agents_asked(pairs, contrasts, *sides):
         has = present[agent]
-        if None not in has and not set(has) & set(runs):
-            asked = ",".join(str(r) for r in runs)
+        if None not in has and not any(r < runs for r in has):
             raise UserError(
-                f"--runs {asked}: agent {agent!r} of {run} has no benchmarked run of those; it has runs "
-                f"{format_seeds(sorted(has))}"
+                f"--runs {runs}: agent {agent!r} of {run} has no benchmarked run among its first {runs}; it has "
+                f"runs {format_seeds(sorted(has))}"
             )
 
 
@@ -337,10 +335,10 @@ def comparison_figure(result: dict, run_a, run_b):
 
 
 def learning_curves(
-    run: str | Path | RunDir, learner: str, runs: list[int] | None = None
+    run: str | Path | RunDir, learner: str, runs: int | None = None
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(timesteps, eval returns) of every training run of `learner` (of `runs` only, when given)
-    in a run directory or a results folder that holds a learning curve, in run order."""
+    """(timesteps, eval returns) of every training run of `learner` (of its first `runs` only,
+    when given) in a run directory or a results folder that holds a learning curve, in run order."""
     import pyarrow.parquet as pq
 
     models = RunDir.named(run).models
@@ -348,7 +346,7 @@ def learning_curves(
     for relative in models.files(learner):
         folder, _, name = relative.rpartition("/")
         number = run_number(folder) if folder else 0
-        if name != LEARNING_CURVE_FILE or number is None or "/" in folder or (runs is not None and number not in runs):
+        if name != LEARNING_CURVE_FILE or number is None or "/" in folder or (runs is not None and number >= runs):
             continue
         table = pq.read_table(models.fetch(f"{learner}/{relative}"))
         if table.num_rows:

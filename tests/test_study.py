@@ -504,24 +504,34 @@ def _run_returns(run_dir: Path, agent: str, run: int) -> dict[int, float]:
     return {seed: value for name, k, seed, value in rows if name == agent and k == run}
 
 
-def test_compare_with_runs_keeps_only_those_runs_of_each_learner(study, study_copy, tmp_path, capsys):
+def test_compare_with_runs_keeps_only_the_first_runs_of_each_learner(study, study_copy, tmp_path, capsys):
     out, figure = tmp_path / "compare.json", tmp_path / "curves.svg"
-    argv = ["compare", str(study.run_dir), str(study_copy), "--agents", "rule_based:ppobc,ppobc", "--runs", "1"]
+    argv = ["compare", str(study.run_dir), str(study_copy), "--agents", "rule_based:dqn,dqn", "--runs", "1"]
     assert main([*argv, "--json", str(out), "--curves-figure", str(figure)]) == 0
     result = json.loads(out.read_text())
-    assert result["runs"] == [1]
+    assert result["runs"] == 1
     against_rule_based, itself = result["agents"]
-    # ppobc's run 1 alone, paired over the seeds with the rule-based agent (which has no runs).
+    # dqn's run 0 alone, paired over the seeds with the rule-based agent (which has no runs).
     assert (against_rule_based["runs_a"], against_rule_based["runs_b"]) == (1, 1)
-    run_1, rule_based = _run_returns(study.run_dir, "ppobc", 1), _returns(study.run_dir, "rule_based")
-    assert against_rule_based["mean_b"] == pytest.approx(np.mean(list(run_1.values())))
+    run_0, rule_based = _run_returns(study.run_dir, "dqn", 0), _returns(study.run_dir, "rule_based")
+    assert run_0 != _run_returns(study.run_dir, "dqn", 1)  # so the mean below tells the runs apart
+    assert against_rule_based["mean_b"] == pytest.approx(np.mean(list(run_0.values())))
     assert against_rule_based["mean_a"] == pytest.approx(np.mean(list(rule_based.values())))
     assert itself["mean_difference"] == 0 and itself["runs_a"] == 1
-    assert "<!-- ppobc: 1 runs in a, 1 in b -->" in figure.read_text()  # the curves of run 1 only
-    assert "over runs 1 of each learner" in capsys.readouterr().out
-    assert main([*argv[:-1], "2-3"]) == 2
-    assert "--runs 2,3: agent 'rule_based'" not in (err := capsys.readouterr().err)
-    assert "agent 'ppobc' of " in err and "has no benchmarked run of those; it has runs 0-1" in err
+    assert "<!-- dqn: 1 runs in a, 1 in b -->" in figure.read_text()  # the curves of run 0 only
+    assert "over the first 1 run(s) of each learner" in capsys.readouterr().out
+    assert main([*argv[:-1], "0"]) == 2  # refused before anything is read
+    assert "argument --runs: expected a number of at least 1, got 0" in capsys.readouterr().err
+
+
+def test_compare_with_runs_refuses_an_agent_without_any_of_those_runs():
+    from orchestrator.comparison import _check_runs
+
+    present = {"rule_based": {None: {1: 0.0}}, "ppobc": {3: {1: 0.0}}}
+    _check_runs([("rule_based", "rule_based")], [], 1, ("A", present), ("B", present))  # no runs: kept
+    refused = r"--runs 2: agent 'ppobc' of B has no benchmarked run among its first 2; it has runs 3"
+    with pytest.raises(UserError, match=refused):
+        _check_runs([("rule_based", "ppobc")], [], 2, ("A", present), ("B", present))
 
 
 def _all_runs(run_dir: Path, agent: str) -> list[tuple[int, float]]:
