@@ -32,6 +32,7 @@ from workloads.evaluation.figures import save_figure_as
 from workloads.learners import registry
 from workloads.run_layout import (
     CONFIG_FILE,
+    DEMO_SUMMARY_FILE,
     EXPORT_FILE,
     FIGURES_DIR,
     HELD_OUT_FILE,
@@ -238,8 +239,9 @@ def _study_agents(name: str) -> Callable[[Studies], Rows]:
     return build
 
 
-RUN_0 = (0,)
-"""The runs of the "run 0 alone" columns: one network per learner, as in the paper's study."""
+RUN_0 = 1
+"""The "run 0 alone" columns compare the first run of each learner: one network per learner, as
+in the paper's study."""
 
 
 def _run_0_verdict(c: dict | None) -> str:
@@ -418,6 +420,28 @@ def _question_6(studies: Studies) -> Rows:
             [f"the best of the {runs} GA runs on each seed, on average", f"{student['ga_best_of_runs_mean']:.2f}"],
         ]
     return ["on the final seeds", "value"], rows
+
+
+def _question_5_teachers(studies: Studies) -> Rows:
+    """The two teachers side by side: their demonstrations (demos.json), the GA on the final
+    seeds (each study's report), and how faithfully BC imitates each (training_accuracy of the
+    BC runs' metrics.json)."""
+    rows = []
+    for name, teacher in (("paper-runs", "the paper's GA"), ("paper-tuned-teacher", "the tuned GA")):
+        demos = json.loads((studies.folder(name) / DEMO_SUMMARY_FILE).read_text())["summary"]
+        agents = {r["agent"]: r for r in _headline(studies.summary(name))[0]["agents"]}
+        accuracy = [m["training_accuracy"] for m in _run_metrics(studies.folder(name)) if m.get("learner") == "bc"]
+        rows.append(
+            [
+                teacher,
+                f"{demos['seeds_accepted']} of {demos['seeds_tried']}",
+                f"{demos['mean_ga_return']:.2f}",
+                f"{agents['ga']['mean']:.2f} ({agents['ga']['n_runs']} runs)" if "ga" in agents else "—",
+                f"{min(accuracy):.2f} to {max(accuracy):.2f} ({len(accuracy)} runs)" if accuracy else "—",
+            ]
+        )
+    header = ["teacher", "demonstration seeds accepted", "their mean return", "the GA on the final seeds"]
+    return [*header, "BC's training accuracy"], rows
 
 
 BACKEND_LEARNERS = ("dqn", "dqnrb", "ppo", "ppobc")
@@ -695,7 +719,7 @@ TABLES = {
             "question-1",
             ("paper-runs",),
             "the final seeds' paired comparisons of `evodemo report results/paper-runs`; the run-0 column from "
-            "`evodemo compare results/paper-runs results/paper-runs --agents ... --final --runs 0`",
+            "`evodemo compare results/paper-runs results/paper-runs --agents ... --final --runs 1`",
             _question_1,
             partial=True,
         ),
@@ -750,14 +774,14 @@ TABLES = {
             "question-4",
             ("paper-runs",),
             "`evodemo compare results/paper-runs results/paper-runs --agents ... --final`; the run-0 column with "
-            "`--runs 0`",
+            "`--runs 1`",
             _question_4,
         ),
         PageTable(
             "question-5",
             ("paper-runs", "paper-tuned-teacher"),
             "`evodemo compare results/paper-runs results/paper-tuned-teacher --agents bc,ppobc,dqfd --final "
-            "--differ-in demonstrations`; the run-0 column with `--runs 0`",
+            "--differ-in demonstrations`; the run-0 column with `--runs 1`",
             _question_5,
         ),
         PageTable(
@@ -766,6 +790,14 @@ TABLES = {
             "the student section of `evodemo report results/paper-runs` (final seeds)",
             _question_6,
             partial=True,
+        ),
+        PageTable(
+            "question-5-teachers",
+            ("paper-runs", "paper-tuned-teacher"),
+            "demos.json, the reports' agents tables and the BC runs' metrics.json of results/paper-runs and "
+            "results/paper-tuned-teacher",
+            _question_5_teachers,
+            learners=("bc",),
         ),
         PageTable(
             "backends-equivalence",
