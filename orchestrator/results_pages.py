@@ -382,10 +382,23 @@ def _question_4(studies: Studies) -> Rows:
     return [*header, "Holm p", "verdict", "run 0 alone"], rows
 
 
+QUESTION_5_LEARNERS = ("bc", "ppobc", "dqfd")
+"""The students of question 5, each taught by the paper's GA (paper-runs) and the tuned GA."""
+QUESTION_5_STUDIES = ("paper-runs", "paper-tuned-teacher")
+
+
+def _question_5_students(studies: Studies) -> list[str]:
+    """QUESTION_5_LEARNERS that both folders hold finished runs of (the others wait: the table
+    is rebuilt when they come)."""
+    held = [{run.learner_dir for run, _ in _finished_runs(studies.folder(name))} for name in QUESTION_5_STUDIES]
+    return [learner for learner in QUESTION_5_LEARNERS if all(learner in names for names in held)]
+
+
 def _question_5(studies: Studies) -> Rows:
     options = {"final": True, "differ_in": ("demonstrations",)}
-    replicated = studies.compare("paper-runs", "paper-tuned-teacher", ["bc", "ppobc", "dqfd"], **options)["agents"]
-    alone = studies.compare("paper-runs", "paper-tuned-teacher", ["bc", "ppobc", "dqfd"], **options, runs=RUN_0)
+    students = _question_5_students(studies)
+    replicated = studies.compare(*QUESTION_5_STUDIES, students, **options)["agents"]
+    alone = studies.compare(*QUESTION_5_STUDIES, students, **options, runs=RUN_0)
     single = {r["agent"]: r for r in alone["agents"]}
     rows = []
     for row in replicated:
@@ -781,8 +794,9 @@ TABLES = {
             "question-5",
             ("paper-runs", "paper-tuned-teacher"),
             "`evodemo compare results/paper-runs results/paper-tuned-teacher --agents bc,ppobc,dqfd --final "
-            "--differ-in demonstrations`; the run-0 column with `--runs 1`",
+            "--differ-in demonstrations` (of the three, those both folders hold); the run-0 column with `--runs 1`",
             _question_5,
+            partial=True,
         ),
         PageTable(
             "question-6",
@@ -857,9 +871,13 @@ def _report_figure(folder: str, figure: str) -> Callable[[Studies, Path], None]:
     return draw
 
 
-def _compare_figure(a: str, b: str, agents: list[str], kind: str, **options) -> Callable[[Studies, Path], None]:
+def _compare_figure(
+    a: str, b: str, agents: list[str] | Callable[[Studies], list[str]], kind: str, **options
+) -> Callable[[Studies, Path], None]:
+    """`agents`: the agents compared, or what gives them from the folders."""
+
     def draw(studies: Studies, path: Path) -> None:
-        result = studies.compare(a, b, agents, **options)
+        result = studies.compare(a, b, agents(studies) if callable(agents) else agents, **options)
         shown = (f"results/{a}", f"results/{b}")
         if kind == "curves":
             drawn = curves_figure(result, studies.folder(a), studies.folder(b), shown)
@@ -917,16 +935,12 @@ FIGURES = {
         *(
             PageFigure(
                 f"runs_tuned_teacher{suffix}.png",
-                ("paper-runs", "paper-tuned-teacher"),
+                QUESTION_5_STUDIES,
                 f"{option} of question 5's compare",
                 _compare_figure(
-                    "paper-runs",
-                    "paper-tuned-teacher",
-                    ["bc", "ppobc", "dqfd"],
-                    kind,
-                    final=True,
-                    differ_in=("demonstrations",),
+                    *QUESTION_5_STUDIES, _question_5_students, kind, final=True, differ_in=("demonstrations",)
                 ),
+                partial=True,
             )
             for suffix, kind, option in (
                 ("", "conditions", "--figure"),

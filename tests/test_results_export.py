@@ -428,6 +428,24 @@ def test_question_1_s_run_0_column_is_the_same_findings_with_run_0_of_each_learn
     assert checked  # four seeds: too few for every run-0 finding to hold
 
 
+def test_question_5_compares_the_students_both_folders_hold(small_study, tmp_path):
+    """A student one teacher's folder has no finished run of yet waits; the others are compared."""
+    for name in ("paper-runs", "paper-tuned-teacher"):
+        shutil.copytree(small_study[1], tmp_path / "results" / name)
+    shutil.rmtree(tmp_path / "results" / "paper-runs" / "models" / "ppobc")
+    studies = Studies(tmp_path / "results", figures=False)
+    try:
+        header, rows = TABLES["question-5"].build(studies)
+    finally:
+        studies.close()
+    assert [row[0] for row in rows] == ["bc"]  # ppobc waits; the small study trains no dqfd
+    assert row_cells(header, rows[0])["tuned - paper teacher"] == "+0.00"  # the same study twice
+
+
+def row_cells(header: list[str], row: list[str]) -> dict[str, str]:
+    return dict(zip(header, row, strict=True))
+
+
 def test_the_backends_page_compares_each_compiled_learner_of_two_studies(small_study, tmp_path):
     """The backends page's tables and figure from two results folders: the same study twice,
     so every learner's difference is exactly 0, and both columns of the findings agree."""
