@@ -435,6 +435,10 @@ def _question_6(studies: Studies) -> Rows:
     return ["on the final seeds", "value"], rows
 
 
+def _runs(count: int) -> str:
+    return f"{count} run" if count == 1 else f"{count} runs"
+
+
 def _question_5_teachers(studies: Studies) -> Rows:
     """The two teachers side by side: their demonstrations (demos.json), the GA on the final
     seeds (each study's report), and how faithfully BC imitates each (training_accuracy of the
@@ -449,8 +453,8 @@ def _question_5_teachers(studies: Studies) -> Rows:
                 teacher,
                 f"{demos['seeds_accepted']} of {demos['seeds_tried']}",
                 f"{demos['mean_ga_return']:.2f}",
-                f"{agents['ga']['mean']:.2f} ({agents['ga']['n_runs']} runs)" if "ga" in agents else "—",
-                f"{min(accuracy):.2f} to {max(accuracy):.2f} ({len(accuracy)} runs)" if accuracy else "—",
+                f"{agents['ga']['mean']:.2f} ({_runs(agents['ga']['n_runs'])})" if "ga" in agents else "—",
+                f"{min(accuracy):.2f} to {max(accuracy):.2f} ({_runs(len(accuracy))})" if accuracy else "—",
             ]
         )
     header = ["teacher", "demonstration seeds accepted", "their mean return", "the GA on the final seeds"]
