@@ -71,6 +71,7 @@ class Studies:
         """False: reports without figures, when only page tables are wanted."""
         self._scratch = Path(tempfile.mkdtemp(prefix="evodemo-results-"))
         self._reported: dict[str, Path] = {}
+        self._compared: dict[str, dict] = {}
 
     def has(self, name: str) -> bool:
         folder = self.results / name
@@ -112,7 +113,11 @@ class Studies:
         return json.loads((self.reported(name) / SUMMARY_FILE).read_text())
 
     def compare(self, a: str, b: str, agents: list[str], **options) -> dict:
-        return compare_runs(self.folder(a), self.folder(b), agents, **options)
+        """compare_runs of two folders, once per question asked (a table and its figures ask alike)."""
+        key = repr((a, b, list(agents), sorted(options.items())))
+        if key not in self._compared:
+            self._compared[key] = compare_runs(self.folder(a), self.folder(b), agents, **options)
+        return self._compared[key]
 
     def close(self) -> None:
         shutil.rmtree(self._scratch, ignore_errors=True)
@@ -399,14 +404,14 @@ def _question_5(studies: Studies) -> Rows:
     students = _question_5_students(studies)
     replicated = studies.compare(*QUESTION_5_STUDIES, students, **options)["agents"]
     alone = studies.compare(*QUESTION_5_STUDIES, students, **options, runs=RUN_0)
-    single = {r["agent"]: r for r in alone["agents"]}
+    by_agent = {r["agent"]: r for r in alone["agents"]}
     rows = []
     for row in replicated:
         chance = (
             f"{row['probability_b_above_a']:.2f} [{row['probability_ci_low']:.2f}, {row['probability_ci_high']:.2f}]"
         )
         cells = _compare_cells(row, f"{row['runs_a']}, {row['runs_b']}")
-        rows.append([row["agent"], *cells[:5], chance, cells[5], _run_0_verdict(single.get(row["agent"]))])
+        rows.append([row["agent"], *cells[:5], chance, cells[5], _run_0_verdict(by_agent.get(row["agent"]))])
     header = ["learner", "runs (paper GA, tuned GA)", "seeds", "tuned - paper teacher"]
     header += [f"{_confidence(studies, 'paper-runs')} CI", "Holm p", "P(tuned > paper)", "verdict", "run 0 alone"]
     return header, rows
