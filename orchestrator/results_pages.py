@@ -318,51 +318,65 @@ def _question_2(studies: Studies) -> Rows:
     return [*header, "Holm p", "verdict"], rows
 
 
+QUESTION_3_BUDGETS = (
+    (
+        "each at its own budget: bcpi 10M plant steps, PPOBC 1M env steps",
+        ("paper-runs", "paper-runs"),
+    ),
+    ("at equal simulated steps, 1M each", ("paper-runs", "paper-bcpi-1m")),
+    ("at equal simulated steps, 3M each (PPOBC on the JAX backend)", ("paper-3m", "paper-3m")),
+)
+"""Question 3's comparisons of bcpi with PPOBC: label, (PPOBC's folder, bcpi's folder)."""
+
+
+def _probability(row: dict) -> str:
+    return f"{row['probability_b_above_a']:.2f} [{row['probability_ci_low']:.2f}, {row['probability_ci_high']:.2f}]"
+
+
 def _question_3(studies: Studies) -> Rows:
-    final = studies.summary("paper-runs")["final"]
-    own = next(c for c in final["comparisons"] if c["claim"] == "bcpi > ppobc")
-    at_1m = studies.compare("paper-runs", "paper-bcpi-1m", ["ppobc:bcpi", "bc"], final=True)["agents"][0]
-    at_3m = studies.compare("paper-3m", "paper-3m", ["ppobc:bcpi"], final=True)["agents"][0]
-    rows = [
-        [
-            "each at its own budget",
-            f"{own['n_runs_b']}, {own['n_runs_a']}; {own['n_seeds']}",
-            _signed(own["mean_difference"]),
-            _ci(own),
-            _p(own["adjusted_p"]),
-            own["verdict"],
-            "`evodemo report results/paper-runs`",
-        ]
-    ]
-    for label, row, command in (
-        (
-            "at equal simulated steps, 1M each",
-            at_1m,
-            "`evodemo compare results/paper-runs results/paper-bcpi-1m --agents ppobc:bcpi,bc --final`",
-        ),
-        (
-            "at equal simulated steps, 3M each",
-            at_3m,
-            "`evodemo compare results/paper-3m results/paper-3m --agents ppobc:bcpi --final`",
-        ),
-    ):
+    """bcpi - PPOBC at three budgets (each compare its own Holm family), and at equal seconds of
+    training from the report's learning curves."""
+    rows = []
+    for label, (a, b) in QUESTION_3_BUDGETS:
+        row = studies.compare(a, b, ["ppobc:bcpi"], final=True)["agents"][0]
         cells = [f"{row['runs_a']}, {row['runs_b']}; {row['n']}", _signed(row["mean_difference"]), _ci(row)]
-        rows.append([label, *cells, _p(row["adjusted_p"]), row["verdict"], command])
+        command = f"`evodemo compare results/{a} results/{b} --agents ppobc:bcpi --final`"
+        rows.append([label, *cells, _p(row["adjusted_p"]), _probability(row), row["verdict"], command])
     for pair in studies.summary("paper-runs").get("training", {}).get("equal_wall_clock", []):
         if pair[0] == "bcpi - ppobc":
             rows.append(
                 [
-                    f"at equal wall-clock seconds, {pair[1]:.0f} s of training",
+                    f"at equal wall-clock seconds, {pair[1]:.0f} s of training (eval return)",
                     "eval seeds",
                     _signed(pair[4]),
                     pair[5],
+                    "—",
                     "—",
                     "over runs",
                     "the training table of `evodemo report results/paper-runs`",
                 ]
             )
-    header = ["comparison", "runs (PPOBC, bcpi), seeds", "bcpi - PPOBC", f"{_confidence(studies, 'paper-runs')} CI"]
-    return [*header, "Holm p", "verdict", "command"], rows
+    header = ["comparison", "runs (PPOBC, bcpi); seeds", "bcpi - PPOBC", f"{_confidence(studies, 'paper-runs')} CI"]
+    return [*header, "Holm p", "P(bcpi > PPOBC) on a seed", "verdict", "command"], rows
+
+
+QUESTION_3_STEPS = (
+    ("PPOBC (JAX backend), 3M - 1M env steps", "ppobc", ("paper-runs-jax", "paper-3m")),
+    ("bcpi, 3M - 1M plant steps", "bcpi", ("paper-bcpi-1m", "paper-3m")),
+    ("bcpi, 10M - 3M plant steps", "bcpi", ("paper-3m", "paper-runs")),
+)
+"""What a learner gains from a larger budget: label, learner, (smaller budget's folder, larger's)."""
+
+
+def _question_3_steps(studies: Studies) -> Rows:
+    rows = []
+    for label, learner, (a, b) in QUESTION_3_STEPS:
+        row = studies.compare(a, b, [learner], final=True)["agents"][0]
+        means = f"{row['mean_a']:.2f} → {row['mean_b']:.2f}"
+        cells = _compare_cells(row, f"{row['runs_a']}, {row['runs_b']}")
+        rows.append([label, means, *cells, f"`evodemo compare results/{a} results/{b} --agents {learner} --final`"])
+    header = ["larger budget - smaller", "mean (smaller → larger)", "runs", "seeds", "difference"]
+    return [*header, f"{_confidence(studies, 'paper-runs')} CI", "Holm p", "verdict", "command"], rows
 
 
 QUESTION_4_PAIRS = (
@@ -407,11 +421,8 @@ def _question_5(studies: Studies) -> Rows:
     by_agent = {r["agent"]: r for r in alone["agents"]}
     rows = []
     for row in replicated:
-        chance = (
-            f"{row['probability_b_above_a']:.2f} [{row['probability_ci_low']:.2f}, {row['probability_ci_high']:.2f}]"
-        )
         cells = _compare_cells(row, f"{row['runs_a']}, {row['runs_b']}")
-        rows.append([row["agent"], *cells[:5], chance, cells[5], _run_0_verdict(by_agent.get(row["agent"]))])
+        rows.append([row["agent"], *cells[:5], _probability(row), cells[5], _run_0_verdict(by_agent.get(row["agent"]))])
     header = ["learner", "runs (paper GA, tuned GA)", "seeds", "tuned - paper teacher"]
     header += [f"{_confidence(studies, 'paper-runs')} CI", "Holm p", "P(tuned > paper)", "verdict", "run 0 alone"]
     return header, rows
@@ -789,8 +800,16 @@ TABLES = {
         PageTable(
             "question-3",
             ("paper-runs", "paper-bcpi-1m", "paper-3m"),
-            "bcpi > ppobc of results/paper-runs' report, two compares and its equal-wall-clock row",
+            "`evodemo compare ... --agents ppobc:bcpi --final` at three budgets, and the equal-wall-clock row of "
+            "results/paper-runs' report",
             _question_3,
+        ),
+        PageTable(
+            "question-3-steps",
+            ("paper-runs", "paper-runs-jax", "paper-bcpi-1m", "paper-3m"),
+            "`evodemo compare` of one learner's runs at two budgets",
+            _question_3_steps,
+            learners=("ppobc", "bcpi"),
         ),
         PageTable(
             "question-4",

@@ -527,3 +527,43 @@ def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(sm
     assert finished["`quick`"] == finished["`paper-runs`"] == "9 of 10 runs"
     assert finished["`paper-runs-jax`"] == "10 of 10 runs" and finished["`paper-horizon-termination`"] == "9 of 10 runs"
     assert ["`paper-3m`", "not exported yet", "—", "—"] in rows  # a folder a page needs, not there
+
+
+@pytest.fixture(scope="module")
+def bcpi_study(tmp_path_factory) -> Path:
+    """The results folder of a small study of bc, PPOBC and bcpi (question 3's learners)."""
+    root = tmp_path_factory.mktemp("bcpi-study")
+    files = [*SMALL_STUDY, "tests/tiny-bcpi.yaml"]
+    assert main(["run", *config_args(files), "--out", str(root / "run"), "--final", "--no-ray"]) == 0
+    assert main(["export", str(root / "run"), "--out", str(root / "results")]) == 0
+    return root / "results"
+
+
+def test_question_3_compares_bcpi_with_ppobc_at_each_budget_and_each_learner_across_budgets(bcpi_study, tmp_path):
+    """The same study in every folder question 3 reads: each budget's bcpi - PPOBC is the same
+    compare, so its rows agree with one another and with compare itself, and what a learner
+    gains from one folder to the next is exactly 0."""
+    from orchestrator.comparison import compare_runs
+    from orchestrator.results_pages import QUESTION_3_BUDGETS, QUESTION_3_STEPS
+
+    for name in ("paper-runs", "paper-runs-jax", "paper-bcpi-1m", "paper-3m"):
+        shutil.copytree(bcpi_study, tmp_path / "results" / name)
+    studies = Studies(tmp_path / "results", figures=False)
+    try:
+        header, rows = TABLES["question-3"].build(studies)
+        steps_header, steps = TABLES["question-3-steps"].build(studies)
+    finally:
+        studies.close()
+    expected = compare_runs(bcpi_study, bcpi_study, ["ppobc:bcpi"], final=True)["agents"][0]
+    budgets = [row_cells(header, row) for row in rows[: len(QUESTION_3_BUDGETS)]]
+    assert [row["comparison"] for row in budgets] == [label for label, _ in QUESTION_3_BUDGETS]
+    for row in budgets:
+        assert row["runs (PPOBC, bcpi); seeds"] == "2, 2; 4"
+        assert float(row["bcpi - PPOBC"]) == pytest.approx(expected["mean_difference"], abs=0.005)
+        assert row["verdict"] == expected["verdict"]
+        assert row["P(bcpi > PPOBC) on a seed"].startswith(f"{expected['probability_b_above_a']:.2f} [")
+    assert budgets[2]["command"] == "`evodemo compare results/paper-3m results/paper-3m --agents ppobc:bcpi --final`"
+    assert [row[0] for row in steps] == [label for label, _, _ in QUESTION_3_STEPS]
+    for row in (row_cells(steps_header, row) for row in steps):
+        smaller, larger = row["mean (smaller → larger)"].split(" → ")
+        assert smaller == larger and row["difference"] in ("+0.00", "-0.00") and row["runs"] == "2, 2"
