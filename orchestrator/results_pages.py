@@ -636,6 +636,25 @@ def _training_times(name: str, learners: tuple[str, ...] | None = None) -> Calla
     return build
 
 
+QUESTION_3_TRAINING = (
+    ("PPOBC, 1M env steps, SB3", "paper-runs", "ppobc"),
+    ("PPOBC, 1M env steps, JAX", "paper-runs-jax", "ppobc"),
+    ("PPOBC, 3M env steps, JAX", "paper-3m", "ppobc"),
+    ("bcpi, 1M plant steps", "paper-bcpi-1m", "bcpi"),
+    ("bcpi, 3M plant steps", "paper-3m", "bcpi"),
+    ("bcpi, 10M plant steps", "paper-runs", "bcpi"),
+)
+"""What question 3's runs cost: label, folder, learner (neither counts the BC run it starts from)."""
+
+
+def _question_3_training(studies: Studies) -> Rows:
+    rows = []
+    for label, name, learner in QUESTION_3_TRAINING:
+        header, found = _training_times(name, (learner,))(studies)
+        rows.extend([label, f"`{name}`", *row[1:]] for row in found)
+    return ["runs of", "results folder", *header[1:]], rows
+
+
 def _results_folders(studies: Studies) -> Rows:
     """Each folder of results/: what it is, its runs finished of those its config plans (a
     tuning study's trials, a teachers study's horizons), when it was exported; and each folder
@@ -803,6 +822,13 @@ TABLES = {
             "`evodemo compare ... --agents ppobc:bcpi --final` at three budgets, and the equal-wall-clock row of "
             "results/paper-runs' report",
             _question_3,
+        ),
+        PageTable(
+            "question-3-training",
+            ("paper-runs", "paper-runs-jax", "paper-bcpi-1m", "paper-3m"),
+            "the runs' metrics.json (wall_s) in the four results folders",
+            _question_3_training,
+            learners=("ppobc", "bcpi"),
         ),
         PageTable(
             "question-3-steps",

@@ -544,7 +544,7 @@ def test_question_3_compares_bcpi_with_ppobc_at_each_budget_and_each_learner_acr
     compare, so its rows agree with one another and with compare itself, and what a learner
     gains from one folder to the next is exactly 0."""
     from orchestrator.comparison import compare_runs
-    from orchestrator.results_pages import QUESTION_3_BUDGETS, QUESTION_3_STEPS
+    from orchestrator.results_pages import QUESTION_3_BUDGETS, QUESTION_3_STEPS, QUESTION_3_TRAINING
 
     for name in ("paper-runs", "paper-runs-jax", "paper-bcpi-1m", "paper-3m"):
         shutil.copytree(bcpi_study, tmp_path / "results" / name)
@@ -552,6 +552,7 @@ def test_question_3_compares_bcpi_with_ppobc_at_each_budget_and_each_learner_acr
     try:
         header, rows = TABLES["question-3"].build(studies)
         steps_header, steps = TABLES["question-3-steps"].build(studies)
+        _, costs = TABLES["question-3-training"].build(studies)
     finally:
         studies.close()
     expected = compare_runs(bcpi_study, bcpi_study, ["ppobc:bcpi"], final=True)["agents"][0]
@@ -567,3 +568,4 @@ def test_question_3_compares_bcpi_with_ppobc_at_each_budget_and_each_learner_acr
     for row in (row_cells(steps_header, row) for row in steps):
         smaller, larger = row["mean (smaller → larger)"].split(" → ")
         assert smaller == larger and row["difference"] in ("+0.00", "-0.00") and row["runs"] == "2, 2"
+    assert [(row[0], row[2]) for row in costs] == [(label, "2") for label, _, _ in QUESTION_3_TRAINING]
