@@ -390,6 +390,11 @@ QUESTION_4_PAIRS = (
 )
 
 
+QUESTION_4_LEARNERS = tuple(dict.fromkeys(name for pair in QUESTION_4_PAIRS for name in pair.split(":")))
+"""The learners of QUESTION_4_PAIRS: the table waits only for their runs (its compare is their
+Holm family, bcpi's runs are not in it)."""
+
+
 def _question_4(studies: Studies) -> Rows:
     replicated = studies.compare("paper-runs", "paper-runs", list(QUESTION_4_PAIRS), final=True)["agents"]
     alone = studies.compare("paper-runs", "paper-runs", list(QUESTION_4_PAIRS), final=True, runs=RUN_0)["agents"]
@@ -822,6 +827,7 @@ TABLES = {
             "`evodemo compare ... --agents ppobc:bcpi --final` at three budgets, and the equal-wall-clock row of "
             "results/paper-runs' report",
             _question_3,
+            learners=("ppobc", "bcpi"),
         ),
         PageTable(
             "question-3-training",
@@ -843,6 +849,7 @@ TABLES = {
             "`evodemo compare results/paper-runs results/paper-runs --agents ... --final`; the run-0 column with "
             "`--runs 1`",
             _question_4,
+            learners=QUESTION_4_LEARNERS,
         ),
         PageTable(
             "question-5",

@@ -21,6 +21,7 @@ from orchestrator.results_pages import (
     TABLES,
     PagesOutcome,
     Studies,
+    _missing,
     build_tables,
     page_markers,
     refresh_pages,
@@ -521,6 +522,10 @@ def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(sm
     studies = Studies(tmp_path, figures=False)
     try:
         _, rows = TABLES["results-folders"].build(studies)
+        # Question 3 reads PPOBC and bcpi only, question 4 DQN among its learners.
+        assert _missing(studies, ("paper-runs",), learners=TABLES["question-3"].learners) is None
+        waits = _missing(studies, ("paper-runs",), learners=TABLES["question-4"].learners)
+        assert waits == "results/paper-runs/ finished (dqn/run-1 not yet)"
     finally:
         studies.close()
     finished = {row[0]: row[2] for row in rows}
