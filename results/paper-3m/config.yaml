@@ -1,0 +1,120 @@
+name: paper-3m
+horizon: 100
+demo_seeds: 10108-10347
+train_seeds: 20000-20999
+eval_seeds: 30000-30009
+benchmark_seeds: 1-100
+tuning_seeds: 40000-40019
+final_seeds: 900000-900499
+plant:
+  sorting_noise: 0.05
+  bale_size: 200
+  press_time: 10
+  thresholds:
+  - 0.85
+  - 0.8
+  - 0.75
+  - 0.7
+ga:
+  population_size: 100
+  generations: 25
+  crossover_rate: 0.7
+  mutation_rate: 0.1
+  mutation: resample
+  tournament_size: 2
+  elitism: 0
+  seed_with_rule_based: false
+demos:
+  min_margin: 0.15
+  ga_seed: 0
+  random_seed: 0
+  store: ''
+  chunk_size: 0
+train:
+  timesteps: 3000000
+  eval_freq: 10000
+  final_eval_episodes: 10
+  seed: 0
+  runs: 5
+  torch_threads: 1
+  checkpoint_every: 200000
+  backend: jax
+  bc:
+    epochs: 100
+    batch_size: 256
+    learning_rate: 0.001
+    ent_weight: 0.001
+    l2_weight: 0.0
+  dqn:
+    learning_rate: 0.0001
+    buffer_size: 1000000
+    learning_starts: 50000
+    batch_size: 32
+    gamma: 0.99
+    train_freq: 4
+    gradient_steps: 1
+    target_update_interval: 10000
+    exploration_fraction: 0.1
+    exploration_initial_eps: 1.0
+    exploration_final_eps: 0.05
+    net_arch:
+    - 64
+    - 64
+    horizon_as_termination: false
+  ppo:
+    learning_rate: 0.0003
+    n_steps: 2048
+    batch_size: 64
+    n_epochs: 10
+    gamma: 0.99
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.01
+    vf_coef: 0.5
+    pi_arch:
+    - 32
+    - 32
+    vf_arch:
+    - 32
+    - 32
+  demo_dqn:
+    demo_share: 0.5
+    margin: 0.8
+    margin_weight: 1.0
+    n_step: 10
+    n_step_weight: 1.0
+    l2: 1.0e-05
+    pretrain_steps: 10000
+  ppo_kl:
+    kl_coef: 0.5
+    kl_decay_fraction: 0.25
+  bcpi:
+    simulator_steps: 3000000
+    seeds_per_iteration: 100
+    branches_per_episode: 0
+    epochs: 20
+    batch_size: 256
+    learning_rate: 0.001
+benchmark:
+  short_horizon_steps: 15
+  short_horizon_seeds: 50
+  bootstrap_samples: 10000
+  confidence: 0.95
+  ga_seed: 1
+  ga_runs: 1
+  random_seed: 0
+  chunk_size: 25
+tune:
+  trials: 40
+  concurrency: 2
+  seed: 0
+  evaluations_per_seed: 2600
+  timesteps: 100000
+  eval_freq: 10000
+  grace_period: 20000
+  reduction_factor: 3
+  runs_per_trial: 1
+  space: {}
+learners:
+  bcpi: 5
+  ppobc: 5
