@@ -9,6 +9,9 @@ strict: true
 
 theme:
   name: material
+  # The system's fonts, not Google's: the site is read offline and on closed networks, and a
+  # page must load nothing from another host.
+  font: false
   features:
     - navigation.sections
     - navigation.top

@@ -80,6 +80,16 @@ def test_every_figure_of_the_built_site_is_in_it(site):
 
 
 @pytest.mark.slow
+def test_no_page_of_the_built_site_loads_anything_from_another_host(site):
+    """Fonts, scripts, styles and figures come with the site (read offline, on a closed
+    network); links to other hosts are fine, loading from them is not."""
+    loads = re.compile(r'<(?:link|script|img|iframe)\b[^>]*\b(?:href|src)="((?:https?:)?//[^"]+)"')
+    for html in site.rglob("*.html"):
+        remote = [url for url in loads.findall(html.read_text()) if "127.0.0.1" not in url]
+        assert not remote, f"{html.relative_to(site)} loads {remote[0]}"
+
+
+@pytest.mark.slow
 def test_a_broken_link_or_a_missing_anchor_fails_the_build(tmp_path):
     shutil.copytree(DOCS, tmp_path / "docs")
     shutil.copy(ROOT / "mkdocs.yml", tmp_path / "mkdocs.yml")
