@@ -329,6 +329,10 @@ QUESTION_3_BUDGETS = (
 """Question 3's comparisons of bcpi with PPOBC: label, (PPOBC's folder, bcpi's folder)."""
 
 
+QUESTION_3_LEARNERS = ("ppobc", "bcpi")
+"""The learners question 3's tables read: they wait only for these runs."""
+
+
 def _probability(row: dict) -> str:
     return f"{row['probability_b_above_a']:.2f} [{row['probability_ci_low']:.2f}, {row['probability_ci_high']:.2f}]"
 
@@ -827,21 +831,21 @@ TABLES = {
             "`evodemo compare ... --agents ppobc:bcpi --final` at three budgets, and the equal-wall-clock row of "
             "results/paper-runs' report",
             _question_3,
-            learners=("ppobc", "bcpi"),
+            learners=QUESTION_3_LEARNERS,
         ),
         PageTable(
             "question-3-training",
             ("paper-runs", "paper-runs-jax", "paper-bcpi-1m", "paper-3m"),
             "the runs' metrics.json (wall_s) in the four results folders",
             _question_3_training,
-            learners=("ppobc", "bcpi"),
+            learners=QUESTION_3_LEARNERS,
         ),
         PageTable(
             "question-3-steps",
             ("paper-runs", "paper-runs-jax", "paper-bcpi-1m", "paper-3m"),
             "`evodemo compare` of one learner's runs at two budgets",
             _question_3_steps,
-            learners=("ppobc", "bcpi"),
+            learners=QUESTION_3_LEARNERS,
         ),
         PageTable(
             "question-4",
