@@ -15,9 +15,9 @@ CLUSTER_FIXTURES = frozenset({"ray_local", "cluster", "study", "other_run"})
 Ray it starts): a test that uses one is marked `cluster`."""
 SLOW_FIXTURES = frozenset({"tiny_bc_run", "demo_store"})
 """Fixtures that train or generate before the test (seconds to tens of seconds): `slow`."""
-ONE_WORKER_FIXTURES = frozenset({"small_study"})
-"""Module fixtures that build a whole study: the tests using one go to one xdist worker
-(pyproject's --dist loadgroup), which builds it once instead of once per worker."""
+ONE_WORKER_FIXTURES = frozenset({"small_study", "study", "cluster"})
+"""Module fixtures that build a whole study or start Ray nodes: the tests using one go to one
+xdist worker (pyproject's --dist loadgroup), which builds it once instead of once per worker."""
 
 
 def pytest_collection_modifyitems(items):
