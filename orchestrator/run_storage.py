@@ -54,6 +54,9 @@ from orchestrator.store.files import (
 from workloads.run_layout import BUCKET_CHECKPOINTS, CHECKPOINT_DIR, CHECKPOINT_MANIFEST, METRICS_FILE
 
 CACHE_ENV = "EVODEMO_CACHE_DIR"
+REREAD_MAX_BYTES = 1 << 20
+"""Objects up to this size are read until two reads agree (RemoteDir.read_bytes)."""
+REREADS = 8
 
 
 def cache_root() -> Path:
@@ -144,7 +147,24 @@ class RemoteDir:
         return self.fs.get_file_info(self._key(relative)).type == pafs.FileType.File
 
     def read_bytes(self, relative: str) -> bytes | None:
-        """The object's bytes, or None when there is none."""
+        """The object's bytes as one upload wrote them, or None when there is none.
+
+        Arrow asks for an object's size and then for its bytes, so a read beside a replacement
+        of the object can return the new bytes cut to the old size, or the old ones padded with
+        zeros. A small object (a lease, a record: what is replaced in place) is read again until
+        two reads agree; a large one is written once and read once."""
+        data = self._read_once(relative)
+        for attempt in range(REREADS):
+            if data is None or len(data) > REREAD_MAX_BYTES:
+                return data
+            time.sleep(0.01 * attempt)  # apart from a writer replacing it often
+            again = self._read_once(relative)
+            if again == data:
+                return data
+            data = again
+        raise UserError(f"{self.shown}: {relative} changed on every one of {REREADS + 1} reads; try again")
+
+    def _read_once(self, relative: str) -> bytes | None:
         try:
             with self.fs.open_input_stream(self._key(relative)) as stream:
                 return stream.read()

@@ -322,6 +322,32 @@ def test_the_holder_renews_its_lease_on_the_bucket_so_that_it_does_not_lapse(
         assert dataclasses.replace(now, host="node-b").gone() is None  # not lapsed, seen from another host
 
 
+def test_a_small_object_read_while_it_is_replaced_reads_as_one_upload(s3_server):  # noqa: F811
+    """Arrow reads an object's size, then its bytes: beside a writer replacing a record with a
+    longer or a shorter one five times a second, single reads came back cut or padded with
+    zeros (7 of 300 here; a lease read so looks incomplete and is taken over)."""
+    study = RemoteDir(s3_server.s3_uri(s3_server.create_bucket(), "study"))
+    versions = [json.dumps({"version": "x" * n}).encode() for n in (10, 30)]
+    study.write_bytes("record.json", versions[0])
+    stop = threading.Event()
+
+    def replace_it() -> None:
+        k = 0
+        while not stop.wait(0.2):  # far more often than a lease is renewed (RENEW_S)
+            k += 1
+            study.write_bytes("record.json", versions[k % 2])
+
+    writer = threading.Thread(target=replace_it)
+    writer.start()
+    try:
+        reads = [study.read_bytes("record.json") for _ in range(300)]
+    finally:
+        stop.set()
+        writer.join()
+    assert [read for read in reads if read not in versions] == []
+    assert set(reads) == set(versions)  # the reads did overlap the replacements
+
+
 def test_of_two_writers_racing_for_a_lease_on_the_bucket_the_later_one_holds_it(
     s3_server,  # noqa: F811
     monkeypatch,
