@@ -117,7 +117,7 @@ tune:
   space: {}
 learners:
   bc: 5
-  dqn: 5
-  dqnrb: 10
-  ppo: 10
+  dqn: 10
+  dqnrb: 20
+  ppo: 21
   ppobc: 5

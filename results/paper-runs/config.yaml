@@ -118,8 +118,8 @@ tune:
 learners:
   bc: 5
   dqn: 10
-  dqnrb: 15
-  ppo: 20
+  dqnrb: 20
+  ppo: 21
   ppobc: 5
   dqn_sym: 3
   dqfd: 3
