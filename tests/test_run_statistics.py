@@ -2,6 +2,7 @@
 by hand, and the figures drawn from them."""
 
 import json
+from collections import OrderedDict
 
 import numpy as np
 import pytest
@@ -130,6 +131,33 @@ def test_summary_row_is_json_ready_and_uses_the_resamples_of_aggregate_ci():
     assert row["std"] == pytest.approx(matrix.mean(axis=0).std(ddof=1))
     assert (row["iqm"], row["iqm_ci_low"], row["iqm_ci_high"]) == aggregate_ci(matrix, "iqm", 1000, seed=4)
     assert (row["mean"], row["mean_ci_low"], row["mean_ci_high"]) == aggregate_ci(matrix, "mean", 1000, seed=4)
+
+
+def test_a_matrix_summarised_again_is_not_resampled_again_and_a_changed_cell_is(monkeypatch):
+    computed, summary = [], run_statistics._summary
+    monkeypatch.setattr(run_statistics, "_summary", lambda *args: computed.append(args) or summary(*args))
+    matrix = np.random.default_rng(8).normal(5, 2, size=(3, 40))
+    first = summarise_runs(matrix, samples=400, seed=1)
+    first["run_means"].append(99.0)  # a caller's edit of its row is its own
+    assert summarise_runs(matrix.copy(), samples=400, seed=1) == summarise_runs(matrix, samples=400, seed=1)
+    assert summarise_runs(matrix, samples=400, seed=1)["run_means"] == pytest.approx(matrix.mean(axis=1).tolist())
+    assert len(computed) == 1
+    matrix[2, 39] += 1.0
+    assert summarise_runs(matrix, samples=400, seed=1)["mean"] == pytest.approx(matrix.mean())
+    summarise_runs(matrix, samples=400, seed=2)
+    summarise_runs(matrix[:, :39], samples=400, seed=2)
+    assert len(computed) == 4
+
+
+def test_the_probability_of_improvement_of_many_runs_draws_many_resamples_at_once(monkeypatch):
+    # Its chunk holds (resamples, R_x * R_y) run-pair weights and (resamples, S) seed counts; sized
+    # by R_x * R_y * S instead, 20 runs a side on 500 seeds drew one resample at a time.
+    draws, counts = [], run_statistics._counts
+    monkeypatch.setattr(run_statistics, "_counts", lambda *args: draws.append(args[2]) or counts(*args))
+    x, y = np.random.default_rng(4).normal(size=(2, 20, 500))
+    probability_of_improvement(x, y, samples=1000)
+    per_chunk = run_statistics._CHUNK_CELLS // 500
+    assert sum(draws) == 3 * 1000 and max(draws) == per_chunk and len(draws) == 3 * -(-1000 // per_chunk)
 
 
 def _synthetic_pair(rng, runs=5, seeds=50, difference=1.0):
@@ -501,6 +529,7 @@ def test_every_bootstrap_runs_blas_on_one_thread_and_gives_the_caller_its_thread
         return counts(*args)
 
     monkeypatch.setattr(run_statistics, "_counts", spy)
+    monkeypatch.setattr(run_statistics, "_SUMMARIES", OrderedDict())  # a summary kept from before draws nothing
     rng = np.random.default_rng(3)
     x, y = rng.normal(20, 5, (4, 60)), rng.normal(19, 5, (3, 60))
     with threadpool_limits(2, user_api="blas"):

@@ -23,6 +23,9 @@ with BLAS on one thread (`_one_blas_thread`).
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 
@@ -42,6 +45,12 @@ _one_blas_thread = ThreadpoolController().wrap(limits=1, user_api="blas")
 up, and beside other work (a report next to a training, the tests' two processes) OpenBLAS's
 threads waiting for a core made them slower: a page-table build took 57 s of wall time with
 OpenBLAS's threads and 26 s with one, on two cores busy with training."""
+_SUMMARIES: OrderedDict[tuple, dict] = OrderedDict()
+"""summarise_runs' rows by (matrix digest, shape, samples, confidence, seed, chunk), the newest last: a
+report and the comparisons beside it summarise the same agents' matrices again (a study compared
+with itself, a report of a study the pages also compare), and each summary is a bootstrap."""
+_SUMMARIES_KEPT = 256
+_SUMMARIES_LOCK = threading.Lock()
 
 
 def as_score_matrix(values: ArrayLike, name: str = "scores") -> np.ndarray:
@@ -117,6 +126,22 @@ def summarise_runs(matrix: ArrayLike, samples: int = 10_000, confidence: float =
     run-averaged scores (0 for one seed); median of all scores. Raises as aggregate_ci."""
     matrix = as_score_matrix(matrix)
     _check_bootstrap(samples, confidence)
+    digest = hashlib.blake2b(matrix.tobytes(), digest_size=16).digest()
+    key = (digest, matrix.shape, samples, confidence, seed, _CHUNK_CELLS)  # the chunks decide the resamples
+    with _SUMMARIES_LOCK:
+        row = _SUMMARIES.get(key)
+        if row is not None:
+            _SUMMARIES.move_to_end(key)
+    if row is None:
+        row = _summary(matrix, samples, confidence, seed)
+        with _SUMMARIES_LOCK:
+            _SUMMARIES[key] = row
+            while len(_SUMMARIES) > _SUMMARIES_KEPT:
+                _SUMMARIES.popitem(last=False)
+    return {**row, "run_means": list(row["run_means"])}
+
+
+def _summary(matrix: np.ndarray, samples: int, confidence: float, seed: int) -> dict:
     estimates = _bootstrap_aggregates(matrix, samples, np.random.default_rng(seed), with_iqm=True)
     mean_low, mean_high = _percentile_interval(estimates["mean"], confidence)
     iqm_low, iqm_high = _percentile_interval(estimates["iqm"], confidence)
@@ -154,7 +179,8 @@ def probability_of_improvement(
     _check_bootstrap(samples, confidence)
     rng = np.random.default_rng(seed)
     estimates = []
-    for size in _chunk_sizes(samples, pairs.size):
+    # a chunk holds (size, R_x * R_y) pair weights and (size, S) seed counts, never a resampled pairs
+    for size in _chunk_sizes(samples, max(pairs.shape)):
         seed_counts = _counts(rng, x.shape[1], size)
         x_runs, y_runs = _counts(rng, x.shape[0], size), _counts(rng, y.shape[0], size)
         pair_weights = (x_runs[:, :, None] * y_runs[:, None, :]).reshape(size, -1)
