@@ -119,5 +119,5 @@ learners:
   bc: 5
   dqn: 10
   dqnrb: 20
-  ppo: 21
+  ppo: 35
   ppobc: 5
