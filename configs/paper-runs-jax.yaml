@@ -1,5 +1,5 @@
 # The paper's five learners on the compiled backend (issue 24): merge over configs/paper.yaml.
-# Independent runs of each as many as paper-runs.yaml trains (of PPO more: 35 to SB3's 31, as
+# Independent runs of each as many as paper-runs.yaml trains (of PPO more: 35 to SB3's 29, as
 # JAX runs take a minute), with the paper's settings, seeds and demonstrations, trained by JAX
 # instead of stable-baselines3 (bc has one backend, imitation's, and trains as in paper-runs.yaml).
 # Compared with question 1's SB3 study on the final seeds:

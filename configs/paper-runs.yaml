@@ -10,9 +10,9 @@ train:
   runs: 5
 learners:
   bc: 5
-  dqn: 10      # 10, 20 and 31 runs of dqn, dqnrb and ppo: with fewer, the backends' equivalence tests could not decide (docs/results/backends.md)
+  dqn: 10      # 10, 20 and 29 runs of dqn, dqnrb and ppo: with fewer, the backends' equivalence tests could not decide (docs/results/backends.md)
   dqnrb: 20
-  ppo: 31      # PPO's runs differ most (final-seed means 18.2 to 22.6)
+  ppo: 29      # PPO's runs differ most (final-seed means 18.2 to 22.6)
   ppobc: 5
   dqn_sym: 3    # beyond the paper
   dqfd: 3       # beyond the paper
