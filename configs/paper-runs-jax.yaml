@@ -13,5 +13,5 @@ learners:
   bc: 5
   dqn: 10      # 10, 20 and 35 runs of dqn, dqnrb and ppo: with fewer, the backends' equivalence tests could not decide (docs/results/backends.md)
   dqnrb: 20
-  ppo: 35      # PPO's runs differ most (final-seed means 18.2 to 22.6)
+  ppo: 35      # PPO's runs differ most (final-seed means 18.2 to 22.7)
   ppobc: 5

@@ -12,7 +12,7 @@ learners:
   bc: 5
   dqn: 10      # 10, 20 and 29 runs of dqn, dqnrb and ppo: with fewer, the backends' equivalence tests could not decide (docs/results/backends.md)
   dqnrb: 20
-  ppo: 29      # PPO's runs differ most (final-seed means 18.2 to 22.6)
+  ppo: 29      # PPO's runs differ most (final-seed means 18.2 to 22.7)
   ppobc: 5
   dqn_sym: 3    # beyond the paper
   dqfd: 3       # beyond the paper

@@ -119,7 +119,7 @@ learners:
   bc: 5
   dqn: 10
   dqnrb: 20
-  ppo: 21
+  ppo: 29
   ppobc: 5
   dqn_sym: 3
   dqfd: 3
