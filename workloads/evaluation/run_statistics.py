@@ -46,9 +46,9 @@ up, and beside other work (a report next to a training, the tests' two processes
 threads waiting for a core made them slower: a page-table build took 57 s of wall time with
 OpenBLAS's threads and 26 s with one, on two cores busy with training."""
 _SUMMARIES: OrderedDict[tuple, dict] = OrderedDict()
-"""summarise_runs' rows by (matrix digest, shape, samples, confidence, seed, chunk), the newest last: a
-report and the comparisons beside it summarise the same agents' matrices again (a study compared
-with itself, a report of a study the pages also compare), and each summary is a bootstrap."""
+"""summarise_runs' rows by (matrix digest, shape, samples, confidence, seed, chunk size), the
+newest last: a report and the comparisons beside it summarise the same agents' matrices again (a
+study compared with itself, a report of a study the pages also compare), and each is a bootstrap."""
 _SUMMARIES_KEPT = 256
 _SUMMARIES_LOCK = threading.Lock()
 
@@ -123,7 +123,8 @@ def summarise_runs(matrix: ArrayLike, samples: int = 10_000, confidence: float =
     n_runs, n_seeds; mean and iqm of all scores with their bootstrap intervals (mean_ci_low,
     mean_ci_high, iqm_ci_low, iqm_ci_high; both from the same resamples as aggregate_ci with this
     seed); run_means, each run's mean over the seeds; std, the standard deviation over seeds of the
-    run-averaged scores (0 for one seed); median of all scores. Raises as aggregate_ci."""
+    run-averaged scores (0 for one seed); median of all scores. Raises as aggregate_ci. A matrix
+    summarised again in the same process is not resampled again (_SUMMARIES)."""
     matrix = as_score_matrix(matrix)
     _check_bootstrap(samples, confidence)
     digest = hashlib.blake2b(matrix.tobytes(), digest_size=16).digest()
@@ -179,7 +180,7 @@ def probability_of_improvement(
     _check_bootstrap(samples, confidence)
     rng = np.random.default_rng(seed)
     estimates = []
-    # a chunk holds (size, R_x * R_y) pair weights and (size, S) seed counts, never a resampled pairs
+    # a chunk holds (size, R_x * R_y) pair weights and (size, S) seed counts, never a resampled copy of pairs
     for size in _chunk_sizes(samples, max(pairs.shape)):
         seed_counts = _counts(rng, x.shape[1], size)
         x_runs, y_runs = _counts(rng, x.shape[0], size), _counts(rng, y.shape[0], size)
