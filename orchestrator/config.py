@@ -146,6 +146,14 @@ class TuneSettings:
     runs_per_trial: int = 1
     """Learner targets: independent training runs per trial (seeds as in train.runs), scored by
     their mean so that the best trial is not the one whose single seed was lucky."""
+    select_top: int = 0
+    """Learner targets: after the trials, the best this many of those that trained the whole
+    budget are trained again with select_runs new seeds each, and the best mean over those runs
+    is the study's choice (the best single trial is flattered by its seed's luck); 0: the best
+    trial's own score decides."""
+    select_runs: int = 3
+    """Learner targets: new training runs of each trial select_top re-trains (runs 1.. of the
+    trial's seed, as train.runs numbers them: the trial itself was run 0)."""
     space: dict[str, typing.Any] = field(default_factory=dict)
     """Parameter -> {distribution: uniform|loguniform|int|int_log|categorical, low, high | choices}."""
 
@@ -160,7 +168,11 @@ class TuneSettings:
             "eval_freq",
             "grace_period",
             "runs_per_trial",
+            "select_runs",
         )
+        at_least(self, 0, "select_top")
+        at_most(self, MAX_TRIALS, "select_top")
+        at_most(self, MAX_RUNS, "select_runs")
         at_least(self, 2, "reduction_factor")
         at_most(self, MAX_TRIALS, "trials")
         at_most(self, MAX_CONCURRENCY, "concurrency")

@@ -25,9 +25,12 @@ from orchestrator.train_runs import job_from_config
 from workloads.evaluation import figures
 from workloads.evaluation.run_statistics import compare_runs_paired
 from workloads.learners import registry
+from workloads.learners.train_settings import run_seed
 from workloads.run_layout import (
     BEST_SETTINGS_FILE,
     HELD_OUT_FILE,
+    SELECTION_DIR,
+    SELECTION_FILE,
     SUMMARY_FILE,
     TRIALS_FILE,
     TUNING_STORAGE_DIR,
@@ -71,6 +74,16 @@ class Parameter:
     high: float | None = None
     choices: tuple | None = None
 
+    @property
+    def encoded(self) -> bool:
+        """A categorical of non-scalar choices (network widths): searched as the index of a
+        choice, since Optuna's categoricals hold only scalars; `value` turns it back."""
+        return self.distribution == "categorical" and any(isinstance(c, (list, dict)) for c in self.choices)
+
+    def value(self, sampled):
+        """The setting a sampled value stands for (the choice at an index, for `encoded`)."""
+        return self.choices[int(sampled)] if self.encoded else _plain(sampled)
+
     def ends(self) -> dict[str, object]:
         """{'low': .., 'high': ..} (whole numbers for int distributions), or {'choices[i]': ..}."""
         if self.distribution == "categorical":
@@ -89,7 +102,12 @@ class Parameter:
             return tune.randint(int(self.low), int(self.high) + 1)
         if self.distribution == "int_log":
             return tune.lograndint(int(self.low), int(self.high) + 1)
-        return tune.choice(list(self.choices))
+        return tune.choice(list(range(len(self.choices))) if self.encoded else list(self.choices))
+
+
+def decode(parameters: list[Parameter], sampled: dict) -> dict:
+    """The settings a trial's sampled values stand for, one entry per parameter."""
+    return {p.name: p.value(sampled[p.name]) for p in parameters if p.name in sampled}
 
 
 def parse_space(target: str, space: dict, where: str = "tune.space") -> list[Parameter]:
@@ -261,21 +279,35 @@ def _ga_trial(params: dict, config: ExperimentConfig) -> None:
     tune.report({**outcome, "trial_wall_s": time.perf_counter() - started, "timesteps": 1})
 
 
-def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstrations, bc_runs) -> None:
+def trial_job(config: ExperimentConfig, run_dir: Path, settings, run: int, **fields):
+    """The training job of a trial's (or a selection's) run `run`: the study's train seeds,
+    evaluated and kept-best on the tuning seeds, so that no score of a study was measured on
+    the eval seeds the study's own runs keep their best on, nor on the final seeds."""
+    return replace(
+        job_from_config(config, run_dir, settings, run=run, timesteps=config.tune.timesteps, **fields),
+        eval_seeds=config.tuning_seeds,
+    )
+
+
+def _learner_trial(
+    params: dict, target: str, config: ExperimentConfig, parameters: list[Parameter], demonstrations, bc_runs
+) -> None:
     """One trial: `tune.runs_per_trial` runs of the target with these settings, scored by the
-    mean of their kept models' eval returns. With one run, every evaluation is reported (ASHA
-    compares trials at equal steps); with several, the running mean after each run, at
-    `timesteps` = runs done x the budget (ASHA compares trials at equal numbers of runs)."""
+    mean of their kept models' returns on the tuning seeds. With one run, every evaluation is
+    reported (ASHA compares trials at equal steps); with several, the running mean after each
+    run, at `timesteps` = runs done x the budget (ASHA compares trials at equal numbers of runs).
+    The last report says how long the trainer took (`train_s`, its programs' compilation
+    `compile_s` among it) and what came before it in the trial (`setup_s`: the BC runs pulled)."""
     from ray import tune
 
+    started = time.perf_counter()
     trial_dir = Path(tune.get_context().get_trial_dir())
     # This node's copies of the BC runs (on object storage, pulled into its cache).
     bc_runs = [run.pull() for run in bc_runs] if bc_runs else bc_runs
     spec = registry.get(target)
     runs = config.tune.runs_per_trial
     budget = config.tune.timesteps
-    settings = trial_settings(config, target, params)
-    started = time.perf_counter()
+    settings = trial_settings(config, target, decode(parameters, params))
 
     def report(update: dict) -> None:
         if runs == 1 and update.get("eval_return") is not None and not update.get("done"):
@@ -287,19 +319,23 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
                 }
             )
 
-    scores, seeds = [], []
+    scores, seeds, train_s, compile_s = [], [], 0.0, 0.0
+    setup_s = time.perf_counter() - started
     for k in range(runs):
-        job = job_from_config(
+        job = trial_job(
             config,
             run_path(trial_dir, target, k) if runs > 1 else trial_dir / target,
             settings,
-            run=k,
+            k,
             demonstrations=demonstrations,
             bc_policy=bc_runs[k] if bc_runs else None,
             progress=report,
-            timesteps=budget,
         )
-        scores.append(spec.trainer(spec.backend_for(job.settings.backend))(job)["kept_eval_return"])
+        trained = time.perf_counter()
+        metrics = spec.trainer(spec.backend_for(job.settings.backend))(job)
+        train_s += time.perf_counter() - trained
+        compile_s += metrics.get("compile_s", 0.0)
+        scores.append(metrics["kept_eval_return"])
         seeds.append(job.settings.seed)
         last = k == runs - 1
         tune.report(
@@ -309,14 +345,19 @@ def _learner_trial(params: dict, target: str, config: ExperimentConfig, demonstr
                 "trial_wall_s": time.perf_counter() - started,
                 "runs_scored": len(scores),
                 "run_seeds": list(seeds),
+                "train_s": train_s,
+                "compile_s": compile_s,
+                "setup_s": setup_s,
             }
         )
 
 
 def study_bc_runs(config: ExperimentConfig, out_dir: RunDir, demonstrations) -> list[TrainingRun]:
-    """The BC policies the trials of a study start from (run k of a trial from BC run k),
-    trained once into out_dir/bc/run-<k>/ for all trials (each trial pulls them)."""
-    runs = [out_dir.run("bc", k) for k in range(config.tune.runs_per_trial)]
+    """The BC policies the trials of a study start from (run k of a trial from BC run k, and of
+    a re-trained best trial too), trained once into out_dir/bc/run-<k>/ for all trials (each
+    trial pulls them)."""
+    count = max(config.tune.runs_per_trial, config.tune.select_runs + 1 if config.tune.select_top else 0)
+    runs = [out_dir.run("bc", k) for k in range(count)]
     for k, run in enumerate(runs):
         if run.finished():
             continue
@@ -325,6 +366,82 @@ def study_bc_runs(config: ExperimentConfig, out_dir: RunDir, demonstrations) -> 
         registry.get("bc").train(replace(job, checkpoint_published=run.checkpoint_published))
         run.push_finished()
     return runs
+
+
+def _selection_run(
+    target: str, config: ExperimentConfig, run: TrainingRun, params: dict, k: int, demonstrations, bc_run
+) -> float:
+    """Run k of a best trial's settings trained again (or read, when it finished before): its
+    kept model's return on the tuning seeds."""
+    if not run.finished():
+        spec = registry.get(target)
+        job = trial_job(
+            config,
+            run.pull(),
+            trial_settings(config, target, params),
+            k,
+            demonstrations=demonstrations,
+            bc_policy=bc_run.pull() if bc_run is not None else None,
+        )
+        spec.trainer(spec.backend_for(job.settings.backend))(job)
+        run.push_finished()
+    return float(run.metrics()["kept_eval_return"])
+
+
+def select_best(
+    target: str, config: ExperimentConfig, place: RunDir, rows: list[dict], demonstrations, bc_runs
+) -> list[dict]:
+    """Train the best tune.select_top trials that ran the whole budget again, select_runs new
+    seeds each (runs 1.. of the study's seed), as Ray tasks at most tune.concurrency at once;
+    runs finished before are read, not trained. Rows (trial_id, run, seed, score) of
+    selection.parquet, the trials' own runs (run 0) among them."""
+    import ray
+    from tqdm import tqdm
+
+    whole = [r for r in rows if r["status"] == "finished" and not math.isnan(r["score"])]
+    best = sorted(whole, key=lambda r: -r["score"])[: config.tune.select_top]
+    plan = [(row, k) for row in best for k in range(1, config.tune.select_runs + 1)]
+    task = ray.remote(num_cpus=1, max_retries=1)(_selection_run)
+    shared = ray.put(demonstrations)
+    pending, scores = {}, {}
+    with tqdm(total=len(plan), desc=f"re-training the best {len(best)} {target} trials", unit="run") as bar:
+        while plan or pending:
+            while plan and len(pending) < config.tune.concurrency:
+                row, k = plan.pop(0)
+                run = place.child(SELECTION_DIR, row["trial_id"]).run(target, k)
+                bc_run = bc_runs[k] if bc_runs else None
+                ref = task.remote(target, config, run, row["params"], k, shared, bc_run)
+                pending[ref] = (row["trial_id"], k)
+            done, _ = ray.wait(list(pending), num_returns=1)
+            scores[pending.pop(done[0])] = ray.get(done[0])
+            bar.update(1)
+    seed = config.train.seed
+    return [
+        {"trial_id": row["trial_id"], "run": 0, "seed": run_seed(seed, 0), "score": row["score"]} for row in best
+    ] + [
+        {"trial_id": trial, "run": k, "seed": run_seed(seed, k), "score": score}
+        for (trial, k), score in sorted(scores.items())
+    ]
+
+
+def selection_outcome(rows: list[dict], selection: list[dict]) -> dict:
+    """The re-trained trial with the best mean over its new runs (run 0, the trial itself, not
+    counted), and how much the best single trial was flattered: its score minus its new runs'
+    mean."""
+    new = [r for r in selection if r["run"] > 0]
+    means = {t: float(np.mean([r["score"] for r in new if r["trial_id"] == t])) for t in {r["trial_id"] for r in new}}
+    chosen = max(means, key=lambda t: (means[t], t))
+    single = max((r for r in selection if r["run"] == 0), key=lambda r: r["score"])
+    return {
+        "trial_id": chosen,
+        "mean": means[chosen],
+        "runs": sum(r["trial_id"] == chosen for r in new),
+        "candidates": len(means),
+        "best_single_trial": single["trial_id"],
+        "best_single_score": single["score"],
+        "best_single_retrained_mean": means[single["trial_id"]],
+        "flattering": single["score"] - means[single["trial_id"]],
+    }
 
 
 def run_tuning_study(
@@ -399,8 +516,18 @@ def _study_into(
             if study.exists():
                 raise UserError(f"{study} holds a study already; pass --resume to continue it, or another --out")
             tuner = _new_tuner(trainable, scheduler, parameters, storage, config, trials, concurrency)
+        fitting = time.perf_counter()
         results = tuner.fit()
-    summary = write_outputs(target, config, out_dir, results, [p.name for p in parameters])
+        fit_wall_s = time.perf_counter() - fitting
+        rows = trial_rows(target, config, results, parameters)
+        names = [p.name for p in parameters]
+        selection = None
+        if target != "ga" and config.tune.select_top:
+            bc_runs = study_bc_runs(config, place, demonstrations) if registry.get(target).starts_from_bc else None
+            selection = select_best(target, config, place, _with_params(rows, names), demonstrations, bc_runs)
+    summary = write_outputs(target, config, out_dir, results, rows, names, selection)
+    summary = _with_fit_cost(summary, rows, fit_wall_s, concurrency or config.tune.concurrency, resume)
+    (out_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     place.push(skip=(TUNING_STORAGE_DIR, "bc"))
     return summary
 
@@ -416,7 +543,12 @@ def _trainable(target: str, config: ExperimentConfig, place: RunDir, demonstrati
     # The BC start does not depend on the target's parameters: trained once for all trials.
     bc_runs = study_bc_runs(config, place, demonstrations) if registry.get(target).starts_from_bc else None
     trainable = tune.with_parameters(
-        _learner_trial, target=target, config=config, demonstrations=demonstrations, bc_runs=bc_runs
+        _learner_trial,
+        target=target,
+        config=config,
+        parameters=parse_space(target, config.tune.space),
+        demonstrations=demonstrations,
+        bc_runs=bc_runs,
     )
     scheduler = ASHAScheduler(
         time_attr="timesteps",
@@ -481,44 +613,118 @@ def _check_state_complete(study: RunDir) -> None:
     )
 
 
-def write_outputs(target: str, config: ExperimentConfig, out_dir: Path, results, names: list[str]) -> dict:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
+def trial_rows(target: str, config: ExperimentConfig, results, parameters: list[Parameter]) -> list[dict]:
+    """One row a trial, in the order they finished: its settings (param_<name>), score, budget
+    reached, status, timings (Ray's wall seconds; the trainer's and the setup before it, for a
+    learner), runs and their seeds."""
     rows = []
     for result in results:
         metrics = result.metrics or {}
+        values = decode(parameters, result.config or {})
         rows.append(
             {
                 "trial_id": metrics.get("trial_id", str(result.path).rsplit("/", 1)[-1]),
-                **{f"param_{n}": _plain(result.config.get(n)) for n in names},
+                **{f"param_{p.name}": values.get(p.name) for p in parameters},
                 "score": float(metrics["score"]) if "score" in metrics else math.nan,
                 "timesteps": int(metrics.get("timesteps", 0)),
                 "status": "error"
                 if result.error
                 else ("stopped early" if _stopped_early(result, config, target) else "finished"),
                 "wall_s": float(metrics.get("time_total_s", math.nan)),
+                "train_s": float(metrics.get("train_s", math.nan)),
+                "compile_s": float(metrics.get("compile_s", math.nan)),
+                "setup_s": float(metrics.get("setup_s", math.nan)),
                 "finished_at": float(metrics.get("timestamp", math.nan)),
                 "runs_scored": int(metrics.get("runs_scored", 1 if "score" in metrics else 0)),
                 "run_seeds": [int(x) for x in metrics.get("run_seeds", [])],
             }
         )
     rows.sort(key=lambda r: (math.isnan(r["finished_at"]), r["finished_at"]))
+    return rows
+
+
+def _with_params(rows: list[dict], names: list[str]) -> list[dict]:
+    return [{**row, "params": {n: row[f"param_{n}"] for n in names}} for row in rows]
+
+
+def write_outputs(
+    target: str, config: ExperimentConfig, out_dir: Path, results, rows: list[dict], names: list[str], selection=None
+) -> dict:
+    """trials.parquet, best.yaml, the figures and summary.json of a finished study (and
+    selection.parquet when its best trials were trained again: the best mean of those decides)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     pq.write_table(pa.Table.from_pylist(rows), out_dir / TRIALS_FILE)
     scored = [r for r in rows if not math.isnan(r["score"]) and r["status"] != "error"]
     if not scored:
         raise UserError(f"no trial of the {target} study produced a score; see {out_dir / TUNING_STORAGE_DIR}")
     best = max(scored, key=lambda r: r["score"])
+    chosen = selection_outcome(rows, selection) if selection else None
+    if chosen is not None:
+        pq.write_table(pa.Table.from_pylist(selection), out_dir / SELECTION_FILE)
+        best = next(r for r in rows if r["trial_id"] == chosen["trial_id"])
     values = {n: best[f"param_{n}"] for n in names}
     if target == "ga":
         tuned = ga_config_within_budget(config.ga, values, config.tune.evaluations_per_seed)
         values = {**values, "generations": tuned.generations}
-    averaged = f", the mean of {best['runs_scored']} training runs" if target != "ga" else ""
+    if chosen is not None:
+        how = f"trial {best['trial_id']}: mean {chosen['mean']:.4f} of {chosen['runs']} new training runs"
+    else:
+        averaged = f", the mean of {best['runs_scored']} training runs" if target != "ga" else ""
+        how = f"score {best['score']:.4f}{averaged}"
     (out_dir / BEST_SETTINGS_FILE).write_text(
-        f"# Best {target} settings of the study in {out_dir} (score {best['score']:.4f}{averaged}).\n"
+        f"# Best {target} settings of this study ({how}).\n"
         + yaml.safe_dump(_fragment(target, values), sort_keys=False)
     )
+    _study_figures(target, out_dir, rows, names)
+    summary = {
+        "target": target,
+        "trials": len(rows),
+        "best_score": best["score"],
+        "best": values,
+        "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
+        "parameter_importance": parameter_importance(rows, names),
+        **_costs(rows),
+    }
+    if chosen is not None:
+        summary["selection"] = chosen
+    if target == "ga":
+        summary["rule_based_score"] = next(
+            (float(r.metrics["rule_based_score"]) for r in results if r.metrics and "rule_based_score" in r.metrics),
+            None,
+        )
+    (out_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
 
+
+def _with_fit_cost(summary: dict, rows: list[dict], fit_wall_s: float, concurrency: int, resumed: bool) -> dict:
+    """The study's wall seconds, and the share of its worker-seconds (concurrency x wall) that
+    was not training, Ray's actor starts and the compilations included; for a study resumed,
+    only its last leg's wall is known, so no share is given."""
+    learning = float(np.nansum([r["train_s"] - np.nan_to_num(r["compile_s"]) for r in rows]))
+    share = None if resumed or not learning else 1 - learning / (concurrency * fit_wall_s)
+    return {**summary, "fit_wall_s": fit_wall_s, "concurrency": concurrency, "fit_overhead_share": share}
+
+
+def _costs(rows: list[dict]) -> dict:
+    """What the trials cost: Ray's seconds of them all, the trainers' share, and the share of a
+    finished trial that was not training (its start, imports, compilation), median and largest."""
+    timed = [r for r in rows if not math.isnan(r["train_s"]) and r["wall_s"] > 0]
+    if not timed:
+        return {"trials_wall_s": float(np.nansum([r["wall_s"] for r in rows]))}
+    overheads = [
+        1 - (r["train_s"] - np.nan_to_num(r["compile_s"])) / r["wall_s"] for r in timed if r["status"] == "finished"
+    ]
+    return {
+        "trials_wall_s": float(sum(r["wall_s"] for r in timed)),
+        "trials_train_s": float(sum(r["train_s"] for r in timed)),
+        "overhead_share_max": float(max(overheads)) if overheads else math.nan,
+        "overhead_share_median": float(np.median(overheads)) if overheads else math.nan,
+    }
+
+
+def _study_figures(target: str, out_dir: Path, rows: list[dict], names: list[str]) -> None:
     figures.save_figure(
         figures.optimisation_history_figure([r["score"] for r in rows], f"{target} study"),
         out_dir / "optimisation_history",
@@ -528,21 +734,6 @@ def write_outputs(target: str, config: ExperimentConfig, out_dir: Path, results,
         figures.save_figure(
             figures.parameter_importance_figure(importances, f"{target} study"), out_dir / "parameter_importance"
         )
-    summary = {
-        "target": target,
-        "trials": len(rows),
-        "best_score": best["score"],
-        "best": values,
-        "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
-        "parameter_importance": importances,
-    }
-    if target == "ga":
-        summary["rule_based_score"] = next(
-            (float(r.metrics["rule_based_score"]) for r in results if r.metrics and "rule_based_score" in r.metrics),
-            None,
-        )
-    (out_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
 
 
 def _stopped_early(result, config: ExperimentConfig, target: str) -> bool:
@@ -560,10 +751,11 @@ def parameter_importance(rows: list[dict], names: list[str]) -> dict[str, float]
         return {}
     study = optuna.create_study(direction="maximize")
     for row in scored:
-        params = {n: row[f"param_{n}"] for n in names}
+        # A network width (a list) is one of a few choices, as a category.
+        params = {n: _category(row[f"param_{n}"]) for n in names}
         distributions = {}
         for n, v in params.items():
-            values = [r[f"param_{n}"] for r in scored]
+            values = [_category(r[f"param_{n}"]) for r in scored]
             if isinstance(v, (bool, str)):
                 distributions[n] = optuna.distributions.CategoricalDistribution(sorted(set(values), key=str))
             else:
@@ -578,6 +770,10 @@ def parameter_importance(rows: list[dict], names: list[str]) -> dict[str, float]
         return {k: float(v) for k, v in optuna.importance.get_param_importances(study, evaluator=evaluator).items()}
     except (RuntimeError, ValueError):
         return {}
+
+
+def _category(value):
+    return str(value) if isinstance(value, (list, tuple, dict)) else value
 
 
 def compare_ga_on_held_out(config: ExperimentConfig, tuned: dict, seeds, out_dir: str | Path | None = None) -> dict:

@@ -39,6 +39,7 @@ def test_shipped_study_configs_have_valid_spaces():
         ("dqn", "configs/tune-dqn-quick.yaml"),
         ("bcpi", "configs/tune-bcpi.yaml"),
         ("bcpi", "configs/tune-bcpi-quick.yaml"),
+        *((target, f"configs/tune-{target}-q7.yaml") for target in ("bc", "dqn", "dqnrb", "ppo", "ppobc")),
     ]:
         parameters = parse_space(target, load_config(path).tune.space)
         assert parameters and {p.distribution for p in parameters} <= {
@@ -60,7 +61,8 @@ def test_shipped_study_configs_have_valid_spaces():
         ("ga", {"elitism": {"distribution": "int", "low": 0.5, "high": 3}}, "whole-number bounds"),
         ("ga", {"mutation": {"distribution": "categorical"}}, "needs a non-empty list of choices"),
         ("ga", {"elitism": {"distribution": "normal", "low": 0, "high": 3}}, "'normal' is not one of"),
-        ("dqn", {"net_arch": {"distribution": "categorical", "choices": [[64]]}}, "not a parameter of dqn"),
+        ("ppobc", {"pi_arch": {"distribution": "categorical", "choices": [[64]]}}, "not a parameter of ppobc"),
+        ("dqn", {"horizon_as_termination": {"distribution": "categorical", "choices": [True]}}, "not a parameter"),
         ("sac", {"x": {}}, "unknown tuning target 'sac'"),
     ],
 )

@@ -106,6 +106,10 @@ TUNING_STUDY_NAME = "study"
 TRIALS_FILE = "trials.parquet"
 BEST_SETTINGS_FILE = "best.yaml"
 HELD_OUT_FILE = "held_out.json"
+SELECTION_DIR = "selection"
+"""In a learner study: the re-trained runs of its best trials, selection/<trial id>/<learner>/run-<k>/."""
+SELECTION_FILE = "selection.parquet"
+"""In a learner study: one row a re-trained run of a best trial (trial id, run, seed, score)."""
 
 FILE_NAMES = (
     CONFIG_FILE,
@@ -128,6 +132,7 @@ FILE_NAMES = (
     TRIALS_FILE,
     BEST_SETTINGS_FILE,
     HELD_OUT_FILE,
+    SELECTION_FILE,
     EXPORT_FILE,
     DEMO_SUMMARY_FILE,
     DEMO_EPISODES_FILE,

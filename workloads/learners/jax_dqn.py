@@ -88,7 +88,7 @@ from jax.flatten_util import ravel_pytree  # noqa: E402
 from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE  # noqa: E402
-from envs.settings import above_zero, probability  # noqa: E402
+from envs.settings import probability  # noqa: E402
 from workloads.learners import jax_arrays  # noqa: E402
 from workloads.learners.jax_arrays import CompiledLearner, JaxAgent, core_returns, save_state, state_arrays  # noqa: E402
 from workloads.learners.jax_ppo import clip_by_global_norm_like_torch  # noqa: E402
@@ -130,13 +130,10 @@ class DQNConfig(DQNSettings):
 
     tau: float = 1.0
     """Soft update coefficient of the target network (1: a copy every target_update_interval steps)."""
-    max_grad_norm: float = 10.0
-    """Global norm the gradients are clipped to."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         probability(self, "tau")
-        above_zero(self, "max_grad_norm")
 
     @classmethod
     def from_settings(cls, settings: Any) -> DQNConfig:

@@ -91,7 +91,6 @@ class PPOConfig(PPOSettings):
     of SB3 2.2's PPO that the project leaves at SB3's defaults; `from_settings` reads them
     from a PPOSettings or any object or mapping with these names."""
 
-    max_grad_norm: float = 0.5
     clip_range_vf: float | None = None
     normalize_advantage: bool = True
     target_kl: float | None = None

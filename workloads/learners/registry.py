@@ -27,8 +27,8 @@ POLICY_STATE = "policy_state"
 """Artifact kind: a torch state dict of imitation's FeedForward32Policy (`bc_policy.pt`), loaded with weights_only."""
 ARTIFACT_KINDS = (SB3_ZIP, POLICY_STATE)
 BUDGET_UNITS = ("env step", "plant step", "epoch")
-# Network shapes are not searched: a warm start needs BC's shape, and they change the artifact.
-UNTUNABLE = ("net_arch", "pi_arch", "vf_arch", "horizon_as_termination")
+# Not a hyperparameter: which question a run answers (the published code's episode flags).
+UNTUNABLE = ("horizon_as_termination",)
 REFERENCE_BACKEND = "sb3"
 """The backend every learner has, its `train`: stable-baselines3 and the torch code built on its
 policies (imitation's BC, bcpi), what the paper ran."""
@@ -136,6 +136,9 @@ class LearnerSpec:
     a config ('train.bc.batch_size'), when settings that each pass their own checks cannot train
     together on `budget` (in budget_unit), or on `transitions` demonstration transitions when that
     is not None; called before anything is written, so that no run starts that must fail."""
+    untunable: tuple[str, ...] = ()
+    """Settings of its own section a tuning study may not search, e.g. ppobc's pi_arch: its
+    policy network is the BC network it starts from, so its shape is BC's."""
     other_backends: Mapping[str, EntryPoint | str | Callable] = field(default_factory=dict, hash=False)
     """Its backends besides the reference one: backend name (one of BACKENDS) -> its train
     function, as `train`; `backends` lists them all."""
@@ -210,7 +213,8 @@ class LearnerSpec:
             self.check(train_settings, self.budget_of(train_settings, timesteps), transitions)
 
     def tunable_parameters(self) -> list[str]:
-        return [f.name for f in dataclasses.fields(self.settings_class) if f.name not in UNTUNABLE]
+        refused = (*UNTUNABLE, *self.untunable)
+        return [f.name for f in dataclasses.fields(self.settings_class) if f.name not in refused]
 
 
 def _entry_point(target, learner: str, backend: str) -> EntryPoint:

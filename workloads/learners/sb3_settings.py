@@ -47,6 +47,8 @@ class DQNSettings:
     """Epsilon of the epsilon-greedy policy at the first step."""
     exploration_final_eps: float = 0.05
     """Epsilon once exploration_fraction of the budget has passed, to the end."""
+    max_grad_norm: float = 10.0
+    """Global norm the gradients are clipped to (SB3 2.2's default for DQN)."""
     net_arch: tuple[int, ...] = (64, 64)
     """Hidden layers of the Q-network."""
     horizon_as_termination: bool = False
@@ -61,7 +63,7 @@ class DQNSettings:
         at_most(self, MAX_BATCH_SIZE, "batch_size")
         at_most(self, MAX_GRADIENT_STEPS, "gradient_steps")
         layer_sizes(self, "net_arch", MAX_LAYERS, MAX_LAYER_WIDTH)
-        above_zero(self, "learning_rate")
+        above_zero(self, "learning_rate", "max_grad_norm")
         at_least(self, 0, "learning_starts")
         probability(self, "gamma", "exploration_fraction", "exploration_initial_eps", "exploration_final_eps")
 
@@ -94,6 +96,8 @@ class PPOSettings:
     """Weight of the entropy bonus in the loss (the paper's 0.01; SB3's default is 0)."""
     vf_coef: float = 0.5
     """Weight of the value loss in the loss."""
+    max_grad_norm: float = 0.5
+    """Global norm the gradients are clipped to (SB3 2.2's default for PPO)."""
     pi_arch: tuple[int, ...] = (32, 32)
     """Hidden layers of the policy network (BC's default policy has the same)."""
     vf_arch: tuple[int, ...] = (32, 32)
@@ -114,7 +118,7 @@ class PPOSettings:
         at_most(self, MAX_EPOCHS, "n_epochs")
         layer_sizes(self, "pi_arch", MAX_LAYERS, MAX_LAYER_WIDTH)
         layer_sizes(self, "vf_arch", MAX_LAYERS, MAX_LAYER_WIDTH)
-        above_zero(self, "learning_rate")
+        above_zero(self, "learning_rate", "max_grad_norm")
         probability(self, "gamma", "gae_lambda", "clip_range")
         at_least(self, 0, "ent_coef", "vf_coef")
 
@@ -223,6 +227,7 @@ registry.register(
         starts_from_bc=True,
         paper=True,
         tunable=True,
+        untunable=("pi_arch",),
         check=check_ppo,
     )
 )

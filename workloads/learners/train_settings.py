@@ -187,4 +187,19 @@ def deciding_settings(train: Mapping[str, object], learner: str) -> dict:
             return value != registry.REFERENCE_BACKEND and value in backends
         return key not in NOT_DECIDING_A_RUN and key not in ignored
 
-    return {key: value for key, value in train.items() if decides(key, value)}
+    return {
+        key: _with_defaults(known[key], value) if key in known else value
+        for key, value in train.items()
+        if decides(key, value)
+    }
+
+
+def _with_defaults(section: type, value):
+    """A section given as plain data with its class's defaults for the fields it lacks: a record
+    written before a field existed (max_grad_norm) reads as trained with that field's default,
+    which is what the code of its time used."""
+    if not isinstance(value, Mapping):
+        return value
+    defaults = {f.name: f.default for f in dataclasses.fields(section) if f.default is not dataclasses.MISSING}
+    plain = {name: list(v) if isinstance(v, tuple) else v for name, v in defaults.items()}
+    return {**plain, **value}
