@@ -20,9 +20,19 @@ from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import load_demonstrations
-from orchestrator.tuning import parse_space, run_tuning_study, study_searcher, targets
+from orchestrator.tuning import (
+    Parameter,
+    decode,
+    parse_space,
+    run_tuning_study,
+    selection_outcome,
+    study_searcher,
+    targets,
+    trial_job,
+)
 from workloads.evaluation.run_statistics import VERDICTS, compare_runs_paired
 from workloads.learners import registry
+from workloads.learners.train_settings import deciding_settings, run_seed
 from workloads.search.ga import GAConfig, run_ga
 from workloads.search.objectives import ga_config_within_budget
 
@@ -69,6 +79,46 @@ def test_shipped_study_configs_have_valid_spaces():
 def test_bad_spaces_are_refused_naming_the_field(target, space, message):
     with pytest.raises(UserError, match=message.replace("(", r"\(")):
         parse_space(target, space)
+
+
+def test_a_network_width_is_searched_as_the_index_of_its_choice():
+    (width,) = parse_space("ppo", {"pi_arch": {"distribution": "categorical", "choices": [[32, 32], [256, 256]]}})
+    assert width.encoded
+    assert width.to_tune().categories == [0, 1]
+    assert decode([width], {"pi_arch": 1}) == {"pi_arch": [256, 256]}
+    scalar = Parameter("n_steps", "categorical", choices=(256, 512))
+    assert not scalar.encoded and scalar.to_tune().categories == [256, 512]
+    assert decode([scalar], {"n_steps": np.int64(512)}) == {"n_steps": 512}
+
+
+def test_a_trial_is_evaluated_on_the_tuning_seeds_not_the_eval_seeds(tmp_path):
+    config = load_config(["configs/quick.yaml", "tests/tiny.yaml", "tests/tune-tiny.yaml"])
+    job = trial_job(config, tmp_path, config.train, 0)
+    assert job.eval_seeds == config.tuning_seeds
+    assert not set(job.eval_seeds) & set(config.eval_seeds)
+    assert job.budget == config.tune.timesteps
+
+
+def test_the_selection_takes_the_best_mean_of_new_runs_and_measures_the_flattering():
+    selection = [
+        {"trial_id": "lucky", "run": 0, "seed": 0, "score": 30.0},
+        {"trial_id": "steady", "run": 0, "seed": 0, "score": 25.0},
+        {"trial_id": "lucky", "run": 1, "seed": 7, "score": 20.0},
+        {"trial_id": "lucky", "run": 2, "seed": 8, "score": 22.0},
+        {"trial_id": "steady", "run": 1, "seed": 7, "score": 24.0},
+        {"trial_id": "steady", "run": 2, "seed": 8, "score": 26.0},
+    ]
+    outcome = selection_outcome([], selection)
+    assert outcome["trial_id"] == "steady" and outcome["mean"] == 25.0 and outcome["runs"] == 2
+    assert outcome["best_single_trial"] == "lucky"
+    assert outcome["flattering"] == pytest.approx(30.0 - 21.0)
+
+
+def test_a_run_recorded_before_max_grad_norm_existed_reads_as_trained_with_its_default():
+    today = {"timesteps": 1000, "ppo": {"learning_rate": 3e-4, "max_grad_norm": 0.5}}
+    before = {"timesteps": 1000, "ppo": {"learning_rate": 3e-4}}
+    assert deciding_settings(before, "ppo") == deciding_settings(today, "ppo")
+    assert deciding_settings({**today, "ppo": {"max_grad_norm": 0.9}}, "ppo") != deciding_settings(before, "ppo")
 
 
 def test_a_bigger_population_is_not_a_free_win():
@@ -210,10 +260,30 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     for trial in trials:
         (trial_dir,) = [d for d in trial_dirs if trial["trial_id"] in d.name]
         assert (trial_dir / "dqn" / "metrics.json").is_file() == (trial["status"] == "finished"), trial
-    assert set(yaml.safe_load((tmp_path / "study" / "best.yaml").read_text())["train"]["dqn"]) == {
-        "learning_rate",
-        "exploration_fraction",
+    best = yaml.safe_load((tmp_path / "study" / "best.yaml").read_text())["train"]["dqn"]
+    assert set(best) == {"learning_rate", "exploration_fraction"}
+    # The finished trials trained again with one new seed; the best new mean decides.
+    finished = {t["trial_id"]: t for t in trials if t["status"] == "finished"}
+    selection = pq.read_table(tmp_path / "study" / "selection.parquet").to_pylist()
+    assert {(r["trial_id"], r["run"]) for r in selection} == {(t, k) for t in finished for k in (0, 1)}
+    assert all(r["seed"] == run_seed(config.train.seed, r["run"]) for r in selection)
+    assert {r["trial_id"]: r["score"] for r in selection if r["run"] == 0} == {
+        t: row["score"] for t, row in finished.items()
     }
+    new = {r["trial_id"]: r["score"] for r in selection if r["run"] == 1}
+    for trial_id, score in new.items():
+        metrics = json.loads(
+            (tmp_path / "study" / "selection" / trial_id / "dqn" / "run-1" / "metrics.json").read_text()
+        )
+        assert metrics["kept_eval_return"] == score
+    chosen = summary["selection"]
+    assert new[chosen["trial_id"]] == max(new.values()) == chosen["mean"]
+    assert best == {
+        "learning_rate": finished[chosen["trial_id"]]["param_learning_rate"],
+        "exploration_fraction": finished[chosen["trial_id"]]["param_exploration_fraction"],
+    }
+    single = max(finished.values(), key=lambda t: t["score"])
+    assert chosen["flattering"] == pytest.approx(single["score"] - new[single["trial_id"]])
 
 
 def test_the_command_line_offers_every_tuning_target():
