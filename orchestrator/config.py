@@ -220,6 +220,11 @@ class ExperimentConfig:
     """What `evodemo run` trains, benchmarks and reports: learner -> its number of runs (e.g.
     {bc: 5, dqfd: 3}); empty: the paper's five with train.runs each. A learner that starts from
     BC gets as many BC runs as it needs. `evodemo train --algo` ignores it."""
+    learner_settings: dict[str, dict[str, typing.Any]] = field(default_factory=dict)
+    """Learner -> its own settings sections, the fields given replacing the train section's for
+    that learner alone (e.g. {ppobc: {ppo: {learning_rate: 0.001}}}): how one study trains ppo and
+    ppobc, or dqn and dqnrb, each with its own tuned settings although they read one section. A
+    learner that starts from BC starts from the BC these give bc."""
 
     def __post_init__(self) -> None:
         """The checks that take two sections: budgets that are products of fields."""
@@ -260,6 +265,19 @@ class ExperimentConfig:
             )
         for name in ("benchmark_seeds", "final_seeds"):
             check_bootstrap_draws(self.benchmark.bootstrap_samples, sizes[name], name)
+        for learner in self.learner_settings:
+            self.train_for(learner)  # every learner's own sections build, or the field is named
+
+    def train_for(self, learner: str) -> TrainSettings:
+        """The train settings `learner` trains with: the train section, with learner_settings of
+        the BC it starts from (if it does) and then its own. SettingError naming the field
+        (learner_settings.<learner>.<section>.<field>) when they do not build."""
+        if learner not in registry.names():
+            raise SettingError(f"learner_settings.{learner}", f"is not a learner; known: {', '.join(registry.names())}")
+        train = self.train
+        for name in (["bc"] if registry.get(learner).starts_from_bc else []) + [learner]:
+            train = _with_learner_sections(train, name, self.learner_settings.get(name, {}))
+        return train
 
     def run_plan(self, runs: int | None = None) -> dict[str, int]:
         """Learner -> runs that `evodemo run` trains, in training order: `learners`, else the
@@ -282,6 +300,20 @@ class ExperimentConfig:
     def to_dict(self) -> dict:
         """Plain data (seed sets as compact text) that loads back into the same config."""
         return to_plain(self)
+
+
+def _with_learner_sections(train: TrainSettings, learner: str, sections: dict) -> TrainSettings:
+    own = dict(registry.get(learner).settings)
+    for section, values in sections.items():
+        where = f"learner_settings.{learner}.{section}"
+        if section not in own:
+            raise SettingError(where, f"is not a settings section of {learner} (its own: {', '.join(own)})")
+        try:
+            built = build(own[section], merge(to_plain(train.section(section)), values or {}))
+        except ValueError as error:
+            raise SettingError(where, str(error)) from None
+        train = train.with_section(section, built)
+    return train
 
 
 def check_bootstrap_draws(samples: int, n_seeds: int, seeds_name: str) -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from envs.settings import SettingError
-from orchestrator.config import ExperimentConfig
+from orchestrator.config import ExperimentConfig, to_plain
 from orchestrator.errors import UserError
 from orchestrator.ray_session import node_id
 from orchestrator.run_dir import RunDir, TrainingRun
@@ -87,7 +87,7 @@ def check_trainable(
     for name in learners:
         spec = registry.get(name)
         try:
-            spec.check_trainable(config.train, timesteps, transitions if spec.reads_demonstrations else None)
+            spec.check_trainable(config.train_for(name), timesteps, transitions if spec.reads_demonstrations else None)
         except SettingError as error:
             overridden = timesteps is not None and "timesteps" not in spec.ignores_shared
             override = f", budget --timesteps {timesteps}" if overridden else ""
@@ -102,7 +102,7 @@ def _job_config(config: ExperimentConfig, timesteps: int | None, learner: str, r
     spec = registry.get(learner)
     plain = config.to_dict()
     decided = {
-        "train": plain["train"],
+        "train": to_plain(config.train_for(learner)),
         "train_seeds": plain["train_seeds"],
         "eval_seeds": plain["eval_seeds"],
         "plant": plain["plant"],
@@ -419,6 +419,7 @@ def _train_into(
         return job_from_config(
             config,
             out_dir.run(name, k).here,
+            config.train_for(name),
             run=k,
             demonstrations=demonstrations if spec.reads_demonstrations else None,
             demo_fingerprint=fingerprint if spec.depends_on_demonstrations else None,
@@ -433,7 +434,7 @@ def _train_into(
 
     keys = {pair: run_key(*pair) for pair in todo}
     display = _display(
-        {keys[(n, k)]: registry.get(n).budget_of(config.train, timesteps) for n, k in todo},
+        {keys[(n, k)]: registry.get(n).budget_of(config.train_for(n), timesteps) for n, k in todo},
         {keys[(n, k)]: registry.get(n).budget_unit for n, k in todo},
         progress,
     )

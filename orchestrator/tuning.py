@@ -152,8 +152,9 @@ def trial_settings(config: ExperimentConfig, target: str, params: dict):
     """The train settings a trial of a learner target trains with: the config's, `params` in the
     target's section, the study's budget and evaluation interval, no checkpoints."""
     spec = registry.get(target)
+    train = config.train_for(target)
     return replace(
-        config.train.with_section(spec.section, apply_params(config.train.section(spec.section), params)),
+        train.with_section(spec.section, apply_params(train.section(spec.section), params)),
         timesteps=config.tune.timesteps,
         eval_freq=config.tune.eval_freq,
         # A trial stopped early would leave its checkpoint behind (a DQN's is its whole replay buffer).
@@ -225,7 +226,7 @@ def check_study_demonstrations(target: str, config: ExperimentConfig, transition
     start = registry.get("bc")
     if registry.get(target).starts_from_bc:
         try:
-            start.check_trainable(config.train, transitions=transitions)
+            start.check_trainable(config.train_for("bc"), transitions=transitions)
         except SettingError as error:
             raise UserError(f"{error.field}: {error.reason} (the BC policy the {target} study starts from)") from None
     spec = registry.get(target)
@@ -362,7 +363,7 @@ def study_bc_runs(config: ExperimentConfig, out_dir: RunDir, demonstrations) -> 
         if run.finished():
             continue
         print(f"training the BC policy trials start from, once -> {run.directory}", file=sys.stderr, flush=True)
-        job = job_from_config(config, run.pull(), run=k, demonstrations=demonstrations)
+        job = job_from_config(config, run.pull(), config.train_for("bc"), run=k, demonstrations=demonstrations)
         registry.get("bc").train(replace(job, checkpoint_published=run.checkpoint_published))
         run.push_finished()
     return runs

@@ -73,3 +73,47 @@ def test_config_round_trips_through_plain_data(tmp_path):
     again = load_config(write(tmp_path, "again.yaml", config.to_dict()))
     assert again == config
     assert again.demo_settings_id() == config.demo_settings_id()
+
+
+def _with_learner_settings(tmp_path, learner_settings: dict):
+    path = tmp_path / "learner-settings.yaml"
+    path.write_text(yaml.safe_dump({"learner_settings": learner_settings}))
+    return load_config(["configs/paper.yaml", path])
+
+
+def test_learner_settings_replace_a_shared_section_for_one_learner_alone(tmp_path):
+    config = _with_learner_settings(tmp_path, {"ppobc": {"ppo": {"learning_rate": 0.001}}})
+    assert config.train_for("ppobc").ppo.learning_rate == 0.001
+    assert config.train_for("ppo").ppo == config.train.ppo
+    # The fields not given stay the train section's (the paper's entropy coefficient).
+    assert config.train_for("ppobc").ppo.ent_coef == config.train.ppo.ent_coef == 0.01
+
+
+def test_a_learner_that_starts_from_bc_reads_the_bc_its_learner_settings_give(tmp_path):
+    config = _with_learner_settings(tmp_path, {"bc": {"bc": {"epochs": 7}}})
+    assert config.train_for("bc").bc.epochs == 7
+    assert config.train_for("ppobc").bc.epochs == 7
+    assert config.train_for("ppo").bc.epochs == config.train.bc.epochs
+
+
+def test_learner_settings_of_a_run_decide_whether_it_is_trained_again(tmp_path):
+    from orchestrator.train_runs import _job_config
+
+    paper = load_config("configs/paper.yaml")
+    tuned = _with_learner_settings(tmp_path, {"ppobc": {"ppo": {"n_epochs": 5}}})
+    assert _job_config(tuned, None, "ppo") == _job_config(paper, None, "ppo")
+    assert _job_config(tuned, None, "ppobc")["train"]["ppo"]["n_epochs"] == 5
+
+
+@pytest.mark.parametrize(
+    "learner_settings, message",
+    [
+        ({"sac": {"ppo": {}}}, "learner_settings.sac: is not a learner"),
+        ({"ppobc": {"dqn": {"learning_rate": 0.1}}}, "learner_settings.ppobc.dqn: is not a settings section of ppobc"),
+        ({"dqn": {"dqn": {"batch_size": 0}}}, "learner_settings.dqn.dqn: batch_size: must be"),
+        ({"dqn": {"dqn": {"batch": 32}}}, "learner_settings.dqn.dqn: batch: unknown setting"),
+    ],
+)
+def test_learner_settings_that_cannot_build_are_refused_naming_the_field(tmp_path, learner_settings, message):
+    with pytest.raises(UserError, match=message):
+        _with_learner_settings(tmp_path, learner_settings)
