@@ -899,6 +899,15 @@ def _add_config_commands(commands) -> None:
     schema = sub.add_parser("schema", help="print the JSON Schema of a config file (for YAML editors)")
     schema.add_argument("-o", "--output", help="write it to this file instead of printing it")
     schema.set_defaults(handler=_config_schema)
+    tuned = sub.add_parser(
+        "tuned",
+        help="print the learner_settings that train each learner with what its tuning study chose",
+        description="Reads the best.yaml of each finished `evodemo tune` study named and prints a config "
+        "fragment (learner_settings) that a study merges after its own config, e.g. "
+        "`evodemo config tuned ppo=runs/q7/tune-ppo ppobc=runs/q7/tune-ppobc >> configs/paper-runs-tuned.yaml`.",
+    )
+    tuned.add_argument("studies", nargs="+", metavar="LEARNER=STUDY", help="a learner and its tuning study's folder")
+    tuned.set_defaults(handler=_config_tuned)
 
 
 def _config_schema(args) -> int:
@@ -915,6 +924,24 @@ def _config_schema(args) -> int:
 
     Path(args.output).write_text(text)
     print(f"wrote {args.output}")
+    return 0
+
+
+def _config_tuned(args) -> int:
+    import yaml
+
+    from orchestrator.errors import UserError
+    from orchestrator.tuning import tuned_learner_settings
+
+    studies = {}
+    for item in args.studies:
+        learner, _, place = item.partition("=")
+        if not learner or not place:
+            raise UserError(f"{item!r}: give a learner and its study as LEARNER=STUDY, e.g. ppo=runs/q7/tune-ppo")
+        studies[learner] = place
+    settings, origins = tuned_learner_settings(studies)
+    header = "".join(f"# {line}\n" for line in ["learner_settings from (evodemo config tuned):", *origins])
+    sys.stdout.write(header + yaml.safe_dump({"learner_settings": settings}, sort_keys=False))
     return 0
 
 

@@ -63,6 +63,7 @@ from workloads.run_layout import (
     METRICS_FILE,
     MODELS_DIR,
     RESTORED_FILE,
+    SELECTION_FILE,
     SUMMARY_FILE,
     TRIALS_FILE,
     run_key,
@@ -73,9 +74,10 @@ FORMAT = 2
 """The version of the results folder's layout, in its export.json (2: results rows without
 per-step rewards)."""
 STUDIES = (BENCHMARK, SHORT_HORIZON, FINAL)
-TUNING_RECORDS = (BEST_SETTINGS_FILE, HELD_OUT_FILE, SUMMARY_FILE, TRIALS_FILE)
+TUNING_RECORDS = (BEST_SETTINGS_FILE, HELD_OUT_FILE, SUMMARY_FILE, TRIALS_FILE, SELECTION_FILE)
 """What a tuning study's results folder keeps: the best settings, the held-out comparison, the
-summary (best score, parameter importance) and every trial."""
+summary (best score, parameter importance, costs) and every trial, and the runs that trained its
+best trials again."""
 RESULTS_TABLE = "results"
 
 

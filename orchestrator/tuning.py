@@ -773,6 +773,33 @@ def parameter_importance(rows: list[dict], names: list[str]) -> dict[str, float]
         return {}
 
 
+def tuned_learner_settings(studies: dict[str, str | Path]) -> tuple[dict, list[str]]:
+    """learner_settings of a study whose learners train with what tuning studies chose: each
+    learner -> the settings of its study's best.yaml ({learner: {section: values}}), and a line
+    per study saying where the settings came from. UserError naming the study that has not
+    finished, or that tuned another learner."""
+    settings, origins = {}, []
+    for learner, place in studies.items():
+        study = RunDir.named(place)
+        summary_text, best_text = study.read_text(SUMMARY_FILE), study.read_text(BEST_SETTINGS_FILE)
+        if summary_text is None or best_text is None:
+            raise UserError(f"{study}: no {SUMMARY_FILE} and {BEST_SETTINGS_FILE}; the study has not finished")
+        summary = json.loads(summary_text)
+        if summary.get("target") != learner:
+            raise UserError(f"{study}: a study of {summary.get('target')!r}, not of {learner!r}")
+        section = _section(learner)
+        fragment = yaml.safe_load(best_text)
+        settings[learner] = {section[-1]: fragment[section[0]][section[1]]}
+        chosen = summary.get("selection")
+        how = (
+            f"trial {chosen['trial_id']}, mean {chosen['mean']:.2f} over {chosen['runs']} new runs"
+            if chosen
+            else f"best trial, score {summary['best_score']:.2f}"
+        )
+        origins.append(f"{learner}: {place} ({summary['trials']} trials; {how})")
+    return settings, origins
+
+
 def _category(value):
     return str(value) if isinstance(value, (list, tuple, dict)) else value
 

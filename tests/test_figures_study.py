@@ -102,3 +102,17 @@ def test_parameter_importance_has_a_bar_per_parameter_the_largest_on_top(tmp_pat
     assert [bar.get_width() for bar in ax.patches] == [0.1, 0.3, 0.6]
     assert ax.get_xlabel() == "importance"
     render(figure, tmp_path, "importance")
+
+
+def test_the_trial_scores_figure_draws_a_cdf_per_group_and_marks_the_reference(tmp_path):
+    scores = {"whole budget": np.array([3.0, 1.0, 2.0]), "stopped early": np.array([0.5, np.nan])}
+    figure = figures.trial_scores_figure(scores, reference=2.5, reference_label="paper settings")
+    (ax,) = figure.axes
+    whole, stopped, reference = ax.lines
+    np.testing.assert_array_equal(whole.get_xdata(), [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(whole.get_ydata(), [1 / 3, 2 / 3, 1.0])
+    np.testing.assert_array_equal(stopped.get_xdata(), [0.5])  # a trial without a score is left out
+    assert list(reference.get_xdata()) == [2.5, 2.5]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["whole budget (3)", "stopped early (1)", "paper settings"]
+    render(figure, tmp_path, "trial-scores")

@@ -449,3 +449,48 @@ def _reported_trials(study) -> dict[str, list[dict]]:
         if lines:
             results[path.parent.name] = lines
     return results
+
+
+def _finished_study(folder: Path, target: str, section: str, best: dict) -> Path:
+    folder.mkdir(parents=True)
+    summary = {
+        "target": target,
+        "trials": 64,
+        "best_score": 25.0,
+        "selection": {"trial_id": "t1", "mean": 24.5, "runs": 3},
+    }
+    (folder / "summary.json").write_text(json.dumps(summary))
+    (folder / "best.yaml").write_text(yaml.safe_dump({"train": {section: best}}))
+    return folder
+
+
+def test_config_tuned_prints_learner_settings_that_a_study_merges(tmp_path, capsys):
+    ppo = _finished_study(tmp_path / "tune-ppo", "ppo", "ppo", {"learning_rate": 0.001, "pi_arch": [64, 64]})
+    ppobc = _finished_study(tmp_path / "tune-ppobc", "ppobc", "ppo", {"n_epochs": 5})
+    assert main(["config", "tuned", f"ppo={ppo}", f"ppobc={ppobc}"]) == 0
+    fragment = tmp_path / "tuned.yaml"
+    fragment.write_text(capsys.readouterr().out)
+    config = load_config(["configs/paper.yaml", fragment])
+    assert config.train_for("ppo").ppo.pi_arch == (64, 64) and config.train_for("ppo").ppo.learning_rate == 0.001
+    assert config.train_for("ppobc").ppo.n_epochs == 5 and config.train_for("ppobc").ppo.pi_arch == (32, 32)
+    assert "trial t1, mean 24.50 over 3 new runs" in fragment.read_text()
+
+
+def test_config_tuned_refuses_a_study_of_another_learner(tmp_path, capsys):
+    ppo = _finished_study(tmp_path / "tune-ppo", "ppo", "ppo", {"learning_rate": 0.001})
+    assert main(["config", "tuned", f"dqn={ppo}"]) == 2
+    assert "a study of 'ppo', not of 'dqn'" in capsys.readouterr().err
+
+
+def test_no_final_seed_enters_tuning_selection_or_keep_best_in_any_shipped_config():
+    """Every study and tuning config of the repository, merged over the paper's as they are run:
+    the final seeds are disjoint from the tuning seeds (trials and their re-training evaluate and
+    keep their best there) and from the eval seeds (the study's keep-best)."""
+    shipped = sorted(Path("configs").glob("*.yaml")) + sorted(Path("results").glob("*/config.yaml"))
+    assert len(shipped) > 10
+    for path in shipped:
+        config = load_config(["configs/paper.yaml", path])
+        final = set(config.final_seeds)
+        for name in ("tuning_seeds", "eval_seeds", "train_seeds", "demo_seeds", "benchmark_seeds"):
+            assert not final & set(getattr(config, name)), (path, name)
+        assert trial_job(config, Path("unused"), config.train, 1).eval_seeds == config.tuning_seeds

@@ -241,3 +241,27 @@ def parameter_importance_figure(importances: dict[str, float], title: str = "") 
     ax.set_xlabel("importance")
     ax.set_title(title)
     return figure
+
+
+def trial_scores_figure(
+    scores: dict[str, np.ndarray], reference: float | None = None, reference_label: str = "", title: str = ""
+) -> Figure:
+    """The empirical CDF of a study's trial scores, one step line per group of trials (e.g.
+    'whole budget', 'stopped early by ASHA'), and a vertical line at `reference` (e.g. what the
+    paper's settings score): how much of what a learner reaches depends on its settings."""
+    figure, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    for (label, values), colour in zip(scores.items(), ("tab:blue", "tab:gray", "tab:green"), strict=False):
+        values = np.sort(np.asarray(values, dtype=float)[~np.isnan(np.asarray(values, dtype=float))])
+        if values.size == 0:
+            continue
+        shares = np.arange(1, values.size + 1) / values.size
+        ax.step(values, shares, where="post", color=colour, label=f"{label} ({values.size})")
+    if reference is not None:
+        ax.axvline(reference, color="tab:red", linestyle="--", label=reference_label or "reference")
+    ax.set_xlabel("trial score: mean return of the kept model on the tuning seeds")
+    ax.set_ylabel("share of trials at or below")
+    ax.set_ylim(0, 1.02)
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize="small")
+    ax.grid(alpha=0.3)
+    return figure
