@@ -30,6 +30,7 @@ from orchestrator.tuning import (
     targets,
     trial_job,
 )
+from orchestrator.tuning_record import TuningRecord
 from workloads.evaluation.run_statistics import VERDICTS, compare_runs_paired
 from workloads.learners import registry
 from workloads.learners.train_settings import deciding_settings, run_seed
@@ -284,6 +285,14 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     }
     single = max(finished.values(), key=lambda t: t["score"])
     assert chosen["flattering"] == pytest.approx(single["score"] - new[single["trial_id"]])
+    # What the pages read of the study.
+    record = TuningRecord.read(tmp_path / "study")
+    assert record.target == "dqn" and record.settings() == ["learning_rate", "exploration_fraction"]
+    assert record.chosen()["trial_id"] == chosen["trial_id"] and record.chosen()["mean"] == chosen["mean"]
+    assert len(record.scores("finished")) == len(finished) and len(record.scores("stopped early")) == len(stopped)
+    assert record.flattering()[2] == chosen["flattering"]
+    costs = record.costs()
+    assert 0 < costs["training_s"] <= costs["trials_wall_s"] and costs["fit_wall_s"] > costs["training_s"]
 
 
 def test_the_command_line_offers_every_tuning_target():
