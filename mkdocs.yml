@@ -80,6 +80,7 @@ nav:
       - "Question 4: learners beyond the paper": results/question-4.md
       - "Question 5: a better teacher?": results/question-5.md
       - "Question 6: where the student stands": results/question-6.md
+      - "Question 7: every learner tuned": results/question-7.md
       - The teachers and the tuned GA: results/teachers.md
       - "The two backends: SB3 and JAX": results/backends.md
   - Performance: performance.md
