@@ -415,7 +415,7 @@ def contrast(
         equivalence_p=equivalence_p,
         adjusted_p=p_value,
         adjusted_equivalence_p=equivalence_p,
-        verdict=_verdict(low, high, p_value, equivalence_p, 1 - confidence),
+        verdict=verdict_of(low, high, p_value, equivalence_p, 1 - confidence),
     )
 
 
@@ -458,7 +458,7 @@ def apply_holm(comparisons: Sequence[PairedRunComparison], confidence: float) ->
             comparison,
             adjusted_p=float(adjusted[i]),
             adjusted_equivalence_p=float(adjusted[m + i]),
-            verdict=_verdict(comparison.ci_low, comparison.ci_high, adjusted[i], adjusted[m + i], alpha),
+            verdict=verdict_of(comparison.ci_low, comparison.ci_high, adjusted[i], adjusted[m + i], alpha),
         )
         for i, comparison in enumerate(comparisons)
     ]
@@ -584,7 +584,10 @@ def _tail_p(extreme: np.ndarray) -> float:
     return float((1 + np.count_nonzero(extreme)) / (extreme.size + 1))
 
 
-def _verdict(ci_low: float, ci_high: float, p_value: float, equivalence_p: float, alpha: float) -> str:
+def verdict_of(ci_low: float, ci_high: float, p_value: float, equivalence_p: float, alpha: float) -> str:
+    """The verdict of one tested claim, one of VERDICTS: 'holds' when the interval is above 0 and
+    p_value < alpha, 'reversed' when it is below 0 and p_value < alpha, else 'no difference' when
+    equivalence_p < alpha, else 'inconclusive' (p-values as given: raw, or Holm-adjusted)."""
     if ci_low > 0 and p_value < alpha:
         return "holds"
     if ci_high < 0 and p_value < alpha:

@@ -6,7 +6,7 @@ simulates that plan under the null at its boundary: the true difference is exact
 +margin, where "no difference" is false and most likely. Each simulated study draws runs x seeds
 score matrices for both sides with the spread observed in the real ones (`observed_noise`), takes
 the looks in order (each look sees the first n_a and n_b runs, as the real study did), applies
-the project's decision at each (`run_statistics._verdict` on the two-level bootstrap's
+the project's decision at each (`run_statistics.verdict_of` on the two-level bootstrap's
 statistics) and stops at the first "no difference".
 
 The two-level bootstrap of `run_statistics.compare_runs_paired` (10,000 resamples a look) is too
@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
-from workloads.evaluation.run_statistics import _verdict, as_score_matrix
+from workloads.evaluation.run_statistics import as_score_matrix, verdict_of
 
 _CELLS_PER_CHUNK = 2_000_000
 """Simulated scores held at once per side (16 MB of float64), whatever the number of studies."""
@@ -94,11 +94,11 @@ def equivalence_tests(
 
 
 def verdicts(tests: dict[str, np.ndarray], confidence: float = 0.95) -> np.ndarray:
-    """The project's verdict (run_statistics._verdict) of each test of `equivalence_tests`."""
+    """The project's verdict (run_statistics.verdict_of) of each test of `equivalence_tests`."""
     alpha = 1 - confidence
     return np.array(
         [
-            _verdict(low, high, p, equivalence_p, alpha)
+            verdict_of(low, high, p, equivalence_p, alpha)
             for low, high, p, equivalence_p in zip(
                 tests["ci_low"], tests["ci_high"], tests["p_value"], tests["equivalence_p"], strict=True
             )
