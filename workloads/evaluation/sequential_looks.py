@@ -7,7 +7,9 @@ simulates that plan under the null at its boundary: the true difference is exact
 score matrices for both sides with the spread observed in the real ones (`observed_noise`), takes
 the looks in order (each look sees the first n_a and n_b runs, as the real study did), applies
 the project's decision at each (`run_statistics.verdict_of` on the two-level bootstrap's
-statistics) and stops at the first "no difference".
+statistics) and stops at the first "no difference". The verdict is the project's whole rule: a
+look whose equivalence test passes but whose interval excludes 0 is "reversed", not "no
+difference", as on the pages.
 
 The two-level bootstrap of `run_statistics.compare_runs_paired` (10,000 resamples a look) is too
 slow for tens of thousands of simulated studies, so `equivalence_tests` computes its statistics
@@ -128,7 +130,8 @@ def simulate_looks(
     the same whichever looks it takes, so a plan's rate is never below that of its last look.
 
     Returns {"rate", "mc_se", "single_look_rate", "single_look_mc_se", "excess_rate",
-    "excess_mc_se" (the plan's rate minus its last look's, on the same studies),
+    "excess_mc_se" (the plan's rate minus its last look's, on the same studies: each study adds 0
+    or 1 to it),
     "decided_at_look" (how many studies stopped at each look), "simulations"}. A rate is only
     "false" when |true_difference| >= margin. Raises ValueError for a bad plan or simulations < 1."""
     _check_plan(looks, simulations, n_seeds)
