@@ -1,21 +1,32 @@
 """The sorting plant: one batch-first simulation core and its Gymnasium view.
 
 `import envs` registers `SortingPlant-v0` (100-step episodes, truncated at the horizon).
+The plant's names below are imported when first used, so that `import envs.settings` (every
+settings class and the command line's help) does not compile or load numba.
 """
 
-import gymnasium
+import importlib
 
-# First: the shared cache of compiled code must be in place before the plant's functions are defined.
-from envs import compile_cache  # noqa: F401
-from envs.core import Rollout, Trace, simulate
-from envs.env import SortingPlantEnv, observation_bounds
-from envs.params import CONTAINERS, MATERIALS, OBS_SIZE, PlantParams
+import gymnasium
 
 ENV_ID = "SortingPlant-v0"
 HORIZON = 100
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(id=ENV_ID, entry_point="envs.env:SortingPlantEnv", max_episode_steps=HORIZON)
+
+# The public names defined in a submodule, by the submodule that holds them.
+_LAZY = {
+    "Rollout": "envs.core",
+    "Trace": "envs.core",
+    "simulate": "envs.core",
+    "SortingPlantEnv": "envs.env",
+    "observation_bounds": "envs.env",
+    "CONTAINERS": "envs.params",
+    "MATERIALS": "envs.params",
+    "OBS_SIZE": "envs.params",
+    "PlantParams": "envs.params",
+}
 
 __all__ = [
     "CONTAINERS",
@@ -30,3 +41,16 @@ __all__ = [
     "observation_bounds",
     "simulate",
 ]
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'envs' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from envs import compile_cache  # noqa: F401  (in place before the njit(cache=True) functions below)
 from envs.params import (
     INITIAL_ACCURACY,
     INITIAL_BATCH_UNITS,

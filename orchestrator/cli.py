@@ -4,22 +4,36 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import sys
 from dataclasses import replace
 
-import numpy as np
-
 from envs.settings import EvodemoError
 from orchestrator.errors import UserError, environment_refusal
-from orchestrator.store.files import printable, redact
 
 INTERNAL_ERROR = 3
 USER_ERROR = 2
 MAX_ROWS_PER_FILE = 1_000_000
 """Transitions per file of `demos compact` at most: compaction sorts each new file's rows in
 memory (about 300 bytes a transition, twice over while sorting)."""
+
+
+# The command line's help imports only what builds the parser: the heavy libraries (numba, torch,
+# JAX, SB3, Ray, pyarrow) are imported by the handler that uses them (tests/test_cli_help.py).
+
+
+def _redact(text: str) -> str:
+    from orchestrator.store.files import redact
+
+    return redact(text)
+
+
+def _printable(text: str) -> str:
+    from orchestrator.store.files import printable
+
+    return printable(text)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -77,7 +91,7 @@ def _finite_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text[:40]!r}") from None
-    if not np.isfinite(value):
+    if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text[:40]!r}")
     return value
 
@@ -93,7 +107,7 @@ def _workers(text: str) -> int:
 
 
 def _add_env_commands(commands) -> None:
-    from orchestrator.config import MAX_HORIZON
+    from orchestrator.limits import MAX_HORIZON
 
     env = commands.add_parser("env", help="run and plot single episodes of the sorting plant")
     env_commands = env.add_subparsers(dest="env_command", required=True, parser_class=_Parser)
@@ -114,6 +128,8 @@ def _add_env_commands(commands) -> None:
 
 
 def _env_rollout(args) -> int:
+    import numpy as np
+
     from envs.params import PlantParams
     from workloads.baselines import make_baseline
     from workloads.evaluation.episodes import play
@@ -307,10 +323,11 @@ def _demos_generate(args) -> int:
         )
     print(
         f"{report.requested} seeds requested: {report.skipped} already stored, {report.written} written now "
-        f"({report.accepted} accepted), {len(report.failed)} failed, {report.wall_s:.1f} s; store {printable(location)}"
+        f"({report.accepted} accepted), {len(report.failed)} failed, {report.wall_s:.1f} s; "
+        f"store {_printable(location)}"
     )
     for seed, error in sorted(report.failed.items()):
-        print(f"  seed {seed} failed: {redact(error)}", file=sys.stderr)
+        print(f"  seed {seed} failed: {_redact(error)}", file=sys.stderr)
     return 1 if report.failed else 0
 
 
@@ -356,7 +373,7 @@ def _demos_verify(args) -> int:
     store = DemoStore(args.store)
     problems = maintenance.verify(store)
     if not problems:
-        print(f"store {printable(args.store)}: every file is complete and readable")
+        print(f"store {_printable(args.store)}: every file is complete and readable")
         return 0
     for problem in problems:
         print(f"{problem['file']}: {problem['problem']} (repair: {problem['repair']})")
@@ -416,7 +433,7 @@ def _demos_summary(args) -> int:
 
 
 def _add_search_commands(commands) -> None:
-    from orchestrator.config import MAX_HORIZON
+    from orchestrator.limits import MAX_HORIZON
 
     search = commands.add_parser("search", help="plan the best action sequence of one scenario")
     sub = search.add_subparsers(dest="search_command", required=True, parser_class=_Parser)
@@ -539,7 +556,7 @@ def _train(args) -> int:
             f"(kept the {metrics.get('kept')} model), {metrics['wall_s']:.0f} s -> {where}"
         )
     for key, error in report.failed.items():
-        print(f"{key:>14}: FAILED: {redact(error)}", file=sys.stderr)
+        print(f"{key:>14}: FAILED: {_redact(error)}", file=sys.stderr)
     print(f"training took {report.wall_s:.0f} s")
     return 1 if report.failed else 0
 
@@ -608,7 +625,7 @@ def _benchmark(args) -> int:
         f"{report.wall_s:.0f} s -> {report.out}"
     )
     for what, error in report.failed.items():
-        print(f"  {what} failed: {redact(error)}", file=sys.stderr)
+        print(f"  {what} failed: {_redact(error)}", file=sys.stderr)
     return 1 if report.failed else 0
 
 
@@ -633,7 +650,7 @@ def _run(args) -> int:
     )
     print(f"report: {outcome['report']} (and report.html beside it)")
     for what, error in failures.items():
-        print(f"  {what} failed: {redact(error)}", file=sys.stderr)
+        print(f"  {what} failed: {_redact(error)}", file=sys.stderr)
     return 1 if failures else 0
 
 
@@ -646,12 +663,19 @@ def _report(args) -> int:
     return 0
 
 
+def _tune_targets() -> list[str]:
+    """What `evodemo tune` can study, as orchestrator.tuning.targets() says (the GA, then every
+    tunable learner), read from the registry alone so that the help imports no tuning code."""
+    from workloads.learners import registry
+
+    return ["ga", *registry.tuning_targets()]
+
+
 def _add_tune_command(commands) -> None:
     tune = commands.add_parser("tune", help="hyperparameter study with Ray Tune and Optuna")
-    from orchestrator.config import MAX_CONCURRENCY, MAX_TRIALS
-    from orchestrator.tuning import targets
+    from orchestrator.limits import MAX_CONCURRENCY, MAX_TRIALS
 
-    tune.add_argument("target", choices=targets())
+    tune.add_argument("target", choices=_tune_targets())
     _add_config_option(tune)
     tune.add_argument("--trials", type=_count(MAX_TRIALS), help="trials (default: tune.trials)")
     tune.add_argument("--concurrency", type=_count(MAX_CONCURRENCY), help="trials at once (default: tune.concurrency)")
@@ -709,7 +733,7 @@ def _tune(args) -> int:
 
 
 def _add_teachers_command(commands) -> None:
-    from orchestrator.config import MAX_HORIZON
+    from orchestrator.limits import MAX_HORIZON
 
     teachers = commands.add_parser("teachers", help="GA variants against the optimum (or a long GA run)")
     _add_config_option(teachers)
@@ -986,12 +1010,12 @@ def _location_of(error: OSError, args) -> str:
     """What a refused read or write was about, as it may be shown (credentials masked): the
     file the error names, else where the command writes (its option, or the config's default)."""
     if error.filename:
-        return repr(printable(os.fsdecode(error.filename)))
+        return repr(_printable(os.fsdecode(error.filename)))
     sub = [getattr(args, f"{name}_command", None) for name in ("demos", "env", "search", "config", "results")]
     command = next((name for name in sub if name), getattr(args, "command", None))
     for option in _WRITES_TO.get(command, ()):
         if getattr(args, option, None):
-            return repr(printable(getattr(args, option)))
+            return repr(_printable(getattr(args, option)))
     defaults = {
         "generate": lambda config: _store_location(args, config),
         "train": lambda config: f"runs/{config.name}/models",
@@ -1000,7 +1024,7 @@ def _location_of(error: OSError, args) -> str:
     }
     if command in defaults:
         with contextlib.suppress(Exception):  # the config loaded once already; this is only a name
-            return repr(printable(defaults[command](_load_config(args))))
+            return repr(_printable(defaults[command](_load_config(args))))
     return f"the files of 'evodemo {command}'" if command else "a file"
 
 
@@ -1026,7 +1050,7 @@ def main(argv: list[str] | None = None) -> int:
         # EVODEMO_DEBUG=1 shows the traceback.
         if os.environ.get("EVODEMO_DEBUG"):
             raise
-        print(f"error: {redact(' '.join(str(error).split()))}", file=sys.stderr)
+        print(f"error: {_redact(' '.join(str(error).split()))}", file=sys.stderr)
         return USER_ERROR
     except KeyboardInterrupt:
         print("interrupted; finished work is kept, rerun the same command to continue", file=sys.stderr)
@@ -1046,7 +1070,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             return USER_ERROR
         # Anything else is a fault of this program or a library below it, not of the input.
-        first = redact(" ".join(str(error).split()))[:300]
+        first = _redact(" ".join(str(error).split()))[:300]
         print(
             f"internal error ({type(error).__name__}: {first}); this is a bug, not your input. "
             "Rerun with EVODEMO_DEBUG=1 for the traceback and report it.",

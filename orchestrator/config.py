@@ -19,6 +19,7 @@ import yaml
 from envs.params import PlantParams
 from envs.settings import SettingError, at_least, at_most, within
 from orchestrator.errors import UserError
+from orchestrator.limits import MAX_CONCURRENCY, MAX_HORIZON, MAX_TRIALS
 from orchestrator.seeds import MAX_SEED, MAX_SEEDS, format_seeds, parse_seeds
 from workloads.learners import registry
 from workloads.learners.train_settings import (
@@ -40,9 +41,6 @@ aliases followed, so that a few lines of nested aliases cannot stand for billion
 MAX_CONFIG_SEEDS = 2 * MAX_SEEDS
 """Seeds of all six seed sets of a config together at most: they are held at once and checked
 against each other for overlap."""
-MAX_HORIZON = 10_000
-"""Steps per episode at most (a hundred times the paper's 100): every demonstration stores its
-horizon's transitions, every benchmark row its rewards and actions."""
 MAX_PART_TRANSITIONS = 1_000_000
 """Transitions one demonstration task builds in memory at most (demos.chunk_size x horizon):
 about 300 MB of rows before they are written."""
@@ -53,11 +51,6 @@ MAX_BOOTSTRAP_SAMPLES = 1_000_000
 MAX_BOOTSTRAP_DRAWS = 100_000_000
 """Resamples x seeds of one bootstrap at most: some of the report's intervals draw all the
 resamples at once (16 bytes a draw, 1.6 GB at this size); the paper's 10,000 x 100 is 1,000,000."""
-MAX_TRIALS = 10_000
-"""Trials of a study at most: Ray Tune keeps every trial's results, Optuna's TPE looks at all of
-them for each new suggestion."""
-MAX_CONCURRENCY = 1_000
-"""Trials running at once at most (each one Ray actor and CPU)."""
 
 
 class Seeds(tuple):

@@ -1,0 +1,52 @@
+"""The command line's help: it answers at once (it imports no heavy library), and each
+subcommand's help says what the command does, with an example."""
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from orchestrator.cli import _tune_targets, build_parser
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Libraries that take a second or more to import between them; `evodemo --help` needs none.
+HEAVY = ("torch", "jax", "stable_baselines3", "ray", "numba", "pyarrow", "pandas", "scipy", "matplotlib")
+
+
+def command_paths(parser, prefix=()):
+    paths = [prefix]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                paths += command_paths(sub, (*prefix, name))
+    return paths
+
+
+def subparsers(parser, prefix=()):
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield (*prefix, name), sub
+                yield from subparsers(sub, (*prefix, name))
+
+
+def test_the_help_of_every_command_imports_no_heavy_library():
+    probe = f"""
+import contextlib, io, json, sys
+from orchestrator.cli import main
+for path in {[list(p) for p in command_paths(build_parser())]!r}:
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+        main([*path, "--help"])
+print(json.dumps(sorted(name for name in {HEAVY!r} if name in sys.modules)))
+"""
+    # A fresh interpreter: this test process has imported them already.
+    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert json.loads(done.stdout.splitlines()[-1]) == []
+
+
+def test_the_tune_targets_of_the_help_are_the_ones_tuning_studies():
+    from orchestrator.tuning import targets
+
+    assert _tune_targets() == targets()
