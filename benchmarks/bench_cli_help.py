@@ -53,6 +53,7 @@ def main() -> None:
     sys.path.insert(0, str(ROOT))
     from orchestrator.cli import build_parser
 
+    load_before = round(os.getloadavg()[0], 2)
     timings = {
         " ".join(("evodemo", *path)): round(help_time(path, repeats), 3) for path in command_paths(build_parser())
     }
@@ -61,6 +62,8 @@ def main() -> None:
         "cli_help",
         {
             "repeats": repeats,
+            # The machine is shared: a loaded one (load above its cores) makes every start-up slower.
+            "load_average_1min_before": load_before,
             "goal_s": GOAL_S,
             "helps": len(timings),
             "slowest": slowest,

@@ -113,7 +113,7 @@ def _add_env_commands(commands) -> None:
     env_commands = env.add_subparsers(dest="env_command", required=True, parser_class=_Parser)
     for name, helptext in (("rollout", "print one episode step by step"), ("plot", "draw one episode")):
         sub = env_commands.add_parser(name, help=helptext)
-        sub.add_argument("--seed", type=_seed, required=True, help="scenario seed")
+        sub.add_argument("--seed", type=_seed, required=True, help="scenario seed, a whole number (e.g. 10108)")
         sub.add_argument("--policy", choices=["rule-based", "random"], default="rule-based")
         sub.add_argument("--policy-seed", type=_seed, default=0, help="seed of the random policy")
         sub.add_argument(
@@ -208,21 +208,82 @@ def _add_config_option(parser) -> None:
         action="append",
         required=True,
         metavar="YAML",
-        help="experiment config; give several to merge them (later files override earlier ones)",
+        help="experiment config, a YAML file such as configs/quick.yaml; give several to merge them (later files "
+        "override earlier ones)",
     )
 
 
 def _add_cluster_options(parser) -> None:
-    parser.add_argument("--address", help="Ray cluster to join ('auto' for the one this machine belongs to)")
+    parser.add_argument(
+        "--address", help="Ray cluster to join: the HOST:PORT of its head, or 'auto' for the one this machine is in"
+    )
     parser.add_argument(
         "--workers", type=_workers, help="CPUs of the local Ray started without --address (at most this machine's)"
     )
     parser.add_argument("--no-ray", action="store_true", help="run serially in this process (for debugging)")
 
 
+_RESULTS_REMEDY = "give a run directory (runs/<name>) or a results folder (e.g. results/quick)"
+# Options that name something to read, by argparse dest: how the message names it, what to do.
+_INPUTS = {
+    "store": ("--store", "generate demonstrations first (evodemo demos generate), or give an existing store"),
+    "models": ("--models", "give a directory of trained learners, e.g. runs/quick/models"),
+    "from_results": ("--from", "give a results folder of this study, e.g. results/quick"),
+    "run_dir": ("RUN_DIR", _RESULTS_REMEDY),
+    "run_a": ("RUN_A", _RESULTS_REMEDY),
+    "run_b": ("RUN_B", _RESULTS_REMEDY),
+    "tuned": ("--tuned", "give the best.yaml of a GA study (evodemo tune ga)"),
+}
+
+
+def _check_inputs(args, *dests: str) -> None:
+    """UserError, before any work, naming the first of these options whose local path does not
+    exist, with the existing name it is closest to where one is close (a mistyped folder)."""
+    for dest in dests:
+        value = getattr(args, dest, None)
+        if value:
+            label, remedy = _INPUTS[dest]
+            _check_exists(value, f"{label}: {value!r}", remedy)
+
+
+def _check_exists(path: str, what: str, remedy: str) -> None:
+    """UserError '<what> does not exist (did you mean ...?); <remedy>' for a missing local path;
+    a URI (scheme://) is left to the store or run directory that opens it."""
+    if "://" in path or os.path.exists(path):
+        return
+    nearest = _nearest_existing(path)
+    hint = f" (did you mean {nearest!r}?)" if nearest else ""
+    raise UserError(f"{what} does not exist{hint}; {remedy}")
+
+
+def _nearest_existing(path: str) -> str | None:
+    """The existing path closest to `path`, each missing part replaced by the most similar name
+    beside it (difflib), or None when a part has no name close to it."""
+    import difflib
+    import itertools
+    from pathlib import Path
+
+    target = Path(path)
+    found = Path(target.anchor) if target.is_absolute() else Path()
+    for part in target.parts[1:] if target.is_absolute() else target.parts:
+        if not (found / part).exists():
+            if not found.is_dir() or part in (".", ".."):
+                return None
+            with os.scandir(found) as entries:  # at most 10,000 names: a huge folder is not searched whole
+                names = [entry.name for entry in itertools.islice(entries, 10_000)]
+            close = difflib.get_close_matches(part, names, n=1, cutoff=0.6)
+            if not close:
+                return None
+            part = close[0]
+        found = found / part
+    return str(found)
+
+
 def _load_config(args):
     from orchestrator.config import load_config
 
+    for path in args.config:
+        _check_exists(path, f"config file {path!r}", "give a YAML config, e.g. configs/quick.yaml")
     config = load_config(args.config)
     if getattr(args, "backend", None) is not None:
         config = replace(config, train=replace(config.train, backend=args.backend))
@@ -256,23 +317,25 @@ def _add_demo_commands(commands) -> None:
     generate.set_defaults(handler=_demos_generate)
 
     query = sub.add_parser("query", help="print or export stored demonstrations")
-    query.add_argument("--store", required=True, help="store path or URI")
+    query.add_argument("--store", required=True, help="a demonstration store: a directory or an object-storage URI")
     query.add_argument("--table", choices=["episodes", "transitions"], default="episodes")
     query.add_argument("--seeds", type=_seed_spec, help="only these scenario seeds")
     query.add_argument("--min-margin", type=_finite_float, help="only demonstrations at least this much better than RB")
     query.add_argument("--accepted", action="store_true", help="only accepted episodes")
-    query.add_argument("--columns", help="comma-separated columns to show")
+    query.add_argument(
+        "--columns", help="comma-separated columns of the table to show, e.g. seed,ga_return,margin (default: all)"
+    )
     query.add_argument("--format", choices=["table", "csv", "parquet"], default="table")
     query.add_argument("-o", "--output", help="file to write (required for parquet)")
     query.set_defaults(handler=_demos_query)
 
     verify = sub.add_parser("verify", help="check every file of a store; --repair moves bad files aside")
-    verify.add_argument("--store", required=True, help="store path or URI")
+    verify.add_argument("--store", required=True, help="a demonstration store: a directory or an object-storage URI")
     verify.add_argument("--repair", action="store_true", help="move damaged and orphaned files to STORE/_quarantine")
     verify.set_defaults(handler=_demos_verify)
 
     compact = sub.add_parser("compact", help="rewrite many small parts as few large ones")
-    compact.add_argument("--store", required=True, help="store path or URI")
+    compact.add_argument("--store", required=True, help="a demonstration store: a directory or an object-storage URI")
     compact.add_argument(
         "--rows-per-file",
         type=_count(MAX_ROWS_PER_FILE),
@@ -282,7 +345,7 @@ def _add_demo_commands(commands) -> None:
     compact.set_defaults(handler=_demos_compact)
 
     export = sub.add_parser("export", help="write the accepted demonstrations as a Minari dataset")
-    export.add_argument("--store", required=True, help="store path or URI")
+    export.add_argument("--store", required=True, help="a demonstration store: a directory or an object-storage URI")
     export.add_argument("--format", choices=["minari"], default="minari", help="dataset format (minari 0.5, Arrow)")
     export.add_argument(
         "--dataset-id", required=True, help="Minari id NAMESPACE/NAME-vN, e.g. sortingplant/ga-paper-v0"
@@ -297,7 +360,7 @@ def _add_demo_commands(commands) -> None:
     export.set_defaults(handler=_demos_export)
 
     summary = sub.add_parser("summary", help="seeds tried and accepted, mean returns and margin")
-    summary.add_argument("--store", required=True, help="store path or URI")
+    summary.add_argument("--store", required=True, help="a demonstration store: a directory or an object-storage URI")
     summary.add_argument("--json", action="store_true", help="print JSON")
     summary.set_defaults(handler=_demos_summary)
 
@@ -341,6 +404,7 @@ def _demos_query(args) -> int:
         if repeated or "" in columns:
             what = f"{repeated[0]!r} is given twice" if repeated else "an empty column name is given"
             raise UserError(f"--columns {args.columns!r}: {what}; name each column once")
+    _check_inputs(args, "store")
     store = DemoStore(args.store)
     if args.table == "transitions":
         table = store.transitions(seeds=args.seeds, min_margin=args.min_margin, columns=columns)
@@ -370,6 +434,7 @@ def _demos_query(args) -> int:
 def _demos_verify(args) -> int:
     from orchestrator.store import DemoStore, maintenance
 
+    _check_inputs(args, "store")
     store = DemoStore(args.store)
     problems = maintenance.verify(store)
     if not problems:
@@ -390,6 +455,7 @@ def _demos_verify(args) -> int:
 def _demos_compact(args) -> int:
     from orchestrator.store import DemoStore, maintenance
 
+    _check_inputs(args, "store")
     outcome = maintenance.compact(DemoStore(args.store), args.rows_per_file)
     print(
         f"{outcome['files_before']} files rewritten as {outcome['files_after']}; "
@@ -423,6 +489,7 @@ def _demos_summary(args) -> int:
 
     from orchestrator.store import DemoStore
 
+    _check_inputs(args, "store")
     summary = DemoStore(args.store).summary()
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -438,11 +505,11 @@ def _add_search_commands(commands) -> None:
     search = commands.add_parser("search", help="plan the best action sequence of one scenario")
     sub = search.add_subparsers(dest="search_command", required=True, parser_class=_Parser)
     exhaustive = sub.add_parser("exhaustive", help="exact optimum by depth-first search (short horizons)")
-    exhaustive.add_argument("--seed", type=_seed, required=True, help="scenario seed")
+    exhaustive.add_argument("--seed", type=_seed, required=True, help="scenario seed, a whole number (e.g. 10108)")
     exhaustive.add_argument("--steps", type=_positive_int, default=15, help="horizon (default 15, at most 30)")
     exhaustive.set_defaults(handler=_search_exhaustive)
     ga = sub.add_parser("ga", help="the paper's GA on one scenario")
-    ga.add_argument("--seed", type=_seed, required=True, help="scenario seed")
+    ga.add_argument("--seed", type=_seed, required=True, help="scenario seed, a whole number (e.g. 10108)")
     ga.add_argument(
         "--steps", type=_count(MAX_HORIZON), default=100, help=f"horizon (default 100, at most {MAX_HORIZON})"
     )
@@ -600,7 +667,11 @@ def _add_study_commands(commands) -> None:
     run.set_defaults(handler=_run)
 
     report = commands.add_parser("report", help="rebuild report.md and report.html of a run directory")
-    report.add_argument("run_dir", help="run directory made by evodemo run")
+    report.add_argument(
+        "run_dir",
+        metavar="RUN_DIR",
+        help="a run directory (runs/<name>, of evodemo run) or a results folder (results/<study>), a path or a URI",
+    )
     report.add_argument("--config", action="append", metavar="YAML", help="config (default: RUN_DIR/config.yaml)")
     report.set_defaults(handler=_report)
 
@@ -608,6 +679,7 @@ def _add_study_commands(commands) -> None:
 def _benchmark(args) -> int:
     from orchestrator.benchmark_runs import run_benchmark
 
+    _check_inputs(args, "models")
     config = _load_config(args)
     report = run_benchmark(
         config,
@@ -632,6 +704,7 @@ def _benchmark(args) -> int:
 def _run(args) -> int:
     from orchestrator.pipeline import run_stages
 
+    _check_inputs(args, "from_results")
     outcome = run_stages(
         _load_config(args),
         args.out,
@@ -658,6 +731,7 @@ def _report(args) -> int:
     from orchestrator.pipeline import config_of_run
     from orchestrator.report import build_report
 
+    _check_inputs(args, "run_dir")
     path = build_report(args.run_dir, config_of_run(args.run_dir, args.config))
     print(f"report: {path} (and report.html beside it)")
     return 0
@@ -675,7 +749,7 @@ def _add_tune_command(commands) -> None:
     tune = commands.add_parser("tune", help="hyperparameter study with Ray Tune and Optuna")
     from orchestrator.limits import MAX_CONCURRENCY, MAX_TRIALS
 
-    tune.add_argument("target", choices=_tune_targets())
+    tune.add_argument("target", choices=_tune_targets(), help="what to tune: the GA or a tunable learner")
     _add_config_option(tune)
     tune.add_argument("--trials", type=_count(MAX_TRIALS), help="trials (default: tune.trials)")
     tune.add_argument("--concurrency", type=_count(MAX_CONCURRENCY), help="trials at once (default: tune.concurrency)")
@@ -752,6 +826,7 @@ def _add_teachers_command(commands) -> None:
 def _teachers(args) -> int:
     from orchestrator.teacher_study import run_teachers
 
+    _check_inputs(args, "tuned")
     outcome = run_teachers(_load_config(args), args.steps, args.seeds, args.tuned, args.out)
     print(f"{outcome['seeds']} seeds, {args.steps} steps, reference: {outcome['reference']}")
     print(f"{'teacher':>18} {'evals':>6} {'mean return':>12} {'mean gap':>9} {'median gap':>11} {'at reference':>13}")
@@ -768,8 +843,13 @@ def _add_compare_command(commands) -> None:
     from workloads.learners.train_settings import MAX_RUNS
 
     compare = commands.add_parser("compare", help="the same agents in two run directories, paired over seeds")
-    compare.add_argument("run_a", help="run directory (e.g. demonstrations from the paper's GA)")
-    compare.add_argument("run_b", help="run directory (e.g. demonstrations from the tuned GA)")
+    for side, example in (("a", "demonstrations from the paper's GA"), ("b", "demonstrations from the tuned GA")):
+        compare.add_argument(
+            f"run_{side}",
+            metavar=f"RUN_{side.upper()}",
+            help="a run directory (runs/<name>, of evodemo run) or a results folder (results/<study>, of evodemo "
+            f"export), a path or a URI; e.g. {example}",
+        )
     compare.add_argument(
         "--agents",
         help="comma-separated agents of both runs, or A:B for agent A of run_a against agent B of run_b "
@@ -831,6 +911,7 @@ def _add_results_commands(commands) -> None:
 def _export(args) -> int:
     from orchestrator.results_export import export_results
 
+    _check_inputs(args, "run_dir")
     outcome = export_results(args.run_dir, args.out)
     rows = ", ".join(f"{study} {n}" for study, n in outcome.rows.items() if n)
     print(
@@ -871,6 +952,59 @@ def _contrasts(text: str | None) -> list[tuple[str, str]]:
     return pairs
 
 
+def _aligned(header: list[str], rows: list[list[str]], words: tuple[int, ...] = (0,)) -> str:
+    """A plain-text table: each column as wide as its widest cell, the columns of `words` (names,
+    verdicts) left-aligned and the others (numbers) right-aligned, two spaces between columns."""
+    widths = [max(len(line[k]) for line in (header, *rows)) for k in range(len(header))]
+
+    def line(cells: list[str]) -> str:
+        pairs = enumerate(zip(cells, widths, strict=True))
+        return "  ".join(cell.ljust(w) if k in words else cell.rjust(w) for k, (cell, w) in pairs).rstrip()
+
+    return "\n".join([line(header), *(line(row) for row in rows)])
+
+
+def _agents_table(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
+    """compare's table of agents: means in a and b, b - a with its CI, Holm p, verdict, runs, seeds, P(b > a)."""
+    header = ["agent", "mean a", "mean b", "b - a", "95 % CI", "Holm p", "b > a", "runs a, b", "seeds", "P(b > a)"]
+    header.append("95 % CI")  # of P(b > a)
+    cells = [
+        [
+            row["agent"],
+            f"{row['mean_a']:.2f}",
+            f"{row['mean_b']:.2f}",
+            f"{row['mean_difference']:+.2f}",
+            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}]",
+            f"{row['adjusted_p']:.2g}",
+            row["verdict"],
+            f"{row['runs_a']}, {row['runs_b']}",
+            str(row["n"]),
+            f"{row['probability_b_above_a']:.2f}",
+            f"[{row['probability_ci_low']:.2f}, {row['probability_ci_high']:.2f}]",
+        ]
+        for row in rows
+    ]
+    return header, cells
+
+
+def _contrasts_table(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
+    """compare's table of contrasts: X - Y in a run, its CI, Holm p, verdict, seeds."""
+    header = ["contrast", "in", "X - Y", "95 % CI", "Holm p", "> 0", "seeds"]
+    cells = [
+        [
+            row["contrast"],
+            row["in"],
+            f"{row['mean_difference']:+.2f}",
+            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}]",
+            f"{row['adjusted_p']:.2g}",
+            row["verdict"],
+            str(row["n"]),
+        ]
+        for row in rows
+    ]
+    return header, cells
+
+
 def _compare(args) -> int:
     import json
 
@@ -880,6 +1014,7 @@ def _compare(args) -> int:
     _check_output_file(args.figure, "--figure", figure=True)
     _check_output_file(args.improvement_figure, "--improvement-figure", figure=True)
     _check_output_file(args.curves_figure, "--curves-figure", figure=True)
+    _check_inputs(args, "run_a", "run_b")
     agents = [a.strip() for a in args.agents.split(",")] if args.agents else None
     contrasts = _contrasts(args.contrast)
     differ_in = tuple(w.strip() for w in args.differ_in.split(",") if w.strip()) if args.differ_in else ()
@@ -888,20 +1023,10 @@ def _compare(args) -> int:
     seeds = "final seeds" if args.final else "benchmark seeds"
     over = f"the first {args.runs} run(s) of each learner" if args.runs else "runs"
     print(f"b - a per agent over the {seeds} both benchmarked, over {over} (a = {args.run_a}, b = {args.run_b})")
-    for row in result["agents"]:
-        print(
-            f"{row['agent']:>10}: {row['mean_a']:.2f} -> {row['mean_b']:.2f}, difference {row['mean_difference']:+.2f} "
-            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}], Holm p={row['adjusted_p']:.2g}, b > a: {row['verdict']} "
-            f"({row['runs_a']} and {row['runs_b']} runs, {row['n']} seeds); "
-            f"P(b > a) {row['probability_b_above_a']:.2f} [{row['probability_ci_low']:.2f}, "
-            f"{row['probability_ci_high']:.2f}]"
-        )
-    for row in result["contrasts"]:
-        print(
-            f"{row['contrast'] + ' in ' + row['in']:>24}: {row['mean_difference']:+.2f} "
-            f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}], Holm p={row['adjusted_p']:.2g}, > 0: {row['verdict']} "
-            f"({row['n']} seeds)"
-        )
+    print(_aligned(*_agents_table(result["agents"]), words=(0, 6)))
+    if result["contrasts"]:
+        print()
+        print(_aligned(*_contrasts_table(result["contrasts"]), words=(0, 1, 5)))
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(result, handle, indent=2)
@@ -942,6 +1067,161 @@ def _config_schema(args) -> int:
     return 0
 
 
+# What each command does, in a paragraph, and an example: the help's description and epilog
+# (and the command line's reference page, orchestrator.docs_reference).
+_ABOUT = {
+    "env": (
+        "Play one episode of the sorting plant with a baseline policy, to see what the plant does "
+        "step by step or as a figure. Needs no config and no store.",
+        "evodemo env rollout --seed 10108 --steps 20",
+    ),
+    "env rollout": (
+        "Play one episode of the scenario SEED with the rule-based or the random policy and print, per step, "
+        "the sensor mode chosen, the batch of material that came in, the reward and the purity of each "
+        "container, then the return.",
+        "evodemo env rollout --seed 10108 --policy random --steps 20",
+    ),
+    "env plot": (
+        "Play one episode like `env rollout` and draw it, the plant's state, the sensor modes and the rewards "
+        "over the steps, into an image file (.png, .svg or .pdf).",
+        "evodemo env plot --seed 10108 -o episode.png",
+    ),
+    "demos": (
+        "The demonstration store: a directory of Parquet tables (episodes, transitions) that the GA fills and "
+        "the learners read. Generate it, query it, check and repair it, compact it, export it to Minari.",
+        "evodemo demos generate --config configs/quick.yaml",
+    ),
+    "demos generate": (
+        "Run the paper's GA on each scenario seed (demo_seeds, or --seeds), with the rule-based and random "
+        "baselines beside it, and store every episode and the accepted demonstrations' transitions. Seeds "
+        "already stored are skipped, so an interrupted run continues; the seeds run on Ray unless --no-ray.",
+        "evodemo demos generate --config configs/quick.yaml --store runs/quick/demos",
+    ),
+    "demos query": (
+        "Print the rows of a store's episodes or transitions table, filtered by seeds, margin or acceptance, "
+        "as a table or CSV, or write them as a Parquet file.",
+        "evodemo demos query --store runs/quick/demos --accepted --columns seed,ga_return,margin",
+    ),
+    "demos verify": (
+        "Read every file of a store and say which are damaged, unreadable or orphaned; with --repair, move those "
+        "files to STORE/_quarantine so that the store reads again (rerun demos generate to fill the gaps).",
+        "evodemo demos verify --store runs/quick/demos",
+    ),
+    "demos compact": (
+        "Rewrite a store's many small part files (one per task that wrote) as few large ones, "
+        "so that reading it opens fewer files.",
+        "evodemo demos compact --store runs/quick/demos",
+    ),
+    "demos export": (
+        "Write a store's accepted demonstrations as a Minari dataset (minari 0.5, Arrow files), one episode per "
+        "scenario seed, for libraries that read Minari.",
+        "evodemo demos export --store runs/quick/demos --dataset-id sortingplant/ga-quick-v0",
+    ),
+    "demos summary": (
+        "Count the seeds a store tried and accepted and print the mean returns of the GA, rule-based and random "
+        "agents and the mean margin; --json prints them as JSON.",
+        "evodemo demos summary --store runs/quick/demos",
+    ),
+    "search": (
+        "Plan the best action sequence of one scenario with oracle knowledge of it: the exact optimum by "
+        "exhaustive search for short horizons, or the paper's GA.",
+        "evodemo search ga --seed 10108",
+    ),
+    "search exhaustive": (
+        "Find the exact best sequence of sensor modes of one scenario over a short horizon by depth-first "
+        "search, and print it with its return.",
+        "evodemo search exhaustive --seed 10108 --steps 12",
+    ),
+    "search ga": (
+        "Run the paper's GA on one scenario (its settings from --config, else the defaults) and print the best "
+        "sequence and its return beside the rule-based agent's; --plot draws fitness over generations.",
+        "evodemo search ga --seed 10108 --plot fitness.png",
+    ),
+    "train": (
+        "Train learners (--algo) from the demonstration store, each as independent runs (train.runs), into "
+        "runs/<name>/models/<learner>/run-<k>/. Finished runs are kept and skipped, so a rerun continues.",
+        "evodemo train --config configs/quick.yaml --algo bc,ppobc --runs 1",
+    ),
+    "benchmark": (
+        "Play every agent (the baselines, the GA, and each run of each trained learner in --models) on the "
+        "held-out benchmark seeds, or on the final seeds with --final, and store one row per agent, run and seed.",
+        "evodemo benchmark --config configs/quick.yaml --models runs/quick/models",
+    ),
+    "run": (
+        "The whole study of a config: demonstrations, training of every learner's runs, the benchmark and the "
+        "report, into runs/<name>/. Each stage skips finished work, so an interrupted run continues.",
+        "evodemo run --config configs/quick.yaml",
+    ),
+    "report": (
+        "Rebuild report.md, report.html and the figures of a run directory, or of a results folder, from its "
+        "benchmark results and learning curves; nothing is trained or played.",
+        "evodemo report results/quick",
+    ),
+    "tune": (
+        "A hyperparameter study of the GA or of a tunable learner with Ray Tune and Optuna over the search space "
+        "of tune.space, on the tuning seeds; writes the trials and best.yaml, the best settings as a config.",
+        "evodemo tune ga --config configs/quick.yaml --config configs/tune-ga-quick.yaml",
+    ),
+    "teachers": (
+        "Compare GA variants (and a tuned GA) as teachers: the return each plans on a set of scenarios against "
+        "the exact optimum (short horizons) or a long GA run; writes teachers-T<steps>.json and a figure.",
+        "evodemo teachers --config configs/quick.yaml --steps 15 --seeds 1-5",
+    ),
+    "compare": (
+        "Pair the same agents of two run directories or results folders over the seeds both benchmarked and "
+        "over their runs: each agent's mean in both, the difference b - a with its bootstrap CI and Holm-adjusted "
+        "p, a verdict, and the probability that b scores above a on a seed. Prints a table; --json writes it all.",
+        "evodemo compare results/paper-runs results/paper-runs-jax --agents dqn,ppo --final",
+    ),
+    "export": (
+        "Write what a run directory's statistics need (config, benchmark results, every run's metrics and "
+        "learning curve, the demonstrations' fingerprint), without weights, as a results folder that report and "
+        "compare read offline.",
+        "evodemo export runs/quick --out results/my-quick",
+    ),
+    "results": (
+        "The study pages' tables and figures (docs/results/, the README), generated from the results folders "
+        "under results/.",
+        "evodemo results tables --check",
+    ),
+    "results tables": (
+        "Regenerate every table and figure of the study pages from the results folders, or with --check write "
+        "nothing and name each table that differs from what the folders give.",
+        "evodemo results tables --check",
+    ),
+    "config": (
+        "Describe the experiment config: its JSON Schema, for editors that check YAML as it is typed.",
+        "evodemo config schema -o evodemo.schema.json",
+    ),
+    "config schema": (
+        "Print the JSON Schema (draft 7) of a config file: every section and field, its type, bounds, default "
+        "and description.",
+        "evodemo config schema -o evodemo.schema.json",
+    ),
+}
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, but an epilog of examples keeps its lines (a command to copy stays whole)."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("example"):
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
+def _describe(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> None:
+    """Give every subcommand of `parser` its paragraph of _ABOUT as description and its example as epilog."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                description, example = _ABOUT[" ".join((*path, name))]
+                sub.description = description
+                sub.epilog = f"example:\n  {example}"
+                sub.formatter_class = _HelpFormatter
+                _describe(sub, (*path, name))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -955,6 +1235,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_compare_command(commands)
     _add_results_commands(commands)
     _add_config_commands(commands)
+    _describe(parser)
     return parser
 
 

@@ -108,8 +108,10 @@ def cli_page(parser: argparse.ArgumentParser | None = None) -> str:
     lines += [f"| [`{' '.join(path)}`](#{_anchor(path)}) | {_cell(helptext)} |" for path, helptext, _ in commands]
     lines.append("")
     for path, helptext, sub in commands:
-        lines += [f"## {' '.join(path)}", "", _sentence(helptext), ""]
-        lines += ["```text", _usage(sub), "```", ""]
+        lines += [f"## {' '.join(path)}", "", _cell(sub.description) if sub.description else _sentence(helptext), ""]
+        # The help's example beside the usage: parsed by tests/test_cli_help.py, not run (some train).
+        example = (sub.epilog or "").removeprefix("example:").strip()
+        lines += ["```text", _usage(sub), *(["", f"example: {example}"] if example else []), "```", ""]
         rows = [_option_row(action) for action in sub._actions if not isinstance(action, argparse._HelpAction)]
         if rows:
             lines += ["| option | value | default | what it does |", "|---|---|---|---|", *rows, ""]

@@ -108,6 +108,15 @@ def study_fingerprints(place: RunDir, config: ExperimentConfig) -> dict[tuple, s
     return record.fingerprints if record is not None else current_fingerprints(config, place.here / MODELS_DIR)
 
 
+def runs_per_learner(config: ExperimentConfig) -> str:
+    """The training runs of each learner the study plans (config.run_plan()), learners of the same
+    count together, most runs first: '5 (mylearner), 3 (bc, ppobc)'."""
+    by_count: dict[int, list[str]] = {}
+    for learner, runs in config.run_plan().items():
+        by_count.setdefault(runs, []).append(learner)
+    return ", ".join(f"{runs} ({', '.join(names)})" for runs, names in sorted(by_count.items(), reverse=True))
+
+
 def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = True) -> Path:
     """The report of a run directory (or results folder), built in this node's copy of it, its
     models there already."""
@@ -118,7 +127,7 @@ def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = 
     report.heading(f"evodemo report: {config.name}", 1)
     report.paragraph(
         f"Run directory {place.shown}. Horizon {config.horizon}; GA population {config.ga.population_size} x "
-        f"{config.ga.generations} generations; {config.train.runs} training run(s) per learner. The benchmark "
+        f"{config.ga.generations} generations; training runs per learner: {runs_per_learner(config)}. The benchmark "
         f"seeds served as a validation set during development; the final seeds decided nothing."
     )
 

@@ -153,12 +153,13 @@ CASES = [
     (["train", "--config", QUICK, "--timesteps", "-100"], "argument --timesteps"),
     (["train", "--config", QUICK, "--algo", "sac"], "unknown learner 'sac'"),
     (["train", "--config", QUICK, "--algo", "bc", "--store", "nowhere"], "generate demonstrations first"),
-    (["benchmark", "--config", QUICK, "--models", "nowhere", "--no-ray"], "is not a directory of trained learners"),
+    (["benchmark", "--config", QUICK, "--models", "nowhere", "--no-ray"], "--models: 'nowhere' does not exist"),
     (["benchmark", "--config", QUICK, "--models", ".", "--seeds", "10108", "--no-ray"], "must be held out"),
     (["env", "rollout", "--seed", "1.5"], "expected a whole number, got '1.5'"),
     (["env", "plot", "--seed", "1", "-o", "missing-dir/episode.png"], "cannot write 'missing-dir/episode.png'"),
     (["search", "exhaustive", "--seed", "0", "--steps", "31"], "use at most 30"),
-    (["report", "nowhere"], "no config.yaml"),
+    (["report", "nowhere"], "RUN_DIR: 'nowhere' does not exist"),
+    (["report", "."], "no config.yaml"),
 ]
 
 GENERATE = ["demos", "generate", "--config", QUICK]

@@ -396,7 +396,7 @@ def test_the_compare_your_learner_guide_runs_on_a_small_study(small_study, tmp_p
         capsys.readouterr()
         assert main(lines[1].split()[1:]) == 0
     printed = capsys.readouterr().out
-    assert re.search(r"ppobc:mylearner: .* \(2 and 2 runs, 4 seeds\)", printed), printed
+    assert re.search(r"^ppobc:mylearner\s.*\s2, 2\s+4\s", printed, re.MULTILINE), printed  # runs a, b; seeds
 
 
 def test_question_1_s_run_0_column_is_the_same_findings_with_run_0_of_each_learner_alone(small_study, tmp_path):

@@ -419,7 +419,7 @@ def test_compare_pairs_the_agents_of_two_runs_over_their_common_seeds(study, oth
     assert ga["probability_b_above_a"] == pytest.approx(np.mean(wins))
     assert ga["probability_ci_low"] <= ga["probability_b_above_a"] <= ga["probability_ci_high"]
     assert rule_based["probability_b_above_a"] == rule_based["probability_ci_low"] == 0.5
-    assert "ga:" in capsys.readouterr().out
+    assert "\nga " in capsys.readouterr().out  # a row of the table
     assert main(["compare", str(study.run_dir), str(tmp_path)]) == 2
     assert "no benchmark results" in capsys.readouterr().err
     assert main(["compare", str(study.run_dir), str(other_run), "--agents", "ppobc"]) == 2
