@@ -33,6 +33,26 @@ extra_css:
 
 plugins:
   - search
+  # The Python API pages (docs/reference/api-*.md) are rendered from the docstrings, read from the
+  # source (griffe; nothing is imported): each `::: module` shows the names of its __all__ (filters: public).
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: null
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            heading_level: 2
+            members_order: source
+            show_if_no_docstring: true
+            show_signature_annotations: true
+            separate_signature: true
+            show_symbol_type_heading: true
+            show_symbol_type_toc: true
+            filters: public
 
 markdown_extensions:
   - admonition
@@ -72,6 +92,11 @@ nav:
       - Config: reference/config.md
       - Demonstration store: reference/store.md
       - Code layout: reference/layout.md
+      - "Python API: the plant": reference/api-envs.md
+      - "Python API: the demonstration store": reference/api-store.md
+      - "Python API: learners and training": reference/api-learners.md
+      - "Python API: run statistics": reference/api-statistics.md
+      - "Python API: results folders": reference/api-results.md
   - Results:
       - The replicated study: results/index.md
       - "Question 1: the paper's six findings": results/question-1.md

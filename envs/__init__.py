@@ -6,11 +6,19 @@ settings class and the command line's help) does not compile or load numba.
 """
 
 import importlib
+from typing import TYPE_CHECKING
 
 import gymnasium
 
+if TYPE_CHECKING:  # what type checkers and the API reference see; at run time __getattr__ imports them
+    from envs.core import Rollout, Trace, simulate
+    from envs.env import SortingPlantEnv, observation_bounds
+    from envs.params import CONTAINERS, MATERIALS, OBS_SIZE, PlantParams
+
 ENV_ID = "SortingPlant-v0"
+"""The Gymnasium id of the plant: `gymnasium.make(ENV_ID)` after `import envs`."""
 HORIZON = 100
+"""Steps of an episode of `SortingPlant-v0`, after which it is truncated (the paper's 100)."""
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(id=ENV_ID, entry_point="envs.env:SortingPlantEnv", max_episode_steps=HORIZON)

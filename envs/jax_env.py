@@ -20,8 +20,18 @@ from envs import jax_plant
 from envs.env import observation_bounds
 from envs.params import OBS_SIZE, PlantParams
 
+# The public API (docs/reference/api-*.md renders it from the docstrings).
+__all__ = [
+    "EnvParams",
+    "EnvState",
+    "SortingPlantJax",
+]
+
+
 EnvState = jax_plant.EnvState
+"""The plant's state in an episode, a pytree (`envs.jax_plant.EnvState`)."""
 EnvParams = jax_plant.EnvParams
+"""The plant's parameters and the pool of scenarios, a pytree (`envs.jax_plant.EnvParams`)."""
 
 
 class SortingPlantJax(environment.Environment):

@@ -8,9 +8,12 @@ from dataclasses import asdict, dataclass, field
 from envs.settings import SettingError
 
 MATERIALS = ("A", "B", "C", "D")
+"""The four materials of the input stream, in the order of every per-material array."""
 CONTAINERS = ("A", "B", "C", "D", "E")
+"""The five containers: one per material, and E for what is sorted out."""
 N_MATERIALS = 4
 OBS_SIZE = 33
+"""Length of an observation vector (shared/SPEC-environment.md lays out its fields)."""
 # Units of every material in the 25-unit batches the line starts with (spec, "State").
 INITIAL_BATCH_UNITS = 25
 INITIAL_ACCURACY = 0.8

@@ -38,6 +38,18 @@ STATISTICS = (
     "adjusted_equivalence_p",
     "verdict",
 )
+
+# The public API (docs/reference/api-*.md renders it from the docstrings).
+__all__ = [
+    "COMPARABLE",
+    "check_comparable",
+    "compare_runs",
+    "comparison_figure",
+    "curves_figure",
+    "improvement_figure",
+    "score_matrices",
+]
+
 """The fields of a contrast that a row of compare_runs carries."""
 
 

@@ -69,10 +69,26 @@ from workloads.run_layout import (
     run_number,
 )
 
+# The public API (docs/reference/api-*.md renders it from the docstrings).
+__all__ = [
+    "FORMAT",
+    "STUDIES",
+    "ExportOutcome",
+    "Exported",
+    "RestoreOutcome",
+    "check_restorable",
+    "demonstration_fingerprints",
+    "export_results",
+    "exported",
+    "restore_runs",
+]
+
+
 FORMAT = 2
 """The version of the results folder's layout, in its export.json (2: results rows without
 per-step rewards)."""
 STUDIES = (BENCHMARK, SHORT_HORIZON, FINAL)
+"""The benchmark studies whose result rows a results folder keeps."""
 TUNING_RECORDS = (BEST_SETTINGS_FILE, HELD_OUT_FILE, SUMMARY_FILE, TRIALS_FILE)
 """What a tuning study's results folder keeps: the best settings, the held-out comparison, the
 summary (best score, parameter importance) and every trial."""
@@ -81,6 +97,8 @@ RESULTS_TABLE = "results"
 
 @dataclass
 class ExportOutcome:
+    """What `export_results` wrote: the folder, its files and sizes, the rows per study, the time."""
+
     out: Path
     files: dict[str, int] = field(default_factory=dict)
     """Path relative to the folder -> bytes."""
@@ -344,6 +362,8 @@ demonstration store is, its tuning. Everything else decides its runs or its rows
 
 @dataclass
 class RestoreOutcome:
+    """What `restore_runs` took over from a results folder into a run directory."""
+
     source: str
     runs: list[str] = field(default_factory=list)
     """'learner/run-k' of each training run restored (its records, no weights)."""

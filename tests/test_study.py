@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -488,7 +489,7 @@ def test_compare_contrasts_a_difference_between_two_runs_and_plots_them(study, o
     assert set(result["summaries"]["a"]) == {"ga", "rule_based"} == set(result["summaries"]["b"])
     assert figure.read_bytes().startswith(b"\x89PNG")
     printed = capsys.readouterr().out
-    assert "ga - rule_based in b - a" in printed and f"wrote {figure}" in printed
+    assert re.search(r"^ga - rule_based +b - a ", printed, re.MULTILINE) and f"wrote {figure}" in printed
     assert main([*argv, "--final"]) == 2
     assert "no final results; run evodemo benchmark --final there first" in capsys.readouterr().err
     assert main(["compare", str(study.run_dir), str(other_run), "--contrast", "ga"]) == 2

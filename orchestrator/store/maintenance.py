@@ -31,8 +31,8 @@ from orchestrator.store.schema import TABLE_SCHEMAS
 if TYPE_CHECKING:
     from orchestrator.store.demo_store import DemoStore
 
-# Rows per row group of a compacted part: about 100 episodes of 100 steps.
 COMPACT_ROW_GROUP_ROWS = 10_000
+"""Rows per row group of a compacted part: about 100 episodes of 100 steps."""
 MOVE_ASIDE = "move aside"
 FINISH_COMPACTION = "finish the compaction"
 STAGING_PREFIX = ".compact-"

@@ -7,7 +7,9 @@ import pyarrow as pa
 from envs.params import OBS_SIZE
 
 FORMAT = "evodemo-demo-store"
+"""The `format` of a store's `_store.json`: what says a directory is a demonstration store."""
 SCHEMA_VERSION = 1
+"""The version of the tables' schemas, in `_store.json`; a store of another version is refused."""
 
 EPISODES_SCHEMA = pa.schema(
     [
@@ -35,6 +37,7 @@ EPISODES_SCHEMA = pa.schema(
         ("ga_wall_s", pa.float64()),
     ]
 )
+"""The Arrow schema of the `episodes` table: one row per scenario seed and demonstration settings."""
 # obs and next_obs hold OBS_SIZE floats per row (a list column, so plain readers need no extension type).
 TRANSITIONS_SCHEMA = pa.schema(
     [
@@ -50,6 +53,7 @@ TRANSITIONS_SCHEMA = pa.schema(
         ("truncated", pa.bool_()),
     ]
 )
+"""The Arrow schema of the `transitions` table: one row per step of an accepted demonstration."""
 TABLE_SCHEMAS = {"episodes": EPISODES_SCHEMA, "transitions": TRANSITIONS_SCHEMA}
 
 __all__ = ["EPISODES_SCHEMA", "FORMAT", "OBS_SIZE", "SCHEMA_VERSION", "TABLE_SCHEMAS", "TRANSITIONS_SCHEMA"]

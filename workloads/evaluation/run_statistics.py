@@ -34,7 +34,32 @@ from numpy.typing import ArrayLike
 from scipy import stats
 from threadpoolctl import ThreadpoolController
 
+# The public API (docs/reference/api-*.md renders it from the docstrings).
+__all__ = [
+    "VERDICTS",
+    "Contrast",
+    "PairedRunComparison",
+    "TestedClaim",
+    "aggregate_ci",
+    "apply_holm",
+    "area_under_curve",
+    "as_score_matrix",
+    "bootstrap_distribution",
+    "compare_runs_paired",
+    "contrast",
+    "curve_band",
+    "holm",
+    "iqm",
+    "performance_profile",
+    "probability_of_improvement",
+    "steps_to_reach",
+    "summarise_runs",
+    "value_at",
+]
+
+
 VERDICTS = ("holds", "reversed", "inconclusive", "no difference")
+"""What a tested claim can conclude: it holds, the opposite holds, undecided, or equivalence within the margin."""
 TRIM = 0.25
 """Fraction cut from each end for the interquartile mean."""
 _CHUNK_CELLS = 250_000

@@ -17,6 +17,15 @@ from workloads.artifacts import (
 from workloads.evaluation.episodes import play
 from workloads.learners.training_job import LearningCurve, TrainingJob
 
+# The public API (docs/reference/api-*.md renders it from the docstrings).
+__all__ = [
+    "KeepBest",
+    "evaluate",
+    "restore_state",
+    "save_policy_state",
+    "state_snapshot",
+]
+
 
 def evaluate(agent, seeds: Sequence[int], plant: PlantParams | None = None) -> np.ndarray:
     """Returns of `agent` (deterministic actions) on one 100-step episode per seed."""

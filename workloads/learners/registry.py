@@ -21,12 +21,38 @@ from dataclasses import dataclass, field
 
 from envs.settings import EvodemoError, SettingError
 
+# The public API (docs/reference/api-*.md renders it from the docstrings).
+__all__ = [
+    "ARTIFACT_KINDS",
+    "BACKENDS",
+    "BUDGET_UNITS",
+    "POLICY_STATE",
+    "REFERENCE_BACKEND",
+    "SB3_ZIP",
+    "EntryPoint",
+    "EntryPointError",
+    "LearnerSpec",
+    "get",
+    "names",
+    "paper_learners",
+    "register",
+    "registered",
+    "settings_sections",
+    "specs",
+    "training_order",
+    "tuning_targets",
+    "unregister",
+]
+
+
 SB3_ZIP = "sb3_zip"
 """Artifact kind: a stable-baselines3 `model.zip` (pickled objects: load only artifacts you trust)."""
 POLICY_STATE = "policy_state"
 """Artifact kind: a torch state dict of imitation's FeedForward32Policy (`bc_policy.pt`), loaded with weights_only."""
 ARTIFACT_KINDS = (SB3_ZIP, POLICY_STATE)
+"""The kinds of artifact a learner's run may save (`LearnerSpec.artifact`)."""
 BUDGET_UNITS = ("env step", "plant step", "epoch")
+"""What a learner's training budget counts (`LearnerSpec.budget_unit`)."""
 # Network shapes are not searched: a warm start needs BC's shape, and they change the artifact.
 UNTUNABLE = ("net_arch", "pi_arch", "vf_arch", "horizon_as_termination")
 REFERENCE_BACKEND = "sb3"
@@ -278,14 +304,17 @@ def names() -> list[str]:
 
 
 def specs() -> list[LearnerSpec]:
+    """Every registered learner's spec, in registration order (the paper's five first)."""
     return list(_LEARNERS.values())
 
 
 def paper_learners() -> list[str]:
+    """Names of the paper's learners (what `evodemo run` trains when a config names none)."""
     return [spec.name for spec in _LEARNERS.values() if spec.paper]
 
 
 def tuning_targets() -> list[str]:
+    """Names of the learners `evodemo tune` can study (those whose spec is tunable)."""
     return [spec.name for spec in _LEARNERS.values() if spec.tunable]
 
 

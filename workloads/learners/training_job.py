@@ -23,6 +23,18 @@ from workloads.learners import registry
 from workloads.learners.train_settings import TrainSettings, deciding_settings
 from workloads.run_layout import BC_POLICY_FILE, CHECKPOINT_DIR, LEARNING_CURVE_CSV, LEARNING_CURVE_FILE, METRICS_FILE
 
+# The public API (docs/reference/api-*.md renders it from the docstrings).
+__all__ = [
+    "LearningCurve",
+    "MissingDemonstrationsError",
+    "TrainingJob",
+    "finish",
+    "make_training_env",
+    "prepare",
+    "training_identity",
+]
+
+
 Progress = Callable[[dict], None]
 PROGRESS_EVERY = 2_000
 
@@ -80,6 +92,8 @@ class TrainingJob:
 
 
 def prepare(job: TrainingJob) -> None:
+    """Ready this process for the job: torch on `job.settings.torch_threads` threads, and the
+    run's directory made. A train function calls it first."""
     import torch
 
     torch.set_num_threads(job.settings.torch_threads)
