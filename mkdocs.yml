@@ -13,7 +13,8 @@ theme:
   # page must load nothing from another host.
   font: false
   features:
-    - navigation.sections
+    # No navigation.sections: each section of the side navigation (Concepts, Guides, Reference,
+    # Results) is a collapsed entry that opens on a click, and the page's own section opens by itself.
     - navigation.top
     - navigation.footer
     - search.highlight

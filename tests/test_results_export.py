@@ -375,7 +375,8 @@ def test_the_compare_your_learner_guide_runs_on_a_small_study(small_study, tmp_p
     configs get the small study's budgets, results/quick is the small study's results folder."""
     from workloads.learners import registry
 
-    (spec_code,), (fragment,), (commands,) = (_guide_blocks(language) for language in ("python", "yaml", "bash"))
+    (spec_code, import_line), (fragment,), (commands,) = (_guide_blocks(lang) for lang in ("python", "yaml", "bash"))
+    assert import_line.strip() == "from workloads.learners import mylearner  # noqa: F401"  # the module's name
     declared = []
     monkeypatch.setattr(registry, "register", declared.append)
     exec(compile(spec_code, str(GUIDE), "exec"), {"__name__": "guide"})
