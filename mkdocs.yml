@@ -49,6 +49,7 @@ plugins:
             heading_level: 2
             members_order: source
             show_if_no_docstring: true
+            merge_init_into_class: true
             show_signature_annotations: true
             separate_signature: true
             show_symbol_type_heading: true
