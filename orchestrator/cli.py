@@ -1223,7 +1223,13 @@ def _describe(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> No
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="evodemo", description="GA demonstrations for RL on the sorting plant, at any scale.")
+    parser = _Parser(
+        prog="evodemo",
+        description="GA demonstrations for RL on the sorting plant, at any scale.",
+        epilog="examples:\n  evodemo run --config configs/quick.yaml\n  evodemo compare results/paper-runs "
+        "results/paper-runs-jax --agents dqn,ppo --final",
+        formatter_class=_HelpFormatter,
+    )
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_env_commands(commands)
     _add_demo_commands(commands)
