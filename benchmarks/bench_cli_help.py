@@ -1,9 +1,11 @@
 """Wall time of `evodemo --help` and of every subcommand's `--help`, each in a fresh process.
 
-    python benchmarks/bench_cli_help.py [--repeats 3]
+    python benchmarks/bench_cli_help.py [--repeats 3] [--against CHECKOUT]
 
 Each help is run as `python -m orchestrator.cli ... --help` (what the `evodemo` script runs),
 best of --repeats, Python's own start-up included. Goal: every one under 0.5 s on two cores.
+--against times `evodemo --help` of another checkout too (e.g. `git archive 0d3efd5`, before the
+help's imports were made lazy), alternating with this one's, so that both see the same load.
 """
 
 from __future__ import annotations
@@ -29,15 +31,16 @@ def command_paths(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ())
     return paths
 
 
-def help_time(path: tuple[str, ...], repeats: int) -> float:
-    """Shortest wall time, in seconds, of `repeats` runs of the help of `path` in new processes."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+def help_time(path: tuple[str, ...], repeats: int, root=ROOT) -> float:
+    """Shortest wall time, in seconds, of `repeats` runs of the help of `path` in new processes,
+    with the code of the checkout at `root`."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
     times = []
     for _ in range(repeats):
         started = time.perf_counter()
         subprocess.run(
             [sys.executable, "-m", "orchestrator.cli", *path, "--help"],
-            cwd=ROOT,
+            cwd=root,
             env=env,
             check=True,
             stdout=subprocess.DEVNULL,
@@ -49,7 +52,9 @@ def help_time(path: tuple[str, ...], repeats: int) -> float:
 def main() -> None:
     options = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     options.add_argument("--repeats", type=int, default=3, help="runs of each help; the best counts (default 3)")
-    repeats = options.parse_args().repeats
+    options.add_argument("--against", metavar="CHECKOUT", help="also time `evodemo --help` of this checkout")
+    arguments = options.parse_args()
+    repeats = arguments.repeats
     sys.path.insert(0, str(ROOT))
     from orchestrator.cli import build_parser
 
@@ -58,6 +63,14 @@ def main() -> None:
         " ".join(("evodemo", *path)): round(help_time(path, repeats), 3) for path in command_paths(build_parser())
     }
     slowest = max(timings, key=timings.get)
+    against = {}
+    if arguments.against:
+        pairs = [(help_time((), 1, arguments.against), help_time((), 1)) for _ in range(repeats)]
+        against = {
+            "against": arguments.against,
+            "against_top_level_s": round(min(old for old, _ in pairs), 3),
+            "this_top_level_s": round(min(new for _, new in pairs), 3),
+        }
     write_results(
         "cli_help",
         {
@@ -70,6 +83,7 @@ def main() -> None:
             "slowest_s": timings[slowest],
             "within_goal": all(t < GOAL_S for t in timings.values()),
             "best_of_s": timings,
+            **against,
         },
     )
 
