@@ -5,6 +5,7 @@ checkpoint on the bucket, to the uninterrupted result bit for bit."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -286,7 +287,7 @@ def test_compare_reads_two_run_directories_on_the_bucket(s3_server, node, capsys
         assert row["n"] == 3
         assert row["mean_a"] == pytest.approx(common["a"]["return"].mean())
         assert row["mean_b"] == pytest.approx(common["b"]["return"].mean())
-        assert f"{row['mean_a']:.2f} -> {row['mean_b']:.2f}" in printed
+        assert re.search(rf"^{row['agent']} +{row['mean_a']:.2f} +{row['mean_b']:.2f} ", printed, re.MULTILINE)
         for label, rows in stored.items():
             returns = rows[rows["agent"] == row["agent"]]["return"]
             summary = compared["summaries"][label][row["agent"]]
