@@ -1077,8 +1077,8 @@ _ABOUT = {
     ),
     "env rollout": (
         "Play one episode of the scenario SEED with the rule-based or the random policy and print, per step, "
-        "the sensor mode chosen, the batch of material that came in, the reward and the purity of each "
-        "container, then the return.",
+        "the sensor mode chosen, the batch of material that came in, the reward and the purity of containers "
+        "A to D, then the return.",
         "evodemo env rollout --seed 10108 --policy random --steps 20",
     ),
     "env plot": (
@@ -1154,7 +1154,7 @@ _ABOUT = {
     ),
     "report": (
         "Rebuild report.md, report.html and the figures of a run directory, or of a results folder, from its "
-        "benchmark results and learning curves; nothing is trained or played.",
+        "benchmark results and learning curves; no model is loaded and nothing is trained.",
         "evodemo report results/quick",
     ),
     "tune": (
