@@ -1133,8 +1133,9 @@ _ABOUT = {
         "evodemo search exhaustive --seed 10108 --steps 12",
     ),
     "search ga": (
-        "Run the paper's GA on one scenario (its settings from --config, else the defaults) and print the best "
-        "sequence and its return beside the rule-based agent's; --plot draws fitness over generations.",
+        "Run the paper's GA on one scenario (its settings from --config, else the paper's) and print the best "
+        "sequence, its return, the evaluations it took and when it was found; --plot draws fitness over "
+        "generations.",
         "evodemo search ga --seed 10108 --plot fitness.png",
     ),
     "train": (
