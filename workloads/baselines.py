@@ -49,7 +49,53 @@ class RandomPolicy:
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
         batch, single = check_observations(obs, "random policy")
-        actions = self._rng.integers(0, 2, size=batch.shape[0], dtype=np.int64)
+        actions = self.next_actions(batch.shape[0])
+        return (actions[0] if single else actions), state
+
+    def next_actions(self, n: int) -> np.ndarray:
+        """The generator's next n actions (n,) int64, the ones n single predicts would give."""
+        return self._rng.integers(0, 2, size=n, dtype=np.int64)
+
+
+class SeededRandomPolicy:
+    """The random agent of the benchmark and the demonstrations: on scenario s it draws from
+    its own generator, `RandomPolicy([seed, s])`, so its actions on a seed do not depend on
+    which other seeds it plays beside. `for_seeds(seeds)` is the agent of a batch whose row p
+    is scenario seeds[p]."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0) -> None:
+        self.seed = seed
+
+    def for_seeds(self, scenario_seeds) -> RandomPolicies:
+        """The agent acting for `scenario_seeds`, row p of each batch for seeds[p]."""
+        return RandomPolicies([RandomPolicy([self.seed, int(s)]) for s in scenario_seeds])
+
+
+class RandomPolicies:
+    """One RandomPolicy per row of the batch: row p of every batch of observations gets the
+    next action of policies[p]. Each generator is drawn a block of steps at a time, which
+    yields the same actions as one draw a step (NumPy's bounded integers come off the
+    generator's stream in order, whatever the block)."""
+
+    name = "random"
+    BLOCK = 128
+
+    def __init__(self, policies: list[RandomPolicy]) -> None:
+        self.policies = policies
+        self._drawn = np.empty((len(policies), 0), dtype=np.int64)
+        self._next = 0
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        batch, single = check_observations(obs, "random policy")
+        if batch.shape[0] != len(self.policies):
+            raise InputError(f"random policy: {len(self.policies)} plants, but {batch.shape[0]} observations")
+        if self._next == self._drawn.shape[1]:
+            self._drawn = np.stack([policy.next_actions(self.BLOCK) for policy in self.policies])
+            self._next = 0
+        actions = self._drawn[:, self._next]
+        self._next += 1
         return (actions[0] if single else actions), state
 
 

@@ -18,8 +18,8 @@ import numpy as np
 from envs.params import PlantParams
 from envs.settings import InputError
 from workloads.artifacts import learner_of, restored_fingerprint
-from workloads.baselines import RandomPolicy, RuleBasedPolicy
-from workloads.evaluation.episodes import play
+from workloads.baselines import RuleBasedPolicy, SeededRandomPolicy
+from workloads.evaluation.episodes import play_seeds
 from workloads.learners.loading import load_agent
 from workloads.run_layout import ARTIFACT_FILES, run_folders
 from workloads.search.exhaustive import best_sequence
@@ -82,46 +82,54 @@ def benchmark_rows(
     random_seed: int = 0,
     params: PlantParams | None = None,
 ) -> list[dict]:
-    """One row per seed: agent, seed, return, rewards, actions, wall_s, agent fingerprint."""
+    """One row per seed: agent, seed, return, rewards, actions, wall_s, agent fingerprint.
+    Learners and the random and rule-based agents play the seeds in lockstep
+    (`play_seeds`, their wall_s each seed's share of its chunk's); the GA and the exhaustive
+    search plan one seed at a time."""
     fingerprint = spec.fingerprint(ga, generator_seed(spec, ga_seed, random_seed))
     learner = load_agent(spec.run_dir, spec.name) if spec.run_dir is not None else None
     if learner is None and spec.name not in BASELINES:
         raise InputError(f"unknown agent {spec.name!r}; known: {', '.join(BASELINES)} and trained learners")
-    rows = []
-    for seed in (int(s) for s in seeds):
-        started = time.perf_counter()
-        if learner is not None:
-            rewards, actions = _played(learner, seed, horizon, params)
-        elif spec.name == "ga":
-            search_seed = generator_seed(spec, ga_seed, random_seed)
-            actions = run_ga(seed, ga, horizon=horizon, seed=search_seed, params=params).best_actions
-            rewards = _replayed_rewards(seed, actions, params)
-        elif spec.name == "optimum":
-            actions = best_sequence(seed, horizon, params, progress=False).best_actions
-            rewards = _replayed_rewards(seed, actions, params)
-        elif spec.name == "random":
-            rewards, actions = _played(RandomPolicy([random_seed, seed]), seed, horizon, params)
-        else:
-            rewards, actions = _played(RuleBasedPolicy(), seed, horizon, params)
-        rows.append(
-            {
-                "agent": spec.name,
-                "run": spec.run,
-                "seed": seed,
-                "return": float(sum(rewards.tolist())),
-                "rewards": rewards.tolist(),
-                "actions": np.asarray(actions, dtype=np.int8).tolist(),
-                "horizon": horizon,
-                "wall_s": time.perf_counter() - started,
-                "agent_fingerprint": fingerprint,
-            }
-        )
-    return rows
+    seeds = [int(s) for s in seeds]
+    agent = learner if learner is not None else _baseline(spec.name, random_seed)
+    if agent is not None:
+        played = play_seeds(agent, seeds, horizon, params)
+        episodes = [(e.scenario_seed, e.rewards, e.actions, e.wall_s) for e in played]
+    else:
+        search_seed = generator_seed(spec, ga_seed, random_seed)
+        episodes = [_searched(spec, seed, horizon, ga, search_seed, params) for seed in seeds]
+    return [
+        {
+            "agent": spec.name,
+            "run": spec.run,
+            "seed": seed,
+            "return": float(sum(rewards.tolist())),
+            "rewards": rewards.tolist(),
+            "actions": np.asarray(actions, dtype=np.int8).tolist(),
+            "horizon": horizon,
+            "wall_s": wall_s,
+            "agent_fingerprint": fingerprint,
+        }
+        for seed, rewards, actions, wall_s in episodes
+    ]
 
 
-def _played(agent, seed: int, horizon: int, params: PlantParams | None):
-    episode = play(agent, seed, horizon, params)
-    return episode.rewards, episode.actions
+def _baseline(name: str, random_seed: int):
+    """The agent of a baseline that acts on observations (None for the searches)."""
+    if name == "random":
+        return SeededRandomPolicy(random_seed)
+    return RuleBasedPolicy() if name == "rule_based" else None
+
+
+def _searched(spec: AgentSpec, seed: int, horizon: int, ga: GAConfig, search_seed: int, params: PlantParams | None):
+    """(seed, rewards, actions, wall_s) of the GA or the exhaustive search on one seed."""
+    started = time.perf_counter()
+    if spec.name == "ga":
+        actions = run_ga(seed, ga, horizon=horizon, seed=search_seed, params=params).best_actions
+    else:
+        actions = best_sequence(seed, horizon, params, progress=False).best_actions
+    rewards = _replayed_rewards(seed, actions, params)
+    return seed, rewards, actions, time.perf_counter() - started
 
 
 def _replayed_rewards(seed: int, actions: np.ndarray, params: PlantParams | None) -> np.ndarray:

@@ -14,13 +14,14 @@ from workloads.artifacts import (
     BC_POLICY_FILE,
     write_agent_metadata,
 )
-from workloads.evaluation.episodes import play
+from workloads.evaluation.episodes import play_seeds
 from workloads.learners.training_job import LearningCurve, TrainingJob
 
 
 def evaluate(agent, seeds: Sequence[int], plant: PlantParams | None = None) -> np.ndarray:
-    """Returns of `agent` (deterministic actions) on one 100-step episode per seed."""
-    return np.array([play(agent, seed, HORIZON, plant).episode_return for seed in seeds])
+    """Returns of `agent` (deterministic actions) on one 100-step episode per seed, the
+    seeds played in lockstep (`workloads.evaluation.episodes.play_seeds`)."""
+    return np.array([episode.episode_return for episode in play_seeds(agent, seeds, HORIZON, plant)])
 
 
 class KeepBest:
