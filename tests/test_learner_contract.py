@@ -20,7 +20,7 @@ from orchestrator.config import load_config
 from orchestrator.report import build_report
 from orchestrator.store import ResultsStore
 from orchestrator.train_runs import parse_algos, train
-from workloads.evaluation.episodes import play
+from workloads.evaluation.episodes import play, play_seeds
 from workloads.learners import registry
 from workloads.learners.bc import bc_policy_for
 from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
@@ -150,6 +150,23 @@ def test_a_registered_learner_s_benchmark_return_is_a_replay_of_its_agent_on_the
             rewards.append(reward)
         assert row["actions"] == actions, row["seed"]
         assert row["return"] == pytest.approx(sum(rewards)), row["seed"]
+
+
+LOCKSTEP_SEEDS = list(range(500, 540))
+
+
+@pytest.mark.parametrize("name, backend", CASES, ids=IDS)
+def test_a_registered_learner_plays_in_lockstep_the_actions_and_rewards_it_plays_one_seed_at_a_time(
+    name, backend, studies
+):
+    agent = load_agent(run_path(studies(backend)[0] / "models", name, 0), expected_learner=name)
+    lockstep = list(play_seeds(agent, LOCKSTEP_SEEDS, CONTRACT.horizon, CONTRACT.plant, chunk_size=16))
+    assert [episode.scenario_seed for episode in lockstep] == LOCKSTEP_SEEDS
+    for episode in lockstep:
+        alone = play(agent, episode.scenario_seed, CONTRACT.horizon, CONTRACT.plant)
+        assert episode.actions.tolist() == alone.actions.tolist(), episode.scenario_seed
+        assert episode.rewards.tolist() == alone.rewards.tolist(), episode.scenario_seed
+        assert episode.episode_return == alone.episode_return, episode.scenario_seed
 
 
 @dataclass(frozen=True)

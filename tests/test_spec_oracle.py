@@ -7,7 +7,9 @@ Floats are equal when their bytes are: -0.0 is not 0.0 and no tolerance is allow
 
 The tests of the batched view run against both implementations of the step (`implementation`):
 the numba core and its JAX twin (envs.jax_plant), whose rewards are float32, so they are
-compared with the float32 of the reference's; it keeps no bale log.
+compared with the float32 of the reference's; it keeps no bale log. The lockstep view
+(envs.lockstep, one plant per seed stepped together, what evaluation plays on) is compared
+on observations and rewards.
 """
 
 import gymnasium as gym
@@ -34,6 +36,8 @@ SEEDS_FOR_OTHER_PARAMS = range(100, 108)
 IMPLEMENTATIONS = ("core", "jax")
 NOT_IN_JAX_PLANT = ("bale_remainder_always_joins",)
 """Planted mistakes the JAX plant cannot show: it keeps no bale log (the core's envs.bales does)."""
+NOT_IN_LOCKSTEP = NOT_IN_JAX_PLANT
+"""Planted mistakes the lockstep view cannot show: it reports observations and rewards, no bale log."""
 # JAX compiles a rollout per shape: pools and plants are padded to these multiples.
 JAX_POOL_MULTIPLE = 64
 JAX_PLANTS_MULTIPLE = 128
@@ -325,6 +329,37 @@ def env_mismatch(scenario_seed: int, params: envs.PlantParams, sequence=None, mi
     return None
 
 
+def lockstep_mismatches(plants, params: envs.PlantParams, mistakes=()) -> list[str]:
+    """The first difference between envs.lockstep and the reference for each plant, `plants`
+    a list of (scenario seed, sequence): every plant on its own seed, all stepped together."""
+    from envs.lockstep import SeedLockstep
+
+    sequences = np.array([sequence for _, sequence in plants], dtype=np.int64)
+    lockstep = SeedLockstep([seed for seed, _ in plants], sequences.shape[1], params)
+    references = [reference_plant(params, mistakes) for _ in plants]
+    observations = lockstep.observe()
+    problems: dict[int, str] = {}
+    for p, (seed, _) in enumerate(plants):
+        where = f"lockstep, plant {p} on scenario seed {seed}, {params}, after reset"
+        found = first_difference(
+            where, {"observation": references[p].reset(seed)[0]}, {"observation": observations[p].tolist()}
+        )
+        if found:
+            problems[p] = found
+    for t in range(sequences.shape[1]):
+        observations, rewards = lockstep.step(sequences[:, t])
+        for p, (seed, sequence) in enumerate(plants):
+            if p in problems:
+                continue
+            step = references[p].step(int(sequence[t]))
+            where = f"lockstep, plant {p} on scenario seed {seed}, {params}, step {t}"
+            view = {"observation": observations[p].tolist(), "reward": rewards[p]}
+            found = first_difference(where, step, view, "the lockstep view")
+            if found:
+                problems[p] = found
+    return list(problems.values())
+
+
 def simulate_mismatches(seeds, sequences_for, params=DEFAULT_PARAMS, implementation="core") -> list[str]:
     if implementation == "jax":
         return jax_mismatches(seeds, sequences_for, params)
@@ -365,6 +400,24 @@ def test_env_matches_the_reference_step_by_step_on_random_sequences():
 
 def test_env_matches_the_reference_under_the_rule_based_policy():
     mismatches = [problem for seed in SEEDS if (problem := env_mismatch(seed, DEFAULT_PARAMS))]
+    assert not mismatches, "\n".join(mismatches[:5])
+
+
+def test_lockstep_matches_the_reference_on_random_and_constant_sequences():
+    mismatches = lockstep_mismatches([(seed, s) for seed in SEEDS for s in sequences_tried(seed)], DEFAULT_PARAMS)
+    assert not mismatches, "\n".join(mismatches[:5])
+
+
+def test_lockstep_matches_the_reference_under_the_rule_based_policy():
+    plants = [(seed, rule_based_sequence(seed, DEFAULT_PARAMS)) for seed in SEEDS]
+    mismatches = lockstep_mismatches(plants, DEFAULT_PARAMS)
+    assert not mismatches, "\n".join(mismatches[:5])
+
+
+@pytest.mark.parametrize("params", OTHER_PARAMS.values(), ids=OTHER_PARAMS.keys())
+def test_lockstep_matches_the_reference_with_other_plant_params(params):
+    plants = [(seed, random_sequences(seed, 1)[0]) for seed in SEEDS_FOR_OTHER_PARAMS]
+    mismatches = lockstep_mismatches(plants, params)
     assert not mismatches, "\n".join(mismatches[:5])
 
 
@@ -434,6 +487,11 @@ def first_mismatch_over_tested_seeds(mistake: str, implementation: str = "core")
     if implementation == "jax":
         found = jax_mismatches(SEEDS, sequences_tried, DEFAULT_PARAMS, (mistake,), first_only=True)
         return found[0] if found else None
+    if implementation == "lockstep":
+        found = lockstep_mismatches(
+            [(seed, s) for seed in SEEDS for s in sequences_tried(seed)], DEFAULT_PARAMS, (mistake,)
+        )
+        return found[0] if found else None
     for seed in SEEDS:
         problem = simulate_mismatch(seed, sequences_tried(seed), DEFAULT_PARAMS, (mistake,))
         problem = problem or env_mismatch(seed, DEFAULT_PARAMS, random_sequences(seed, 1)[0], (mistake,))
@@ -444,7 +502,10 @@ def first_mismatch_over_tested_seeds(mistake: str, implementation: str = "core")
 
 @pytest.mark.parametrize(
     ("mistake", "implementation"),
-    [(m, i) for i in IMPLEMENTATIONS for m in MISTAKES if not (i == "jax" and m in NOT_IN_JAX_PLANT)],
+    [
+        *((m, i) for i in IMPLEMENTATIONS for m in MISTAKES if not (i == "jax" and m in NOT_IN_JAX_PLANT)),
+        *((m, "lockstep") for m in MISTAKES if m not in NOT_IN_LOCKSTEP),
+    ],
 )
 def test_planted_mistake_is_caught(mistake, implementation):
     assert first_mismatch_over_tested_seeds(mistake, implementation) is not None, (
