@@ -18,9 +18,11 @@ SEED = 10108
 def compile_kernels() -> None:
     """Run each workload's compiled path once, on a tiny problem of the real types: a GA
     demonstration (the GA, the rule-based and random policies, the replay), an episode of the
-    Gymnasium environment and an exhaustive search."""
+    Gymnasium environment, lockstep play (the benchmark's) and an exhaustive search."""
     import envs
+    from workloads.baselines import RuleBasedPolicy
     from workloads.demos import demonstrate
+    from workloads.evaluation.episodes import play_seeds
     from workloads.search.exhaustive import best_sequence
     from workloads.search.ga import GAConfig
 
@@ -28,6 +30,7 @@ def compile_kernels() -> None:
     env = envs.SortingPlantEnv()
     env.reset(seed=SEED)
     env.step(0)
+    list(play_seeds(RuleBasedPolicy(), [SEED], 2))
     best_sequence(SEED, 3, progress=False)
 
 

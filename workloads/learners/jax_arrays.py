@@ -145,5 +145,10 @@ class JaxAgent:
                 f"a {self.label} acts deterministically (as SB3's evaluation does); pass deterministic=True"
             )
         batch, single = check_observations(obs, self.label)
-        actions = np.asarray(type(self).act(self.params, jnp.asarray(batch, jnp.float32))).astype(np.int64)
+        # A jitted function compiles once per shape: batches are padded to a power of two, so
+        # lockstep play's chunks of any size reuse a few programs.
+        rows = batch.shape[0]
+        padded = np.zeros((1 << max(rows - 1, 0).bit_length(), batch.shape[1]), dtype=np.float32)
+        padded[:rows] = batch
+        actions = np.asarray(type(self).act(self.params, jnp.asarray(padded)))[:rows].astype(np.int64)
         return (actions[0] if single else actions), state
