@@ -17,7 +17,7 @@ import pyarrow as pa
 
 from envs import HORIZON
 from envs.settings import SettingError
-from orchestrator.config import ExperimentConfig, check_bootstrap_draws
+from orchestrator.config import MAX_BENCHMARK_CHUNK, ExperimentConfig, check_bootstrap_draws
 from orchestrator.errors import UserError
 from orchestrator.ray_session import fan_out
 from orchestrator.run_dir import RunDir
@@ -26,7 +26,14 @@ from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
 from orchestrator.store.files import printable
 from workloads.artifacts import read_json, restored_record
-from workloads.evaluation.benchmark import BASELINES, AgentSpec, benchmark_rows, find_learners, generator_seed
+from workloads.evaluation.benchmark import (
+    BASELINES,
+    PLANNED,
+    AgentSpec,
+    benchmark_rows,
+    find_learners,
+    generator_seed,
+)
 from workloads.progress import progress_bar
 from workloads.run_layout import METRICS_FILE, run_key
 
@@ -79,6 +86,20 @@ class Chunk(NamedTuple):
     horizon: int
     source: RunDir | None = None
     """The learner's run directory, wherever it is (None for an agent without one)."""
+
+
+PLANNED_CHUNK = 25
+"""Seeds per task of an agent that plans seed by seed (the GA, the exhaustive search), when
+benchmark.chunk_size leaves it to the benchmark: a GA seed costs about 30 ms."""
+
+
+def chunk_size(spec: AgentSpec, requested: int) -> int:
+    """Seeds per task of `spec`: `requested` (benchmark.chunk_size) unless it is 0; then
+    PLANNED_CHUNK for the agents that plan, and for those that play in lockstep every seed in
+    one task (a run's model is loaded once; Ray fans out over the runs)."""
+    if requested:
+        return requested
+    return PLANNED_CHUNK if spec.name in PLANNED else MAX_BENCHMARK_CHUNK
 
 
 def _task(chunk: Chunk, config: ExperimentConfig) -> pa.Table:
@@ -253,7 +274,7 @@ def _benchmark_into(
                     f"{len(todo)} of these seeds; remove {spec.run_dir} and run again to train it"
                 )
                 continue
-            size = config.benchmark.chunk_size
+            size = chunk_size(spec, config.benchmark.chunk_size)
             source = sources.get((spec.name, spec.run)) if spec.run_dir is not None else None
             work += [Chunk(study_name, spec, todo[i : i + size], horizon, source) for i in range(0, len(todo), size)]
     if not final:

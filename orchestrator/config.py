@@ -104,15 +104,18 @@ class BenchmarkSettings:
     spread over its seeds, bootstrapped like a learner's training runs (1: one GA, no run number)."""
     random_seed: int = 0
     """Seed of the random agent's generators (combined with each seed)."""
-    chunk_size: int = 25
-    """Seeds per Ray task."""
+    chunk_size: int = 0
+    """Seeds per Ray task; 0 chooses: 25 for the GA and the exhaustive search, which plan seed
+    by seed, and every seed of a run in one task for the agents that play them in lockstep
+    (learners, random, rule-based; at most 10,000)."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.short_horizon_steps <= 22:
             raise SettingError(
                 "short_horizon_steps", f"must be in 1..22 (exhaustive search), got {self.short_horizon_steps}"
             )
-        at_least(self, 1, "short_horizon_seeds", "chunk_size", "ga_runs")
+        at_least(self, 1, "short_horizon_seeds", "ga_runs")
+        at_least(self, 0, "chunk_size")
         at_most(self, MAX_BENCHMARK_CHUNK, "chunk_size")
         at_most(self, MAX_RUNS, "ga_runs")
         at_least(self, 100, "bootstrap_samples")

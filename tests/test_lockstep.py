@@ -97,3 +97,13 @@ def test_the_lockstep_view_refuses_actions_of_another_count_or_value():
         plants.step([0, 1, 1])
     with pytest.raises(InputError, match="sensor mode"):
         plants.step([0, 2])
+
+
+def test_the_benchmark_gives_a_lockstep_agent_all_its_seeds_in_one_task_and_a_planner_25():
+    from orchestrator.benchmark_runs import chunk_size
+    from orchestrator.config import MAX_BENCHMARK_CHUNK
+
+    assert chunk_size(AgentSpec("dqn", "models/dqn/run-0", 0), 0) == MAX_BENCHMARK_CHUNK
+    assert chunk_size(AgentSpec("rule_based"), 0) == MAX_BENCHMARK_CHUNK
+    assert chunk_size(AgentSpec("ga"), 0) == chunk_size(AgentSpec("optimum"), 0) == 25
+    assert chunk_size(AgentSpec("dqn", "models/dqn/run-0", 0), 7) == chunk_size(AgentSpec("ga"), 7) == 7

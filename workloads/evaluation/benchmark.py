@@ -26,6 +26,8 @@ from workloads.search.exhaustive import best_sequence
 from workloads.search.ga import GAConfig, run_ga
 
 BASELINES = ("random", "rule_based", "ga", "optimum")
+PLANNED = ("ga", "optimum")
+"""The agents that plan each seed on its own (the others play their seeds in lockstep)."""
 
 
 @dataclass(frozen=True)
