@@ -8,7 +8,7 @@ import pytest
 import envs
 from envs.lockstep import SeedLockstep
 from envs.settings import InputError
-from workloads.baselines import RandomPolicies, RandomPolicy, RuleBasedPolicy, SeededRandomPolicy
+from workloads.baselines import RandomPolicies, RandomPolicy, RuleBasedPolicy, SeededRandomPolicy, near_ties
 from workloads.evaluation.benchmark import AgentSpec, benchmark_rows
 from workloads.evaluation.episodes import play, play_seeds
 from workloads.learners.keep_best import evaluate
@@ -107,3 +107,64 @@ def test_the_benchmark_gives_a_lockstep_agent_all_its_seeds_in_one_task_and_a_pl
     assert chunk_size(AgentSpec("rule_based"), 0) == MAX_BENCHMARK_CHUNK
     assert chunk_size(AgentSpec("ga"), 0) == chunk_size(AgentSpec("optimum"), 0) == 25
     assert chunk_size(AgentSpec("dqn", "models/dqn/run-0", 0), 7) == chunk_size(AgentSpec("ga"), 7) == 7
+
+
+def test_near_ties_are_the_rows_whose_two_values_are_within_the_tolerance():
+    scores = np.array([[1.0, 1.0 + 1e-7], [2.0, 2.1], [100.0, 100.0 + 5e-3], [0.5, 0.5]])
+    assert near_ties(scores).tolist() == [0, 2, 3]
+
+
+class RoundingQPolicy:
+    """A stand-in for a DQN whose batched forward pass rounds observation 0's near tie the
+    other way: alone it takes action 1, in a batch action 0."""
+
+    class QNet:
+        def __call__(self, observations):
+            import torch
+
+            values = torch.zeros((observations.shape[0], 2))
+            values[:, 1] = torch.where(observations[:, 0] == 0, 1e-7, 1.0)
+            return values
+
+    q_net = QNet()
+
+    def predict(self, batch, deterministic=True):
+        alone = np.ones(batch.shape[0], dtype=np.int64)
+        if batch.shape[0] > 1:
+            alone[batch[:, 0] == 0] = 0
+        return alone, None
+
+
+def test_a_loaded_agent_decides_a_near_tie_of_its_batch_on_the_observation_alone():
+    from workloads.learners.loading import LoadedAgent
+
+    agent = LoadedAgent("dqn", RoundingQPolicy(), None)
+    batch = np.full((3, envs.OBS_SIZE), 0.5, dtype=np.float32)
+    batch[0, 0] = 0.0
+    actions, _ = agent.predict(batch)
+    assert actions.tolist() == [agent.predict(row)[0] for row in batch] == [1, 1, 1]
+
+
+def test_a_jax_agent_decides_a_near_tie_of_its_batch_on_the_observation_alone():
+    from workloads.learners.jax_arrays import JaxAgent
+
+    def act(params, obs):  # the batched pass rounds observation 0's near tie the other way
+        obs = np.asarray(obs)
+        actions = np.ones(obs.shape[0], dtype=np.int32)
+        if obs.shape[0] > 1:
+            actions[obs[:, 0] == 0] = 0
+        return actions
+
+    def scores(params, obs):
+        obs = np.asarray(obs)
+        return np.stack([np.zeros(obs.shape[0]), np.where(obs[:, 0] == 0, 1e-7, 1.0)], axis=1)
+
+    class RoundingAgent(JaxAgent):
+        pass
+
+    RoundingAgent.act, RoundingAgent.scores = staticmethod(act), staticmethod(scores)
+    agent = RoundingAgent(None)
+    batch = np.full((3, envs.OBS_SIZE), 0.5, dtype=np.float32)
+    batch[0, 0] = 0.0
+    actions, _ = agent.predict(batch)
+    assert actions.tolist() == [agent.predict(row)[0] for row in batch] == [1, 1, 1]

@@ -24,6 +24,20 @@ def check_observations(obs, who: str) -> tuple[np.ndarray, bool]:
     return batch, single
 
 
+TIE_TOLERANCE = 1e-4
+"""Two action values this close (relative to the larger, at least 1) are a near tie: a forward
+pass over a batch rounds differently from one over a single observation, by a few float32
+ulps (about 1e-7 relative), enough to flip an argmax between them."""
+
+
+def near_ties(scores: np.ndarray) -> np.ndarray:
+    """Rows of `scores` (n, 2) (Q-values or action probabilities) whose two values are a near
+    tie (TIE_TOLERANCE): the rows a learner decides again one observation at a time."""
+    scores = np.asarray(scores, dtype=np.float64)
+    scale = np.maximum(1.0, np.abs(scores).max(axis=1))
+    return np.flatnonzero(np.abs(scores[:, 0] - scores[:, 1]) <= TIE_TOLERANCE * scale)
+
+
 class RuleBasedPolicy:
     """The plant's rule: sensor mode 0 (boost A and C) when A + C >= B + D in the input batch."""
 

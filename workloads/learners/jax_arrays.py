@@ -133,22 +133,33 @@ class JaxAgent:
     name = "jax"
     label = "JAX agent"
     act: Callable = staticmethod(lambda params, obs: None)
+    scores: Callable = staticmethod(lambda params, obs: None)
+    """The (n, 2) values `act` takes the argmax of (Q-values, action probabilities)."""
 
     def __init__(self, params) -> None:
         self.params = params
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        from workloads.baselines import check_observations
+        from workloads.baselines import check_observations, near_ties
 
         if not deterministic:
             raise ValueError(
                 f"a {self.label} acts deterministically (as SB3's evaluation does); pass deterministic=True"
             )
         batch, single = check_observations(obs, self.label)
+        rows = batch.shape[0]
+        if rows == 1:
+            return self._one(batch)[0] if single else self._one(batch), state
         # A jitted function compiles once per shape: batches are padded to a power of two, so
         # lockstep play's chunks of any size reuse a few programs.
-        rows = batch.shape[0]
-        padded = np.zeros((1 << max(rows - 1, 0).bit_length(), batch.shape[1]), dtype=np.float32)
+        padded = np.zeros((1 << (rows - 1).bit_length(), batch.shape[1]), dtype=np.float32)
         padded[:rows] = batch
-        actions = np.asarray(type(self).act(self.params, jnp.asarray(padded)))[:rows].astype(np.int64)
-        return (actions[0] if single else actions), state
+        padded = jnp.asarray(padded)
+        actions = np.asarray(type(self).act(self.params, padded))[:rows].astype(np.int64)
+        # Row p is the action observation p gets alone: a near tie is decided alone.
+        for row in near_ties(np.asarray(type(self).scores(self.params, padded))[:rows]):
+            actions[row] = self._one(batch[row : row + 1])[0]
+        return actions, state
+
+    def _one(self, batch: np.ndarray) -> np.ndarray:
+        return np.asarray(type(self).act(self.params, jnp.asarray(batch, jnp.float32))).astype(np.int64)

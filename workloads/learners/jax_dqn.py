@@ -746,6 +746,7 @@ class JaxQAgent(JaxAgent):
     name = "jax_dqn"
     label = "JAX DQN agent"
     act = staticmethod(jax.jit(act))
+    scores = staticmethod(jax.jit(q_values))
 
 
 def load_state(path: Path | str, template: TrainState) -> TrainState:

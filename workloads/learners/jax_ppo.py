@@ -417,6 +417,7 @@ class JaxPolicyAgent(JaxAgent):
     name = "jax_ppo"
     label = "JAX PPO agent"
     act = staticmethod(jax.jit(act))
+    scores = staticmethod(jax.jit(action_probabilities))
 
 
 def _optimizer(config: PPOConfig) -> optax.GradientTransformation:

@@ -14,7 +14,7 @@ import numpy as np
 
 from envs import SortingPlantEnv
 from workloads.artifacts import BC_POLICY_FILE, SB3_MODEL_FILE, AgentLoadError, read_metadata
-from workloads.baselines import check_observations
+from workloads.baselines import check_observations, near_ties
 from workloads.learners import registry
 from workloads.run_layout import JAX_PARAMS_FILE
 
@@ -43,10 +43,33 @@ class LoadedAgent:
         self._policy = policy
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        """Actions of observations (33,) or (n, 33); of a batch, row p is the action
+        observation p gets alone: a near tie of the batch's action values (which a batched
+        forward pass may round the other way) is decided again on its observation alone."""
         batch, single = check_observations(obs, f"{self.name} agent")
-        actions, state = self._policy.predict(batch.astype(np.float32), deterministic=deterministic)
+        batch = batch.astype(np.float32)
+        actions, state = self._policy.predict(batch, deterministic=deterministic)
         actions = np.asarray(actions).reshape(-1).astype(np.int64)
-        return (actions[0] if single else actions), state
+        if single:
+            return actions[0], state
+        # A JAX agent (its `scores`) decides its near ties itself.
+        if deterministic and not hasattr(self._policy, "scores"):
+            for row in near_ties(self._action_values(batch)):
+                alone, _ = self._policy.predict(batch[row : row + 1], deterministic=True)
+                actions[row] = int(np.asarray(alone).reshape(-1)[0])
+        return actions, state
+
+    def _action_values(self, batch: np.ndarray) -> np.ndarray:
+        """(n, 2) values whose argmax is the deterministic action: a DQN's Q-values, an
+        actor-critic's action probabilities (SB3's PPO, BC's and bcpi's policies)."""
+        import torch
+
+        policy = getattr(self._policy, "policy", self._policy)
+        with torch.no_grad():
+            observations = torch.as_tensor(batch)
+            if hasattr(policy, "q_net"):
+                return policy.q_net(observations).numpy()
+            return policy.get_distribution(observations).distribution.probs.numpy()
 
 
 def load_bc_state(run_dir: Path, learner: str = "bc") -> dict:
