@@ -7,16 +7,17 @@ replay-free cost for scale; and the traced memory of lockstep play on 1,000 and 
 
     python benchmarks/bench_eval.py                # the paper's 600 benchmark and final seeds
     python benchmarks/bench_eval.py --seeds 100    # quicker
-    python benchmarks/bench_eval.py --models runs/quick/models   # also: do trained runs flip?
+    python benchmarks/bench_eval.py --models runs/quick/models   # instead: do trained runs flip?
 
 The learners are built untrained with the paper's networks (configs/paper.yaml): what an
 evaluation costs depends on the network's shape, not on its weights. Each agent is played
 both ways on the same seeds and its episodes compared (`same_episodes`, `seeds_differing`):
 a batched forward pass may round differently from a single one and flip an argmax between
 two nearly equal action values. With `--models`, every trained run found there is compared
-the same way on the seeds. Scenarios are built before the timing (both ways read the same
-cached scenarios; `scenarios_s` is what building them costs a first time). Torch runs on one
-thread, XLA on one (envs.jax_runtime), as a benchmark worker on a two-core machine does.
+the same way on the seeds instead (written to bench_eval_trained.json). Scenarios are built
+before the timing (both ways read the same cached scenarios; `scenarios_s` is what building
+them costs a first time). Torch runs on one thread, XLA on one (envs.jax_runtime), as a
+benchmark worker on a two-core machine does.
 """
 
 from __future__ import annotations
@@ -132,7 +133,7 @@ def lockstep_memory(seeds: int, plant) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=600, help="seeds each agent plays (default 600)")
-    parser.add_argument("--models", help="a run directory's models/: compare its trained runs too")
+    parser.add_argument("--models", help="a run directory's models/: compare its trained runs instead")
     parser.add_argument("--no-memory", action="store_true", help="skip the 1,000 and 10,000 seed memory runs")
     args = parser.parse_args()
 
@@ -146,19 +147,26 @@ def main() -> None:
     started = time.perf_counter()
     for seed in seeds:
         get_scenario(seed, config.plant.sorting_noise, 100)
-    figures = {"seeds": len(seeds), "scenarios_s": round(time.perf_counter() - started, 3), "agents": {}}
-    for name, agent in paper_agents(config).items():
-        figures["agents"][name] = compare(agent, seeds, config.plant)
-        print(name, figures["agents"][name], flush=True)
+    figures = {"seeds": len(seeds), "scenarios_s": round(time.perf_counter() - started, 3)}
     if args.models:
-        trained = {name: compare(agent, seeds, config.plant) for name, agent in trained_agents(args.models).items()}
-        figures["trained"] = {
+        trained = {}
+        for name, agent in trained_agents(args.models).items():
+            trained[name] = compare(agent, seeds, config.plant)
+            print(name, trained[name], flush=True)
+        figures |= {
             "models": args.models,
             "runs": len(trained),
             "runs_differing": sorted(name for name, row in trained.items() if not row["same_episodes"]),
+            "seeds_differing": sum(row["seeds_differing"] for row in trained.values()),
             "actions_differing": sum(row["actions_differing"] for row in trained.values()),
             "lockstep_over_one_seed": {name: row["lockstep_over_one_seed"] for name, row in trained.items()},
         }
+        write_results("bench_eval_trained", figures)
+        return
+    figures["agents"] = {}
+    for name, agent in paper_agents(config).items():
+        figures["agents"][name] = compare(agent, seeds, config.plant)
+        print(name, figures["agents"][name], flush=True)
     if not args.no_memory:
         figures["memory"] = [lockstep_memory(n, config.plant) for n in (1_000, 10_000)]
     write_results("bench_eval", figures)
