@@ -1,10 +1,9 @@
 """Watching a run directory's checkpoint from outside the training, as the resume tests do."""
 
-import json
 from pathlib import Path
 
 from workloads.artifacts import CHECKPOINT_DIR, published_directory
-from workloads.learners.checkpoints import CHECKPOINT_MANIFEST, CHECKPOINT_STATE
+from workloads.learners.checkpoints import _read_manifest
 
 
 def checkpoint_step(run_dir: Path) -> int | None:
@@ -15,10 +14,7 @@ def checkpoint_step(run_dir: Path) -> int | None:
         found = published_directory(Path(run_dir) / CHECKPOINT_DIR)
         if found is None:
             return None
-        try:
-            manifest = json.loads((found / CHECKPOINT_MANIFEST).read_text())
-        except (OSError, ValueError):
-            continue
-        if isinstance(manifest, dict) and (found / CHECKPOINT_STATE).is_file():
+        manifest = _read_manifest(found)  # the reader a resuming training uses: None while incomplete
+        if manifest is not None:
             return int(manifest["step"])
     return None

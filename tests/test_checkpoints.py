@@ -27,7 +27,7 @@ from workloads.learners import ppo_kl, registry, sb3
 from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
 from workloads.learners.checkpoints import Checkpoints
 from workloads.learners.demo_dqn import DemoDQNSettings
-from workloads.learners.loading import load_agent
+from workloads.learners.loading import _artifact_file, load_agent
 from workloads.learners.train_settings import TrainSettings
 from workloads.learners.training_job import TrainingJob
 
@@ -128,7 +128,7 @@ def without_wall_time(rows: list[dict]) -> list[dict]:
 
 
 def artifact(name: str, run_dir: Path) -> Path:
-    return run_dir / ("model.zip" if registry.get(name).artifact == registry.SB3_ZIP else "bc_policy.pt")
+    return run_dir / _artifact_file(registry.get(name).artifact)
 
 
 def same_run_metrics(metrics: dict) -> dict:
