@@ -65,6 +65,7 @@ nav:
       - Adding a learner: guides/adding-a-learner.md
       - Compare your learner against ours: guides/compare-your-learner.md
       - Adding a teacher: guides/adding-a-teacher.md
+      - Adding a question: guides/adding-a-question.md
       - The store from pandas, DuckDB, Ray Data, imitation and Minari: guides/store-from-python.md
       - Resuming long runs: guides/resuming.md
   - Reference:

@@ -609,6 +609,20 @@ def _training_row(learner: str, curves: dict[str, list]) -> list:
     ]
 
 
+TRAINING_ROWS = {
+    "ppobc_vs_ppo": ("measure", "runs_ppobc", "runs_ppo", "difference", "interval"),
+    "equal_wall_clock": ("pair", "at_seconds", "learner_mean", "ppobc_mean", "difference", "interval"),
+}
+"""The fields, in order, of the rows summary.json's `training` holds under each key (written
+below as lists, the report's table rows; read by name with `training_rows`)."""
+
+
+def training_rows(summary: dict, key: str) -> list[dict]:
+    """summary.json's `training.<key>` rows as {field: value} (none when the study has none)."""
+    fields = TRAINING_ROWS[key]
+    return [dict(zip(fields, row, strict=True)) for row in summary.get("training", {}).get(key, [])]
+
+
 def _ppobc_converges_faster(report: Report, per_run: dict, bench: BenchmarkSettings, summary: dict) -> None:
     claims = []
     for measure, label in (("auc", "curve area"), ("steps_to_rule_based", "steps to the rule-based return")):

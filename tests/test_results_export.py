@@ -16,14 +16,16 @@ import yaml
 from s3_server import s3_server  # noqa: F401  (the session fixture)
 
 from orchestrator.cli import main
+from orchestrator.errors import UserError
 from orchestrator.results_pages import (
     ROOT,
     TABLES,
     PagesOutcome,
     Studies,
-    _missing,
     build_tables,
+    missing,
     page_markers,
+    pages,
     refresh_pages,
     regenerate,
 )
@@ -314,6 +316,63 @@ def test_every_table_marker_on_the_pages_has_a_generator():
     assert [f"{page}: {name}" for page, name in markers if name not in TABLES] == []
 
 
+def test_a_page_is_found_by_its_table_markers_anywhere_in_docs(tmp_path):
+    (tmp_path / "docs" / "deep" / "er").mkdir(parents=True)
+    (tmp_path / "docs" / "deep" / "er" / "question-7.md").write_text("# Q7\n\n<!-- table: q7 -->\n<!-- /table -->\n")
+    (tmp_path / "docs" / "prose.md").write_text("a page that names `<!-- table: NAME -->` in passing\n")
+    (tmp_path / "README.md").write_text("<!-- table: quick-agents -->\n<!-- /table -->\n")
+    assert pages(tmp_path) == ["README.md", "docs/deep/er/question-7.md"]
+    assert page_markers(tmp_path) == [("README.md", "quick-agents"), ("docs/deep/er/question-7.md", "q7")]
+
+
+def test_a_marker_no_module_declares_is_refused_naming_its_page(tmp_path):
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "question-7.md").write_text("<!-- table: question-7 -->\n<!-- /table -->\n")
+    with pytest.raises(UserError, match="docs/question-7.md: question-7; declare them in a module of"):
+        refresh_pages({}, PagesOutcome(), write=False, root=tmp_path)
+
+
+def test_every_declaration_module_is_collected_and_a_name_declared_twice_is_refused():
+    from types import SimpleNamespace
+
+    from orchestrator.errors import EvodemoError
+    from orchestrator.results_pages import catalogue
+
+    modules = {module.__name__.rpartition(".")[2] for module in catalogue.declaration_modules()}
+    assert {"question_1", "question_6", "backends", "teachers", "performance"} <= modules
+    assert modules.isdisjoint(catalogue.NOT_DECLARATIONS)
+    twice = SimpleNamespace(__file__="question_7.py", TABLES=(TABLES["question-6"],), FIGURES=())
+    with pytest.raises(EvodemoError, match="question_7.py: question-6 is declared twice"):
+        catalogue._collect([*catalogue.declaration_modules(), twice])
+    with pytest.raises(EvodemoError, match="question_7.py: a declaration module needs TABLES and FIGURES"):
+        catalogue._collect([SimpleNamespace(__file__="question_7.py", TABLES=())])
+
+
+def test_the_performance_table_is_read_from_the_benchmarks_json_and_names_what_is_not_measured(tmp_path):
+    from orchestrator.results_pages.performance import MEASURES, performance_rows
+
+    shutil.copyfile(ROOT / "benchmarks" / "results" / "bench_env.json", tmp_path / "bench_env.json")
+    figures = json.loads((tmp_path / "bench_env.json").read_text())
+    header, rows = performance_rows(tmp_path)
+    assert header == ["what", "figure", "goal", "script"] and len(rows) == len(MEASURES)
+    assert rows[0][1] == f"{figures['env_step_steps_per_s_with_resets']:,} steps/s " + (
+        f"({figures['env_step_steps_per_s_without_resets']:,} without resets)"
+    )
+    assert rows[2][1] == "not measured: no benchmarks/results/bench_ga.json" and rows[2][3] == "`bench_ga.py`"
+
+
+def test_summary_training_rows_are_read_by_the_names_the_report_writes_them_with():
+    from orchestrator.report import TRAINING_ROWS, training_rows
+
+    row = ["bcpi - ppobc", 812.0, 17.1, 16.2, 0.9, "[0.10, 1.70]"]
+    rows = training_rows({"training": {"equal_wall_clock": [row]}}, "equal_wall_clock")
+    assert rows == [dict(zip(TRAINING_ROWS["equal_wall_clock"], row, strict=True))]
+    assert (rows[0]["pair"], rows[0]["difference"], rows[0]["interval"]) == ("bcpi - ppobc", 0.9, "[0.10, 1.70]")
+    assert training_rows({}, "ppobc_vs_ppo") == []
+    with pytest.raises(ValueError):  # a row of another shape is not read by guessing
+        training_rows({"training": {"ppobc_vs_ppo": [row]}}, "ppobc_vs_ppo")
+
+
 def test_a_table_whose_results_folders_are_missing_is_skipped_naming_them(tmp_path):
     outcome = regenerate(tmp_path, write=False, figures=False)
     skipped = dict(outcome.skipped)
@@ -523,8 +582,8 @@ def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(sm
     try:
         _, rows = TABLES["results-folders"].build(studies)
         # Question 3 reads PPOBC and bcpi only, question 4 DQN among its learners.
-        assert _missing(studies, ("paper-runs",), learners=TABLES["question-3"].learners) is None
-        waits = _missing(studies, ("paper-runs",), learners=TABLES["question-4"].learners)
+        assert missing(studies, ("paper-runs",), learners=TABLES["question-3"].learners) is None
+        waits = missing(studies, ("paper-runs",), learners=TABLES["question-4"].learners)
         assert waits == "results/paper-runs/ finished (dqn/run-1 not yet)"
     finally:
         studies.close()
