@@ -34,10 +34,12 @@ def declaration_modules() -> list[ModuleType]:
     return [importlib.import_module(f"{package}.{name}") for name in names]
 
 
-def _collect(modules: list[ModuleType]) -> tuple[dict[str, PageTable], dict[str, PageFigure]]:
-    """{name: table}, {file: figure} of `modules`; EvodemoError for a module that declares
-    neither TABLES nor FIGURES, or a name two of them declare."""
-    tables: dict[str, PageTable] = {}
+def _collect(
+    modules: list[ModuleType], own: tuple[PageTable, ...] = ()
+) -> tuple[dict[str, PageTable], dict[str, PageFigure]]:
+    """{name: table} (`own` first), {file: figure} of `modules`; EvodemoError for a module
+    without TABLES or FIGURES, or a name declared twice."""
+    tables: dict[str, PageTable] = {table.name: table for table in own}
     figures: dict[str, PageFigure] = {}
     for module in modules:
         if not hasattr(module, "TABLES") or not hasattr(module, "FIGURES"):
@@ -86,11 +88,9 @@ RESULTS_FOLDERS = PageTable(
 )
 """The table of what results/ holds: the catalogue's own, since it reads every other table's needs."""
 
-_DECLARED_TABLES, FIGURES = _collect(declaration_modules())
-TABLES = {RESULTS_FOLDERS.name: RESULTS_FOLDERS, **_DECLARED_TABLES}
-"""Every table a page may hold, by the NAME of its markers."""
-FIGURES: dict[str, PageFigure]
-"""Every figure of docs/figures/ that results folders rebuild, by file name."""
+TABLES, FIGURES = _collect(declaration_modules(), own=(RESULTS_FOLDERS,))
+"""Every table a page may hold, by the NAME of its markers; every figure of docs/figures/ that
+results folders rebuild, by file name."""
 
 
 def build_tables(studies: Studies, outcome: PagesOutcome) -> dict[str, str]:

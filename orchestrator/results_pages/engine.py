@@ -95,7 +95,10 @@ class Studies:
 
 @dataclass(frozen=True)
 class PageTable:
+    """A table a page may hold, as its question's module declares it."""
+
     name: str
+    """The NAME of its markers, `<!-- table: NAME -->`, unique over every declaration module."""
     needs: tuple[str, ...]
     """The results folders (results/<name>/) it is built from."""
     source: str
@@ -111,10 +114,14 @@ class PageTable:
 
 @dataclass(frozen=True)
 class PageFigure:
+    """A figure of docs/figures/ that results folders rebuild, as its question's module declares it."""
+
     file: str
     """Its name in docs/figures/."""
     needs: tuple[str, ...]
+    """As PageTable.needs."""
     source: str
+    """As PageTable.source."""
     draw: Callable[[Studies, Path], None]
     """Writes the figure at the path given."""
     partial: bool = False
@@ -125,6 +132,8 @@ class PageFigure:
 
 @dataclass
 class PagesOutcome:
+    """What building, checking or refreshing the pages did."""
+
     written: list[str] = field(default_factory=list)
     skipped: list[tuple[str, str]] = field(default_factory=list)
     """(table or figure, the results folders it needs that are not there)."""
@@ -133,6 +142,7 @@ class PagesOutcome:
 
 
 def markdown_table(rows: Rows) -> str:
+    """(header, rows) as the Markdown a page holds between its markers."""
     header, body = rows
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     return "\n".join(lines + ["| " + " | ".join(str(cell) for cell in row) + " |" for row in body]) + "\n"
