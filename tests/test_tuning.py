@@ -18,6 +18,9 @@ from orchestrator.cli import build_parser, main
 from orchestrator.config import load_config
 from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
+from orchestrator.results_export import export_results
+from orchestrator.results_pages import question_7
+from orchestrator.results_pages.engine import Studies
 from orchestrator.store import DemoStore
 from orchestrator.train_runs import load_demonstrations
 from orchestrator.tuning import (
@@ -293,6 +296,18 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     assert record.flattering()[2] == chosen["flattering"]
     costs = record.costs()
     assert 0 < costs["training_s"] <= costs["trials_wall_s"] and costs["fit_wall_s"] > costs["training_s"]
+    # Exported as question 7 reads it, the study fills its learner's row of the tuning table.
+    export_results(tmp_path / "study", tmp_path / "results" / question_7.study_folder("dqn"))
+    studies = Studies(tmp_path / "results", figures=False)
+    try:
+        header, rows = next(t for t in question_7.TABLES if t.name == "question-7-tuning").build(studies)
+    finally:
+        studies.close()
+    row = dict(zip(header, next(r for r in rows if r[0] == "dqn"), strict=True))
+    assert row["trials"] == f"5 ({len(finished)} whole budget, {len(stopped)} stopped early)"
+    assert row["chosen trial"] == f"`{chosen['trial_id']}`"
+    assert row["flattering"] == f"{chosen['flattering']:+.2f}"
+    assert all(r[1] == "not exported yet" for r in rows if r[0] != "dqn")
 
 
 def test_the_command_line_offers_every_tuning_target():
