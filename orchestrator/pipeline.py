@@ -16,7 +16,7 @@ from orchestrator.demo_sweep import generate
 from orchestrator.errors import UserError
 from orchestrator.report import build_report
 from orchestrator.results_export import check_restorable, refuse_tuning_folder, restore_runs
-from orchestrator.run_dir import RunDir
+from orchestrator.run_dir import RunDir, refuse_overlap
 from orchestrator.run_lease import hold_lease
 from orchestrator.store import DemoStore
 from orchestrator.store.files import printable
@@ -52,6 +52,7 @@ def run_stages(
     # and a results folder of another study.
     check_trainable(config, plan)
     if restore_from is not None:
+        refuse_overlap(out or f"runs/{config.name}", "--out", restore_from, "--from")
         check_restorable(restore_from, config)
     run_dir = RunDir.at(out or f"runs/{config.name}")
     # Its stages' directories too, so that no train or benchmark into them starts meanwhile.

@@ -42,6 +42,7 @@ from workloads.evaluation.run_statistics import (
     summarise_runs,
     value_at,
 )
+from workloads.folder_files import check_plain, write_text_whole
 from workloads.learners import registry
 from workloads.learners.keep_best import evaluate
 from workloads.run_layout import (
@@ -112,6 +113,7 @@ def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = 
     """The report of a run directory (or results folder), built in this node's copy of it, its
     models there already."""
     run_dir = place.here
+    check_plain(run_dir / FIGURES_DIR, run_dir)  # a figures/ link would send the figures elsewhere
     (run_dir / FIGURES_DIR).mkdir(exist_ok=True)
     report = Report(run_dir, draw_figures)
     summary: dict = {"config": config.name}
@@ -138,9 +140,10 @@ def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = 
         _final_section(report, config, final, summary)
     _learning_curves_section(report, run_dir, config, summary, results)
 
-    (run_dir / REPORT_MARKDOWN).write_text(report.markdown())
-    (run_dir / REPORT_HTML).write_text(report.html())
-    (run_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
+    # Each whole under a temporary name and renamed: a link in a report's place is replaced.
+    write_text_whole(run_dir / REPORT_MARKDOWN, report.markdown(), run_dir)
+    write_text_whole(run_dir / REPORT_HTML, report.html(), run_dir)
+    write_text_whole(run_dir / SUMMARY_FILE, json.dumps(summary, indent=2) + "\n", run_dir)
     return run_dir / REPORT_MARKDOWN
 
 

@@ -46,10 +46,11 @@ from orchestrator.benchmark_runs import (
 )
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError, output_directory
-from orchestrator.run_dir import RunDir
+from orchestrator.run_dir import RunDir, refuse_overlap
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.artifacts import write_json
 from workloads.evaluation.benchmark import find_learners
+from workloads.folder_files import write_whole
 from workloads.run_layout import (
     BENCHMARK_DIR,
     BEST_SETTINGS_FILE,
@@ -157,15 +158,18 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
     if place.exists() and place.is_file(TRIALS_FILE) and not place.is_file(CONFIG_FILE):
         return _export_tuning(place, out, started)
     config = _study_config(place)
+    refuse_overlap(out, "--out", run_dir, "RUN_DIR")
     target = _export_target(out)
     staging = _staging(target)
     outcome = ExportOutcome(target)
     models_here = place.models.pull(exact=True) if place.exists(MODELS_DIR) else None
-    fingerprints = current_fingerprints(config, models_here)
+    earlier = exported(place)
+    # A results folder exported again keeps its own record: it holds no weights to hash.
+    fingerprints = earlier.fingerprints if earlier is not None else current_fingerprints(config, models_here)
     (staging / CONFIG_FILE).write_text(place.read_text(CONFIG_FILE))
     outcome.rows = _export_results_store(place, staging / BENCHMARK_DIR, fingerprints)
     _export_runs(place, staging)
-    demos = _export_demonstrations(place, config, staging)
+    demos = _export_demonstrations(place, config, staging, earlier)
     write_json(
         staging / EXPORT_FILE,
         {
@@ -196,8 +200,14 @@ def _published(staging: Path, outcome: ExportOutcome, started: float) -> ExportO
     """The export written in `staging` put in place of outcome.out (an earlier export there
     replaced), and its files listed."""
     target = outcome.out
-    shutil.rmtree(target, ignore_errors=True)
+    # The earlier export is set aside until the new one is in place: a failure between the two
+    # renames leaves it whole beside the new one, never neither.
+    previous = target.with_name(f".{target.name}.previous")
+    shutil.rmtree(previous, ignore_errors=True)
+    if target.exists():
+        target.rename(previous)
     staging.rename(target)
+    shutil.rmtree(previous, ignore_errors=True)
     outcome.files = {
         path.relative_to(target).as_posix(): path.stat().st_size for path in sorted(target.rglob("*")) if path.is_file()
     }
@@ -210,6 +220,7 @@ def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutc
     Ray Tune's own state nor the figures, which the records redraw."""
     if not place.is_file(BEST_SETTINGS_FILE):
         raise UserError(f"{place}: no {BEST_SETTINGS_FILE}; the tuning study has not finished (evodemo tune --resume)")
+    refuse_overlap(out, "--out", place.text, "RUN_DIR")
     target = _export_target(out)
     staging = _staging(target)
     for name in TUNING_RECORDS:
@@ -282,9 +293,18 @@ def _export_runs(place: RunDir, out: Path) -> None:
             target.write_bytes(place.models.read_bytes(relative))
 
 
-def _export_demonstrations(place: RunDir, config: ExperimentConfig, out: Path) -> dict | None:
+def _export_demonstrations(
+    place: RunDir, config: ExperimentConfig, out: Path, earlier: Exported | None = None
+) -> dict | None:
     """demos.json (the store's summary, and the fingerprint of the demonstrations this config's
-    learners read) and demo_episodes.parquet; what went into demos.json (None: no store)."""
+    learners read) and demo_episodes.parquet; what went into demos.json (None: no store). From
+    a results folder (`earlier`, its record), its own two files as they are."""
+    if earlier is not None:
+        if earlier.demonstrations is None or not place.is_file(DEMO_EPISODES_FILE):
+            return None
+        write_json(out / DEMO_SUMMARY_FILE, earlier.demonstrations)
+        write_whole(out / DEMO_EPISODES_FILE, place.read_bytes(DEMO_EPISODES_FILE))
+        return earlier.demonstrations
     try:
         store = DemoStore(place.demos.text)
     except StoreError:
@@ -404,17 +424,18 @@ def restore_runs(results: str | Path, run_dir: RunDir, config: ExperimentConfig)
         if run_dir.models.is_file(f"{relative}/{METRICS_FILE}"):
             continue
         fingerprint = record.fingerprints.get((spec.name, spec.run))
-        folder = Path(spec.run_dir)
-        if fingerprint is None or not (folder / METRICS_FILE).is_file():
+        # Read as files of the folder: a link in it is refused, never copied as its target.
+        records = {name: place.models.read_bytes(f"{relative}/{name}") for name in EXPORTED_RUN_FILES}
+        if fingerprint is None or records[METRICS_FILE] is None:
             outcome.not_restored.append(key)
             continue
-        for name in EXPORTED_RUN_FILES:
-            if name != METRICS_FILE and (folder / name).is_file():
-                run_dir.models.write_bytes(f"{relative}/{name}", (folder / name).read_bytes())
-        restored = {"from": place.shown, "fingerprint": fingerprint}
+        for name, data in records.items():
+            if name != METRICS_FILE and data is not None:
+                run_dir.models.write_bytes(f"{relative}/{name}", data)
+        restored = {"from": place.name, "fingerprint": fingerprint}
         run_dir.models.write_text(f"{relative}/{RESTORED_FILE}", json.dumps(restored, indent=2) + "\n")
         # metrics.json last: a run is finished when it is there.
-        run_dir.models.write_bytes(f"{relative}/{METRICS_FILE}", (folder / METRICS_FILE).read_bytes())
+        run_dir.models.write_bytes(f"{relative}/{METRICS_FILE}", records[METRICS_FILE])
         outcome.runs.append(key)
     return outcome
 

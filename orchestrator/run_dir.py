@@ -310,3 +310,24 @@ def _reachable(remote: RemoteDir, option: str) -> RemoteDir:
     if kind == pafs.FileType.File:
         raise UserError(f"{option} {remote.shown!r} is a file; give a directory")
     return remote
+
+
+def refuse_overlap(output: RunDir | str | os.PathLike, output_option: str, source, source_option: str) -> None:
+    """UserError when the directory a command writes (`output`) is the one it reads (`source`),
+    or lies inside it or around it: writing there would replace or mix into its own input
+    (`export F --out F` would replace F by an export of an empty study)."""
+    written, read = _identity(RunDir.named(output)), _identity(RunDir.named(source))
+    if written == read or written.startswith(read.rstrip("/") + "/") or read.startswith(written.rstrip("/") + "/"):
+        how = "is" if written == read else "lies inside or around"
+        raise UserError(
+            f"{output_option} {str(output)!r} {how} {source_option} {str(source)!r}: the command would write into "
+            f"its own input; give {output_option} a directory outside it"
+        )
+
+
+def _identity(place: RunDir) -> str:
+    """What names a directory for refuse_overlap: its resolved path (links followed once, as the
+    user made them), or the URI without credentials or query."""
+    if isinstance(place.storage, LocalDir):
+        return str(place.storage.path.resolve())
+    return place.identity.split("?", 1)[0]

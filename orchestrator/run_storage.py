@@ -51,6 +51,7 @@ from orchestrator.store.files import (
     printable,
     store_identity,
 )
+from workloads.folder_files import check_plain, read_plain, write_whole
 from workloads.run_layout import BUCKET_CHECKPOINTS, CHECKPOINT_DIR, CHECKPOINT_MANIFEST, METRICS_FILE
 
 CACHE_ENV = "EVODEMO_CACHE_DIR"
@@ -502,17 +503,21 @@ class LocalDir:
         return self.path
 
     def exists(self, relative: str = "") -> bool:
-        return (self.path / relative).exists()
+        return os.path.lexists(self.path / relative)
 
     def is_file(self, relative: str) -> bool:
-        return (self.path / relative).is_file()
+        """Whether `relative` is a file here; ForeignFileError when it or a folder on the way is
+        a symbolic link or it is a special file (workloads.folder_files.check_plain)."""
+        path = self.path / relative
+        check_plain(path, self.path)
+        return path.is_file()
 
     def is_dir(self) -> bool:
         return self.path.is_dir()
 
     def read_bytes(self, relative: str) -> bytes | None:
-        path = self.path / relative
-        return path.read_bytes() if path.is_file() else None
+        """The file's bytes, None when there is none; never through a link (ForeignFileError)."""
+        return read_plain(self.path / relative, self.path)
 
     def read_text(self, relative: str) -> str | None:
         data = self.read_bytes(relative)
@@ -521,10 +526,9 @@ class LocalDir:
     def write_bytes(self, relative: str, data: bytes) -> None:
         """Write the file whole under a temporary name, then rename it."""
         target = self.path / relative
+        check_plain(target.parent, self.path)
         target.parent.mkdir(parents=True, exist_ok=True)
-        temporary = target.with_name(f".{target.name}.tmp")
-        temporary.write_bytes(data)
-        temporary.replace(target)
+        write_whole(target, data, self.path)
 
     def write_text(self, relative: str, text: str) -> None:
         self.write_bytes(relative, text.encode())
@@ -532,7 +536,13 @@ class LocalDir:
     def files(self, relative: str = "") -> dict[str, Path]:
         """{path relative to `relative`: path} of every file below it."""
         root = self.path / relative
-        return {p.relative_to(root).as_posix(): p for p in sorted(root.rglob("*")) if p.is_file()}
+        check_plain(root, self.path)
+        found = {}
+        for path in sorted(root.rglob("*")):
+            check_plain(path)  # a link or a FIFO below is refused, never listed as a file
+            if path.is_file():
+                found[path.relative_to(root).as_posix()] = path
+        return found
 
     def delete(self, relative: str) -> None:
         target = self.path / relative
@@ -547,6 +557,7 @@ class LocalDir:
         of the file (orchestrator.store.files.locked_file), so that no other writer comes
         between; an empty file is no file (one the block leaves empty is removed)."""
         target = self.path / relative
+        check_plain(target, self.path)  # a lease that is a link would lock and truncate its target
         with locked_file(str(target)) as handle:
             update = _LockedFileUpdate(target, handle)
             try:
@@ -557,7 +568,7 @@ class LocalDir:
 
     def fetch(self, relative: str) -> Path | None:
         path = self.path / relative
-        return path if path.is_file() else None
+        return path if self.is_file(relative) else None
 
     def pull(self, skip: tuple[str, ...] = (), exact: bool = False) -> Path:
         return self.path

@@ -27,6 +27,7 @@ import numpy as np
 
 from envs import ENV_ID, SortingPlantEnv
 from envs.settings import EvodemoError
+from workloads.folder_files import read_plain, write_text_whole
 
 # The layout's names are workloads.run_layout's; these are also read from here by older imports.
 from workloads.run_layout import (  # noqa: F401
@@ -61,10 +62,9 @@ def space_description(env: gym.Env) -> dict:
 
 
 def write_json(path: Path, payload: dict) -> None:
-    """Write JSON whole under a temporary name, then rename (never half a file)."""
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(json.dumps(payload, indent=2, default=_json_default) + "\n")
-    temporary.replace(path)
+    """Write JSON whole under a new temporary name, then rename (never half a file, never
+    through a link: workloads.folder_files.write_whole)."""
+    write_text_whole(Path(path), json.dumps(payload, indent=2, default=_json_default) + "\n")
 
 
 def read_json(path: Path):
@@ -180,7 +180,8 @@ def write_agent_metadata(run_dir: Path, learner: str, env, artifact: str, plant,
 def read_metadata(run_dir: Path, expected_learner: str | None = None) -> dict:
     """agent.json of a run directory, checked against this environment and package."""
     path = Path(run_dir) / AGENT_FILE
-    if not path.is_file():
+    text = read_plain(path, Path(run_dir))
+    if text is None:
         raise AgentLoadError(f"{run_dir}: no {AGENT_FILE}; this is not a trained learner's run directory")
     restored = restored_record(Path(run_dir))
     if restored is not None:
@@ -189,7 +190,7 @@ def read_metadata(run_dir: Path, expected_learner: str | None = None) -> dict:
             "remove this run's folder and run the study again to train it"
         )
     try:
-        meta = json.loads(path.read_text())
+        meta = json.loads(text)
     except ValueError:
         raise AgentLoadError(f"{path}: not valid JSON") from None
     if not isinstance(meta, dict):
@@ -231,10 +232,11 @@ def restored_fingerprint(run_dir: Path) -> str | None:
 def learner_of(run_dir: Path) -> str | None:
     """The learner named by a run directory's agent.json, or None when it has none."""
     path = Path(run_dir) / AGENT_FILE
-    if not path.is_file():
+    text = read_plain(path, Path(run_dir))
+    if text is None:
         return None
     try:
-        meta = json.loads(path.read_text())
+        meta = json.loads(text)
     except ValueError:
         raise AgentLoadError(f"{path}: not valid JSON") from None
     learner = meta.get("learner") if isinstance(meta, dict) else None

@@ -150,7 +150,9 @@ def locked_file(path: str):
     import fcntl
 
     while True:
-        with open(path, "a+") as handle:  # closing it drops the lock
+        # O_NOFOLLOW: a link in the file's place is refused (ELOOP), never locked and written through.
+        descriptor = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o666)
+        with open(descriptor, "a+") as handle:  # closing it drops the lock
             fcntl.flock(handle, fcntl.LOCK_EX)
             try:
                 current = os.fstat(handle.fileno()).st_ino == os.stat(path).st_ino

@@ -20,8 +20,9 @@ from envs.settings import InputError
 from workloads.artifacts import learner_of, restored_fingerprint
 from workloads.baselines import RandomPolicy, RuleBasedPolicy
 from workloads.evaluation.episodes import play
+from workloads.folder_files import read_plain
 from workloads.learners.loading import load_agent
-from workloads.run_layout import ARTIFACT_FILES, run_folders
+from workloads.run_layout import AGENT_FILE, ARTIFACT_FILES, run_folders
 from workloads.search.exhaustive import best_sequence
 from workloads.search.ga import GAConfig, run_ga
 
@@ -46,7 +47,8 @@ class AgentSpec:
                 return restored
             digest = hashlib.sha256()
             for name in artifacts:
-                digest.update((Path(self.run_dir) / name).read_bytes())
+                # A link or a FIFO in an artifact's place is refused, never followed or waited on.
+                digest.update(read_plain(Path(self.run_dir) / name, Path(self.run_dir)) or b"")
             return digest.hexdigest()[:16]
         key = {"agent": self.name, "seed": seed}
         if self.name == "ga":
@@ -64,10 +66,20 @@ def find_learners(models_dir: Path, runs: int | None = None) -> list[AgentSpec]:
     """Trained learners in a directory of learners: MODELS/<learner>/run-<k>/ (each with
     agent.json), and MODELS/<learner>/ itself as run 0 when it holds agent.json (the layout
     before runs); only runs below `runs` when it is given."""
-    specs = []
+    specs, claimed = [], {}
     for folder in run_folders(models_dir):
         learner = learner_of(folder.path)
-        if learner is not None and (runs is None or folder.run < runs):
+        if learner is None:
+            continue
+        # Two folders claiming one (learner, run) would be benchmarked as one agent: one of them
+        # played for both, its rows doubled or the other's lost.
+        other = claimed.setdefault((learner, folder.run), folder.path)
+        if other != folder.path:
+            raise InputError(
+                f"{folder.path / AGENT_FILE}: says learner {learner!r}, run {folder.run}, as {other / AGENT_FILE} "
+                f"does; a run's agent.json names the learner of its folder: remove or fix one of them"
+            )
+        if runs is None or folder.run < runs:
             specs.append(AgentSpec(learner, str(folder.path), folder.run))
     return specs
 

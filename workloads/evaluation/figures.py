@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import io
+from pathlib import Path
+
 import matplotlib
 
 from envs.settings import InputError
+from workloads.folder_files import write_whole
 
 matplotlib.use("Agg")
 
@@ -20,11 +24,14 @@ MATERIAL_COLOURS = {"A": "tab:blue", "B": "tab:orange", "C": "tab:green", "D": "
 
 
 def save_figure(figure: Figure, path_stem) -> list[str]:
-    """Write `figure` as PNG and SVG next to each other; return the paths written."""
+    """Write `figure` as PNG and SVG next to each other, each whole under a temporary name and
+    renamed (a link in its place is replaced, never written through); return the paths written."""
     paths = []
     for suffix in (".png", ".svg"):
         path = f"{path_stem}{suffix}"
-        figure.savefig(path, dpi=120, bbox_inches="tight")
+        drawn = io.BytesIO()
+        figure.savefig(drawn, format=suffix[1:], dpi=120, bbox_inches="tight")
+        write_whole(Path(path), drawn.getvalue())
         paths.append(path)
     plt.close(figure)
     return paths
