@@ -11,7 +11,7 @@ import numpy as np
 from orchestrator.benchmark_runs import BENCHMARK, FINAL, latest_results
 from orchestrator.config import BenchmarkSettings
 from orchestrator.errors import UserError
-from orchestrator.results_export import demonstration_fingerprints, refuse_tuning_folder
+from orchestrator.results_export import demonstration_fingerprints, judge_folder
 from orchestrator.run_dir import RunDir
 from orchestrator.seeds import format_seeds
 from orchestrator.store import ResultsStore
@@ -110,10 +110,13 @@ def compare_runs(
     names its entry as "agent" and its two sides as "agent_a" and "agent_b"; summaries:
     summarise_runs of each agent compared, for the figure)."""
     study = FINAL if final else BENCHMARK
-    for run in (run_a, run_b):
-        refuse_tuning_folder(run)
+    # The judgement the report makes of each folder: whole, with its config, and its rows those
+    # of its agents' fingerprints.
+    judged = [judge_folder(run) for run in (run_a, run_b)]
     check_comparable(run_a, run_b, final=final, differ_in=differ_in)
-    by_a, by_b = (_benchmarked(run, study, final) for run in (run_a, run_b))
+    by_a, by_b = (
+        _benchmarked(run, study, final, j.fingerprints) for run, j in zip((run_a, run_b), judged, strict=True)
+    )
     common = [a for a in figures.agent_order(by_a) if a in by_b]
     pairs = [tuple(entry.split(":", 1)) if ":" in entry else (entry, entry) for entry in (agents or common)]
     _check_agents(pairs, contrasts or [], (run_a, by_a), (run_b, by_b))
@@ -148,7 +151,8 @@ def check_comparable(run_a, run_b, *, final: bool = False, differ_in: tuple[str,
     """UserError naming what two studies (run directories or results folders) differ in, of
     the plant, the seeds compared and the demonstrations their learners read, unless
     `differ_in` names it (the condition a comparison is about, e.g. the teacher's
-    demonstrations); a study without a config.yaml is checked for its demonstrations only."""
+    demonstrations); a study without a config.yaml is checked for its demonstrations only
+    (compare_runs refuses one before: orchestrator.folder_judgement)."""
     unknown = [what for what in differ_in if what not in COMPARABLE]
     if unknown:
         raise UserError(f"--differ-in: {', '.join(unknown)} is none of {', '.join(COMPARABLE)}")
@@ -200,11 +204,12 @@ def _demos_text(fingerprints: dict[str, dict]) -> str:
     )
 
 
-def _benchmarked(run: str | Path, study: str, final: bool) -> dict[str, Runs]:
-    """The agents of a run directory's results of `study`; UserError when it has none."""
+def _benchmarked(run: str | Path, study: str, final: bool, fingerprints: dict[tuple, str]) -> dict[str, Runs]:
+    """The agents of a run directory's results of `study`, only rows of `fingerprints` (the
+    agents as the folder's judgement says they are); UserError when it has none."""
     place = RunDir.named(run)
     results = place.results_location()
-    table = latest_results(ResultsStore(results), study) if results is not None else None
+    table = latest_results(ResultsStore(results), study, fingerprints) if results is not None else None
     if table is None:
         command = "evodemo benchmark --final" if final else "evodemo run or evodemo benchmark"
         raise UserError(f"{place}: no {study} results; run {command} there first")

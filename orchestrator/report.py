@@ -13,7 +13,6 @@ from orchestrator.benchmark_runs import (
     BENCHMARK,
     FINAL,
     SHORT_HORIZON,
-    current_fingerprints,
     latest_results,
     training_reference,
 )
@@ -21,7 +20,7 @@ from orchestrator.comparison import score_matrices
 from orchestrator.config import BenchmarkSettings, ExperimentConfig
 from orchestrator.errors import UserError
 from orchestrator.report_blocks import Report
-from orchestrator.results_export import demonstration_episodes, exported
+from orchestrator.results_export import demonstration_episodes, judge_folder
 from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
 from orchestrator.store import ResultsStore
@@ -92,6 +91,8 @@ def build_report(run_dir: str | Path, config: ExperimentConfig, *, draw_figures:
     place = RunDir.at(run_dir, "run directory")
     if not place.exists():
         raise UserError(f"run directory {place.shown!r} does not exist; run evodemo run --config ... --out there first")
+    # Before anything is written: a damaged record is said now, not after the figures are drawn.
+    judge_folder(place, config)
     with hold_lease(place, command="evodemo report"):
         place.drop_cached(FIGURES_DIR)  # a figure of an earlier report must not be pushed again
         place.here.mkdir(parents=True, exist_ok=True)
@@ -105,8 +106,7 @@ def build_report(run_dir: str | Path, config: ExperimentConfig, *, draw_figures:
 def study_fingerprints(place: RunDir, config: ExperimentConfig) -> dict[tuple, str]:
     """{(agent, run): fingerprint} of the agents whose rows the report uses: as a results folder
     recorded them, else of the models in this node's copy of the run directory as they are now."""
-    record = exported(place)
-    return record.fingerprints if record is not None else current_fingerprints(config, place.here / MODELS_DIR)
+    return judge_folder(place, config).fingerprints
 
 
 def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = True) -> Path:

@@ -20,7 +20,6 @@ train, and an export of that directory holds the old runs and the new.
 
 from __future__ import annotations
 
-import io
 import json
 import shutil
 import time
@@ -46,6 +45,14 @@ from orchestrator.benchmark_runs import (
 )
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError, output_directory
+from orchestrator.folder_judgement import (
+    check_fingerprints,
+    check_records,
+    damaged,
+    read_parquet,
+    read_record,
+    require_config,
+)
 from orchestrator.run_dir import RunDir, refuse_overlap
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.artifacts import write_json
@@ -108,22 +115,58 @@ class Exported:
 def exported(place: RunDir | str | Path) -> Exported | None:
     """The record of a results folder, None for a run directory (no export.json)."""
     place = RunDir.named(place)
-    text = place.read_text(EXPORT_FILE)
-    if text is None:
+    record = read_record(place, EXPORT_FILE)
+    if record is None:
         return None
-    record = json.loads(text)
     # A tuning study's folder benchmarks no agents.
-    fingerprints = {(row["agent"], row["run"]): row["fingerprint"] for row in record.get("fingerprints", [])}
-    demos = place.read_text(DEMO_SUMMARY_FILE)
-    return Exported(fingerprints, json.loads(demos) if demos is not None else None, record["source"])
+    try:
+        fingerprints = {(row["agent"], row["run"]): row["fingerprint"] for row in record.get("fingerprints", [])}
+    except (KeyError, TypeError, AttributeError):
+        raise damaged(place, EXPORT_FILE, "its fingerprints are not a list of {agent, run, fingerprint}") from None
+    return Exported(fingerprints, read_record(place, DEMO_SUMMARY_FILE), str(record.get("source", place.name)))
+
+
+def judge_folder(location: RunDir | str | Path, config: ExperimentConfig | None = None) -> Judgement:
+    """The one judgement of a results folder or run directory that report, compare, export and
+    `run --from` read (orchestrator.folder_judgement): UserError naming the file when a record
+    is damaged, a file is a link or a special file, it has no config.yaml (unless `config` is
+    given), or its export.json names a fingerprint no row carries; else its config and the
+    fingerprints of the agents whose rows it stands for."""
+    place = RunDir.named(location)
+    if not place.exists():
+        raise UserError(f"{place.shown!r} does not exist; give a run directory or a results folder")
+    refuse_tuning_folder(place)
+    check_records(place)
+    config = config or require_config(place)
+    record = exported(place)
+    results = place.results_location()
+    if record is not None:
+        check_fingerprints(place, record.fingerprints, read_results(ResultsStore(results)) if results else None)
+        if (place.here / MODELS_DIR).is_dir():
+            find_learners(place.here / MODELS_DIR)  # two folders claiming one (learner, run) are refused
+        return Judgement(place, config, record.fingerprints, record)
+    models = place.models.pull(exact=True) if place.exists(MODELS_DIR) else None
+    return Judgement(place, config, current_fingerprints(config, models), None)
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """What judge_folder found a folder holds."""
+
+    place: RunDir
+    config: ExperimentConfig
+    fingerprints: dict[tuple, str]
+    """{(agent, run): fingerprint} of the agents whose rows the folder's readers use."""
+    exported: Exported | None
+    """Its export.json and demos.json, None for a run directory."""
 
 
 def refuse_tuning_folder(place: RunDir | str | Path) -> None:
     """UserError when `place` is a tuning study's results folder, which holds no study to
     report or compare (its records: TUNING_RECORDS)."""
     place = RunDir.named(place)
-    text = place.read_text(EXPORT_FILE) if place.exists() else None
-    if text is not None and json.loads(text).get("kind") == "tuning":
+    record = read_record(place, EXPORT_FILE) if place.exists() else None
+    if record is not None and record.get("kind") == "tuning":
         raise UserError(
             f"{place}: the results folder of a tuning study ({', '.join(TUNING_RECORDS)}); report and compare "
             "read a study's run directory or results folder"
@@ -137,7 +180,7 @@ def demonstration_episodes(place: RunDir, settings_id: str) -> tuple[dict, pa.Ta
     if record is not None:
         if record.demonstrations is None or not place.is_file(DEMO_EPISODES_FILE):
             return None
-        episodes = pq.read_table(io.BytesIO(place.read_bytes(DEMO_EPISODES_FILE)))
+        episodes = read_parquet(place, DEMO_EPISODES_FILE)
         return record.demonstrations["summary"], episodes.filter(pc.field("settings_id") == settings_id)
     try:
         store = DemoStore(place.demos.text)
@@ -157,15 +200,14 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
     place = RunDir.named(run_dir)
     if place.exists() and place.is_file(TRIALS_FILE) and not place.is_file(CONFIG_FILE):
         return _export_tuning(place, out, started)
-    config = _study_config(place)
+    _study_config(place)
     refuse_overlap(out, "--out", run_dir, "RUN_DIR")
+    # A results folder exported again keeps its own record: it holds no weights to hash.
+    judged = judge_folder(place)
+    config, earlier, fingerprints = judged.config, judged.exported, judged.fingerprints
     target = _export_target(out)
     staging = _staging(target)
     outcome = ExportOutcome(target)
-    models_here = place.models.pull(exact=True) if place.exists(MODELS_DIR) else None
-    earlier = exported(place)
-    # A results folder exported again keeps its own record: it holds no weights to hash.
-    fingerprints = earlier.fingerprints if earlier is not None else current_fingerprints(config, models_here)
     (staging / CONFIG_FILE).write_text(place.read_text(CONFIG_FILE))
     outcome.rows = _export_results_store(place, staging / BENCHMARK_DIR, fingerprints)
     _export_runs(place, staging)
@@ -237,15 +279,14 @@ def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutc
     return _published(staging, ExportOutcome(target), started)
 
 
-def _study_config(place: RunDir) -> ExperimentConfig:
+def _study_config(place: RunDir) -> None:
+    """UserError when `place` is no run directory with a config and a benchmark."""
     if not place.exists():
         raise UserError(f"run directory {place.shown!r} does not exist")
-    config = place.config()
-    if config is None:
+    if not place.is_file(CONFIG_FILE):
         raise UserError(f"{place}: no {CONFIG_FILE}; give a run directory made by evodemo run")
     if place.results_location() is None:
         raise UserError(f"{place}: no {BENCHMARK_DIR}/ results; run evodemo run or evodemo benchmark there first")
-    return config
 
 
 def _export_target(out: str | Path) -> Path:
@@ -377,14 +418,12 @@ def check_restorable(results: str | Path, config: ExperimentConfig) -> Exported:
     """The record of the results folder `results` when `config` is its study (up to PLAN);
     UserError otherwise, naming what differs."""
     place = RunDir.named(results)
-    record = exported(place) if place.exists() else None
-    if record is None:
+    if not place.exists() or not place.is_file(EXPORT_FILE):
         raise UserError(
             f"--from {str(results)!r}: no results folder there (no {EXPORT_FILE}); give one that evodemo export wrote"
         )
-    theirs = place.config()
-    if theirs is None:
-        raise UserError(f"--from {str(results)!r}: no {CONFIG_FILE}; the results folder is incomplete, export it again")
+    judged = judge_folder(place)
+    record, theirs = judged.exported, judged.config
     differences = _differences(_study_of(theirs.to_dict()), _study_of(config.to_dict()))
     if differences:
         shown = "; ".join(differences[:4]) + (f"; and {len(differences) - 4} more" if len(differences) > 4 else "")

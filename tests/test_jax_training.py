@@ -231,3 +231,29 @@ def test_a_jax_run_draws_its_episodes_from_the_train_seeds_and_evaluates_on_the_
     (model,) = made
     assert sorted(np.asarray(model.train_params.seeds).tolist()) == sorted(TINY.train_seeds)
     assert np.asarray(model.eval_params.seeds).tolist() == list(TINY.eval_seeds)[:3]
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[:100])
+
+
+def _object_array(path: Path) -> None:
+    with open(path, "wb") as file:
+        np.savez(file, params=np.array([object()], dtype=object))
+
+
+@pytest.mark.parametrize("damage", [_truncate, _object_array], ids=["truncated", "object-array"])
+def test_a_damaged_jax_checkpoint_is_set_aside_with_a_warning_and_the_run_trains_from_the_start(damage, tmp_path):
+    from workloads.run_layout import JAX_STATE_FILE
+
+    def stop_after_the_checkpoint(update: dict) -> None:
+        if update.get("timesteps", 0) > BUDGET // 2 and published_directory(tmp_path / CHECKPOINT_DIR):
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        train("ppo", tmp_path, progress=stop_after_the_checkpoint)
+    damage(published_directory(tmp_path / CHECKPOINT_DIR) / JAX_STATE_FILE)
+    with pytest.warns(UserWarning, match=f"damaged .* reading {JAX_STATE_FILE}.*from the start"):
+        metrics = train("ppo", tmp_path)
+    assert metrics["resumed_from_step"] is None and metrics["env_steps"] == BUDGET
+    assert published_directory(tmp_path / CHECKPOINT_DIR) is None

@@ -94,8 +94,7 @@ class Checkpoints:
             except (OSError, RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as error:
                 problem = f"damaged ({type(error).__name__} reading {CHECKPOINT_STATE})"
         if problem is not None:
-            warnings.warn(f"{found}: checkpoint {problem}; training {self.learner} from the start", stacklevel=3)
-            remove_published(self.directory)
+            self._set_aside(found, problem)
             return None
         self.resumes = manifest["resumes"] + 1
         self.resumed_from_step = self.last_step = manifest["step"]
@@ -107,6 +106,21 @@ class Checkpoints:
             self.job.checkpoint_published(found, [CHECKPOINT_MANIFEST])
         self._manifest = manifest
         return Resumed(step=manifest["step"], directory=found, state=state, extra=manifest["extra"])
+
+    def _set_aside(self, found: Path, problem: str) -> None:
+        warnings.warn(f"{found}: checkpoint {problem}; training {self.learner} from the start", stacklevel=4)
+        remove_published(self.directory)
+
+    def discard_resumed(self, problem: str) -> None:
+        """The checkpoint this run was to resume from is damaged in a file its backend reads
+        itself (`problem` says which and how): it is removed with a warning, as a damaged
+        state.pt is, and the run starts from the beginning."""
+        if self.resumed is None:
+            return
+        self._set_aside(self.resumed.directory, problem)
+        self.resumed, self._manifest = None, None
+        self.resumes, self.resumed_from_step, self.last_step = 0, None, 0
+        self.started = time.perf_counter()
 
     def due(self, step: int) -> bool:
         """A checkpoint is due at `step`: checkpoint_every is not 0 and a multiple of it was

@@ -19,6 +19,7 @@ from JAX's persistent cache, envs.jax_runtime); their seconds are metrics.json's
 from __future__ import annotations
 
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -166,10 +167,15 @@ def _train_compiled(job: TrainingJob, learner: str, compiled: Compiled, initial,
         return best_path
 
     keeper = KeepBest(job, learner, snapshot)
+    if checkpoints.resumed is not None:
+        try:
+            state = compiled.module.load_state(checkpoints.resumed.directory / JAX_STATE_FILE, initial)
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
+            # A truncated file, an object array (refused: no pickle), arrays of other settings.
+            checkpoints.discard_resumed(f"damaged ({type(error).__name__} reading {JAX_STATE_FILE})")
     resumed = checkpoints.resumed
     extra = {**(resumed.extra if resumed is not None else {}), **extra, "backend": "jax"}
     if resumed is not None:
-        state = compiled.module.load_state(resumed.directory / JAX_STATE_FILE, initial)
         checkpoints.restore_keeper(keeper)
     started = time.perf_counter()
     # No units and one evaluation: the programs compile (or load from the cache) here.
