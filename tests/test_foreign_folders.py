@@ -1,0 +1,303 @@
+"""Folders from elsewhere: results folders and run directories that are damaged, hostile or
+wrong never destroy data, write outside themselves, or run code. Each case is a copy of
+results/quick with one thing changed, given to the command a new user would run."""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import os
+import shutil
+import zipfile
+from pathlib import Path
+
+import cloudpickle
+import pytest
+import torch
+
+import envs
+from envs.params import PlantParams
+from orchestrator.cli import main
+from workloads.artifacts import SB3_MODEL_FILE, AgentLoadError, write_agent_metadata
+from workloads.evaluation.benchmark import AgentSpec
+from workloads.folder_files import ForeignFileError
+from workloads.learners.loading import load_agent
+from workloads.search.ga import GAConfig
+
+REPO = Path(__file__).resolve().parents[1]
+QUICK = REPO / "results" / "quick"
+RUN = "models/dqn/run-0"
+
+
+@pytest.fixture
+def folder(tmp_path) -> Path:
+    """A copy of the shipped results folder of the quick study."""
+    shutil.copytree(QUICK, tmp_path / "F")
+    return tmp_path / "F"
+
+
+def _contents(root: Path) -> dict[str, str]:
+    """{path: sha256} of every file below `root` (links by their target's name)."""
+    found = {}
+    for path in sorted(root.rglob("*")):
+        relative = path.relative_to(root).as_posix()
+        if path.is_symlink():
+            found[relative] = f"-> {os.readlink(path)}"
+        elif path.is_file():
+            found[relative] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return found
+
+
+def _refused(argv: list[str], message: str, capsys) -> str:
+    """Run the command line; it must exit 2 with one line holding `message`."""
+    assert main([str(a) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and "internal error" not in err, err
+    assert message in err, err
+    return err
+
+
+# Never destroy: a command never writes into one of its own inputs.
+
+
+def test_export_into_its_own_source_is_refused_and_the_folder_is_left_whole(folder, capsys):
+    before = _contents(folder)
+    _refused(["export", folder, "--out", folder], "would write into its own input", capsys)
+    assert _contents(folder) == before
+
+
+def test_export_into_a_folder_inside_its_source_is_refused(folder, capsys):
+    before = _contents(folder)
+    _refused(["export", folder, "--out", folder / "again"], "lies inside or around RUN_DIR", capsys)
+    assert _contents(folder) == before
+
+
+def test_run_from_a_results_folder_into_itself_is_refused_before_anything_is_written(folder, capsys):
+    before = _contents(folder)
+    argv = ["run", "--config", REPO / "configs/quick.yaml", "--from", folder, "--out", folder, "--no-ray"]
+    _refused(argv, "--out", capsys)
+    assert _contents(folder) == before
+
+
+def test_a_results_folder_exported_again_keeps_its_rows_fingerprints_and_demonstrations(folder, tmp_path, capsys):
+    assert main(["export", str(folder), "--out", str(tmp_path / "G")]) == 0
+    again = json.loads((tmp_path / "G/export.json").read_text())
+    original = json.loads((folder / "export.json").read_text())
+    assert again["rows"] == original["rows"] and again["fingerprints"] == original["fingerprints"]
+    assert (tmp_path / "G/demos.json").read_bytes() == (folder / "demos.json").read_bytes()
+    assert (tmp_path / "G/demo_episodes.parquet").read_bytes() == (folder / "demo_episodes.parquet").read_bytes()
+
+
+# Stay inside: no read or write follows a link out of the folder.
+
+
+def test_report_files_that_are_links_are_replaced_not_written_through(folder, tmp_path, capsys):
+    names = ("report.md", "report.html", "summary.json")
+    for name in names:
+        (tmp_path / f"elsewhere-{name}").write_text("someone else's file")
+        (folder / name).symlink_to(tmp_path / f"elsewhere-{name}")
+    assert main(["report", str(folder)]) == 0
+    for name in names:
+        assert (tmp_path / f"elsewhere-{name}").read_text() == "someone else's file"
+        assert not (folder / name).is_symlink() and (folder / name).stat().st_size > 0
+
+
+def test_a_figures_folder_that_is_a_link_is_refused_and_nothing_is_drawn_elsewhere(folder, tmp_path, capsys):
+    (tmp_path / "other").mkdir()
+    (folder / "figures").symlink_to(tmp_path / "other")
+    _refused(["report", folder], "figures: a symbolic link", capsys)
+    assert list((tmp_path / "other").iterdir()) == []
+
+
+def test_a_lease_that_is_a_link_is_refused_and_its_target_left_whole(folder, tmp_path, capsys):
+    elsewhere = tmp_path / "elsewhere.txt"
+    elsewhere.write_text("someone else's file")
+    (folder / ".lease.json").symlink_to(elsewhere)
+    _refused(["report", folder], ".lease.json: a symbolic link", capsys)
+    assert elsewhere.read_text() == "someone else's file"
+
+
+def test_a_run_record_that_is_a_link_to_a_private_file_is_never_exported(folder, tmp_path, capsys):
+    private = tmp_path / "private.csv"
+    private.write_text("secret\n")
+    (folder / RUN / "learning_curve.csv").unlink()
+    (folder / RUN / "learning_curve.csv").symlink_to(private)
+    _refused(["export", folder, "--out", tmp_path / "G"], "learning_curve.csv: a symbolic link", capsys)
+    assert not (tmp_path / "G").exists()
+
+
+def test_a_run_record_that_is_a_link_is_not_taken_over_by_run_from(folder, tmp_path, capsys):
+    private = tmp_path / "private.csv"
+    private.write_text("secret\n")
+    (folder / RUN / "learning_curve.csv").unlink()
+    (folder / RUN / "learning_curve.csv").symlink_to(private)
+    argv = ["run", "--config", REPO / "configs/quick.yaml", "--from", folder, "--out", tmp_path / "R", "--no-ray"]
+    _refused(argv, "learning_curve.csv: a symbolic link", capsys)
+    assert not (tmp_path / "R").exists()
+
+
+# One judgement: report, compare, export and --from read a folder alike.
+
+
+def _change_a_fingerprint(folder: Path) -> None:
+    text = (folder / "export.json").read_text()
+    (folder / "export.json").write_text(text.replace("11b365b5464e2a73", "11b365b5464e2a74"))
+
+
+@pytest.mark.parametrize("command", ["report", "compare", "export"])
+def test_a_fingerprint_no_row_carries_is_refused_by_every_reader(command, folder, tmp_path, capsys):
+    _change_a_fingerprint(folder)
+    argv = {
+        "report": ["report", folder],
+        "compare": ["compare", folder, QUICK],
+        "export": ["export", folder, "--out", tmp_path / "G"],
+    }[command]
+    _refused(argv, "names fingerprint '11b365b5464e2a74' for dqn run 0", capsys)
+
+
+def test_compare_refuses_a_folder_without_its_config(folder, capsys):
+    (folder / "config.yaml").unlink()
+    _refused(["compare", folder, QUICK], "config.yaml: missing", capsys)
+
+
+def test_two_run_folders_claiming_one_learner_and_run_are_refused(folder, capsys):
+    shutil.copytree(folder / "models/dqn", folder / "models/dqn-copy")
+    _refused(["report", folder], "says learner 'dqn', run 0, as", capsys)
+
+
+# Damage is named: one line naming the file, before anything is written.
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[:100])
+
+
+def _replace(text: str):
+    return lambda path: path.write_text(text)
+
+
+def _link_to_a_non_json_file(path: Path) -> None:
+    path.unlink()
+    (path.parent / "notes.txt").write_text("not json")
+    path.symlink_to(path.parent / "notes.txt")
+
+
+def _fifo(path: Path) -> None:
+    path.unlink()
+    os.mkfifo(path)
+
+
+DAMAGED_FOLDERS = [
+    (f"{RUN}/metrics.json", _replace("{not json"), "metrics.json: not JSON"),
+    (f"{RUN}/metrics.json", _replace("[1, 2]"), "metrics.json: expected a JSON object"),
+    (f"{RUN}/metrics.json", _link_to_a_non_json_file, "metrics.json: a symbolic link"),
+    (f"{RUN}/learning_curve.parquet", _truncate, "learning_curve.parquet: not a whole Parquet file"),
+    (f"{RUN}/learning_curve.csv", _fifo, "learning_curve.csv: not a regular file"),
+    (f"{RUN}/agent.json", _replace("{"), "agent.json: not JSON"),
+    (f"{RUN}/config.yaml", _replace('x: !!python/object/apply:os.system ["true"]\n'), "config.yaml: not plain YAML"),
+    ("demo_episodes.parquet", _truncate, "demo_episodes.parquet: not a whole Parquet file"),
+    ("demos.json", _truncate, "demos.json: not JSON"),
+    ("export.json", _truncate, "export.json: not JSON"),
+    ("export.json", _replace('{"format": 2, "source": "x", "fingerprints": 3}'), "its fingerprints are not a list"),
+]
+
+
+@pytest.mark.parametrize(
+    "relative, damage, message",
+    DAMAGED_FOLDERS,
+    ids=[f"{c[0].rsplit('/', 1)[-1]}-{i}" for i, c in enumerate(DAMAGED_FOLDERS)],
+)
+def test_a_damaged_record_is_one_line_naming_it_before_the_report_writes_anything(
+    relative, damage, message, folder, capsys
+):
+    damage(folder / relative)
+    before = _contents(folder)
+    _refused(["report", folder], message, capsys)
+    assert _contents(folder) == before
+
+
+def test_an_artifact_that_is_a_fifo_is_refused_by_the_benchmark_not_waited_on(tmp_path):
+    run_dir = tmp_path / "dqn"
+    run_dir.mkdir()
+    os.mkfifo(run_dir / SB3_MODEL_FILE)
+    with pytest.raises(ForeignFileError, match="not a regular file"):
+        AgentSpec("dqn", str(run_dir), 0).fingerprint(GAConfig(), 0)
+
+
+# Loading runs no code.
+
+
+def _sb3_run(root: Path, learner: str = "dqn") -> Path:
+    """A run directory holding a real stable-baselines3 DQN model, untrained."""
+    import stable_baselines3
+
+    run_dir = root / learner
+    run_dir.mkdir()
+    model = stable_baselines3.DQN("MlpPolicy", envs.SortingPlantEnv(), buffer_size=100, device="cpu")
+    model.save(run_dir / SB3_MODEL_FILE)
+    write_agent_metadata(run_dir, learner, envs.SortingPlantEnv(), SB3_MODEL_FILE, PlantParams(), {"algorithm": "DQN"})
+    return run_dir
+
+
+class _Marker:
+    def __init__(self, path: Path) -> None:
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def _rewrite_data(model: Path, change) -> None:
+    with zipfile.ZipFile(model) as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    data = json.loads(entries["data"])
+    change(data)
+    entries["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(model, "w") as archive:
+        for name, value in entries.items():
+            archive.writestr(name, value)
+
+
+def _serialised(value) -> dict:
+    return {":type:": "<class 'x'>", ":serialized:": base64.b64encode(cloudpickle.dumps(value)).decode()}
+
+
+def test_a_model_whose_data_holds_code_in_a_value_evodemo_writes_loads_without_running_it(tmp_path):
+    run_dir = _sb3_run(tmp_path)
+    marker = tmp_path / "ran"
+    _rewrite_data(run_dir / SB3_MODEL_FILE, lambda data: data.update(exploration_schedule=_serialised(_Marker(marker))))
+    agent = load_agent(run_dir)
+    observation, _ = envs.SortingPlantEnv().reset(seed=0)
+    agent.predict(observation)
+    assert not marker.exists()
+
+
+def test_a_model_whose_data_holds_a_value_evodemo_never_writes_is_refused_without_running_it(tmp_path):
+    run_dir = _sb3_run(tmp_path)
+    marker = tmp_path / "ran"
+    _rewrite_data(run_dir / SB3_MODEL_FILE, lambda data: data.update(surprise=_serialised(_Marker(marker))))
+    with pytest.raises(AgentLoadError, match="serialised values evodemo does not write \\(surprise\\)"):
+        load_agent(run_dir)
+    assert not marker.exists()
+
+
+def test_a_model_whose_weights_are_a_pickle_is_refused_without_running_it(tmp_path):
+    run_dir = _sb3_run(tmp_path)
+    marker = tmp_path / "ran"
+    with zipfile.ZipFile(run_dir / SB3_MODEL_FILE) as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    path = tmp_path / "policy.pth"
+    torch.save({"weight": _Marker(marker)}, path)
+    entries["policy.pth"] = path.read_bytes()
+    with zipfile.ZipFile(run_dir / SB3_MODEL_FILE, "w") as archive:
+        for name, value in entries.items():
+            archive.writestr(name, value)
+    with pytest.raises(AgentLoadError, match="damaged, or not a model written by evodemo"):
+        load_agent(run_dir)
+    assert not marker.exists()
+
+
+def test_the_reliability_page_states_the_number_of_damaged_folder_cases():
+    text = " ".join((REPO / "docs" / "reliability.md").read_text().split())
+    assert f"{len(DAMAGED_FOLDERS)} damaged records of a results folder" in text
