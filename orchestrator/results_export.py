@@ -216,7 +216,7 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
         staging / EXPORT_FILE,
         {
             "format": FORMAT,
-            "source": place.shown,
+            "source": place.name,  # the study's folder by name: no path of the machine that made it
             "config": config.name,
             "exported_at": datetime.now(UTC).isoformat(timespec="seconds"),
             "rows": outcome.rows,
@@ -272,7 +272,7 @@ def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutc
     record = {
         "format": FORMAT,
         "kind": "tuning",
-        "source": place.shown,
+        "source": place.name,  # the study's folder by name: no path of the machine that made it
         "exported_at": datetime.now(UTC).isoformat(timespec="seconds"),
     }
     write_json(staging / EXPORT_FILE, record)

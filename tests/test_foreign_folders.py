@@ -89,6 +89,11 @@ def test_a_results_folder_exported_again_keeps_its_rows_fingerprints_and_demonst
     assert (tmp_path / "G/demo_episodes.parquet").read_bytes() == (folder / "demo_episodes.parquet").read_bytes()
 
 
+def test_an_export_names_its_source_by_the_folder_name_not_a_path_of_this_machine(folder, tmp_path, capsys):
+    assert main(["export", str(folder), "--out", str(tmp_path / "G")]) == 0
+    assert json.loads((tmp_path / "G/export.json").read_text())["source"] == "F"
+
+
 # Stay inside: no read or write follows a link out of the folder.
 
 
