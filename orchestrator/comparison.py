@@ -204,7 +204,7 @@ def _demos_text(fingerprints: dict[str, dict]) -> str:
     )
 
 
-def _benchmarked(run: str | Path, study: str, final: bool, fingerprints: dict[tuple, str]) -> dict[str, Runs]:
+def _benchmarked(run: str | Path, study: str, final: bool, fingerprints: dict[tuple, str] | None) -> dict[str, Runs]:
     """The agents of a run directory's results of `study`, only rows of `fingerprints` (the
     agents as the folder's judgement says they are); UserError when it has none."""
     place = RunDir.named(run)

@@ -130,15 +130,19 @@ def judge_folder(location: RunDir | str | Path, config: ExperimentConfig | None 
     """The one judgement of a results folder or run directory that report, compare, export and
     `run --from` read (orchestrator.folder_judgement): UserError naming the file when a record
     is damaged, a file is a link or a special file, it has no config.yaml (unless `config` is
-    given), or its export.json names a fingerprint no row carries; else its config and the
-    fingerprints of the agents whose rows it stands for."""
+    given) though it is a results folder, or its export.json names a fingerprint no row
+    carries; else its config and the fingerprints of the agents whose rows it stands for (both
+    None for a run directory without a config, of `evodemo benchmark --out` alone)."""
     place = RunDir.named(location)
     if not place.exists():
         raise UserError(f"{place.shown!r} does not exist; give a run directory or a results folder")
     refuse_tuning_folder(place)
     check_records(place)
-    config = config or require_config(place)
     record = exported(place)
+    config = config or (require_config(place) if record is not None else place.config())
+    if config is None:
+        # A run directory of `evodemo benchmark --out` alone: its rows are all it holds.
+        return Judgement(place, None, None, None)
     results = place.results_location()
     if record is not None:
         check_fingerprints(place, record.fingerprints, read_results(ResultsStore(results)) if results else None)
@@ -154,9 +158,9 @@ class Judgement:
     """What judge_folder found a folder holds."""
 
     place: RunDir
-    config: ExperimentConfig
-    fingerprints: dict[tuple, str]
-    """{(agent, run): fingerprint} of the agents whose rows the folder's readers use."""
+    config: ExperimentConfig | None
+    fingerprints: dict[tuple, str] | None
+    """{(agent, run): fingerprint} of the agents whose rows the folder's readers use (None: every row)."""
     exported: Exported | None
     """Its export.json and demos.json, None for a run directory."""
 
