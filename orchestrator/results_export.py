@@ -135,7 +135,7 @@ def judge_folder(location: RunDir | str | Path, config: ExperimentConfig | None 
     None for a run directory without a config, of `evodemo benchmark --out` alone)."""
     place = RunDir.named(location)
     if not place.exists():
-        raise UserError(f"{place.shown!r} does not exist; give a run directory or a results folder")
+        return Judgement(place, config, None, None)  # nothing to judge: each reader says what it misses
     refuse_tuning_folder(place)
     check_records(place)
     record = exported(place)
