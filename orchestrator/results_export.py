@@ -21,6 +21,7 @@ train, and an export of that directory holds the old runs and the new.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -54,6 +55,7 @@ from orchestrator.folder_judgement import (
     require_config,
 )
 from orchestrator.run_dir import RunDir, refuse_overlap
+from orchestrator.run_storage import LocalDir
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.artifacts import write_json
 from workloads.evaluation.benchmark import find_learners
@@ -214,8 +216,9 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
     outcome = ExportOutcome(target)
     (staging / CONFIG_FILE).write_text(place.read_text(CONFIG_FILE))
     outcome.rows = _export_results_store(place, staging / BENCHMARK_DIR, fingerprints)
-    _export_runs(place, staging)
-    demos = _export_demonstrations(place, config, staging, earlier)
+    roots = machine_roots(place, earlier)
+    _export_runs(place, staging, roots)
+    demos = _export_demonstrations(place, config, staging, earlier, roots)
     write_json(
         staging / EXPORT_FILE,
         {
@@ -269,10 +272,11 @@ def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutc
     refuse_overlap(out, "--out", place.text, "RUN_DIR")
     target = _export_target(out)
     staging = _staging(target)
+    roots = machine_roots(place)
     for name in TUNING_RECORDS:
         data = place.read_bytes(name)
         if data is not None:
-            (staging / name).write_bytes(data)
+            write_whole(staging / name, publishable_text(publishable_bytes(name, data, roots), roots, place.name))
     record = {
         "format": FORMAT,
         "kind": "tuning",
@@ -325,8 +329,9 @@ def _export_results_store(place: RunDir, out: Path, fingerprints: dict[tuple, st
     return rows
 
 
-def _export_runs(place: RunDir, out: Path) -> None:
-    """Each training run's records (EXPORTED_RUN_FILES), nothing else: no weights, no checkpoints."""
+def _export_runs(place: RunDir, out: Path, roots: tuple[str, ...]) -> None:
+    """Each training run's records (EXPORTED_RUN_FILES), nothing else: no weights, no
+    checkpoints; the locations its JSON records name, relative to the folder (publishable)."""
     if not place.exists(MODELS_DIR):
         return
     for relative in place.files(MODELS_DIR):
@@ -335,11 +340,61 @@ def _export_runs(place: RunDir, out: Path) -> None:
         if in_a_run and parts[-1] in EXPORTED_RUN_FILES:
             target = out / MODELS_DIR / relative
             target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(place.models.read_bytes(relative))
+            write_whole(target, publishable_bytes(parts[-1], place.models.read_bytes(relative), roots))
+
+
+def machine_roots(place: RunDir, earlier: Exported | None = None) -> tuple[str, ...]:
+    """Where a folder's records may say it was on the machine that made it: the run directory
+    itself (resolved, or its URI with credentials masked) and, for a results folder, the run
+    directory it was exported from."""
+    here = str(place.storage.path.resolve()) if isinstance(place.storage, LocalDir) else place.shown
+    return tuple(root for root in (here, earlier.source if earlier else None) if root and _is_location(root))
+
+
+def publishable(value, roots: tuple[str, ...]):
+    """Plain JSON data with every location of the machine that made it taken out: a path or URI
+    below one of `roots` becomes relative to the folder ('demos', 'models/bc/run-0'), any other
+    absolute path or URI its last part (a store's name, never where it was)."""
+    if isinstance(value, dict):
+        return {key: publishable(item, roots) for key, item in value.items()}
+    if isinstance(value, list):
+        return [publishable(item, roots) for item in value]
+    if not isinstance(value, str) or not _is_location(value):
+        return value
+    for root in roots:
+        root = root.rstrip("/")
+        if value.rstrip("/") == root:
+            return "."
+        if value.startswith(root + "/"):
+            return value[len(root) + 1 :]
+    return value.rstrip("/").rsplit("/", 1)[-1]
+
+
+def publishable_bytes(name: str, data: bytes, roots: tuple[str, ...]) -> bytes:
+    """A record file's bytes with its locations made publishable: a JSON record's values
+    (publishable), written again only when that changes them; other files as they are."""
+    if not name.endswith(".json"):
+        return data
+    plain = json.loads(data)
+    published = publishable(plain, roots)
+    return data if published == plain else (json.dumps(published, indent=2) + "\n").encode()
+
+
+def publishable_text(data: bytes, roots: tuple[str, ...], name: str) -> bytes:
+    """A text record (best.yaml's header) with each of `roots` named by the folder's `name`."""
+    text = data.decode()
+    for root in roots:
+        text = text.replace(root.rstrip("/"), name)
+    return text.encode()
+
+
+def _is_location(text: str) -> bool:
+    """Whether `text` names a place on a machine: an absolute path or a URI."""
+    return text.startswith("/") or re.match(r"^[A-Za-z][A-Za-z0-9+.-]*://", text) is not None
 
 
 def _export_demonstrations(
-    place: RunDir, config: ExperimentConfig, out: Path, earlier: Exported | None = None
+    place: RunDir, config: ExperimentConfig, out: Path, earlier: Exported | None, roots: tuple[str, ...]
 ) -> dict | None:
     """demos.json (the store's summary, and the fingerprint of the demonstrations this config's
     learners read) and demo_episodes.parquet; what went into demos.json (None: no store). From
@@ -347,7 +402,7 @@ def _export_demonstrations(
     if earlier is not None:
         if earlier.demonstrations is None or not place.is_file(DEMO_EPISODES_FILE):
             return None
-        write_json(out / DEMO_SUMMARY_FILE, earlier.demonstrations)
+        write_json(out / DEMO_SUMMARY_FILE, publishable(earlier.demonstrations, roots))
         write_whole(out / DEMO_EPISODES_FILE, place.read_bytes(DEMO_EPISODES_FILE))
         return earlier.demonstrations
     try:
@@ -360,6 +415,7 @@ def _export_demonstrations(
         return None
     # None without accepted demonstrations: nothing a learner read.
     record = {"summary": store.summary(settings_id), "fingerprint": _selected_fingerprint(place, config)}
+    record = publishable(record, roots)
     write_json(out / DEMO_SUMMARY_FILE, record)
     pq.write_table(episodes, out / DEMO_EPISODES_FILE, compression="zstd")
     return record

@@ -8,6 +8,7 @@ import base64
 import hashlib
 import json
 import os
+import re
 import shutil
 import zipfile
 from pathlib import Path
@@ -92,6 +93,33 @@ def test_a_results_folder_exported_again_keeps_its_rows_fingerprints_and_demonst
 def test_an_export_names_its_source_by_the_folder_name_not_a_path_of_this_machine(folder, tmp_path, capsys):
     assert main(["export", str(folder), "--out", str(tmp_path / "G")]) == 0
     assert json.loads((tmp_path / "G/export.json").read_text())["source"] == "F"
+
+
+def test_an_export_names_the_locations_of_its_records_relative_to_the_folder(folder, tmp_path, capsys):
+    assert main(["export", str(folder), "--out", str(tmp_path / "G")]) == 0
+    assert _machine_locations(tmp_path / "G") == []
+    metrics = json.loads((tmp_path / "G/models/ppobc/run-0/metrics.json").read_text())
+    assert (metrics["demonstrations"]["store"], metrics["bc_run"]) == ("demos", "models/bc/run-0")
+
+
+# An absolute path (after a start, a space, a quote, a bracket, '=' or ':') or a URI.
+_MACHINE_LOCATION = re.compile(r"""(?:^|[\s"'(=:])/[\w.-]+/|\b[A-Za-z][\w+.-]*://""", re.MULTILINE)
+
+
+def _machine_locations(root: Path) -> list[str]:
+    """'file: text' of every absolute path or URI in the text records below `root`."""
+    found = []
+    for path in sorted(root.rglob("*")):
+        if path.suffix in (".json", ".yaml", ".yml", ".csv", ".md") and path.is_file():
+            found += [f"{path}: {m.group().strip()}" for m in _MACHINE_LOCATION.finditer(path.read_text())]
+    return found
+
+
+def test_no_shipped_results_folder_holds_a_location_of_the_machine_that_made_it():
+    folders = sorted(p for p in (REPO / "results").iterdir() if (p / "export.json").is_file())
+    assert folders, "no results folders found"
+    found = [line for folder in folders for line in _machine_locations(folder)]
+    assert found == [], found[:5]
 
 
 # Stay inside: no read or write follows a link out of the folder.

@@ -1,4 +1,4 @@
-# Best ga settings of the study in /root/evodemo-runs/fg/tune-ga (score 42.3800).
+# Best ga settings of the study in tune-ga (score 42.3800).
 ga:
   population_size: 49
   crossover_rate: 0.8744679941831305
