@@ -8,10 +8,15 @@ row of every agent, run and seed of each study (benchmark, short horizon, final)
 rewards left out (null: four fifths of the bytes, and a replay of the row's actions on its seed
 gives them back), and the training reference; models/<learner>/run-<k>/ with each run's
 records (EXPORTED_RUN_FILES).
-What it holds instead of what it leaves out: export.json (where it came from, and the
+What it holds instead of what it leaves out: export.json (the name of the run directory it came
+from, never its path, and the
 benchmarked agents' fingerprints, which are hashes of the weights it does not keep), demos.json
 (the demonstration store's summary and the fingerprint of what the learners read) and
 demo_episodes.parquet (the store's episodes table, without its transitions).
+
+A results folder names locations relative to itself (a run's demonstration store is `demos`,
+the BC run it started from `models/bc/run-0`), never by a path or URI of the machine that made
+it (publishable).
 
 A study goes on from its results folder on another machine (`evodemo run --from`): its runs
 and rows are restored into a run directory, so that only the runs the folder does not have

@@ -2,7 +2,8 @@
 
 A run directory holds `agent.json` (learner, environment id, observation and action spaces,
 package version, artifact file) next to the artifact: `model.zip` for stable-baselines3
-learners (it contains pickled objects: load only artifacts you trust) or `bc_policy.pt`, a
+learners (its serialised values are supplied by the loader, never unpickled:
+workloads.learners.loading) or `bc_policy.pt`, a
 torch state dict of imitation's FeedForward32Policy (loaded with weights_only). It also holds
 `metrics.json`, `config.yaml` (what decided the training), the learning curve, and
 `demonstrations.json` for learners that learned from demonstrations. The metadata is checked
