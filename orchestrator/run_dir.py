@@ -261,7 +261,19 @@ class TrainingRun:
         if not self.finished():
             return None
         text = self.directory.read_text(CONFIG_FILE)
-        return None if text is None else yaml.safe_load(text)
+        if text is None:
+            return None
+        try:
+            decided = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            decided = error
+        if not isinstance(decided, dict):
+            # Said, not trained over: the run's records may be all that is left of it.
+            raise UserError(
+                f"{self.directory.located(CONFIG_FILE)}: not the plain YAML mapping evodemo writes "
+                f"({type(decided).__name__}); the run is damaged: remove its folder so that it trains again"
+            )
+        return decided
 
     def metrics(self) -> dict | None:
         """Its metrics.json, None before it finished."""

@@ -258,6 +258,28 @@ def test_an_artifact_that_is_a_fifo_is_refused_by_the_benchmark_not_waited_on(tm
         AgentSpec("dqn", str(run_dir), 0).fingerprint(GAConfig(), 0)
 
 
+def test_a_network_of_impossible_widths_in_agent_json_is_named_there(tmp_path):
+    run_dir = tmp_path / "ppo"
+    run_dir.mkdir()
+    meta = {"backend": "jax", "network": "actor_critic", "pi_arch": [-5, "x"], "vf_arch": [32, 32]}
+    write_agent_metadata(run_dir, "ppo", envs.SortingPlantEnv(), "jax_params.npz", PlantParams(), meta)
+    (run_dir / "jax_params.npz").write_bytes(b"")
+    with pytest.raises(AgentLoadError, match=r"agent.json: pi_arch is \[-5, 'x'\], not a list of at most"):
+        load_agent(run_dir)
+
+
+def test_a_finished_run_whose_config_holds_a_yaml_tag_is_one_line_naming_it(tmp_path):
+    from orchestrator.errors import UserError
+    from orchestrator.run_dir import RunDir
+
+    run = RunDir.named(tmp_path / "models").run("dqn", 0)
+    run.here.mkdir(parents=True)
+    (run.here / "metrics.json").write_text("{}")
+    (run.here / "config.yaml").write_text('x: !!python/object/apply:os.system ["true"]\n')
+    with pytest.raises(UserError, match="config.yaml: not the plain YAML mapping evodemo writes"):
+        run.decided_by()
+
+
 # Loading runs no code.
 
 

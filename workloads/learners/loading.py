@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from envs import SortingPlantEnv
-from workloads.artifacts import BC_POLICY_FILE, SB3_MODEL_FILE, AgentLoadError, read_metadata
+from workloads.artifacts import AGENT_FILE, BC_POLICY_FILE, SB3_MODEL_FILE, AgentLoadError, read_metadata
 from workloads.baselines import check_observations
 from workloads.folder_files import read_plain
 from workloads.learners import registry
@@ -208,7 +208,25 @@ _FORCE_WEIGHTS_ONLY = "TORCH_FORCE_WEIGHTS_ONLY_LOAD"
 LOADERS = {registry.SB3_ZIP: _load_sb3, registry.POLICY_STATE: _load_policy_state}
 
 
+def _check_architecture(run_dir: Path, meta: dict) -> None:
+    """AgentLoadError naming agent.json when a network it describes is not a list of at most
+    MAX_LAYERS whole widths from 1 to MAX_LAYER_WIDTH (the limits of the settings that train one)."""
+    from workloads.learners.train_settings import MAX_LAYER_WIDTH, MAX_LAYERS
+
+    for field in ("pi_arch", "vf_arch", "net_arch"):
+        if field not in meta:
+            continue
+        widths = meta[field]
+        plain = isinstance(widths, list) and 0 < len(widths) <= MAX_LAYERS
+        if not plain or not all(type(w) is int and 1 <= w <= MAX_LAYER_WIDTH for w in widths):
+            raise AgentLoadError(
+                f"{Path(run_dir) / AGENT_FILE}: {field} is {widths!r}, not a list of at most {MAX_LAYERS} layer widths "
+                f"from 1 to {MAX_LAYER_WIDTH}; it is damaged or foreign, retrain the run"
+            )
+
+
 def _load_jax(run_dir: Path, learner: str, meta: dict):
+    _check_architecture(run_dir, meta)
     path = run_dir / JAX_PARAMS_FILE
     if not path.is_file():
         raise AgentLoadError(f"{run_dir}: no {JAX_PARAMS_FILE}; the run directory is incomplete, retrain it")
