@@ -281,7 +281,7 @@ def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutc
     for name in TUNING_RECORDS:
         data = place.read_bytes(name)
         if data is not None:
-            write_whole(staging / name, publishable_text(publishable_bytes(name, data, roots), roots, place.name))
+            write_whole(staging / name, publishable_text(name, publishable_bytes(name, data, roots), roots, place.name))
     record = {
         "format": FORMAT,
         "kind": "tuning",
@@ -385,8 +385,11 @@ def publishable_bytes(name: str, data: bytes, roots: tuple[str, ...]) -> bytes:
     return data if published == plain else (json.dumps(published, indent=2) + "\n").encode()
 
 
-def publishable_text(data: bytes, roots: tuple[str, ...], name: str) -> bytes:
-    """A text record (best.yaml's header) with each of `roots` named by the folder's `name`."""
+def publishable_text(record: str, data: bytes, roots: tuple[str, ...], name: str) -> bytes:
+    """A YAML record (best.yaml's header) with each of `roots` named by the folder's `name`;
+    other files as they are."""
+    if not record.endswith((".yaml", ".yml")):
+        return data
     text = data.decode()
     for root in roots:
         text = text.replace(root.rstrip("/"), name)

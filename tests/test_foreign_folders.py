@@ -102,6 +102,16 @@ def test_an_export_names_the_locations_of_its_records_relative_to_the_folder(fol
     assert (metrics["demonstrations"]["store"], metrics["bc_run"]) == ("demos", "models/bc/run-0")
 
 
+def test_a_tuning_study_export_names_its_directory_by_name_in_best_yaml(tmp_path, capsys):
+    study = tmp_path / "tune-ga"
+    shutil.copytree(REPO / "results/tune-ga", study)
+    best = study / "best.yaml"
+    best.write_text(best.read_text().replace("study in tune-ga", f"study in {study.resolve()}"))
+    assert main(["export", str(study), "--out", str(tmp_path / "out")]) == 0
+    assert _machine_locations(tmp_path / "out") == []
+    assert "study in tune-ga (score" in (tmp_path / "out/best.yaml").read_text()
+
+
 # An absolute path (after a start, a space, a quote, a bracket, '=' or ':') or a URI.
 _MACHINE_LOCATION = re.compile(r"""(?:^|[\s"'(=:])/[\w.-]+/|\b[A-Za-z][\w+.-]*://""", re.MULTILINE)
 
