@@ -188,15 +188,17 @@ def _change_a_fingerprint(folder: Path) -> None:
     (folder / "export.json").write_text(text.replace("11b365b5464e2a73", "11b365b5464e2a74"))
 
 
-@pytest.mark.parametrize("command", ["report", "compare", "export"])
+@pytest.mark.parametrize("command", ["report", "compare", "export", "run"])
 def test_a_fingerprint_no_row_carries_is_refused_by_every_reader(command, folder, tmp_path, capsys):
     _change_a_fingerprint(folder)
     argv = {
         "report": ["report", folder],
         "compare": ["compare", folder, QUICK],
         "export": ["export", folder, "--out", tmp_path / "G"],
+        "run": ["run", "--config", REPO / "configs/quick.yaml", "--from", folder, "--out", tmp_path / "R", "--no-ray"],
     }[command]
     _refused(argv, "names fingerprint '11b365b5464e2a74' for dqn run 0", capsys)
+    assert not (tmp_path / "G").exists() and not (tmp_path / "R").exists()
 
 
 def test_compare_refuses_a_folder_without_its_config(folder, capsys):
