@@ -22,6 +22,7 @@ from orchestrator.errors import UserError, output_directory
 from orchestrator.run_storage import LocalDir, RemoteDir
 from orchestrator.store.files import Location, first_line
 from workloads.artifacts import write_json
+from workloads.folder_files import write_text_whole
 from workloads.run_layout import (
     ARTIFACT_FILES,
     BENCHMARK_DIR,
@@ -298,7 +299,7 @@ class TrainingRun:
         """Write what decides the run, and the demonstrations' fingerprint, into this node's copy."""
         here = self.here
         here.mkdir(parents=True, exist_ok=True)
-        (here / CONFIG_FILE).write_text(yaml.safe_dump(decided_by, sort_keys=False))
+        write_text_whole(here / CONFIG_FILE, yaml.safe_dump(decided_by, sort_keys=False))
         if demo_fingerprint is not None:
             write_json(here / DEMONSTRATIONS_FILE, demo_fingerprint)
 

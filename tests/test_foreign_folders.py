@@ -22,7 +22,7 @@ from envs.params import PlantParams
 from orchestrator.cli import main
 from workloads.artifacts import SB3_MODEL_FILE, AgentLoadError, write_agent_metadata
 from workloads.evaluation.benchmark import AgentSpec
-from workloads.folder_files import ForeignFileError
+from workloads.folder_files import ForeignFileError, save_whole
 from workloads.learners.loading import load_agent
 from workloads.search.ga import GAConfig
 
@@ -79,6 +79,27 @@ def test_run_from_a_results_folder_into_itself_is_refused_before_anything_is_wri
     argv = ["run", "--config", REPO / "configs/quick.yaml", "--from", folder, "--out", folder, "--no-ray"]
     _refused(argv, "--out", capsys)
     assert _contents(folder) == before
+
+
+def test_a_save_that_fails_leaves_the_old_file_whole_and_no_temporary_file(tmp_path):
+    target = tmp_path / "bc_policy.pt"
+    target.write_bytes(b"the old policy")
+
+    def fails_half_way(path: Path) -> None:
+        path.write_bytes(b"half of a")
+        raise OSError("no space left on the device")
+
+    with pytest.raises(OSError):
+        save_whole(target, fails_half_way)
+    assert target.read_bytes() == b"the old policy" and list(tmp_path.iterdir()) == [target]
+
+
+def test_a_torch_artifact_saved_whole_has_the_bytes_of_one_saved_in_place(tmp_path):
+    state = {"weight": torch.arange(4.0)}
+    torch.save(state, tmp_path / "bc_policy.pt")
+    (tmp_path / "whole").mkdir()
+    save_whole(tmp_path / "whole/bc_policy.pt", lambda target: torch.save(state, target))
+    assert (tmp_path / "whole/bc_policy.pt").read_bytes() == (tmp_path / "bc_policy.pt").read_bytes()
 
 
 def test_a_results_folder_exported_again_keeps_its_rows_fingerprints_and_demonstrations(folder, tmp_path, capsys):

@@ -189,12 +189,21 @@ def hostile_sb3_run(run_dir: Path, marker: Path, **metadata) -> Path:
     return run_dir
 
 
-def test_a_hostile_model_archive_runs_its_code_when_unpickled(tmp_path):
-    # The control for the refusals below: this archive does leave its marker once SB3 unpickles it.
+def test_a_hostile_model_archive_runs_its_code_when_sb3_unpickles_it(tmp_path):
+    # The control for the refusals below: this archive does leave its marker once SB3 is let
+    # unpickle its data (no custom_objects), as load_agent never lets it.
+    from stable_baselines3.common.save_util import load_from_zip_file
+
     marker = tmp_path / "unpickled"
-    with pytest.raises(Exception):  # noqa: B017 - whatever SB3 makes of the rest of the archive
-        load_agent(hostile_sb3_run(tmp_path / "dqn", marker), expected_learner="dqn")
+    load_from_zip_file(hostile_sb3_run(tmp_path / "dqn", marker) / "model.zip", device="cpu")
     assert marker.exists()
+
+
+def test_a_hostile_model_archive_is_loaded_with_its_serialised_values_supplied_so_it_runs_nothing(tmp_path):
+    marker = tmp_path / "unpickled"
+    with pytest.raises(AgentLoadError):  # the archive holds no weights: it is refused, its code not run
+        load_agent(hostile_sb3_run(tmp_path / "dqn", marker), expected_learner="dqn")
+    assert not marker.exists()
 
 
 @pytest.mark.parametrize(

@@ -89,3 +89,21 @@ def write_whole(path: Path, data: bytes, root: Path | None = None) -> None:
 def write_text_whole(path: Path, text: str, root: Path | None = None) -> None:
     """write_whole of `text` in UTF-8."""
     write_whole(path, text.encode(), root)
+
+
+def save_whole(path: Path, save) -> None:
+    """Have `save(target)` write the file `path` whole: into a new temporary folder beside it,
+    under its own name (a format that records the name it is saved under, as torch's does,
+    stays the same), then renamed over `path` (a link there is replaced, never written
+    through)."""
+    path = Path(path)
+    folder = path.with_name(f".{path.name}.{secrets.token_hex(4)}.partial")
+    folder.mkdir()
+    try:
+        save(folder / path.name)
+        os.replace(folder / path.name, path)
+    finally:
+        with contextlib.suppress(OSError):
+            for leftover in folder.iterdir():
+                leftover.unlink()
+            folder.rmdir()

@@ -20,6 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from workloads.folder_files import save_whole
+
 
 def settings_values(config_class: type, settings: Any, widths: Sequence[str]) -> dict[str, Any]:
     """The fields of the dataclass `config_class` that `settings` (a settings object or a
@@ -99,8 +101,7 @@ def state_arrays(state) -> dict[str, np.ndarray]:
 
 def save_state(path: Path | str, state) -> None:
     """Write a state with np.savez (one array per leaf, named by its path)."""
-    with open(path, "wb") as file:
-        np.savez(file, **state_arrays(state))
+    save_whole(Path(path), lambda target: np.savez(target, **state_arrays(state)))
 
 
 def load_state(path: Path | str, template, what: str = "state"):

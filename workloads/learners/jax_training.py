@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from workloads.artifacts import write_agent_metadata
+from workloads.folder_files import save_whole
 from workloads.learners.checkpoints import Checkpoints
 from workloads.learners.keep_best import KeepBest
 from workloads.learners.training_job import TrainingJob, finish, make_training_env
@@ -38,8 +39,7 @@ def save_params(path: Path, params: dict) -> None:
     """A parameter pytree as named arrays ('pi/0/kernel', ...), written with np.savez."""
     from workloads.learners import jax_ppo
 
-    with open(path, "wb") as file:
-        np.savez(file, **jax_ppo.state_arrays(params))
+    save_whole(Path(path), lambda target: np.savez(target, **jax_ppo.state_arrays(params)))
 
 
 def load_params(path: Path, template: dict) -> dict:

@@ -15,6 +15,7 @@ from workloads.artifacts import (
     write_agent_metadata,
 )
 from workloads.evaluation.episodes import play
+from workloads.folder_files import save_whole
 from workloads.learners.training_job import LearningCurve, TrainingJob
 
 
@@ -96,7 +97,7 @@ def save_policy_state(job: TrainingJob, learner: str, policy, env, kept_policy) 
 
     state = copy.deepcopy(kept_policy.state_dict())
     policy.load_state_dict(state)
-    torch.save(state, job.run_dir / BC_POLICY_FILE)
+    save_whole(job.run_dir / BC_POLICY_FILE, lambda target: torch.save(state, target))
     write_agent_metadata(
         job.run_dir, learner, env, BC_POLICY_FILE, job.plant, {"policy": "imitation FeedForward32Policy state dict"}
     )

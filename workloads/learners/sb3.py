@@ -32,6 +32,7 @@ import torch
 from envs.settings import SettingError
 from workloads.artifacts import write_agent_metadata
 from workloads.demos import Transitions
+from workloads.folder_files import save_whole
 from workloads.learners.checkpoints import Checkpoints, Resumed
 from workloads.learners.keep_best import KeepBest
 from workloads.learners.loading import load_bc_state
@@ -118,7 +119,7 @@ def train_sb3(
         reset_num_timesteps=resumed is None,
     )
     kept, record = keeper.keep_better(model, lambda path: model_class.load(path, device="cpu"))
-    kept.save(job.run_dir / SB3_MODEL_FILE)
+    save_whole(job.run_dir / SB3_MODEL_FILE, kept.save)
     write_agent_metadata(
         job.run_dir, learner, model.get_env(), SB3_MODEL_FILE, job.plant, {"algorithm": model_class.__name__}
     )

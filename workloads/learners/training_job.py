@@ -19,6 +19,7 @@ from envs import ENV_ID
 from envs.params import PlantParams
 from envs.settings import EvodemoError, InputError
 from workloads.artifacts import format_seeds, remove_published, write_json
+from workloads.folder_files import save_whole
 from workloads.learners import registry
 from workloads.learners.train_settings import TrainSettings, deciding_settings
 from workloads.run_layout import BC_POLICY_FILE, CHECKPOINT_DIR, LEARNING_CURVE_CSV, LEARNING_CURVE_FILE, METRICS_FILE
@@ -114,8 +115,8 @@ class LearningCurve:
         import pyarrow.parquet as pq
 
         table = pa.Table.from_pylist(self.rows) if self.rows else pa.table({"timesteps": pa.array([], pa.int64())})
-        pq.write_table(table, run_dir / LEARNING_CURVE_FILE)
-        pacsv.write_csv(table, run_dir / LEARNING_CURVE_CSV)
+        save_whole(run_dir / LEARNING_CURVE_FILE, lambda target: pq.write_table(table, target))
+        save_whole(run_dir / LEARNING_CURVE_CSV, lambda target: pacsv.write_csv(table, target))
 
     @property
     def best(self) -> dict | None:
