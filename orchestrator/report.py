@@ -13,7 +13,6 @@ from orchestrator.benchmark_runs import (
     BENCHMARK,
     FINAL,
     SHORT_HORIZON,
-    current_fingerprints,
     latest_results,
     training_reference,
 )
@@ -21,7 +20,7 @@ from orchestrator.comparison import score_matrices
 from orchestrator.config import BenchmarkSettings, ExperimentConfig
 from orchestrator.errors import UserError
 from orchestrator.report_blocks import Report
-from orchestrator.results_export import demonstration_episodes, exported
+from orchestrator.results_export import demonstration_episodes, judge_folder
 from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
 from orchestrator.store import ResultsStore
@@ -42,6 +41,7 @@ from workloads.evaluation.run_statistics import (
     summarise_runs,
     value_at,
 )
+from workloads.folder_files import check_plain, write_text_whole
 from workloads.learners import registry
 from workloads.learners.keep_best import evaluate
 from workloads.run_layout import (
@@ -91,6 +91,8 @@ def build_report(run_dir: str | Path, config: ExperimentConfig, *, draw_figures:
     place = RunDir.at(run_dir, "run directory")
     if not place.exists():
         raise UserError(f"run directory {place.shown!r} does not exist; run evodemo run --config ... --out there first")
+    # Before anything is written: a damaged record is said now, not after the figures are drawn.
+    judge_folder(place, config)
     with hold_lease(place, command="evodemo report"):
         place.drop_cached(FIGURES_DIR)  # a figure of an earlier report must not be pushed again
         place.here.mkdir(parents=True, exist_ok=True)
@@ -104,8 +106,7 @@ def build_report(run_dir: str | Path, config: ExperimentConfig, *, draw_figures:
 def study_fingerprints(place: RunDir, config: ExperimentConfig) -> dict[tuple, str]:
     """{(agent, run): fingerprint} of the agents whose rows the report uses: as a results folder
     recorded them, else of the models in this node's copy of the run directory as they are now."""
-    record = exported(place)
-    return record.fingerprints if record is not None else current_fingerprints(config, place.here / MODELS_DIR)
+    return judge_folder(place, config).fingerprints
 
 
 def runs_per_learner(config: ExperimentConfig) -> str:
@@ -121,6 +122,7 @@ def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = 
     """The report of a run directory (or results folder), built in this node's copy of it, its
     models there already."""
     run_dir = place.here
+    check_plain(run_dir / FIGURES_DIR, run_dir)  # a figures/ link would send the figures elsewhere
     (run_dir / FIGURES_DIR).mkdir(exist_ok=True)
     report = Report(run_dir, draw_figures)
     summary: dict = {"config": config.name}
@@ -147,9 +149,10 @@ def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = 
         _final_section(report, config, final, summary)
     _learning_curves_section(report, run_dir, config, summary, results)
 
-    (run_dir / REPORT_MARKDOWN).write_text(report.markdown())
-    (run_dir / REPORT_HTML).write_text(report.html())
-    (run_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
+    # Each whole under a temporary name and renamed: a link in a report's place is replaced.
+    write_text_whole(run_dir / REPORT_MARKDOWN, report.markdown(), run_dir)
+    write_text_whole(run_dir / REPORT_HTML, report.html(), run_dir)
+    write_text_whole(run_dir / SUMMARY_FILE, json.dumps(summary, indent=2) + "\n", run_dir)
     return run_dir / REPORT_MARKDOWN
 
 

@@ -8,10 +8,15 @@ row of every agent, run and seed of each study (benchmark, short horizon, final)
 rewards left out (null: four fifths of the bytes, and a replay of the row's actions on its seed
 gives them back), and the training reference; models/<learner>/run-<k>/ with each run's
 records (EXPORTED_RUN_FILES).
-What it holds instead of what it leaves out: export.json (where it came from, and the
+What it holds instead of what it leaves out: export.json (the name of the run directory it came
+from, never its path, and the
 benchmarked agents' fingerprints, which are hashes of the weights it does not keep), demos.json
 (the demonstration store's summary and the fingerprint of what the learners read) and
 demo_episodes.parquet (the store's episodes table, without its transitions).
+
+A results folder names locations relative to itself (a run's demonstration store is `demos`,
+the BC run it started from `models/bc/run-0`), never by a path or URI of the machine that made
+it (publishable).
 
 A study goes on from its results folder on another machine (`evodemo run --from`): its runs
 and rows are restored into a run directory, so that only the runs the folder does not have
@@ -20,8 +25,8 @@ train, and an export of that directory holds the old runs and the new.
 
 from __future__ import annotations
 
-import io
 import json
+import re
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -46,10 +51,20 @@ from orchestrator.benchmark_runs import (
 )
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError, output_directory
-from orchestrator.run_dir import RunDir
+from orchestrator.folder_judgement import (
+    check_fingerprints,
+    check_records,
+    damaged,
+    read_parquet,
+    read_record,
+    require_config,
+)
+from orchestrator.run_dir import RunDir, refuse_overlap
+from orchestrator.run_storage import LocalDir
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.artifacts import write_json
 from workloads.evaluation.benchmark import find_learners
+from workloads.folder_files import write_whole
 from workloads.run_layout import (
     BENCHMARK_DIR,
     BEST_SETTINGS_FILE,
@@ -127,22 +142,62 @@ class Exported:
 def exported(place: RunDir | str | Path) -> Exported | None:
     """The record of a results folder, None for a run directory (no export.json)."""
     place = RunDir.named(place)
-    text = place.read_text(EXPORT_FILE)
-    if text is None:
+    record = read_record(place, EXPORT_FILE)
+    if record is None:
         return None
-    record = json.loads(text)
     # A tuning study's folder benchmarks no agents.
-    fingerprints = {(row["agent"], row["run"]): row["fingerprint"] for row in record.get("fingerprints", [])}
-    demos = place.read_text(DEMO_SUMMARY_FILE)
-    return Exported(fingerprints, json.loads(demos) if demos is not None else None, record["source"])
+    try:
+        fingerprints = {(row["agent"], row["run"]): row["fingerprint"] for row in record.get("fingerprints", [])}
+    except (KeyError, TypeError, AttributeError):
+        raise damaged(place, EXPORT_FILE, "its fingerprints are not a list of {agent, run, fingerprint}") from None
+    return Exported(fingerprints, read_record(place, DEMO_SUMMARY_FILE), str(record.get("source", place.name)))
+
+
+def judge_folder(location: RunDir | str | Path, config: ExperimentConfig | None = None) -> Judgement:
+    """The one judgement of a results folder or run directory that report, compare, export and
+    `run --from` read (orchestrator.folder_judgement): UserError naming the file when a record
+    is damaged, a file is a link or a special file, it has no config.yaml (unless `config` is
+    given) though it is a results folder, or its export.json names a fingerprint no row
+    carries; else its config and the fingerprints of the agents whose rows it stands for (both
+    None for a run directory without a config, of `evodemo benchmark --out` alone)."""
+    place = RunDir.named(location)
+    if not place.exists():
+        return Judgement(place, config, None, None)  # nothing to judge: each reader says what it misses
+    refuse_tuning_folder(place)
+    check_records(place)
+    record = exported(place)
+    config = config or (require_config(place) if record is not None else place.config())
+    if config is None:
+        # A run directory of `evodemo benchmark --out` alone: its rows are all it holds.
+        return Judgement(place, None, None, None)
+    results = place.results_location()
+    if record is not None:
+        check_fingerprints(place, record.fingerprints, read_results(ResultsStore(results)) if results else None)
+        if (place.here / MODELS_DIR).is_dir():
+            find_learners(place.here / MODELS_DIR)  # two folders claiming one (learner, run) are refused
+        return Judgement(place, config, record.fingerprints, record)
+    models = place.models.pull(exact=True) if place.exists(MODELS_DIR) else None
+    return Judgement(place, config, current_fingerprints(config, models), None)
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """What judge_folder found a folder holds."""
+
+    place: RunDir
+    config: ExperimentConfig | None
+    fingerprints: dict[tuple, str] | None
+    """{(agent, run): fingerprint} of the agents whose rows the folder's readers use (None: every row)."""
+    exported: Exported | None
+    """Its export.json and demos.json, None for a run directory."""
 
 
 def refuse_tuning_folder(place: RunDir | str | Path) -> None:
     """UserError when `place` is a tuning study's results folder, which holds no study to
     report or compare (its records: TUNING_RECORDS)."""
     place = RunDir.named(place)
-    text = place.read_text(EXPORT_FILE) if place.exists() else None
-    if text is not None and json.loads(text).get("kind") == "tuning":
+    record = read_record(place, EXPORT_FILE) if place.exists() else None
+    if record is not None and record.get("kind") == "tuning":
         raise UserError(
             f"{place}: the results folder of a tuning study ({', '.join(TUNING_RECORDS)}); report and compare "
             "read a study's run directory or results folder"
@@ -156,7 +211,7 @@ def demonstration_episodes(place: RunDir, settings_id: str) -> tuple[dict, pa.Ta
     if record is not None:
         if record.demonstrations is None or not place.is_file(DEMO_EPISODES_FILE):
             return None
-        episodes = pq.read_table(io.BytesIO(place.read_bytes(DEMO_EPISODES_FILE)))
+        episodes = read_parquet(place, DEMO_EPISODES_FILE)
         return record.demonstrations["summary"], episodes.filter(pc.field("settings_id") == settings_id)
     try:
         store = DemoStore(place.demos.text)
@@ -176,21 +231,24 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
     place = RunDir.named(run_dir)
     if place.exists() and place.is_file(TRIALS_FILE) and not place.is_file(CONFIG_FILE):
         return _export_tuning(place, out, started)
-    config = _study_config(place)
+    _study_config(place)
+    refuse_overlap(out, "--out", run_dir, "RUN_DIR")
+    # A results folder exported again keeps its own record: it holds no weights to hash.
+    judged = judge_folder(place)
+    config, earlier, fingerprints = judged.config, judged.exported, judged.fingerprints
     target = _export_target(out)
     staging = _staging(target)
     outcome = ExportOutcome(target)
-    models_here = place.models.pull(exact=True) if place.exists(MODELS_DIR) else None
-    fingerprints = current_fingerprints(config, models_here)
     (staging / CONFIG_FILE).write_text(place.read_text(CONFIG_FILE))
     outcome.rows = _export_results_store(place, staging / BENCHMARK_DIR, fingerprints)
-    _export_runs(place, staging)
-    demos = _export_demonstrations(place, config, staging)
+    roots = machine_roots(place, earlier)
+    _export_runs(place, staging, roots)
+    demos = _export_demonstrations(place, config, staging, earlier, roots)
     write_json(
         staging / EXPORT_FILE,
         {
             "format": FORMAT,
-            "source": place.shown,
+            "source": place.name,  # the study's folder by name: no path of the machine that made it
             "config": config.name,
             "exported_at": datetime.now(UTC).isoformat(timespec="seconds"),
             "rows": outcome.rows,
@@ -216,8 +274,14 @@ def _published(staging: Path, outcome: ExportOutcome, started: float) -> ExportO
     """The export written in `staging` put in place of outcome.out (an earlier export there
     replaced), and its files listed."""
     target = outcome.out
-    shutil.rmtree(target, ignore_errors=True)
+    # The earlier export is set aside until the new one is in place: a failure between the two
+    # renames leaves it whole beside the new one, never neither.
+    previous = target.with_name(f".{target.name}.previous")
+    shutil.rmtree(previous, ignore_errors=True)
+    if target.exists():
+        target.rename(previous)
     staging.rename(target)
+    shutil.rmtree(previous, ignore_errors=True)
     outcome.files = {
         path.relative_to(target).as_posix(): path.stat().st_size for path in sorted(target.rglob("*")) if path.is_file()
     }
@@ -230,31 +294,32 @@ def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutc
     Ray Tune's own state nor the figures, which the records redraw."""
     if not place.is_file(BEST_SETTINGS_FILE):
         raise UserError(f"{place}: no {BEST_SETTINGS_FILE}; the tuning study has not finished (evodemo tune --resume)")
+    refuse_overlap(out, "--out", place.text, "RUN_DIR")
     target = _export_target(out)
     staging = _staging(target)
+    roots = machine_roots(place)
     for name in TUNING_RECORDS:
         data = place.read_bytes(name)
         if data is not None:
-            (staging / name).write_bytes(data)
+            write_whole(staging / name, publishable_text(name, publishable_bytes(name, data, roots), roots, place.name))
     record = {
         "format": FORMAT,
         "kind": "tuning",
-        "source": place.shown,
+        "source": place.name,  # the study's folder by name: no path of the machine that made it
         "exported_at": datetime.now(UTC).isoformat(timespec="seconds"),
     }
     write_json(staging / EXPORT_FILE, record)
     return _published(staging, ExportOutcome(target), started)
 
 
-def _study_config(place: RunDir) -> ExperimentConfig:
+def _study_config(place: RunDir) -> None:
+    """UserError when `place` is no run directory with a config and a benchmark."""
     if not place.exists():
         raise UserError(f"run directory {place.shown!r} does not exist")
-    config = place.config()
-    if config is None:
+    if not place.is_file(CONFIG_FILE):
         raise UserError(f"{place}: no {CONFIG_FILE}; give a run directory made by evodemo run")
     if place.results_location() is None:
         raise UserError(f"{place}: no {BENCHMARK_DIR}/ results; run evodemo run or evodemo benchmark there first")
-    return config
 
 
 def _export_target(out: str | Path) -> Path:
@@ -289,8 +354,9 @@ def _export_results_store(place: RunDir, out: Path, fingerprints: dict[tuple, st
     return rows
 
 
-def _export_runs(place: RunDir, out: Path) -> None:
-    """Each training run's records (EXPORTED_RUN_FILES), nothing else: no weights, no checkpoints."""
+def _export_runs(place: RunDir, out: Path, roots: tuple[str, ...]) -> None:
+    """Each training run's records (EXPORTED_RUN_FILES), nothing else: no weights, no
+    checkpoints; the locations its JSON records name, relative to the folder (publishable)."""
     if not place.exists(MODELS_DIR):
         return
     for relative in place.files(MODELS_DIR):
@@ -299,12 +365,74 @@ def _export_runs(place: RunDir, out: Path) -> None:
         if in_a_run and parts[-1] in EXPORTED_RUN_FILES:
             target = out / MODELS_DIR / relative
             target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(place.models.read_bytes(relative))
+            write_whole(target, publishable_bytes(parts[-1], place.models.read_bytes(relative), roots))
 
 
-def _export_demonstrations(place: RunDir, config: ExperimentConfig, out: Path) -> dict | None:
+def machine_roots(place: RunDir, earlier: Exported | None = None) -> tuple[str, ...]:
+    """Where a folder's records may say it was on the machine that made it: the run directory
+    itself (resolved, or its URI with credentials masked) and, for a results folder, the run
+    directory it was exported from."""
+    here = str(place.storage.path.resolve()) if isinstance(place.storage, LocalDir) else place.shown
+    return tuple(root for root in (here, earlier.source if earlier else None) if root and _is_location(root))
+
+
+def publishable(value, roots: tuple[str, ...]):
+    """Plain JSON data with every location of the machine that made it taken out: a path or URI
+    below one of `roots` becomes relative to the folder ('demos', 'models/bc/run-0'), any other
+    absolute path or URI its last part (a store's name, never where it was)."""
+    if isinstance(value, dict):
+        return {key: publishable(item, roots) for key, item in value.items()}
+    if isinstance(value, list):
+        return [publishable(item, roots) for item in value]
+    if not isinstance(value, str) or not _is_location(value):
+        return value
+    for root in roots:
+        root = root.rstrip("/")
+        if value.rstrip("/") == root:
+            return "."
+        if value.startswith(root + "/"):
+            return value[len(root) + 1 :]
+    return value.rstrip("/").rsplit("/", 1)[-1]
+
+
+def publishable_bytes(name: str, data: bytes, roots: tuple[str, ...]) -> bytes:
+    """A record file's bytes with its locations made publishable: a JSON record's values
+    (publishable), written again only when that changes them; other files as they are."""
+    if not name.endswith(".json"):
+        return data
+    plain = json.loads(data)
+    published = publishable(plain, roots)
+    return data if published == plain else (json.dumps(published, indent=2) + "\n").encode()
+
+
+def publishable_text(record: str, data: bytes, roots: tuple[str, ...], name: str) -> bytes:
+    """A YAML record (best.yaml's header) with each of `roots` named by the folder's `name`;
+    other files as they are."""
+    if not record.endswith((".yaml", ".yml")):
+        return data
+    text = data.decode()
+    for root in roots:
+        text = text.replace(root.rstrip("/"), name)
+    return text.encode()
+
+
+def _is_location(text: str) -> bool:
+    """Whether `text` names a place on a machine: an absolute path or a URI."""
+    return text.startswith("/") or re.match(r"^[A-Za-z][A-Za-z0-9+.-]*://", text) is not None
+
+
+def _export_demonstrations(
+    place: RunDir, config: ExperimentConfig, out: Path, earlier: Exported | None, roots: tuple[str, ...]
+) -> dict | None:
     """demos.json (the store's summary, and the fingerprint of the demonstrations this config's
-    learners read) and demo_episodes.parquet; what went into demos.json (None: no store)."""
+    learners read) and demo_episodes.parquet; what went into demos.json (None: no store). From
+    a results folder (`earlier`, its record), its own two files as they are."""
+    if earlier is not None:
+        if earlier.demonstrations is None or not place.is_file(DEMO_EPISODES_FILE):
+            return None
+        write_json(out / DEMO_SUMMARY_FILE, publishable(earlier.demonstrations, roots))
+        write_whole(out / DEMO_EPISODES_FILE, place.read_bytes(DEMO_EPISODES_FILE))
+        return earlier.demonstrations
     try:
         store = DemoStore(place.demos.text)
     except StoreError:
@@ -315,6 +443,7 @@ def _export_demonstrations(place: RunDir, config: ExperimentConfig, out: Path) -
         return None
     # None without accepted demonstrations: nothing a learner read.
     record = {"summary": store.summary(settings_id), "fingerprint": _selected_fingerprint(place, config)}
+    record = publishable(record, roots)
     write_json(out / DEMO_SUMMARY_FILE, record)
     pq.write_table(episodes, out / DEMO_EPISODES_FILE, compression="zstd")
     return record
@@ -379,14 +508,12 @@ def check_restorable(results: str | Path, config: ExperimentConfig) -> Exported:
     """The record of the results folder `results` when `config` is its study (up to PLAN);
     UserError otherwise, naming what differs."""
     place = RunDir.named(results)
-    record = exported(place) if place.exists() else None
-    if record is None:
+    if not place.exists() or not place.is_file(EXPORT_FILE):
         raise UserError(
             f"--from {str(results)!r}: no results folder there (no {EXPORT_FILE}); give one that evodemo export wrote"
         )
-    theirs = place.config()
-    if theirs is None:
-        raise UserError(f"--from {str(results)!r}: no {CONFIG_FILE}; the results folder is incomplete, export it again")
+    judged = judge_folder(place)
+    record, theirs = judged.exported, judged.config
     differences = _differences(_study_of(theirs.to_dict()), _study_of(config.to_dict()))
     if differences:
         shown = "; ".join(differences[:4]) + (f"; and {len(differences) - 4} more" if len(differences) > 4 else "")
@@ -426,17 +553,18 @@ def restore_runs(results: str | Path, run_dir: RunDir, config: ExperimentConfig)
         if run_dir.models.is_file(f"{relative}/{METRICS_FILE}"):
             continue
         fingerprint = record.fingerprints.get((spec.name, spec.run))
-        folder = Path(spec.run_dir)
-        if fingerprint is None or not (folder / METRICS_FILE).is_file():
+        # Read as files of the folder: a link in it is refused, never copied as its target.
+        records = {name: place.models.read_bytes(f"{relative}/{name}") for name in EXPORTED_RUN_FILES}
+        if fingerprint is None or records[METRICS_FILE] is None:
             outcome.not_restored.append(key)
             continue
-        for name in EXPORTED_RUN_FILES:
-            if name != METRICS_FILE and (folder / name).is_file():
-                run_dir.models.write_bytes(f"{relative}/{name}", (folder / name).read_bytes())
-        restored = {"from": place.shown, "fingerprint": fingerprint}
+        for name, data in records.items():
+            if name != METRICS_FILE and data is not None:
+                run_dir.models.write_bytes(f"{relative}/{name}", data)
+        restored = {"from": place.name, "fingerprint": fingerprint}
         run_dir.models.write_text(f"{relative}/{RESTORED_FILE}", json.dumps(restored, indent=2) + "\n")
         # metrics.json last: a run is finished when it is there.
-        run_dir.models.write_bytes(f"{relative}/{METRICS_FILE}", (folder / METRICS_FILE).read_bytes())
+        run_dir.models.write_bytes(f"{relative}/{METRICS_FILE}", records[METRICS_FILE])
         outcome.runs.append(key)
     return outcome
 

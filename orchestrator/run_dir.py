@@ -22,6 +22,7 @@ from orchestrator.errors import UserError, output_directory
 from orchestrator.run_storage import LocalDir, RemoteDir
 from orchestrator.store.files import Location, first_line
 from workloads.artifacts import write_json
+from workloads.folder_files import write_text_whole
 from workloads.run_layout import (
     ARTIFACT_FILES,
     BENCHMARK_DIR,
@@ -261,7 +262,19 @@ class TrainingRun:
         if not self.finished():
             return None
         text = self.directory.read_text(CONFIG_FILE)
-        return None if text is None else yaml.safe_load(text)
+        if text is None:
+            return None
+        try:
+            decided = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            decided = error
+        if not isinstance(decided, dict):
+            # Said, not trained over: the run's records may be all that is left of it.
+            raise UserError(
+                f"{self.directory.located(CONFIG_FILE)}: not the plain YAML mapping evodemo writes "
+                f"({type(decided).__name__}); the run is damaged: remove its folder so that it trains again"
+            )
+        return decided
 
     def metrics(self) -> dict | None:
         """Its metrics.json, None before it finished."""
@@ -286,7 +299,7 @@ class TrainingRun:
         """Write what decides the run, and the demonstrations' fingerprint, into this node's copy."""
         here = self.here
         here.mkdir(parents=True, exist_ok=True)
-        (here / CONFIG_FILE).write_text(yaml.safe_dump(decided_by, sort_keys=False))
+        write_text_whole(here / CONFIG_FILE, yaml.safe_dump(decided_by, sort_keys=False))
         if demo_fingerprint is not None:
             write_json(here / DEMONSTRATIONS_FILE, demo_fingerprint)
 
@@ -310,3 +323,24 @@ def _reachable(remote: RemoteDir, option: str) -> RemoteDir:
     if kind == pafs.FileType.File:
         raise UserError(f"{option} {remote.shown!r} is a file; give a directory")
     return remote
+
+
+def refuse_overlap(output: RunDir | str | os.PathLike, output_option: str, source, source_option: str) -> None:
+    """UserError when the directory a command writes (`output`) is the one it reads (`source`),
+    or lies inside it or around it: writing there would replace or mix into its own input
+    (`export F --out F` would replace F by an export of an empty study)."""
+    written, read = _identity(RunDir.named(output)), _identity(RunDir.named(source))
+    if written == read or written.startswith(read.rstrip("/") + "/") or read.startswith(written.rstrip("/") + "/"):
+        how = "is" if written == read else "lies inside or around"
+        raise UserError(
+            f"{output_option} {str(output)!r} {how} {source_option} {str(source)!r}: the command would write into "
+            f"its own input; give {output_option} a directory outside it"
+        )
+
+
+def _identity(place: RunDir) -> str:
+    """What names a directory for refuse_overlap: its resolved path (links followed once, as the
+    user made them), or the URI without credentials or query."""
+    if isinstance(place.storage, LocalDir):
+        return str(place.storage.path.resolve())
+    return place.identity.split("?", 1)[0]
