@@ -8,6 +8,10 @@ Every module of the project that uses JAX calls `configure()` before its first c
   (`--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1`, accepted by jaxlib
   0.10.2). An `XLA_FLAGS` that already says `xla_cpu_multi_thread_eigen` is left as it is,
   which is how to give JAX every core back.
+- Under portable numerics (`$EVODEMO_NUMERICS`, envs.numerics) XLA_FLAGS starts with the
+  flags that pin what XLA would otherwise choose by host CPU (its ISA, platform-dependent
+  math, dots in YNNPACK and XNNPACK). They are part of the persistent cache's key, so a
+  program compiled under native numerics is never loaded under portable ones.
 - Compiled programs are kept in JAX's persistent compilation cache, under
   `$JAX_COMPILATION_CACHE_DIR` if set, else `~/.cache/evodemo/jax/`, so a second process
   (a test run, a Ray worker) loads the plant's compiled step instead of compiling it again.
@@ -19,6 +23,8 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+
+from envs import numerics
 
 THREAD_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 """XLA flags that keep one JAX program on one core."""
@@ -35,7 +41,8 @@ def cache_dir() -> Path:
 
 
 def configure() -> None:
-    """Bound XLA's threads and turn on the persistent compilation cache (once per process).
+    """Pin the process's numerics, bound XLA's threads and turn on the persistent compilation
+    cache (once per process). NumericsError if portable numerics cannot be honoured here.
 
     The thread flags take effect only if JAX has not started its CPU backend yet, so call
     this before the first JAX computation (importing envs.jax_plant does).
@@ -43,9 +50,10 @@ def configure() -> None:
     global _configured
     if _configured:
         return
-    flags = os.environ.get("XLA_FLAGS", "")
+    flags = numerics.xla_flags(os.environ.get("XLA_FLAGS", ""))
     if "xla_cpu_multi_thread_eigen" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {THREAD_FLAGS}".strip()
+        flags = f"{flags} {THREAD_FLAGS}"
+    os.environ["XLA_FLAGS"] = flags.strip()
     import jax
 
     jax.config.update("jax_compilation_cache_dir", str(cache_dir()))

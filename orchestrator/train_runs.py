@@ -14,6 +14,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from envs import numerics
 from envs.settings import SettingError
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
@@ -161,6 +162,8 @@ def run_learner(
     made, the finished run pushed back)."""
     spec = registry.get(name)
     backend = spec.backend_for(job.settings.backend)
+    # Before the trainer's module loads JAX or torch: they read their numerics when they start.
+    numerics.enter(job.settings.numerics)
     job = replace(
         job,
         run_dir=run.pull(),
@@ -352,6 +355,8 @@ def train(
     starts from BC starts from BC run k (and BC gets the runs its dependants need)."""
     started = time.perf_counter()
     check_trainable(config, algos, timesteps)
+    if not use_ray:
+        _enter_numerics(config.train.numerics)
     out_dir = RunDir.at(out_dir)
     with hold_lease(out_dir, command="evodemo train"):
         return _train_into(
@@ -368,6 +373,15 @@ def train(
             use_ray=use_ray,
             progress=progress,
         )
+
+
+def _enter_numerics(setting: str) -> None:
+    """This process trains under `setting` (the serial path); UserError naming train.numerics
+    when JAX or torch already loaded here under other numerics."""
+    try:
+        numerics.enter(setting)
+    except numerics.NumericsError as error:
+        raise UserError(f"train.numerics: {error}") from None
 
 
 def _train_into(
@@ -535,7 +549,8 @@ def _train_on_ray(
         for name, k in todo:
             after = refs.get(("bc", k)) if registry.get(name).starts_from_bc else None
             job = job_for(name, k, _RunProgress(keys[(name, k)], board))
-            refs[(name, k)] = task.remote(name, job, job_configs[(name, k)], after, *places(name, k))
+            on_workers = _in_numerics(task, job.settings.numerics)
+            refs[(name, k)] = on_workers.remote(name, job, job_configs[(name, k)], after, *places(name, k))
         pending = {ref: keys[pair] for pair, ref in refs.items()}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
@@ -548,6 +563,15 @@ def _train_on_ray(
                     cause = getattr(error, "cause", None) or error
                     report.failed[key] = f"{type(cause).__name__}: {str(cause).splitlines()[-1] if str(cause) else ''}"
         show_progress()
+
+
+def _in_numerics(task, setting: str):
+    """`task` on workers that start under `setting`'s numerics: portable ones get the environment
+    that pins the libraries before they load (Ray keeps them apart from other workers); native
+    ones run where they always did."""
+    if setting == numerics.NATIVE:
+        return task
+    return task.options(runtime_env={"env_vars": numerics.environment(setting)})
 
 
 def _run_after(name: str, job: TrainingJob, job_config: dict, dependency, run: TrainingRun, bc_run=None) -> dict:

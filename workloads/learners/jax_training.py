@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from envs import numerics
 from workloads.artifacts import write_agent_metadata
 from workloads.learners.checkpoints import Checkpoints
 from workloads.learners.keep_best import KeepBest
@@ -107,6 +108,7 @@ def _ppo(job: TrainingJob) -> tuple[Compiled, Any]:
 
 
 def _train_ppo(job: TrainingJob, learner: str, warm_start) -> dict:
+    numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
     job.run_dir.mkdir(parents=True, exist_ok=True)
     compiled, jax_ppo = _ppo(job)
     settings = job.settings.ppo
@@ -132,6 +134,7 @@ def train_dqnrb(job: TrainingJob) -> dict:
 def _train_dqn(job: TrainingJob, learner: str, demonstrations) -> dict:
     from workloads.learners import jax_dqn
 
+    numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
     job.run_dir.mkdir(parents=True, exist_ok=True)
     settings = job.settings.dqn
     model = jax_dqn.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)

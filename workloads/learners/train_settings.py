@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from envs import numerics as numerics_of_process
 from envs.settings import SettingError, at_least, at_most, positive
 from workloads.learners import registry
 
@@ -81,6 +82,13 @@ class TrainSettings:
     plant included, compiled with JAX: dqn, dqnrb, ppo, ppobc, with SB3 2.2's semantics). A
     learner with only one backend (bc, the learners beyond the paper) trains on it whatever
     this says; metrics.json and agent.json name the backend that trained a run."""
+    numerics: str = numerics_of_process.NATIVE
+    """Which instructions the libraries may use, and so on which machines a run's floats
+    repeat: 'native' (the best this CPU has: bit for bit on the machine that trained it, in
+    distribution elsewhere; every run trained before the setting existed) or 'portable' (XLA,
+    ATen, oneDNN and MKL pinned to AVX2 with FMA and to host-independent choices, set before
+    they load, Ray workers included; see docs/reproducibility.md). metrics.json records it
+    with the CPU and the libraries' versions."""
     sections: Mapping[str, object] = field(default_factory=dict)
     """Section name -> its settings, for every section a registered learner reads."""
 
@@ -102,6 +110,10 @@ class TrainSettings:
         at_least(self, 0, "checkpoint_every", "seed")
         at_most(self, MAX_LEARNER_SEED, "seed")
         check_evaluations(self.timesteps, self.eval_freq)
+        if self.numerics not in numerics_of_process.NUMERICS:
+            raise SettingError(
+                "numerics", f"must be one of {', '.join(numerics_of_process.NUMERICS)}, got {self.numerics!r}"
+            )
         if self.backend not in registry.BACKENDS:
             raise SettingError("backend", f"must be one of {', '.join(registry.BACKENDS)}, got {self.backend!r}")
         known = registry.settings_sections()
@@ -185,6 +197,9 @@ def deciding_settings(train: Mapping[str, object], learner: str) -> dict:
             # Only a backend the learner trains on, and the reference one not at all: records
             # written before backends existed hold none.
             return value != registry.REFERENCE_BACKEND and value in backends
+        if key == "numerics":
+            # Portable only: runs recorded before the setting existed were native and hold none.
+            return value != numerics_of_process.NATIVE
         return key not in NOT_DECIDING_A_RUN and key not in ignored
 
     return {key: value for key, value in train.items() if decides(key, value)}

@@ -15,7 +15,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from envs import ENV_ID
+from envs import ENV_ID, numerics
 from envs.params import PlantParams
 from envs.settings import EvodemoError, InputError
 from workloads.artifacts import format_seeds, remove_published, write_json
@@ -80,6 +80,9 @@ class TrainingJob:
 
 
 def prepare(job: TrainingJob) -> None:
+    """Before a torch learner trains: its numerics (NumericsError when this process's torch
+    loaded under others), torch's threads, its run directory."""
+    numerics.enter(job.settings.numerics)
     import torch
 
     torch.set_num_threads(job.settings.torch_threads)
@@ -145,6 +148,8 @@ def finish(job: TrainingJob, learner: str, curve: LearningCurve, started: float,
     if metrics.get("env_steps") and metrics["wall_s"] > 0:
         metrics["env_steps_per_s"] = metrics["env_steps"] / metrics["wall_s"]
     metrics.update(job.noted)
+    # What its floats depended on: the numerics this process trained under, the CPU, versions.
+    metrics["numerics"] = numerics.record()
     write_json(job.run_dir / METRICS_FILE, metrics)
     remove_published(job.run_dir / CHECKPOINT_DIR)
     job.report(
