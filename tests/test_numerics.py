@@ -1,0 +1,156 @@
+"""train.numerics: the flags portable numerics pin, that the setting decides a run only when it
+is portable (so runs recorded before it existed still count as trained), what a run records of
+its numerics, and that portable runs trained in processes that see different host ISAs give
+the same artifact byte for byte."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from envs import numerics
+from envs.settings import SettingError
+from orchestrator.config import load_config
+from orchestrator.train_runs import _already_trained, _job_config
+from workloads.learners.train_settings import deciding_settings
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
+
+
+def test_portable_xla_flags_come_first_and_replace_the_isa_cap_the_host_shows():
+    flags = numerics.xla_flags("--xla_cpu_max_isa=AVX512 --xla_dump_to=/tmp/x", numerics.PORTABLE)
+
+    assert flags.split()[: len(numerics.PORTABLE_XLA_FLAGS)] == list(numerics.PORTABLE_XLA_FLAGS)
+    assert "AVX512" not in flags
+    assert flags.endswith("--xla_dump_to=/tmp/x")
+
+
+def test_an_isa_cap_below_the_portable_pin_is_refused_naming_it():
+    with pytest.raises(numerics.NumericsError, match="xla_cpu_max_isa=AVX,"):
+        numerics.xla_flags("--xla_cpu_max_isa=AVX", numerics.PORTABLE)
+
+
+def test_native_numerics_leave_xla_flags_as_the_environment_gave_them():
+    assert numerics.xla_flags("--xla_cpu_max_isa=AVX", numerics.NATIVE) == "--xla_cpu_max_isa=AVX"
+
+
+def test_an_unknown_numerics_setting_is_refused_naming_the_choices():
+    with pytest.raises(SettingError, match="numerics must be one of native, portable"):
+        replace(TINY.train, numerics="fast")
+
+
+def test_numerics_decide_a_run_only_when_portable():
+    native = deciding_settings(dict(TINY.train.items()), "ppo")
+    portable = deciding_settings(dict(replace(TINY.train, numerics="portable").items()), "ppo")
+
+    assert "numerics" not in native
+    assert portable["numerics"] == "portable"
+
+
+class RecordedRun:
+    """A finished run whose record is `record` (as TrainingRun.decided_by reads it)."""
+
+    def __init__(self, record: dict) -> None:
+        self.record = record
+
+    def decided_by(self) -> dict:
+        return self.record
+
+
+def test_a_run_recorded_before_numerics_existed_counts_as_trained_natively_not_portably():
+    before = _job_config(TINY, None, "ppo")
+    before["train"] = {key: value for key, value in before["train"].items() if key != "numerics"}
+    portable = replace(TINY, train=replace(TINY.train, numerics="portable"))
+
+    assert _already_trained(RecordedRun(before), _job_config(TINY, None, "ppo"), "ppo")
+    assert not _already_trained(RecordedRun(before), _job_config(portable, None, "ppo"), "ppo")
+
+
+def test_a_process_that_loaded_torch_cannot_switch_to_portable_numerics(monkeypatch):
+    import torch  # noqa: F401  (loaded, as in this test process)
+
+    monkeypatch.delenv(numerics.ENV_VAR, raising=False)
+    with pytest.raises(numerics.NumericsError, match="already loaded .*torch.* new process"):
+        numerics.enter(numerics.PORTABLE)
+    assert numerics.ENV_VAR not in os.environ
+
+
+def test_the_record_names_the_setting_cpu_and_versions():
+    record = numerics.record()
+
+    assert record["setting"] == numerics.process_numerics()
+    assert set(record["versions"]) == {"jax", "jaxlib", "torch", "numpy"}
+    assert record["cpu_model"] and record["machine"]
+
+
+PPO_OVERLAY = """\
+train:
+  backend: jax
+  numerics: {numerics}
+  timesteps: 800
+  eval_freq: 400
+"""
+
+
+def train_in_a_fresh_process(tmp_path: Path, name: str, setting: str, host_xla_flags: str) -> Path:
+    """A tiny JAX PPO run trained by `evodemo train --no-ray` in a new process whose XLA sees the
+    host ISA `host_xla_flags` caps it at, with its own empty compilation cache (so that no
+    program compiled by the other process is loaded); its run directory."""
+    overlay = tmp_path / f"{name}.yaml"
+    overlay.write_text(PPO_OVERLAY.format(numerics=setting))
+    env = {key: value for key, value in os.environ.items() if key not in (numerics.ENV_VAR, "XLA_FLAGS")}
+    env |= {"XLA_FLAGS": host_xla_flags, "JAX_COMPILATION_CACHE_DIR": str(tmp_path / f"{name}-cache")}
+    env |= {"PYTHONPATH": str(ROOT)}
+    out = tmp_path / name
+    command = ["-m", "orchestrator.cli", "train", "--config", "configs/quick.yaml", "--config", "tests/tiny.yaml"]
+    command += ["--config", str(overlay), "--algo", "ppo", "--out", str(out), "--no-ray"]
+    subprocess.run([sys.executable, *command], cwd=ROOT, env=env, check=True, capture_output=True)
+    return out / "ppo" / "run-0"
+
+
+@pytest.fixture(scope="module")
+def portable_runs(tmp_path_factory):
+    """Portable runs in a process whose host shows AVX2 only and in one that shows AVX-512."""
+    tmp_path = tmp_path_factory.mktemp("numerics")
+    return [
+        train_in_a_fresh_process(tmp_path, f"portable-{isa}", numerics.PORTABLE, f"--xla_cpu_max_isa={isa}")
+        for isa in ("AVX2", "AVX512")
+    ]
+
+
+@pytest.mark.slow
+def test_portable_runs_under_different_host_isas_give_the_same_artifact_byte_for_byte(portable_runs):
+    on_avx2, on_avx512 = portable_runs
+
+    assert (on_avx2 / "jax_params.npz").read_bytes() == (on_avx512 / "jax_params.npz").read_bytes()
+    assert (on_avx2 / "learning_curve.csv").read_text().count("\n") > 1
+
+
+@pytest.mark.slow
+def test_a_portable_run_records_its_numerics_and_the_pinned_flags(portable_runs):
+    record = json.loads((portable_runs[0] / "metrics.json").read_text())["numerics"]
+
+    assert record["setting"] == "portable"
+    assert record["environment"]["XLA_FLAGS"].startswith(" ".join(numerics.PORTABLE_XLA_FLAGS))
+    assert record["environment"]["MKL_CBWR"] == numerics.PORTABLE_TORCH_ENV["MKL_CBWR"]
+
+
+@pytest.mark.slow
+def test_native_runs_record_the_isa_their_host_showed(tmp_path):
+    """Under native numerics XLA compiles for the ISA the host shows, so runs of other hosts may
+    differ in the last bits of their floats, and training amplifies them (PPO on the paper's
+    settings departed after 90,000 steps, docs/reproducibility.md); what holds on one machine
+    is that each run records what it saw."""
+    run = train_in_a_fresh_process(tmp_path, "native-avx2", numerics.NATIVE, "--xla_cpu_max_isa=AVX2")
+    record = json.loads((run / "metrics.json").read_text())["numerics"]
+
+    assert record["setting"] == "native"
+    assert record["environment"]["XLA_FLAGS"].startswith("--xla_cpu_max_isa=AVX2 ")
+    assert "MKL_CBWR" not in record["environment"]
