@@ -878,6 +878,12 @@ def _compare(args) -> int:
             f"[{row['ci_low']:.2f}, {row['ci_high']:.2f}], Holm p={row['adjusted_p']:.2g}, > 0: {row['verdict']} "
             f"({row['n']} seeds)"
         )
+    for note in result["numerics"]:
+        print(
+            f"{note['agent']:>10}: trained under {' and '.join(note['a'])} numerics in a, {' and '.join(note['b'])} "
+            "in b; a run's policy repeats only under the numerics and, if native, the machine that trained it "
+            "(docs/reproducibility.md)"
+        )
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(result, handle, indent=2)

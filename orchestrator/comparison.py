@@ -15,6 +15,7 @@ from orchestrator.results_export import demonstration_fingerprints, refuse_tunin
 from orchestrator.run_dir import RunDir
 from orchestrator.seeds import format_seeds
 from orchestrator.store import ResultsStore
+from workloads.artifacts import read_json
 from workloads.evaluation import figures
 from workloads.evaluation.run_statistics import (
     apply_holm,
@@ -23,7 +24,7 @@ from workloads.evaluation.run_statistics import (
     probability_of_improvement,
     summarise_runs,
 )
-from workloads.run_layout import LEARNING_CURVE_FILE, run_number
+from workloads.run_layout import LEARNING_CURVE_FILE, METRICS_FILE, run_number
 
 Runs = dict[int | None, dict[int, float]]
 """run -> {seed: return} of one agent (run None: an agent without training runs)."""
@@ -108,7 +109,8 @@ def compare_runs(
     of them. Run directories and results folders (orchestrator.results_export) are read alike. Returns {"study",
     "agents": [...], "contrasts": [...], "summaries": {"a": {...}, "b": {...}}} (an agents row
     names its entry as "agent" and its two sides as "agent_a" and "agent_b"; summaries:
-    summarise_runs of each agent compared, for the figure)."""
+    summarise_runs of each agent compared, for the figure; numerics: numerics_differences, the
+    agents whose runs trained under different numerics)."""
     study = FINAL if final else BENCHMARK
     for run in (run_a, run_b):
         refuse_tuning_folder(run)
@@ -135,7 +137,35 @@ def compare_runs(
         "agents": [r for r in plain if "agent" in r],
         "contrasts": [r for r in plain if "contrast" in r],
         "summaries": _summaries(pairs, contrasts or [], by_a, by_b, comparing.bench),
+        "numerics": numerics_differences(run_a, run_b, pairs),
     }
+
+
+def numerics_of(run: str | Path | RunDir, learner: str) -> dict[int, str]:
+    """{run: numerics} of the training runs of `learner` in a run directory or results folder
+    that have a metrics.json: the train.numerics they trained under, 'native' for a run
+    recorded before the setting existed."""
+    models = RunDir.named(run).models
+    found = {}
+    for relative in models.files(learner):
+        folder, _, name = relative.rpartition("/")
+        number = run_number(folder) if folder else 0
+        if name != METRICS_FILE or number is None or "/" in folder:
+            continue
+        metrics = read_json(models.fetch(f"{learner}/{relative}")) or {}
+        found[number] = (metrics.get("numerics") or {}).get("setting", "native")
+    return dict(sorted(found.items()))
+
+
+def numerics_differences(run_a, run_b, pairs) -> list[dict]:
+    """The agents compared whose runs trained under other numerics in a than in b, or under
+    several within one side: {"agent", "a": [numerics...], "b": [...]} (sorted, distinct)."""
+    notes = []
+    for in_a, in_b in pairs:
+        a, b = sorted(set(numerics_of(run_a, in_a).values())), sorted(set(numerics_of(run_b, in_b).values()))
+        if a and b and (a != b or len(a) > 1):
+            notes.append({"agent": in_a if in_a == in_b else f"{in_a}:{in_b}", "a": a, "b": b})
+    return notes
 
 
 COMPARABLE = ("plant", "seeds", "demonstrations")

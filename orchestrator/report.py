@@ -545,11 +545,12 @@ def _learning_curves_section(
     # The paper's convergence claim: how soon a learner's eval return first reaches the
     # rule-based agent's on the same eval seeds, and the area under its curve.
     threshold = rule_based_eval_return(results, config)
-    bands, rows, per_run, timed = {}, [], {}, {}
+    bands, rows, per_run, timed, numerics = {}, [], {}, {}, {}
     for learner in figures.agent_order(runs_of):
         curves = _learner_curves(runs_of[learner], threshold)
         if not curves["curves"]:
             continue
+        numerics[learner] = {setting: curves["numerics"].count(setting) for setting in sorted(set(curves["numerics"]))}
         if curves["timed"]:
             timed[learner] = curves["timed"]
         bands[learner] = curve_band(curves["curves"], bench.confidence)
@@ -563,6 +564,7 @@ def _learning_curves_section(
         "and after how many steps."
     )
     report.table(["learner", "runs", "kept eval return", "curve area", "reached rule-based", "wall s"], rows)
+    _numerics_note(report, numerics, summary)
     if "ppobc" in per_run and "ppo" in per_run:
         _ppobc_converges_faster(report, per_run, bench, summary)
     report.figure(
@@ -577,8 +579,8 @@ def _learning_curves_section(
 def _learner_curves(directories: list[Path], threshold: float) -> dict[str, list]:
     """The learning curves of a learner's runs, (wall seconds, values) of those that timed
     them, each run's curve area and steps to `threshold`, and its metrics' kept eval return
-    and wall time (of the runs that finished)."""
-    found = {"curves": [], "timed": [], "areas": [], "reached": [], "kept": [], "walls": []}
+    and wall time, and the numerics it trained under (of the runs that finished)."""
+    found = {"curves": [], "timed": [], "areas": [], "reached": [], "kept": [], "walls": [], "numerics": []}
     for directory in directories:
         table = pq.read_table(directory / LEARNING_CURVE_FILE)
         if table.num_rows == 0:
@@ -593,7 +595,24 @@ def _learner_curves(directories: list[Path], threshold: float) -> dict[str, list
         if metrics is not None:
             found["kept"].append(metrics.get("kept_eval_return", float("nan")))
             found["walls"].append(metrics.get("wall_s", float("nan")))
+            found["numerics"].append((metrics.get("numerics") or {}).get("setting", "native"))
     return found
+
+
+def _numerics_note(report: Report, numerics: dict[str, dict[str, int]], summary: dict) -> None:
+    """Under which numerics the learners' runs trained, said only when not all were native."""
+    if all(set(counts) <= {"native"} for counts in numerics.values()):
+        return
+    summary["training"]["numerics"] = numerics
+    said = "; ".join(
+        f"{learner}: " + ", ".join(f"{n} {setting}" for setting, n in counts.items())
+        for learner, counts in numerics.items()
+    )
+    report.paragraph(
+        f"Numerics the runs trained under (train.numerics): {said}. A native run repeats bit for bit only on the "
+        "machine that trained it; a portable one pins what the libraries choose by CPU, so that it repeats on other "
+        "x86-64 machines with AVX2 (what is measured of that: docs/reproducibility.md)."
+    )
 
 
 def _training_row(learner: str, curves: dict[str, list]) -> list:
