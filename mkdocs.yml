@@ -83,5 +83,6 @@ nav:
       - The teachers and the tuned GA: results/teachers.md
       - "The two backends: SB3 and JAX": results/backends.md
   - Performance: performance.md
+  - Reproducibility: reproducibility.md
   - Reliability: reliability.md
   - Security: security.md

@@ -11,7 +11,8 @@ the libraries pick for this CPU, and a way to pin them (`train.numerics`).
   `--xla_cpu_max_isa=AVX2` (the ISA XLA's LLVM backend generates code for),
   `--xla_cpu_enable_platform_dependent_math=false` (the flag's help: "may produce faster code
   at the expense of consistent results across CPUs"), and dots compiled by XLA itself
-  instead of YNNPACK and XNNPACK, which dispatch by CPU at run time and ignore the ISA cap
+  instead of YNNPACK and XNNPACK, libraries that pick kernels by CPU at run time (that they
+  keep to XLA's cap is documented nowhere)
   (`--xla_cpu_experimental_ynn_fusion_type=-individual_dot --xla_cpu_use_xnnpack=false`);
   fast math stays off as it is by default. For torch: `ATEN_CPU_CAPABILITY=avx2` (ATen's
   vectorised kernels), `ONEDNN_MAX_CPU_ISA=AVX2` and `MKL_CBWR=AVX2,STRICT` (MKL's

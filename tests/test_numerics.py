@@ -154,3 +154,35 @@ def test_native_runs_record_the_isa_their_host_showed(tmp_path):
     assert record["setting"] == "native"
     assert record["environment"]["XLA_FLAGS"].startswith("--xla_cpu_max_isa=AVX2 ")
     assert "MKL_CBWR" not in record["environment"]
+
+
+def write_metrics(folder: Path, learner: str, run: int, setting: str | None) -> None:
+    run_dir = folder / "models" / learner / f"run-{run}"
+    run_dir.mkdir(parents=True)
+    record = {"numerics": {"setting": setting}} if setting else {}
+    (run_dir / "metrics.json").write_text(json.dumps({"learner": learner, **record}))
+
+
+def test_compare_names_a_learner_whose_runs_trained_under_other_numerics_on_each_side(tmp_path):
+    from orchestrator.comparison import numerics_differences
+
+    write_metrics(tmp_path / "a", "ppo", 0, None)  # recorded before the setting: native
+    write_metrics(tmp_path / "a", "dqn", 0, "native")
+    write_metrics(tmp_path / "b", "ppo", 0, "portable")
+    write_metrics(tmp_path / "b", "dqn", 0, "native")
+
+    notes = numerics_differences(tmp_path / "a", tmp_path / "b", [("ppo", "ppo"), ("dqn", "dqn")])
+
+    assert notes == [{"agent": "ppo", "a": ["native"], "b": ["portable"]}]
+
+
+def test_going_on_from_a_published_study_under_other_numerics_is_refused_naming_the_setting():
+    from orchestrator.errors import UserError
+    from orchestrator.results_export import check_restorable
+
+    published = load_config(["results/quick/config.yaml"])
+    portable = replace(published, train=replace(published.train, numerics="portable"))
+
+    check_restorable("results/quick", published)
+    with pytest.raises(UserError, match=r'train\.numerics \("native" there, "portable" here\)'):
+        check_restorable("results/quick", portable)
