@@ -123,10 +123,13 @@ def _require_portable_cpu() -> None:
 
 
 def enter(numerics: str) -> None:
-    """Make this process train under `numerics`: set its environment, unless JAX's CPU backend
-    or torch already loaded under other numerics (NumericsError: train in a new process)."""
+    """Make this process train under `numerics`: set its environment, unless JAX or torch
+    already loaded under other numerics (NumericsError: train in a new process), or, for
+    portable ones, the CPU lacks what they pin (NumericsError)."""
     if numerics not in NUMERICS:
         raise NumericsError(f"train.numerics must be one of {', '.join(NUMERICS)}, got {numerics!r}")
+    if numerics == PORTABLE:
+        _require_portable_cpu()
     current = process_numerics()
     pins = PORTABLE_TORCH_ENV if numerics == PORTABLE else {}
     if current == numerics and all(os.environ.get(key) == value for key, value in pins.items()):

@@ -186,3 +186,12 @@ def test_going_on_from_a_published_study_under_other_numerics_is_refused_naming_
     check_restorable("results/quick", published)
     with pytest.raises(UserError, match=r'train\.numerics \("native" there, "portable" here\)'):
         check_restorable("results/quick", portable)
+
+
+def test_portable_numerics_are_refused_on_a_cpu_without_avx2_naming_what_it_lacks(tmp_path, monkeypatch):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("model name\t: Old CPU\nflags\t\t: fpu sse sse2 sse4_2 avx\n")
+    monkeypatch.setattr(numerics, "CPUINFO", cpuinfo)
+
+    with pytest.raises(numerics.NumericsError, match=r"\(Old CPU\) lacks avx2, fma"):
+        numerics.xla_flags("", numerics.PORTABLE)
