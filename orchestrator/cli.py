@@ -1027,6 +1027,12 @@ def _compare(args) -> int:
     if result["contrasts"]:
         print()
         print(_aligned(*_contrasts_table(result["contrasts"]), words=(0, 1, 5)))
+    for note in result["numerics"]:
+        print(
+            f"{note['agent']:>10}: trained under {' and '.join(note['a'])} numerics in a, {' and '.join(note['b'])} "
+            "in b; a run's policy repeats only under the numerics and, if native, the machine that trained it "
+            "(docs/reproducibility.md)"
+        )
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(result, handle, indent=2)

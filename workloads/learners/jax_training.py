@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from envs import numerics
 from workloads.artifacts import write_agent_metadata
 from workloads.folder_files import save_whole
 from workloads.learners.checkpoints import Checkpoints
@@ -108,6 +109,7 @@ def _ppo(job: TrainingJob) -> tuple[Compiled, Any]:
 
 
 def _train_ppo(job: TrainingJob, learner: str, warm_start) -> dict:
+    numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
     job.run_dir.mkdir(parents=True, exist_ok=True)
     compiled, jax_ppo = _ppo(job)
     settings = job.settings.ppo
@@ -133,6 +135,7 @@ def train_dqnrb(job: TrainingJob) -> dict:
 def _train_dqn(job: TrainingJob, learner: str, demonstrations) -> dict:
     from workloads.learners import jax_dqn
 
+    numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
     job.run_dir.mkdir(parents=True, exist_ok=True)
     settings = job.settings.dqn
     model = jax_dqn.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)

@@ -15,7 +15,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from envs import ENV_ID
+from envs import ENV_ID, numerics
 from envs.params import PlantParams
 from envs.settings import EvodemoError, InputError
 from workloads.artifacts import format_seeds, remove_published, write_json
@@ -93,8 +93,10 @@ class TrainingJob:
 
 
 def prepare(job: TrainingJob) -> None:
-    """Ready this process for the job: torch on `job.settings.torch_threads` threads, and the
-    run's directory made. A train function calls it first."""
+    """Ready this process for the job: its numerics (NumericsError when this process's torch
+    loaded under others), torch on `job.settings.torch_threads` threads, and the run's directory
+    made. A train function calls it first."""
+    numerics.enter(job.settings.numerics)
     import torch
 
     torch.set_num_threads(job.settings.torch_threads)
@@ -160,6 +162,8 @@ def finish(job: TrainingJob, learner: str, curve: LearningCurve, started: float,
     if metrics.get("env_steps") and metrics["wall_s"] > 0:
         metrics["env_steps_per_s"] = metrics["env_steps"] / metrics["wall_s"]
     metrics.update(job.noted)
+    # What its floats depended on: the numerics this process trained under, the CPU, versions.
+    metrics["numerics"] = numerics.record()
     write_json(job.run_dir / METRICS_FILE, metrics)
     remove_published(job.run_dir / CHECKPOINT_DIR)
     job.report(
