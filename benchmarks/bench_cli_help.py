@@ -21,16 +21,6 @@ from _common import ROOT, write_results
 GOAL_S = 0.5
 
 
-def command_paths(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
-    """The command itself and every (nested) subcommand, as argument tuples before --help."""
-    paths = [prefix]
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for name, sub in action.choices.items():
-                paths += command_paths(sub, (*prefix, name))
-    return paths
-
-
 def help_time(path: tuple[str, ...], repeats: int, root=ROOT) -> float:
     """Shortest wall time, in seconds, of `repeats` runs of the help of `path` in new processes,
     with the code of the checkout at `root`."""
@@ -56,7 +46,7 @@ def main() -> None:
     arguments = options.parse_args()
     repeats = arguments.repeats
     sys.path.insert(0, str(ROOT))
-    from orchestrator.cli import build_parser
+    from orchestrator.cli import build_parser, command_paths
 
     load_before = round(os.getloadavg()[0], 2)
     timings = {

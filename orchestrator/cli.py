@@ -1259,6 +1259,16 @@ def _describe(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()) -> No
                 _describe(sub, (*path, name))
 
 
+def command_paths(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    """The command itself and every (nested) subcommand of `parser`, as the words before --help."""
+    paths = [prefix]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                paths += command_paths(sub, (*prefix, name))
+    return paths
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="evodemo",

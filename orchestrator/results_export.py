@@ -378,8 +378,9 @@ def machine_roots(place: RunDir, earlier: Exported | None = None) -> tuple[str, 
 
 def publishable(value, roots: tuple[str, ...]):
     """Plain JSON data with every location of the machine that made it taken out: a path or URI
-    below one of `roots` becomes relative to the folder ('demos', 'models/bc/run-0'), any other
-    absolute path or URI its last part (a store's name, never where it was)."""
+    below one of `roots` becomes relative to the folder ('demos', 'models/bc/run-0'), a training
+    run elsewhere its place in the layout ('models/bc/run-0'), any other absolute path or URI
+    its last part (a store's name, never where it was)."""
     if isinstance(value, dict):
         return {key: publishable(item, roots) for key, item in value.items()}
     if isinstance(value, list):
@@ -392,7 +393,12 @@ def publishable(value, roots: tuple[str, ...]):
             return "."
         if value.startswith(root + "/"):
             return value[len(root) + 1 :]
-    return value.rstrip("/").rsplit("/", 1)[-1]
+    parts = value.rstrip("/").split("/")
+    if MODELS_DIR in parts[:-1]:
+        # A run of the layout where it was trained before the folder moved (a run directory
+        # copied to a bucket): named as the layout names it, from its models directory on.
+        return "/".join(parts[len(parts) - 1 - parts[::-1].index(MODELS_DIR) :])
+    return parts[-1]
 
 
 def publishable_bytes(name: str, data: bytes, roots: tuple[str, ...]) -> bytes:

@@ -8,21 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-from orchestrator.cli import _tune_targets, build_parser, main
+from orchestrator.cli import _tune_targets, build_parser, command_paths, main
 
 ROOT = Path(__file__).resolve().parent.parent
 
 # Libraries that take a second or more to import between them; `evodemo --help` needs none.
 HEAVY = ("torch", "jax", "stable_baselines3", "ray", "numba", "pyarrow", "pandas", "scipy", "matplotlib")
-
-
-def command_paths(parser, prefix=()):
-    paths = [prefix]
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for name, sub in action.choices.items():
-                paths += command_paths(sub, (*prefix, name))
-    return paths
 
 
 def subparsers(parser, prefix=()):

@@ -371,8 +371,10 @@ def test_gradient_steps_equal_sb3s_dqn_train_on_the_same_batch():
     from stable_baselines3.common.logger import configure
 
     n, gamma, learning_rate, max_grad_norm = 32, 0.99, 3e-3, 0.5
-    settings = DQNSettings(buffer_size=1_000, batch_size=n, learning_rate=learning_rate, gamma=gamma)
-    model = DQN("MlpPolicy", training_env(), seed=0, device="cpu", max_grad_norm=max_grad_norm, **settings.sb3_kwargs())
+    settings = DQNSettings(
+        buffer_size=1_000, batch_size=n, learning_rate=learning_rate, gamma=gamma, max_grad_norm=max_grad_norm
+    )
+    model = DQN("MlpPolicy", training_env(), seed=0, device="cpu", **settings.sb3_kwargs())
     model.set_logger(configure(None, []))
     with torch.no_grad():
         for parameter in model.q_net_target.parameters():

@@ -17,6 +17,7 @@ from s3_server import s3_server  # noqa: F401  (the session fixture)
 
 from orchestrator.cli import main
 from orchestrator.errors import UserError
+from orchestrator.results_export import machine_roots, publishable_bytes
 from orchestrator.results_pages import (
     ROOT,
     TABLES,
@@ -29,6 +30,7 @@ from orchestrator.results_pages import (
     refresh_pages,
     regenerate,
 )
+from orchestrator.run_dir import RunDir
 from workloads.run_layout import ARTIFACT_FILES, EXPORTED_RUN_FILES
 
 SMALL_STUDY = [
@@ -73,10 +75,13 @@ def test_an_export_keeps_every_run_s_records_and_no_weights_nor_checkpoints(smal
     run_dir, results = small_study
     kept = sorted(p.relative_to(results).as_posix() for p in results.rglob("*") if p.is_file())
     assert not [p for p in kept if p.rsplit("/", 1)[-1] in ARTIFACT_FILES or "checkpoint" in p]
+    # Each record as the run wrote it, but the locations of the machine named relative to the folder.
+    roots = machine_roots(RunDir.named(run_dir))
     for run in (run_dir / "models").glob("*/run-*"):
         for name in EXPORTED_RUN_FILES:
             if (run / name).is_file():
-                assert (results / run.relative_to(run_dir) / name).read_bytes() == (run / name).read_bytes()
+                published = publishable_bytes(name, (run / name).read_bytes(), roots)
+                assert (results / run.relative_to(run_dir) / name).read_bytes() == published
     for name in ("config.yaml", "export.json", "demos.json", "demo_episodes.parquet"):
         assert name in kept
     record = json.loads((results / "export.json").read_text())
@@ -127,7 +132,11 @@ def test_a_results_folder_reports_the_same_tables_as_its_run_directory_without_m
     assert _without_paths((copy / "report.md").read_text(), copy) == _without_paths(
         (run_dir / "report.md").read_text(), run_dir
     )
-    assert json.loads((copy / "summary.json").read_text()) == json.loads((run_dir / "summary.json").read_text())
+    summary, original = (json.loads((folder / "summary.json").read_text()) for folder in (copy, run_dir))
+    # The results folder names its demonstration store by its place in the folder, not the machine's path.
+    assert summary["demonstrations"].pop("store") == "demos"
+    original["demonstrations"].pop("store")
+    assert summary == original
     assert sorted(p.name for p in (copy / "figures").iterdir()) == sorted(
         p.name for p in (run_dir / "figures").iterdir()
     )

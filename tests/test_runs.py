@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 import envs.env
+import envs.lockstep
 import workloads.learners.bcpi as bcpi_module
 from orchestrator.benchmark_runs import BENCHMARK, latest_results, run_benchmark
 from orchestrator.cli import main
@@ -60,10 +61,11 @@ def test_run_k_of_a_learner_that_starts_from_bc_starts_from_bc_run_k(tmp_path, t
 
 @pytest.fixture
 def scenario_log(monkeypatch):
-    """Every scenario seed an environment or a branched rollout starts, in order."""
+    """Every scenario seed an environment, a lockstep evaluation or a branched rollout starts, in order."""
     seen = []
     real_get, real_scenario_for = envs.env.get_scenario, bcpi_module.scenario_for
     monkeypatch.setattr(envs.env, "get_scenario", lambda seed, *a: seen.append(seed) or real_get(seed, *a))
+    monkeypatch.setattr(envs.lockstep, "get_scenario", lambda seed, *a: seen.append(seed) or real_get(seed, *a))
     monkeypatch.setattr(bcpi_module, "scenario_for", lambda seed, *a: seen.append(seed) or real_scenario_for(seed, *a))
     return seen
 

@@ -85,6 +85,7 @@ def _costs(studies: Studies) -> Rows:
     for learner in LEARNERS:
         record = _record(studies, learner)
         if record is None:
+            rows.append([learner, "not exported yet", "—", "—", "—"])
             continue
         costs = record.costs()
         rows.append(
@@ -112,6 +113,7 @@ def _settings(studies: Studies) -> Rows:
     for learner in LEARNERS:
         record = _record(studies, learner)
         if record is None:
+            rows.append([learner, "—", "—", "not exported yet"])
             continue
         paper = studies.config(PAPER_SETTINGS).train_for(learner).section(registry.get(learner).section)
         chosen = record.chosen()

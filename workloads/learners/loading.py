@@ -143,6 +143,9 @@ _SB3_UNUSED_FOR_PLAY = (
     "_last_episode_starts",
     "ep_info_buffer",
     "ep_success_buffer",
+    # The demonstration settings of the DQN learners that keep their demonstrations (DemoDQN
+    # of workloads.learners.demo_dqn): how they learned, nothing their greedy play reads.
+    "demo_settings",
 )
 
 
