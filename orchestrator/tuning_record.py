@@ -83,8 +83,9 @@ class TuningRecord:
         seconds and the share of its worker seconds not training, where known."""
         finished = [t for t in self.trials if t["status"] == "finished" and t.get("wall_s", 0) > 0]
         learning = [t["train_s"] - _or_zero(t.get("compile_s")) for t in finished if _known(t.get("train_s"))]
+        # Ray's clock starts inside the trial, so its training can be timed a little longer than it.
         shares = [
-            1 - (t["train_s"] - _or_zero(t.get("compile_s"))) / t["wall_s"]
+            max(0.0, 1 - (t["train_s"] - _or_zero(t.get("compile_s"))) / t["wall_s"])
             for t in finished
             if _known(t.get("train_s"))
         ]
@@ -92,7 +93,8 @@ class TuningRecord:
             "trials_wall_s": float(sum(_or_zero(t.get("wall_s")) for t in self.trials)),
             "training_s": float(sum(learning)),
             "overhead_share_median": float(np.median(shares)) if shares else math.nan,
-            "fit_wall_s": self.summary.get("fit_wall_s"),
+            # A study resumed knows only its last leg's wall (and no share): not the whole study's.
+            "fit_wall_s": None if self.summary.get("fit_overhead_share") is None else self.summary.get("fit_wall_s"),
             "fit_overhead_share": self.summary.get("fit_overhead_share"),
         }
 

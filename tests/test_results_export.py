@@ -387,8 +387,11 @@ def test_a_table_whose_results_folders_are_missing_is_skipped_naming_them(tmp_pa
     skipped = dict(outcome.skipped)
     assert skipped["table question-2"] == "results/paper-runs/, results/paper-horizon-termination/"
     assert skipped["table quick-findings"] == "results/quick/"
-    # The skipped tables keep their pages; only the table of what results/ holds is built.
-    assert outcome.differing == ["docs/results/index.md: results-folders"]
+    # The skipped tables keep their pages; only the tables that need no folder are built (the
+    # table of what results/ holds, and question 7's of each tuning study there is).
+    unneeding = {name for name, table in TABLES.items() if not table.needs}
+    assert "docs/results/index.md: results-folders" in outcome.differing
+    assert {where.split(": ")[1] for where in outcome.differing} <= unneeding
 
 
 @pytest.fixture(scope="module")
