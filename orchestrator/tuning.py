@@ -503,7 +503,10 @@ def _study_into(
     storage = place.child(TUNING_STORAGE_DIR)
     study = storage.child(TUNING_STUDY_NAME)
     study_location, filesystem = study.tune_location()
-    trainable, scheduler = _trainable(target, config, place, demonstrations)
+    # The BC start does not depend on the target's parameters: trained once for all trials and re-trainings.
+    starts_from_bc = target != "ga" and registry.get(target).starts_from_bc
+    bc_runs = study_bc_runs(config, place, demonstrations) if starts_from_bc else None
+    trainable, scheduler = _trainable(target, config, demonstrations, bc_runs)
     if resume:  # before Ray starts: a study that cannot be restored is said in one line
         _check_state_complete(study)
     with ray_session(address, None):
@@ -524,25 +527,22 @@ def _study_into(
         names = [p.name for p in parameters]
         selection = None
         if target != "ga" and config.tune.select_top:
-            bc_runs = study_bc_runs(config, place, demonstrations) if registry.get(target).starts_from_bc else None
             selection = select_best(target, config, place, _with_params(rows, names), demonstrations, bc_runs)
-    summary = write_outputs(target, config, out_dir, results, rows, names, selection)
-    summary = _with_fit_cost(summary, rows, fit_wall_s, concurrency or config.tune.concurrency, resume)
-    (out_dir / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
+    cost = _fit_cost(rows, fit_wall_s, concurrency or config.tune.concurrency, resume)
+    summary = write_outputs(target, config, out_dir, results, rows, names, selection, cost)
     place.push(skip=(TUNING_STORAGE_DIR, "bc"))
     return summary
 
 
-def _trainable(target: str, config: ExperimentConfig, place: RunDir, demonstrations):
-    """The trainable of a study's trials (with one CPU each) and its scheduler (ASHA for a
-    learner, None for the GA)."""
+def _trainable(target: str, config: ExperimentConfig, demonstrations, bc_runs):
+    """The trainable of a study's trials (with one CPU each, run k of a trial starting from
+    `bc_runs[k]` when the target starts from BC) and its scheduler (ASHA for a learner, None
+    for the GA)."""
     from ray import tune
     from ray.tune.schedulers import ASHAScheduler
 
     if target == "ga":
         return tune.with_resources(tune.with_parameters(_ga_trial, config=config), {"cpu": 1}), None
-    # The BC start does not depend on the target's parameters: trained once for all trials.
-    bc_runs = study_bc_runs(config, place, demonstrations) if registry.get(target).starts_from_bc else None
     trainable = tune.with_parameters(
         _learner_trial,
         target=target,
@@ -649,7 +649,14 @@ def _with_params(rows: list[dict], names: list[str]) -> list[dict]:
 
 
 def write_outputs(
-    target: str, config: ExperimentConfig, out_dir: Path, results, rows: list[dict], names: list[str], selection=None
+    target: str,
+    config: ExperimentConfig,
+    out_dir: Path,
+    results,
+    rows: list[dict],
+    names: list[str],
+    selection=None,
+    cost: dict | None = None,
 ) -> dict:
     """trials.parquet, best.yaml, the figures and summary.json of a finished study (and
     selection.parquet when its best trials were trained again: the best mean of those decides)."""
@@ -687,6 +694,7 @@ def write_outputs(
         "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
         "parameter_importance": parameter_importance(rows, names),
         **_costs(rows),
+        **(cost or {}),
     }
     if chosen is not None:
         summary["selection"] = chosen
@@ -699,13 +707,13 @@ def write_outputs(
     return summary
 
 
-def _with_fit_cost(summary: dict, rows: list[dict], fit_wall_s: float, concurrency: int, resumed: bool) -> dict:
+def _fit_cost(rows: list[dict], fit_wall_s: float, concurrency: int, resumed: bool) -> dict:
     """The study's wall seconds, and the share of its worker-seconds (concurrency x wall) that
     was not training, Ray's actor starts and the compilations included; for a study resumed,
     only its last leg's wall is known, so no share is given."""
     learning = float(np.nansum([r["train_s"] - np.nan_to_num(r["compile_s"]) for r in rows]))
     share = None if resumed or not learning else 1 - learning / (concurrency * fit_wall_s)
-    return {**summary, "fit_wall_s": fit_wall_s, "concurrency": concurrency, "fit_overhead_share": share}
+    return {"fit_wall_s": fit_wall_s, "concurrency": concurrency, "fit_overhead_share": share}
 
 
 def _costs(rows: list[dict]) -> dict:
