@@ -11,7 +11,10 @@
 # PPOBC starts every trial from the BC policy of the tuned BC settings (merged before this file,
 # from the BC study of question 7), trained once for all trials; its space is PPO's (the file
 # configs/tune-ppo-q7.yaml) applied after the warm start, without pi_arch: the policy network is
-# the BC network it starts from.
+# the BC network it starts from. vf_arch stays: BC never trains its value network (imitation's loss
+# reads no values), so a trial whose vf_arch is not BC's [32, 32] keeps PPO's own initial value
+# network and copies BC's policy (sb3.copy_bc_into_ppo, jax_ppo.params_from_state_dict). Before
+# this was so, 25 of the first 45 trials (at commit cd6d38f) refused to start; the study restarted.
 #
 # The space follows rl-baselines3-zoo's PPO sampler (rl_zoo3/hyperparams_opt.py), with these changes:
 # - n_steps 256-4096 and batch_size 64-256: zoo samples both down to 8 and drops a pair whose batch

@@ -375,3 +375,27 @@ def test_a_bc_state_of_another_shape_is_refused():
     bc = bc_policy_for(envs.SortingPlantEnv(), seed=3)
     with pytest.raises(ValueError, match="mlp_extractor.policy_net.0.weight.*expected \\(64, 33\\)"):
         jax_ppo.params_from_state_dict(bc.state_dict(), (64, 64), (32, 32))
+
+
+def test_a_value_network_of_another_width_than_bcs_keeps_ppos_own_start(trainer):
+    """A tuned PPOBC may choose its value network's width: BC never trained its own (its
+    loss reads no values), so PPO's initial value network is kept and BC's policy copied."""
+    from workloads.learners.bc import bc_policy_for
+
+    bc = bc_policy_for(envs.SortingPlantEnv(), seed=3)
+    with pytest.raises(ValueError, match="mlp_extractor.value_net.0.weight.*expected \\(64, 33\\)"):
+        jax_ppo.params_from_state_dict(bc.state_dict(), (32, 32), (64, 64))
+    wide = jax_ppo.make_train({**SMALL, "vf_arch": (64, 64)}, TRAIN_SEEDS, EVAL_SEEDS, budget=20_000)
+    initial = wide.init_state(0).params
+    params = jax_ppo.params_from_state_dict(bc.state_dict(), (32, 32), (64, 64), initial=initial)
+    assert params["vf"] is initial["vf"] and params["value"] is initial["value"]
+    obs = observations(50)
+    with torch.no_grad():
+        probabilities = bc.get_distribution(torch.as_tensor(obs)).distribution.probs.numpy()
+    np.testing.assert_allclose(np.asarray(jax_ppo.action_probabilities(params, obs)), probabilities, atol=1e-5)
+    same_width = jax_ppo.params_from_state_dict(
+        bc.state_dict(), (32, 32), (32, 32), initial=trainer.init_state(0).params
+    )
+    np.testing.assert_array_equal(
+        np.asarray(same_width["vf"][0]["kernel"]), bc.state_dict()["mlp_extractor.value_net.0.weight"].numpy().T
+    )

@@ -156,6 +156,18 @@ def test_jax_ppobc_starts_from_bc_so_its_first_policy_acts_as_bc(tmp_path, tiny_
     load_agent(tmp_path, "ppobc").predict(np.zeros(33, dtype=np.float32))
 
 
+def test_jax_ppobc_with_a_value_network_wider_than_bcs_trains_from_bcs_policy(tmp_path, tiny_bc_run):
+    """A tuning trial's vf_arch need not be BC's: the policy comes from BC, the value network
+    is PPO's own (question 7's PPOBC trials with vf_arch [256, 256] refused to start before)."""
+    bc_run = tiny_bc_run / "models" / "bc"
+    settings = jax_settings()
+    wide = replace(settings, ppo=replace(settings.ppo, vf_arch=(64, 64)))
+    metrics = train("ppobc", tmp_path, settings=wide, bc_policy=bc_run)
+    same = train("ppobc", tmp_path / "same", bc_policy=bc_run)
+    assert 0 < metrics["warm_start_parameters"] < same["warm_start_parameters"]
+    load_agent(tmp_path, "ppobc").predict(np.zeros(33, dtype=np.float32))
+
+
 def test_jax_dqnrb_preloads_the_demonstrations_into_its_buffer(tmp_path, tiny_bc_run):
     from orchestrator.train_runs import load_demonstrations
 

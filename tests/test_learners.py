@@ -93,6 +93,24 @@ def test_ppobc_starts_with_the_bc_policy(trained_bc):
     torch.testing.assert_close(ppo_probs, bc_probs, rtol=0, atol=0)
 
 
+def test_a_ppo_value_network_of_another_width_keeps_its_own_start(trained_bc):
+    """BC's policy network is copied, its value network (which BC does not train) only where
+    PPO's has its shape: a tuned PPOBC may choose vf_arch."""
+    from stable_baselines3 import PPO
+
+    import envs
+
+    state = load_bc_state(trained_bc[0])
+    ppo = PPO("MlpPolicy", envs.SortingPlantEnv(), device="cpu", **PPOSettings(vf_arch=(64, 64)).sb3_kwargs())
+    own = {key: tensor.clone() for key, tensor in ppo.policy.state_dict().items()}
+    copied = copy_bc_into_ppo(state, ppo.policy)
+    assert copied == sorted(key for key in state if not key.startswith(("mlp_extractor.value_net.", "value_net.")))
+    after = ppo.policy.state_dict()
+    assert all(torch.equal(after[key], state[key]) for key in copied)
+    assert torch.equal(after["value_net.weight"], own["value_net.weight"])
+    assert torch.equal(after["mlp_extractor.value_net.0.weight"], own["mlp_extractor.value_net.0.weight"])
+
+
 def test_a_bc_parameter_without_a_ppo_counterpart_is_an_error(trained_bc):
     from stable_baselines3 import PPO
 

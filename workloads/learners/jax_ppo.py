@@ -72,7 +72,7 @@ from workloads.learners.jax_arrays import (  # noqa: E402, F401
     save_state,
     state_arrays,
 )
-from workloads.learners.sb3_settings import PPOSettings  # noqa: E402
+from workloads.learners.sb3_settings import PPOSettings, is_value_key  # noqa: E402
 
 N_ACTIONS = 2
 HIDDEN_GAIN = math.sqrt(2)
@@ -174,35 +174,53 @@ def act(params: dict, obs: jax.Array) -> jax.Array:
     return jnp.argmax(action_probabilities(params, obs), axis=-1).astype(jnp.int32)
 
 
-def params_from_state_dict(state_dict: Mapping[str, Any], pi_arch: Sequence[int], vf_arch: Sequence[int]) -> dict:
+def params_from_state_dict(
+    state_dict: Mapping[str, Any], pi_arch: Sequence[int], vf_arch: Sequence[int], initial: dict | None = None
+) -> dict:
     """JAX parameters from the torch state dict of an SB3 ActorCriticPolicy, or of imitation's
     FeedForward32Policy (BC's policy: the same keys, pi=[32, 32], vf=[32, 32] in SB3 2.2), as
     sb3.copy_bc_into_ppo copies BC into PPO. ValueError naming the first key that is missing
-    or has another shape than pi_arch and vf_arch give."""
+    or has another shape than pi_arch and vf_arch give; except that with `initial` (the
+    parameters PPO would start from) a value network of other widths than vf_arch is not
+    copied and initial's is kept, as copy_bc_into_ppo does (BC never trains its own)."""
 
-    def array(key: str, shape: tuple[int, ...]) -> jax.Array:
+    def tensor(key: str) -> np.ndarray:
         if key not in state_dict:
             raise ValueError(f"state dict has no {key!r}; it is not an actor-critic policy of this architecture")
-        tensor = state_dict[key]
-        value = np.asarray(tensor.detach().cpu().numpy() if hasattr(tensor, "detach") else tensor, np.float32)
+        value = state_dict[key]
+        return np.asarray(value.detach().cpu().numpy() if hasattr(value, "detach") else value, np.float32)
+
+    def array(key: str, shape: tuple[int, ...]) -> jax.Array:
+        value = tensor(key)
         if value.shape != shape:
             raise ValueError(f"state dict's {key!r} has shape {value.shape}, expected {shape}")
         return jnp.asarray(value)
 
+    def shapes(prefix: str, n_in: int, n_out: int) -> dict[str, tuple[int, ...]]:
+        return {f"{prefix}.weight": (n_out, n_in), f"{prefix}.bias": (n_out,)}
+
     def layer(prefix: str, n_in: int, n_out: int) -> dict:
         return {"kernel": array(f"{prefix}.weight", (n_out, n_in)).T, "bias": array(f"{prefix}.bias", (n_out,))}
 
-    def mlp(name: str, widths: Sequence[int]) -> list[dict]:
+    def mlp(name: str, widths: Sequence[int], build=layer) -> list:
         sizes = [OBS_SIZE, *widths]
         # nn.Sequential(Linear, Tanh, Linear, Tanh, ...): the linear layers are at even indices.
-        return [layer(f"mlp_extractor.{name}.{2 * i}", sizes[i], sizes[i + 1]) for i in range(len(widths))]
+        return [build(f"mlp_extractor.{name}.{2 * i}", sizes[i], sizes[i + 1]) for i in range(len(widths))]
 
-    return {
+    last_vf = ([OBS_SIZE, *vf_arch])[-1]
+    params = {
         "pi": mlp("policy_net", pi_arch),
-        "vf": mlp("value_net", vf_arch),
         "action": layer("action_net", ([OBS_SIZE, *pi_arch])[-1], N_ACTIONS),
-        "value": layer("value_net", ([OBS_SIZE, *vf_arch])[-1], 1),
     }
+    value_shapes = {k: v for part in mlp("value_net", vf_arch, shapes) for k, v in part.items()}
+    value_shapes.update(shapes("value_net", last_vf, 1))
+    value_keys = [key for key in state_dict if is_value_key(key)]
+    fits = sorted(value_keys) == sorted(value_shapes) and all(
+        tensor(key).shape == shape for key, shape in value_shapes.items()
+    )
+    if initial is not None and not fits:
+        return {**params, "vf": initial["vf"], "value": initial["value"]}
+    return {**params, "vf": mlp("value_net", vf_arch), "value": layer("value_net", last_vf, 1)}
 
 
 # Advantages.

@@ -32,6 +32,7 @@ from workloads.artifacts import write_agent_metadata
 from workloads.folder_files import save_whole
 from workloads.learners.checkpoints import Checkpoints
 from workloads.learners.keep_best import KeepBest
+from workloads.learners.sb3_settings import is_value_key
 from workloads.learners.training_job import TrainingJob, finish, make_training_env
 from workloads.run_layout import BEST_PARAMS_FILE, JAX_PARAMS_FILE, JAX_STATE_FILE
 
@@ -116,8 +117,10 @@ def _train_ppo(job: TrainingJob, learner: str, warm_start) -> dict:
     params, extra = None, {}
     if warm_start is not None:
         bc_run, bc_state = warm_start
-        params = jax_ppo.params_from_state_dict(bc_state, settings.pi_arch, settings.vf_arch)
-        extra = {"warm_start_parameters": len(bc_state), "bc_run": str(bc_run)}
+        initial = compiled.model.init_state(job.settings.seed).params
+        params = jax_ppo.params_from_state_dict(bc_state, settings.pi_arch, settings.vf_arch, initial=initial)
+        copied = [key for key in bc_state if params["vf"] is not initial["vf"] or not is_value_key(key)]
+        extra = {"warm_start_parameters": len(copied), "bc_run": str(bc_run)}
     return _train_compiled(job, learner, compiled, compiled.model.init_state(job.settings.seed, params), extra)
 
 

@@ -38,6 +38,7 @@ from workloads.learners.keep_best import KeepBest
 from workloads.learners.loading import load_bc_state
 from workloads.learners.sb3_settings import DQNSettings as DQNSettings
 from workloads.learners.sb3_settings import PPOSettings as PPOSettings
+from workloads.learners.sb3_settings import is_value_key
 from workloads.learners.training_job import PROGRESS_EVERY, TrainingJob, finish, make_training_env, prepare
 from workloads.run_layout import SB3_BEST_MODEL_FILE, SB3_MODEL_FILE
 
@@ -281,18 +282,30 @@ def train_ppo(job: TrainingJob) -> dict:
 
 
 def copy_bc_into_ppo(bc_state: dict[str, torch.Tensor], ppo_policy) -> list[str]:
-    """Load BC's parameters into a PPO policy; every BC parameter must have a PPO counterpart
-    of the same shape (ValueError naming the first that does not). Returns the keys copied."""
+    """Load BC's parameters into a PPO policy; every parameter of BC's policy network must
+    have a PPO counterpart of the same shape (ValueError naming the first that does not).
+    BC's value network is copied when PPO's has its shape, and otherwise PPO keeps its own
+    initialisation, so that a PPOBC may have a value network of another width than BC's
+    (BC never trained its own: `is_value_key`). Returns the keys copied."""
     target = ppo_policy.state_dict()
+    value_fits = all(
+        key in target and tuple(target[key].shape) == tuple(tensor.shape)
+        for key, tensor in bc_state.items()
+        if is_value_key(key)
+    )
+    copied = {}
     for key, tensor in bc_state.items():
+        if is_value_key(key) and not value_fits:
+            continue
         if key not in target:
             raise ValueError(f"BC parameter {key!r} has no counterpart in the PPO policy; the architectures differ")
         if tuple(target[key].shape) != tuple(tensor.shape):
             raise ValueError(
                 f"BC parameter {key!r} has shape {tuple(tensor.shape)} but PPO's has {tuple(target[key].shape)}"
             )
-    ppo_policy.load_state_dict({**target, **bc_state})
-    return sorted(bc_state)
+        copied[key] = tensor
+    ppo_policy.load_state_dict({**target, **copied})
+    return sorted(copied)
 
 
 def train_ppobc(job: TrainingJob) -> dict:

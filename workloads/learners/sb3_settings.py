@@ -21,6 +21,13 @@ MAX_ROLLOUT_STEPS = 1_000_000
 a step) until the update."""
 
 
+def is_value_key(key: str) -> bool:
+    """Whether a parameter of an actor-critic policy belongs to its value network, which BC
+    does not train: imitation's BC loss reads only the actions' log-probabilities and entropy
+    (its L2 penalty, 0 in the paper and the tuned settings, is all that touches the values)."""
+    return key.startswith(("mlp_extractor.value_net.", "value_net."))
+
+
 @dataclass(frozen=True)
 class DQNSettings:
     """stable-baselines3 DQN; the defaults are SB3 2.2's."""
