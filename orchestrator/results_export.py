@@ -78,6 +78,7 @@ from workloads.run_layout import (
     METRICS_FILE,
     MODELS_DIR,
     RESTORED_FILE,
+    SELECTION_DIR,
     SELECTION_FILE,
     SUMMARY_FILE,
     TRIALS_FILE,
@@ -300,6 +301,8 @@ def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutc
     roots = machine_roots(place)
     for name in TUNING_RECORDS:
         data = place.read_bytes(name)
+        if data is not None and name == SELECTION_FILE:
+            data = _selection_with_seconds(place, data)
         if data is not None:
             write_whole(staging / name, publishable_text(name, publishable_bytes(name, data, roots), roots, place.name))
     record = {
@@ -310,6 +313,25 @@ def _export_tuning(place: RunDir, out: str | Path, started: float) -> ExportOutc
     }
     write_json(staging / EXPORT_FILE, record)
     return _published(staging, ExportOutcome(target), started)
+
+
+def _selection_with_seconds(place: RunDir, data: bytes) -> bytes:
+    """selection.parquet as the study wrote it, with each re-training run's seconds where it
+    has none (a study recorded before selection.parquet held them): read from the run's
+    metrics.json in the study's selection/ folder."""
+    from orchestrator.tuning import selection_seconds
+
+    table = pq.read_table(pa.BufferReader(data))
+    if "wall_s" in table.column_names:
+        return data
+    target = json.loads(place.read_bytes(SUMMARY_FILE) or b"{}").get("target")
+    rows = table.to_pylist()
+    for row in rows:
+        run = place.child(SELECTION_DIR, row["trial_id"]).run(target, row["run"]) if row["run"] > 0 else None
+        row["wall_s"] = selection_seconds(run.metrics() if run is not None else None)
+    sink = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_pylist(rows), sink)
+    return sink.getvalue().to_pybytes()
 
 
 def _study_config(place: RunDir) -> None:

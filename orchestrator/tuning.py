@@ -371,9 +371,9 @@ def study_bc_runs(config: ExperimentConfig, out_dir: RunDir, demonstrations) -> 
 
 def _selection_run(
     target: str, config: ExperimentConfig, run: TrainingRun, params: dict, k: int, demonstrations, bc_run
-) -> float:
+) -> tuple[float, float]:
     """Run k of a best trial's settings trained again (or read, when it finished before): its
-    kept model's return on the tuning seeds."""
+    kept model's return on the tuning seeds, and its training's seconds."""
     if not run.finished():
         spec = registry.get(target)
         job = trial_job(
@@ -386,7 +386,13 @@ def _selection_run(
         )
         spec.trainer(spec.backend_for(job.settings.backend))(job)
         run.push_finished()
-    return float(run.metrics()["kept_eval_return"])
+    metrics = run.metrics()
+    return float(metrics["kept_eval_return"]), selection_seconds(metrics)
+
+
+def selection_seconds(metrics: dict | None) -> float:
+    """A re-training run's seconds (its metrics.json's wall_s; NaN where it has none)."""
+    return float(metrics["wall_s"]) if metrics and metrics.get("wall_s") is not None else math.nan
 
 
 def select_best(
@@ -394,8 +400,9 @@ def select_best(
 ) -> list[dict]:
     """Train the best tune.select_top trials that ran the whole budget again, select_runs new
     seeds each (runs 1.. of the study's seed), as Ray tasks at most tune.concurrency at once;
-    runs finished before are read, not trained. Rows (trial_id, run, seed, score) of
-    selection.parquet, the trials' own runs (run 0) among them."""
+    runs finished before are read, not trained. Rows (trial_id, run, seed, score, wall_s) of
+    selection.parquet, the trials' own runs (run 0, whose seconds are in trials.parquet: NaN
+    here) among them."""
     import ray
     from tqdm import tqdm
 
@@ -418,10 +425,11 @@ def select_best(
             bar.update(1)
     seed = config.train.seed
     return [
-        {"trial_id": row["trial_id"], "run": 0, "seed": run_seed(seed, 0), "score": row["score"]} for row in best
+        {"trial_id": row["trial_id"], "run": 0, "seed": run_seed(seed, 0), "score": row["score"], "wall_s": math.nan}
+        for row in best
     ] + [
-        {"trial_id": trial, "run": k, "seed": run_seed(seed, k), "score": score}
-        for (trial, k), score in sorted(scores.items())
+        {"trial_id": trial, "run": k, "seed": run_seed(seed, k), "score": score, "wall_s": wall_s}
+        for (trial, k), (score, wall_s) in sorted(scores.items())
     ]
 
 

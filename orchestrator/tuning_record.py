@@ -80,7 +80,8 @@ class TuningRecord:
         """Seconds the trials took (Ray's clock); the training seconds of those that trained the
         whole budget (their trainers' time less compilation: a trial stopped early reports no
         timings) and the median share of such a trial that was not training; the study's wall
-        seconds and the share of its worker seconds not training, where known."""
+        seconds and the share of its worker seconds not training, where known; the seconds of
+        re-training the best trials (`selection_s`), where they were timed."""
         finished = [t for t in self.trials if t["status"] == "finished" and t.get("wall_s", 0) > 0]
         learning = [t["train_s"] - _or_zero(t.get("compile_s")) for t in finished if _known(t.get("train_s"))]
         # Ray's clock starts inside the trial, so its training can be timed a little longer than it.
@@ -89,8 +90,11 @@ class TuningRecord:
             for t in finished
             if _known(t.get("train_s"))
         ]
+        retraining = [r.get("wall_s") for r in self.selection if r["run"] > 0]
         return {
             "trials_wall_s": float(sum(_or_zero(t.get("wall_s")) for t in self.trials)),
+            # None when the selection's runs are not timed (recorded before they were) or none ran.
+            "selection_s": float(sum(retraining)) if retraining and all(map(_known, retraining)) else None,
             "training_s": float(sum(learning)),
             "overhead_share_median": float(np.median(shares)) if shares else math.nan,
             # A study resumed knows only its last leg's wall (and no share): not the whole study's.

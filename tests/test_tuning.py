@@ -280,6 +280,8 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
             (tmp_path / "study" / "selection" / trial_id / "dqn" / "run-1" / "metrics.json").read_text()
         )
         assert metrics["kept_eval_return"] == score
+        (seconds,) = [r["wall_s"] for r in selection if r["trial_id"] == trial_id and r["run"] == 1]
+        assert seconds == metrics["wall_s"] > 0
     chosen = summary["selection"]
     assert new[chosen["trial_id"]] == max(new.values()) == chosen["mean"]
     assert best == {
@@ -296,8 +298,18 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     assert record.flattering()[2] == chosen["flattering"]
     costs = record.costs()
     assert 0 < costs["training_s"] <= costs["trials_wall_s"] and costs["fit_wall_s"] > costs["training_s"]
-    # Exported as question 7 reads it, the study fills its learner's row of the tuning table.
+    assert costs["selection_s"] == pytest.approx(sum(r["wall_s"] for r in selection if r["run"] == 1))
+    # Exported as question 7 reads it, the study fills its learner's row of the tuning table;
+    # a selection recorded before it held its runs' seconds gains them from the runs' metrics.
+    untimed = pq.read_table(tmp_path / "study" / "selection.parquet").drop_columns(["wall_s"])
+    pq.write_table(untimed, tmp_path / "study" / "selection.parquet")
     export_results(tmp_path / "study", tmp_path / "results" / question_7.study_folder("dqn"))
+    exported = pq.read_table(tmp_path / "results" / question_7.study_folder("dqn") / "selection.parquet")
+    assert exported.to_pandas().equals(
+        pq.read_table(tmp_path / "study" / "selection.parquet")
+        .to_pandas()
+        .assign(wall_s=[r["wall_s"] for r in selection])
+    )  # NaN where a row is a trial itself, whose seconds are in trials.parquet
     studies = Studies(tmp_path / "results", figures=False)
     try:
         header, rows = next(t for t in question_7.TABLES if t.name == "question-7-tuning").build(studies)

@@ -85,7 +85,7 @@ def _costs(studies: Studies) -> Rows:
     for learner in LEARNERS:
         record = _record(studies, learner)
         if record is None:
-            rows.append([learner, "not exported yet", "—", "—", "—"])
+            rows.append([learner, "not exported yet", "—", "—", "—", "—"])
             continue
         costs = record.costs()
         rows.append(
@@ -93,11 +93,13 @@ def _costs(studies: Studies) -> Rows:
                 learner,
                 _minutes(costs["fit_wall_s"]),
                 _minutes(costs["trials_wall_s"]),
+                _minutes(costs["selection_s"]),
                 _share(costs["overhead_share_median"]),
                 _share(costs["fit_overhead_share"]),
             ]
         )
-    header = ["learner", "study, wall minutes", "trials, minutes summed", "not training, median trial"]
+    header = ["learner", "study, wall minutes", "trials, minutes summed", "re-training the best, minutes summed"]
+    header = [*header, "not training, median trial"]
     return [*header, "not training, the study's worker time"], rows
 
 
