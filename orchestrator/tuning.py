@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 import typing
@@ -298,7 +299,9 @@ def _learner_trial(
     reported (ASHA compares trials at equal steps); with several, the running mean after each
     run, at `timesteps` = runs done x the budget (ASHA compares trials at equal numbers of runs).
     The last report says how long the trainer took (`train_s`, its programs' compilation
-    `compile_s` among it) and what came before it in the trial (`setup_s`: the BC runs pulled)."""
+    `compile_s` among it), what came before it in the trial (`setup_s`: the BC runs pulled)
+    and the XLA flags its process trained under (`xla_flags`, in Ray Tune's result.json: the
+    trial's artifacts stay on its node, its results reach the study's folder)."""
     from ray import tune
 
     started = time.perf_counter()
@@ -349,6 +352,7 @@ def _learner_trial(
                 "train_s": train_s,
                 "compile_s": compile_s,
                 "setup_s": setup_s,
+                "xla_flags": os.environ.get("XLA_FLAGS", ""),
             }
         )
 

@@ -178,11 +178,13 @@ class LocalCluster:
             raise RuntimeError("the dashboard URL is known once the head is up (start_head)")
         return self._dashboard_url
 
-    def _start(self, args: list[str], log_name: str, ip: str) -> subprocess.Popen:
+    def _start(self, args: list[str], log_name: str, ip: str, env: dict | None = None) -> subprocess.Popen:
+        """`ray start` of a node; `env`: variables of this node's processes only (its raylet's,
+        which its workers inherit), as another machine would have its own."""
         with open(self.root / log_name, "w") as log:
             process = subprocess.Popen(
                 ["ray", "start", "--block", "--disable-usage-stats", *args],
-                env=self.env,
+                env={**self.env, **(env or {})},
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
@@ -191,10 +193,10 @@ class LocalCluster:
         self.nodes[ip] = process
         return process
 
-    def _start_retrying_bind_failures(self, args_for, log_name: str, nodes: int) -> None:
+    def _start_retrying_bind_failures(self, args_for, log_name: str, nodes: int, env: dict | None = None) -> None:
         """Start a node with `args_for()` (fresh ports each time) until it binds its ports."""
         for attempt in range(START_ATTEMPTS):
-            process = self._start(args_for(), log_name, self.head_ip)
+            process = self._start(args_for(), log_name, self.head_ip, env)
             try:
                 self.wait_for_nodes(nodes)
                 return
@@ -207,7 +209,7 @@ class LocalCluster:
                 self._gcs_address = None
                 (self.ray_dir / "ray_current_cluster").unlink(missing_ok=True)
 
-    def start_head(self, num_cpus: int = 2, resources: str | None = None) -> None:
+    def start_head(self, num_cpus: int = 2, resources: str | None = None, env: dict | None = None) -> None:
         def args() -> list[str]:
             head = [
                 "--head",
@@ -223,10 +225,11 @@ class LocalCluster:
             ]
             return [*head, f"--resources={resources}"] if resources else head
 
-        self._start_retrying_bind_failures(args, "head.log", 1)
+        self._start_retrying_bind_failures(args, "head.log", 1, env)
 
-    def add_worker(self, ip: str, num_cpus: int = 1) -> None:
-        """Start a worker node; `wait_for_nodes` says when it has joined."""
+    def add_worker(self, ip: str, num_cpus: int = 1, env: dict | None = None) -> None:
+        """Start a worker node (`env`: its own variables, see _start); `wait_for_nodes` says
+        when it has joined."""
         if ip in self.nodes:
             raise ValueError(f"a node already runs on {ip}")
         # A directory of its own, as on another machine: a node that shared the head's would
@@ -243,6 +246,7 @@ class LocalCluster:
             ],
             f"worker-{ip}.log",
             ip,
+            env,
         )
 
     def node_pids(self, ip: str) -> set[int]:

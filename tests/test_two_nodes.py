@@ -21,6 +21,7 @@ import yaml
 from checkpoint_probe import checkpoint_step
 from ray_cluster import LocalCluster
 
+from envs import jax_runtime
 from orchestrator.store import DemoStore, StoreError, maintenance
 from workloads.artifacts import CHECKPOINT_DIR, published_directory
 
@@ -47,21 +48,24 @@ def log(message: str) -> None:
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """One head (1 CPU) for the module; each test brings and kills its own worker node."""
+    """One head (1 CPU) for the module, with a JAX compilation cache of its own
+    (`cluster.jax_cache`, as another machine's); each test brings and kills its own worker node."""
     cluster = LocalCluster(tmp_path_factory.mktemp("two-nodes"), multi_node=True)
+    cluster.jax_cache = cluster.root / "head-jax-cache"
     try:
-        cluster.start_head(num_cpus=1, resources=json.dumps({HEAD_RESOURCE: 1}))
+        cache = {"JAX_COMPILATION_CACHE_DIR": str(cluster.jax_cache)}
+        cluster.start_head(num_cpus=1, resources=json.dumps({HEAD_RESOURCE: 1}), env=cache)
         yield cluster
     finally:
         cluster.stop()
 
 
 @contextlib.contextmanager
-def worker_node(cluster: LocalCluster, ip: str):
-    """A worker node (1 CPU) on `ip` joined to the head; its node id. Killed at the end if the
-    test has not killed it, and waited for until the head counts it dead, so that the next
-    test starts with the head alone."""
-    cluster.add_worker(ip, num_cpus=1)
+def worker_node(cluster: LocalCluster, ip: str, env: dict | None = None):
+    """A worker node (1 CPU) on `ip` joined to the head, with `env` its own variables; its node
+    id. Killed at the end if the test has not killed it, and waited for until the head counts
+    it dead, so that the next test starts with the head alone."""
+    cluster.add_worker(ip, num_cpus=1, env=env)
     try:
         cluster.wait_for_nodes(2)
         log(f"worker node {ip} joined")
@@ -109,8 +113,8 @@ def wait_while_running(cluster: LocalCluster, job: str, what: str, ready):
     return found
 
 
-def assert_succeeded(cluster: LocalCluster, job: str) -> None:
-    status = cluster.wait_for_job(job, timeout=WAIT_S)
+def assert_succeeded(cluster: LocalCluster, job: str, timeout: float = WAIT_S) -> None:
+    status = cluster.wait_for_job(job, timeout=timeout)
     log(f"{job} {status}")
     assert status == "SUCCEEDED", failure(cluster, job, f"the job {status}")
 
@@ -268,3 +272,31 @@ def test_a_run_training_on_the_killed_worker_node_finishes_on_the_head_from_its_
     assert (metrics[other]["resumed_from_step"], metrics[other]["resumes"]) == (None, 0)
     assert metrics[other]["node_id"] == head_id and metrics[other]["env_steps"] == BUDGET
     assert learning_curve_steps(other) == list(range(EVAL_FREQ, BUDGET + 1, EVAL_FREQ))
+
+
+@pytest.mark.slow
+def test_a_jax_tuning_study_submitted_to_two_nodes_trains_a_trial_on_each_with_its_nodes_own_programs(
+    cluster, tmp_path
+):
+    """`ray job submit` of a tiny JAX learner study: its two trials run at once, one on each
+    node's only CPU, each with XLA bounded to one thread and its compiled programs kept in its
+    own node's cache; the better trial is trained again, and the study finishes."""
+    worker_ip, out, worker_cache = "127.0.0.5", tmp_path / "study", tmp_path / "worker-jax-cache"
+    job = f"tune-{secrets.token_hex(4)}"
+    with worker_node(cluster, worker_ip, env={"JAX_COMPILATION_CACHE_DIR": str(worker_cache)}):
+        tune = ["evodemo", "tune", "ppo", "--config", "configs/quick.yaml", "--config", "tests/tiny.yaml"]
+        tune += ["--config", "tests/tune-tiny-jax.yaml", "--backend", "jax", "--out", str(out), "--address", "auto"]
+        submit(cluster, job, tune)
+        # Each node compiles its programs (no cache of its own yet): minutes when the machine is busy.
+        assert_succeeded(cluster, job, timeout=4 * WAIT_S)
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["statuses"] == {"finished": 2} and summary["selection"]["runs"] == 1, summary
+    trials = [d for d in (out / "ray_tune" / "study").iterdir() if d.is_dir()]
+    last_results = [json.loads((d / "result.json").read_text().splitlines()[-1]) for d in trials]
+    assert sorted(r["node_ip"] for r in last_results) == sorted([cluster.head_ip, worker_ip])
+    assert all(jax_runtime.THREAD_FLAGS in r["xla_flags"] for r in last_results), last_results
+    (retrained,) = (out / "selection").glob("*/ppo/run-1/metrics.json")
+    assert json.loads(retrained.read_text())["backend"] == "jax"
+    for cache in (cluster.jax_cache, worker_cache):
+        assert any(cache.iterdir()), f"no compiled program in {cache}"
