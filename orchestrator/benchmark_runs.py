@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
@@ -19,21 +20,22 @@ from envs import HORIZON
 from envs.settings import SettingError
 from orchestrator.config import MAX_BENCHMARK_CHUNK, ExperimentConfig, check_bootstrap_draws
 from orchestrator.errors import UserError
+from orchestrator.folder_judgement import JudgedModels, judge_models
 from orchestrator.ray_session import fan_out
 from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
 from orchestrator.store import ResultsStore
 from orchestrator.store.files import printable
-from workloads.artifacts import read_json, restored_record
+from workloads.artifacts import AgentLoadError, read_json, restored_record
 from workloads.evaluation.benchmark import (
     BASELINES,
     PLANNED,
     AgentSpec,
     benchmark_rows,
-    find_learners,
     generator_seed,
 )
+from workloads.learners.loading import load_agent
 from workloads.progress import progress_bar
 from workloads.run_layout import METRICS_FILE, run_key
 
@@ -151,6 +153,22 @@ def _refuse_overlapping_models(learners: list[AgentSpec], seeds: list[int], stud
                 )
 
 
+def _check_playable(learners: list[AgentSpec], config: ExperimentConfig, out_dir: RunDir, study: str, seeds) -> None:
+    """Load, here, each run of `learners` that has seeds of `study` to play into `out_dir` (as
+    its task will): UserError naming its damaged or foreign artifact (AgentLoadError) before
+    the benchmark writes anything, instead of a failed task after the other agents' rows."""
+    done = stored_keys(ResultsStore(out_dir.text)) if out_dir.exists() else set()
+    for spec in learners:
+        fingerprint = _fingerprint(spec, config)
+        if all((study, spec.name, spec.run, s, fingerprint) in done for s in seeds):
+            continue
+        if restored_record(Path(spec.run_dir)) is None:  # a restored run has no weights: said as it is skipped
+            try:
+                load_agent(spec.run_dir, spec.name)
+            except AgentLoadError as error:
+                raise UserError(str(error)) from None
+
+
 def _results_directory(models: RunDir | None, out_dir) -> RunDir:
     """Where results go: `out_dir`, or RUN/benchmark when `models` is RUN/models of a run
     directory; never a parent of another path it was given (UserError asking for --out)."""
@@ -183,11 +201,15 @@ def run_benchmark(
     workers: int | None = None,
     use_ray: bool = True,
     progress: bool = True,
+    force: bool = False,
 ) -> BenchmarkOutcome:
     """Benchmark random, rule-based, the GA and every run of every learner in models_dir on
     `seeds` (default: benchmark_seeds), and the short-horizon study; with `final`, on the
     final seeds instead (and no short-horizon study). Rows already stored are skipped;
-    `runs` limits the learners to their first `runs` runs."""
+    `runs` limits the learners to their first `runs` runs. The runs are judged as every reader
+    of a folder judges them (orchestrator.folder_judgement.judge_models; `force` as there), and
+    each run with seeds to play is loaded here first: UserError naming a damaged record or
+    artifact before anything is written."""
     started = time.perf_counter()
     if final and seeds is not None:
         raise UserError("--final benchmarks on the config's final_seeds; do not give --seeds with it")
@@ -211,7 +233,9 @@ def run_benchmark(
         raise UserError(f"{error.field}: {error.reason}") from None
     place = RunDir.named(models_dir) if models_dir is not None else None
     models = check_models_directory(place) if place is not None else None
-    learners = find_learners(models, runs) if models is not None else []
+    # The judgement report, compare and export make of these runs: records whole, one folder a run.
+    judged = judge_models(place, models, runs, force=force) if place is not None else JudgedModels([])
+    learners = judged.learners
     sources = {(s.name, s.run): place.child(*Path(s.run_dir).relative_to(models).parts) for s in learners}
     if models_dir is not None and not learners:
         raise UserError(
@@ -220,6 +244,10 @@ def run_benchmark(
         )
     _refuse_overlapping_models(learners, seeds, f"{study} ({len(seeds)} seeds)")
     out_dir = _results_directory(place, out_dir)
+    # Before anything is written: a damaged artifact is one line naming it, not a failed task.
+    _check_playable(learners, config, out_dir, study, seeds)
+    for line in judged.assumptions:
+        print(f"warning: --force: {line}", file=sys.stderr, flush=True)
     with hold_lease(out_dir, command="evodemo benchmark"):
         return _benchmark_into(
             out_dir,
@@ -318,12 +346,11 @@ def _fingerprint(spec: AgentSpec, config: ExperimentConfig) -> str:
     return spec.fingerprint(config.ga, generator_seed(spec, bench.ga_seed, bench.random_seed))
 
 
-def current_fingerprints(config: ExperimentConfig, models_dir: Path | None) -> dict[tuple, str]:
-    """{(agent, run): fingerprint} of the baselines, the GA's runs and every learner run in
-    models_dir as they are now: the rows the report may use."""
-    specs = baseline_specs(config, BASELINES)
-    if models_dir is not None and Path(models_dir).is_dir():
-        specs += find_learners(Path(models_dir))
+def current_fingerprints(config: ExperimentConfig, learners: list[AgentSpec]) -> dict[tuple, str]:
+    """{(agent, run): fingerprint} of the baselines, the GA's runs and the training runs
+    `learners` (a folder's, as orchestrator.folder_judgement.judge_models found them) as they
+    are now: the rows the report may use."""
+    specs = [*baseline_specs(config, BASELINES), *learners]
     return {(spec.name, spec.run): _fingerprint(spec, config) for spec in specs}
 
 

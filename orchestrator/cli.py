@@ -628,6 +628,22 @@ def _train(args) -> int:
     return 1 if report.failed else 0
 
 
+_DOUBTS = "its export.json names a fingerprint no row carries, or two of its run folders claim one (learner, run)"
+_DOUBTS_WITH_CONFIG = (
+    "a folder lacks its config.yaml, its export.json names a fingerprint no row carries, or two of its run folders "
+    "claim one (learner, run)"
+)
+
+
+def _add_force_option(parser, reads: str, doubts: str = _DOUBTS) -> None:
+    """--force: accept knowingly what the one judgement of a folder doubts (orchestrator.folder_judgement)."""
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help=f"read {reads} even when {doubts}: say on stderr, one line each, what it assumed (otherwise refused)",
+    )
+
+
 def _add_study_commands(commands) -> None:
     from workloads.learners.train_settings import MAX_RUNS
 
@@ -644,6 +660,7 @@ def _add_study_commands(commands) -> None:
     benchmark.add_argument(
         "--out", help="results directory (default: RUN/benchmark when --models is RUN/models of a run directory)"
     )
+    _add_force_option(benchmark, "the models directory", "two of its run folders claim one (learner, run)")
     _add_cluster_options(benchmark)
     benchmark.set_defaults(handler=_benchmark)
 
@@ -662,6 +679,7 @@ def _add_study_commands(commands) -> None:
         metavar="RESULTS",
         help="a results folder of this study (evodemo export): its runs and rows are taken over, only the others train",
     )
+    _add_force_option(run, "the --from folder and the run directory", _DOUBTS_WITH_CONFIG)
     _add_backend_option(run)
     _add_cluster_options(run)
     run.set_defaults(handler=_run)
@@ -673,6 +691,7 @@ def _add_study_commands(commands) -> None:
         help="a run directory (runs/<name>, of evodemo run) or a results folder (results/<study>), a path or a URI",
     )
     report.add_argument("--config", action="append", metavar="YAML", help="config (default: RUN_DIR/config.yaml)")
+    _add_force_option(report, "RUN_DIR", _DOUBTS + " (a missing config.yaml: --config)")
     report.set_defaults(handler=_report)
 
 
@@ -691,6 +710,7 @@ def _benchmark(args) -> int:
         address=args.address,
         workers=args.workers,
         use_ray=not args.no_ray,
+        force=args.force,
     )
     print(
         f"{report.rows_written} rows written, {report.rows_skipped} already stored, "
@@ -714,6 +734,7 @@ def _run(args) -> int:
         workers=args.workers,
         use_ray=not args.no_ray,
         restore_from=args.from_results,
+        force=args.force,
     )
     timings = outcome["timings"]
     failures = {**outcome["demonstrations"].failed, **outcome["training"].failed, **outcome["benchmark"].failed}
@@ -732,7 +753,7 @@ def _report(args) -> int:
     from orchestrator.report import build_report
 
     _check_inputs(args, "run_dir")
-    path = build_report(args.run_dir, config_of_run(args.run_dir, args.config))
+    path = build_report(args.run_dir, config_of_run(args.run_dir, args.config), force=args.force)
     print(f"report: {path} (and report.html beside it)")
     return 0
 
@@ -874,6 +895,7 @@ def _add_compare_command(commands) -> None:
         help="compare the first RUNS runs of each learner, e.g. 1: what one run per learner, as in the paper, "
         "would have said; agents without training runs are kept (default: all)",
     )
+    _add_force_option(compare, "RUN_A and RUN_B", _DOUBTS_WITH_CONFIG)
     compare.add_argument("--json", metavar="FILE", help="also write the comparisons as JSON")
     compare.add_argument("--figure", metavar="FILE", help="also plot the agents under both runs (.png, .svg, .pdf)")
     compare.add_argument(
@@ -897,6 +919,7 @@ def _add_results_commands(commands) -> None:
         "run_dir", help="run directory made by evodemo run, or a tuning study's of evodemo tune (a path or a URI)"
     )
     export.add_argument("--out", required=True, help="the results folder to write (a local path, e.g. results/quick)")
+    _add_force_option(export, "RUN_DIR")
     export.set_defaults(handler=_export)
     results = commands.add_parser("results", help="the study pages' tables and figures, generated from results/")
     sub = results.add_subparsers(dest="results_command", required=True, parser_class=_Parser)
@@ -912,7 +935,7 @@ def _export(args) -> int:
     from orchestrator.results_export import export_results
 
     _check_inputs(args, "run_dir")
-    outcome = export_results(args.run_dir, args.out)
+    outcome = export_results(args.run_dir, args.out, force=args.force)
     rows = ", ".join(f"{study} {n}" for study, n in outcome.rows.items() if n)
     print(
         f"exported {args.run_dir} -> {outcome.out}: {len(outcome.files)} files, {outcome.total_bytes / 1e6:.2f} MB "
@@ -1019,6 +1042,7 @@ def _compare(args) -> int:
     contrasts = _contrasts(args.contrast)
     differ_in = tuple(w.strip() for w in args.differ_in.split(",") if w.strip()) if args.differ_in else ()
     options = {"contrasts": contrasts, "final": args.final, "differ_in": differ_in, "runs": args.runs}
+    options["force"] = args.force
     result = compare_runs(args.run_a, args.run_b, agents, **options)
     seeds = "final seeds" if args.final else "benchmark seeds"
     over = f"the first {args.runs} run(s) of each learner" if args.runs else "runs"

@@ -105,6 +105,7 @@ def compare_runs(
     final: bool = False,
     differ_in: tuple[str, ...] = (),
     runs: int | None = None,
+    force: bool = False,
 ) -> dict:
     """Agents of two run directories paired over their common seeds, over their training runs.
 
@@ -122,11 +123,15 @@ def compare_runs(
     "agents": [...], "contrasts": [...], "summaries": {"a": {...}, "b": {...}}} (an agents row
     names its entry as "agent" and its two sides as "agent_a" and "agent_b"; summaries:
     summarise_runs of each agent compared, for the figure; numerics: numerics_differences, the
-    agents whose runs trained under different numerics)."""
+    agents whose runs trained under different numerics). `force`: a folder judge_folder doubts
+    is read as it assumes (a side without its config.yaml is not checked for its plant and
+    seeds), each assumption said on stderr."""
     study = FINAL if final else BENCHMARK
     # The judgement the report makes of each folder: whole, with its config, and its rows those
     # of its agents' fingerprints.
-    judged = [judge_folder(run) for run in (run_a, run_b)]
+    judged = [judge_folder(run, force=force) for run in (run_a, run_b)]
+    for judgement in judged:
+        judgement.say_assumptions()
     check_comparable(run_a, run_b, final=final, differ_in=differ_in)
     by_a, by_b = (
         _benchmarked(run, study, final, j.fingerprints) for run, j in zip((run_a, run_b), judged, strict=True)

@@ -1,26 +1,34 @@
 """One judgement of a folder: whether a results folder or a run directory is whole, and which
 config and fingerprints it stands for, for every command that reads one (report, compare,
-export, `run --from`), so that they cannot disagree.
+export, `run --from`, and the benchmark of a models directory: judge_models), so that they
+cannot disagree.
 
 A folder may come from another machine: its records are read as data and checked before
 anything is written (a damaged record is one line naming the file and what to do, exit 2,
 never a traceback after the figures are drawn), no file of it is a link or a special file
 (orchestrator.run_storage refuses them), a results folder holds its config.yaml, every
 fingerprint its export.json names is of rows it holds, and no two run folders claim one
-(learner, run) (workloads.evaluation.benchmark.find_learners).
+(learner, run) (workloads.evaluation.benchmark.find_learners). Of these, a missing config.yaml,
+a fingerprint no row carries and two folders claiming one run may be accepted knowingly
+(--force): the reader then says, one line each, what it assumed about which file.
 """
 
 from __future__ import annotations
 
 import io
 import json
+from dataclasses import dataclass
+from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
+from envs.settings import InputError
 from orchestrator.errors import UserError
 from orchestrator.run_dir import RunDir
+from workloads.artifacts import learner_of
+from workloads.evaluation.benchmark import AgentSpec, find_learners
 from workloads.folder_files import ForeignFileError
 from workloads.run_layout import (
     AGENT_FILE,
@@ -33,6 +41,7 @@ from workloads.run_layout import (
     METRICS_FILE,
     MODELS_DIR,
     RESTORED_FILE,
+    run_folders,
 )
 
 JSON_RECORDS = (AGENT_FILE, METRICS_FILE, DEMONSTRATIONS_FILE, RESTORED_FILE)
@@ -90,9 +99,8 @@ def _read_run_config(place: RunDir, relative: str) -> None:
 
 def check_records(place: RunDir) -> None:
     """UserError naming the first damaged record of a results folder or run directory (its
-    export.json, demos.json, demo_episodes.parquet, each run's agent.json, metrics.json,
-    demonstrations.json, restored.json, config.yaml and learning curve), or its first file that
-    is a link or a special file; nothing when all are whole."""
+    export.json, demos.json, demo_episodes.parquet, and its runs' records: check_run_records),
+    or its first file that is a link or a special file; nothing when all are whole."""
     try:
         record = read_record(place, EXPORT_FILE)
         if record is not None and not isinstance(record.get("fingerprints", []), list):
@@ -100,43 +108,112 @@ def check_records(place: RunDir) -> None:
         read_record(place, DEMO_SUMMARY_FILE)
         if record is not None:
             read_parquet(place, DEMO_EPISODES_FILE)
-        for relative in place.files(MODELS_DIR) if place.exists(MODELS_DIR) else []:
+    except ForeignFileError as error:
+        raise UserError(str(error)) from None
+    if place.exists(MODELS_DIR):
+        check_run_records(place.models)
+
+
+def check_run_records(models: RunDir) -> None:
+    """UserError naming the first damaged record of the training runs below a models directory
+    (each run's agent.json, metrics.json, demonstrations.json, restored.json, config.yaml and
+    learning curve), or its first file that is a link or a special file."""
+    try:
+        for relative in models.files():
             name = relative.rsplit("/", 1)[-1]
-            within = f"{MODELS_DIR}/{relative}"
             if name in JSON_RECORDS:
-                read_record(place, within)
+                read_record(models, relative)
             elif name == CONFIG_FILE:
-                _read_run_config(place, within)
+                _read_run_config(models, relative)
             elif name == LEARNING_CURVE_FILE:
-                read_parquet(place, within)
+                read_parquet(models, relative)
     except ForeignFileError as error:
         raise UserError(str(error)) from None
 
 
-def check_fingerprints(place: RunDir, fingerprints: dict[tuple, str], rows: pa.Table | None) -> None:
-    """UserError when a results folder's export.json names a fingerprint of a learner's run that
-    none of its rows carries: the folder's record and its rows disagree, so the report would
-    leave the run out where compare kept it."""
-    carried = set()
+def judge_models(models: RunDir, local: Path, runs: int | None = None, *, force: bool = False) -> JudgedModels:
+    """The training runs of a models directory (`local`, this node's copy of `models`) that its
+    readers (the benchmark, the report, --from) use: its records whole (check_run_records) and
+    no two folders claiming one (learner, run), which is refused unless `force`, when the folder
+    the layout names for the run is read and the other left out (said in `assumptions`)."""
+    check_run_records(models)
+    assumed: list[str] | None = [] if force else None
+    try:
+        learners = find_learners(local, runs, assumed=assumed) if local.is_dir() else []
+    except InputError as error:
+        raise UserError(str(error)) from None
+    kept = {Path(spec.run_dir) for spec in learners}
+    left_out = tuple(
+        folder.path.relative_to(local).as_posix()
+        for folder in (run_folders(local) if assumed else [])
+        if folder.path not in kept and learner_of(folder.path) is not None and (runs is None or folder.run < runs)
+    )
+    return JudgedModels(learners, tuple(assumed or ()), left_out)
+
+
+@dataclass(frozen=True)
+class JudgedModels:
+    """What judge_models found a models directory holds."""
+
+    learners: list[AgentSpec]
+    """Every training run to read, one per (learner, run)."""
+    assumptions: tuple[str, ...] = ()
+    """What --force made it assume, one line each (empty without --force)."""
+    left_out: tuple[str, ...] = ()
+    """The run folders --force left out (a second claim of a run), relative to the models directory."""
+
+
+def check_fingerprints(
+    place: RunDir, fingerprints: dict[tuple, str], rows: pa.Table | None, assumed: list[str] | None = None
+) -> dict[tuple, str]:
+    """The fingerprints of a results folder's runs that its readers use: those its export.json
+    names. UserError when it names a fingerprint of a learner's run that none of its rows
+    carries (the folder's record and its rows disagree, so the report would leave the run out
+    where compare kept it), unless `assumed` is a list (--force): then the run's rows are taken
+    for its own when they carry one fingerprint, else the run is left out, and a line saying so
+    is appended to `assumed`."""
+    carried: dict[tuple, set[str]] = {}
     if rows is not None:
         columns = (rows[c].to_pylist() for c in ("agent", "run", "agent_fingerprint"))
-        carried = {(agent, run, fingerprint) for agent, run, fingerprint in zip(*columns, strict=True)}
+        for agent, run, fingerprint in zip(*columns, strict=True):
+            carried.setdefault((agent, run), set()).add(fingerprint)
+    used = dict(fingerprints)
     for (agent, run), fingerprint in sorted(fingerprints.items(), key=lambda kv: (kv[0][0], kv[0][1] or -1)):
-        if run is not None and (agent, run, fingerprint) not in carried:
-            raise damaged(
-                place,
-                EXPORT_FILE,
-                f"names fingerprint {fingerprint!r} for {agent} run {run}, which no benchmark row of the folder has",
+        if run is None or fingerprint in carried.get((agent, run), ()):
+            continue
+        what = f"names fingerprint {fingerprint!r} for {agent} run {run}, which no benchmark row of the folder has"
+        if assumed is None:
+            raise UserError(
+                f"{place.located(EXPORT_FILE)}: {what}; the folder is damaged: restore the file (export the study "
+                "again), or pass --force to read the run's rows as its own"
             )
+        theirs = sorted(carried.get((agent, run), ()))
+        if len(theirs) == 1:
+            used[(agent, run)] = theirs[0]
+            assumed.append(
+                f"{place.located(EXPORT_FILE)}: {what}; assumed its rows (fingerprint {theirs[0]!r}) are its own"
+            )
+        else:
+            del used[(agent, run)]
+            found = f"{len(theirs)} fingerprints" if theirs else "none"
+            assumed.append(f"{place.located(EXPORT_FILE)}: {what} ({found}); left {agent} run {run} out")
+    return used
 
 
-def require_config(place: RunDir):
-    """The folder's config (its config.yaml); UserError when it has none: what it was made
-    with decides whether two folders compare and how its rows are read."""
+def require_config(place: RunDir, assumed: list[str] | None = None):
+    """The folder's config (its config.yaml); UserError when it has none, since what it was made
+    with decides whether two folders compare and how its rows are read, unless `assumed` is a
+    list (--force): then None, and a line saying what is assumed is appended to it."""
     config = place.config()
-    if config is None:
+    if config is not None:
+        return config
+    if assumed is None:
         raise UserError(
             f"{place.located(CONFIG_FILE)}: missing; a results folder or run directory holds the config it was "
-            "made with: export the study again, or pass --config to evodemo report"
+            "made with: export the study again, pass --config to evodemo report, or pass --force to read it without"
         )
-    return config
+    assumed.append(
+        f"{place.located(CONFIG_FILE)}: missing; assumed the folder was made with the plant, horizon and seeds of "
+        "the study it is read with, which are not checked"
+    )
+    return None

@@ -39,11 +39,14 @@ def run_stages(
     use_ray: bool = True,
     progress: bool = True,
     restore_from: str | Path | None = None,
+    force: bool = False,
 ) -> dict:
     """Run every stage into the run directory; each stage skips the work already there. The
     learners and their runs are config.run_plan(runs); `final` also benchmarks the final seeds.
     `restore_from`, a results folder of this study, gives its runs and rows to the run directory
-    once its demonstrations are made (results_export.restore_runs): only the others train."""
+    once its demonstrations are made (results_export.restore_runs): only the others train.
+    `force`: a folder judge_folder doubts (the results folder, the run directory's runs) is read
+    as it assumes, each assumption said on stderr."""
     started = time.perf_counter()
     plan = config.run_plan(runs)
     if runs is not None:
@@ -53,7 +56,7 @@ def run_stages(
     check_trainable(config, plan)
     if restore_from is not None:
         refuse_overlap(out or f"runs/{config.name}", "--out", restore_from, "--from")
-        check_restorable(restore_from, config)
+        check_restorable(restore_from, config, force=force).say_assumptions()
     run_dir = RunDir.at(out or f"runs/{config.name}")
     # Its stages' directories too, so that no train or benchmark into them starts meanwhile.
     with hold_lease(run_dir, run_dir.models, run_dir.benchmark, command="evodemo run"):
@@ -68,6 +71,7 @@ def run_stages(
             use_ray=use_ray,
             progress=progress,
             restore_from=restore_from,
+            force=force,
         )
 
 
@@ -83,6 +87,7 @@ def _run_stages(
     use_ray: bool,
     progress: bool,
     restore_from: str | Path | None,
+    force: bool = False,
 ) -> dict:
     """The stages of run_stages into `run_dir`, whose leases the caller holds."""
     plain = config.to_dict()
@@ -101,7 +106,7 @@ def _run_stages(
         store = DemoStore(run_dir.demos.text, create=True)
         demos = generate(config, store, use_ray=use_ray, progress=progress)
         timings["demonstrations_s"] = time.perf_counter() - t
-        restored = restore_runs(restore_from, run_dir, config) if restore_from is not None else None
+        restored = restore_runs(restore_from, run_dir, config, force=force) if restore_from is not None else None
         if restored is not None:
             print(
                 f"restored {len(restored.runs)} runs and {restored.rows} result rows from {restored.source} "
@@ -123,11 +128,10 @@ def _run_stages(
         # Every run the plan asked for; a directory holding more (an earlier, larger plan) is
         # benchmarked only up to train.runs when the plan is the default one.
         limit = None if config.learners else config.train.runs
-        bench = run_benchmark(config, run_dir.models, run_dir.benchmark, runs=limit, use_ray=use_ray, progress=progress)
+        options = {"runs": limit, "use_ray": use_ray, "progress": progress, "force": force}
+        bench = run_benchmark(config, run_dir.models, run_dir.benchmark, **options)
         if final:
-            final_bench = run_benchmark(
-                config, run_dir.models, run_dir.benchmark, runs=limit, final=True, use_ray=use_ray, progress=progress
-            )
+            final_bench = run_benchmark(config, run_dir.models, run_dir.benchmark, final=True, **options)
             bench = replace(
                 bench,
                 rows_written=bench.rows_written + final_bench.rows_written,
@@ -137,7 +141,7 @@ def _run_stages(
         timings["benchmark_s"] = time.perf_counter() - t
     _stage(4, "report")
     t = time.perf_counter()
-    report = build_report(run_dir, config)
+    report = build_report(run_dir, config, force=force)
     timings["report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - started
     return {

@@ -20,7 +20,7 @@ from orchestrator.comparison import score_matrices
 from orchestrator.config import BenchmarkSettings, ExperimentConfig
 from orchestrator.errors import UserError
 from orchestrator.report_blocks import Report
-from orchestrator.results_export import demonstration_episodes, judge_folder
+from orchestrator.results_export import Judgement, demonstration_episodes, judge_folder
 from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
 from orchestrator.store import ResultsStore
@@ -81,32 +81,30 @@ def _paired(by_agent, a: str, b: str):
     return [by_agent[a][s] for s in seeds], [by_agent[b][s] for s in seeds]
 
 
-def build_report(run_dir: str | Path, config: ExperimentConfig, *, draw_figures: bool = True) -> Path | str:
+def build_report(
+    run_dir: str | Path, config: ExperimentConfig, *, draw_figures: bool = True, force: bool = False
+) -> Path | str:
     """(Re)build report.md, report.html, summary.json and figures/ of a run directory or of a
     results folder (orchestrator.results_export: read alike, without weights); its report.md
     (a URI's credentials masked). A run directory on object storage is read there (its models
     pulled into this node's cache, its stores read in place) and the report is pushed back to it.
     draw_figures=False: a report without its figures, for its numbers (drawing them is most of the
-    time)."""
+    time). `force`: a folder judge_folder doubts is read as it assumes, each assumption said on
+    stderr."""
     place = RunDir.at(run_dir, "run directory")
     if not place.exists():
         raise UserError(f"run directory {place.shown!r} does not exist; run evodemo run --config ... --out there first")
     # Before anything is written: a damaged record is said now, not after the figures are drawn.
-    judge_folder(place, config)
+    judged = judge_folder(place, config, force=force)
+    judged.say_assumptions()
     with hold_lease(place, command="evodemo report"):
         place.drop_cached(FIGURES_DIR)  # a figure of an earlier report must not be pushed again
         place.here.mkdir(parents=True, exist_ok=True)
         if place.exists(MODELS_DIR):
             place.models.pull(exact=True)
-        _build_report(place, config, draw_figures)
+        _build_report(place, config, judged, draw_figures)
         place.push(REPORT_FILES)
     return place.located(REPORT_MARKDOWN)
-
-
-def study_fingerprints(place: RunDir, config: ExperimentConfig) -> dict[tuple, str]:
-    """{(agent, run): fingerprint} of the agents whose rows the report uses: as a results folder
-    recorded them, else of the models in this node's copy of the run directory as they are now."""
-    return judge_folder(place, config).fingerprints
 
 
 def runs_per_learner(config: ExperimentConfig) -> str:
@@ -118,9 +116,9 @@ def runs_per_learner(config: ExperimentConfig) -> str:
     return ", ".join(f"{runs} ({', '.join(names)})" for runs, names in sorted(by_count.items(), reverse=True))
 
 
-def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = True) -> Path:
+def _build_report(place: RunDir, config: ExperimentConfig, judged: Judgement, draw_figures: bool = True) -> Path:
     """The report of a run directory (or results folder), built in this node's copy of it, its
-    models there already."""
+    models there already, of what judge_folder found it holds (`judged`)."""
     run_dir = place.here
     check_plain(run_dir / FIGURES_DIR, run_dir)  # a figures/ link would send the figures elsewhere
     (run_dir / FIGURES_DIR).mkdir(exist_ok=True)
@@ -137,7 +135,7 @@ def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = 
     results_location = place.results_location()
     results = ResultsStore(str(results_location)) if results_location is not None else None
     # Only rows of the agents as they are now: an older model's rows are never mixed in.
-    fingerprints = study_fingerprints(place, config)
+    fingerprints = judged.fingerprints
     short = latest_results(results, SHORT_HORIZON, fingerprints) if results else None
     if short is not None:
         _short_horizon_section(report, config, short, summary)
@@ -147,7 +145,7 @@ def _build_report(place: RunDir, config: ExperimentConfig, draw_figures: bool = 
     final = latest_results(results, FINAL, fingerprints) if results else None
     if final is not None:
         _final_section(report, config, final, summary)
-    _learning_curves_section(report, run_dir, config, summary, results)
+    _learning_curves_section(report, run_dir, config, summary, results, judged.models.left_out)
 
     # Each whole under a temporary name and renamed: a link in a report's place is replaced.
     write_text_whole(run_dir / REPORT_MARKDOWN, report.markdown(), run_dir)
@@ -528,11 +526,14 @@ def _actions_of(table, agent: str, seed: int):
     return None
 
 
-def _curve_runs(models_dir: Path) -> dict[str, list[Path]]:
-    """learner folder -> its runs that hold a learning curve (the layout before runs too)."""
+def _curve_runs(models_dir: Path, left_out: tuple[str, ...] = ()) -> dict[str, list[Path]]:
+    """learner folder -> its runs that hold a learning curve (the layout before runs too), but
+    the run folders `left_out` (a second claim of a run, read with --force)."""
     found: dict[str, list[Path]] = {}
     for folder in run_folders(models_dir):
-        if (folder.path / LEARNING_CURVE_FILE).is_file():
+        if (folder.path / LEARNING_CURVE_FILE).is_file() and folder.path.relative_to(
+            models_dir
+        ).as_posix() not in left_out:
             found.setdefault(folder.learner_dir, []).append(folder.path)
     return found
 
@@ -548,9 +549,14 @@ def rule_based_eval_return(results: ResultsStore | None, config: ExperimentConfi
 
 
 def _learning_curves_section(
-    report: Report, run_dir: Path, config: ExperimentConfig, summary: dict, results: ResultsStore | None
+    report: Report,
+    run_dir: Path,
+    config: ExperimentConfig,
+    summary: dict,
+    results: ResultsStore | None,
+    left_out: tuple[str, ...] = (),
 ) -> None:
-    runs_of = _curve_runs(run_dir / MODELS_DIR)
+    runs_of = _curve_runs(run_dir / MODELS_DIR, left_out)
     if not runs_of:
         return
     bench = config.benchmark

@@ -28,8 +28,9 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -52,9 +53,11 @@ from orchestrator.benchmark_runs import (
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError, output_directory
 from orchestrator.folder_judgement import (
+    JudgedModels,
     check_fingerprints,
     check_records,
     damaged,
+    judge_models,
     read_parquet,
     read_record,
     require_config,
@@ -63,7 +66,6 @@ from orchestrator.run_dir import RunDir, refuse_overlap
 from orchestrator.run_storage import LocalDir
 from orchestrator.store import DemoStore, ResultsStore, StoreError
 from workloads.artifacts import write_json
-from workloads.evaluation.benchmark import find_learners
 from workloads.folder_files import write_whole
 from workloads.run_layout import (
     BENCHMARK_DIR,
@@ -153,31 +155,39 @@ def exported(place: RunDir | str | Path) -> Exported | None:
     return Exported(fingerprints, read_record(place, DEMO_SUMMARY_FILE), str(record.get("source", place.name)))
 
 
-def judge_folder(location: RunDir | str | Path, config: ExperimentConfig | None = None) -> Judgement:
+def judge_folder(
+    location: RunDir | str | Path, config: ExperimentConfig | None = None, *, force: bool = False
+) -> Judgement:
     """The one judgement of a results folder or run directory that report, compare, export and
     `run --from` read (orchestrator.folder_judgement): UserError naming the file when a record
     is damaged, a file is a link or a special file, it has no config.yaml (unless `config` is
-    given) though it is a results folder, or its export.json names a fingerprint no row
-    carries; else its config and the fingerprints of the agents whose rows it stands for (both
-    None for a run directory without a config, of `evodemo benchmark --out` alone)."""
+    given) though it is a results folder, its export.json names a fingerprint no row carries,
+    or two of its run folders claim one (learner, run); else its config and the fingerprints of
+    the agents whose rows it stands for (both None for a run directory without a config, of
+    `evodemo benchmark --out` alone). With `force`, the last three are accepted and what was
+    assumed instead is in the judgement's `assumptions`, one line each."""
     place = RunDir.named(location)
     if not place.exists():
         return Judgement(place, config, None, None)  # nothing to judge: each reader says what it misses
     refuse_tuning_folder(place)
     check_records(place)
+    assumed: list[str] | None = [] if force else None
     record = exported(place)
-    config = config or (require_config(place) if record is not None else place.config())
+    local = place.models.pull(exact=True) if place.exists(MODELS_DIR) else place.here / MODELS_DIR
+    models = judge_models(place.models, local, force=force)
+    assumed = None if assumed is None else [*assumed, *models.assumptions]
+    config = config or (require_config(place, assumed) if record is not None else place.config())
+    if record is not None:
+        results = place.results_location()
+        rows = read_results(ResultsStore(results)) if results else None
+        fingerprints = check_fingerprints(place, record.fingerprints, rows, assumed)
+        record = replace(record, fingerprints=fingerprints)
+        return Judgement(place, config, fingerprints, record, models, tuple(assumed or ()))
     if config is None:
         # A run directory of `evodemo benchmark --out` alone: its rows are all it holds.
-        return Judgement(place, None, None, None)
-    results = place.results_location()
-    if record is not None:
-        check_fingerprints(place, record.fingerprints, read_results(ResultsStore(results)) if results else None)
-        if (place.here / MODELS_DIR).is_dir():
-            find_learners(place.here / MODELS_DIR)  # two folders claiming one (learner, run) are refused
-        return Judgement(place, config, record.fingerprints, record)
-    models = place.models.pull(exact=True) if place.exists(MODELS_DIR) else None
-    return Judgement(place, config, current_fingerprints(config, models), None)
+        return Judgement(place, None, None, None, models, tuple(assumed or ()))
+    fingerprints = current_fingerprints(config, models.learners)
+    return Judgement(place, config, fingerprints, None, models, tuple(assumed or ()))
 
 
 @dataclass(frozen=True)
@@ -189,7 +199,16 @@ class Judgement:
     fingerprints: dict[tuple, str] | None
     """{(agent, run): fingerprint} of the agents whose rows the folder's readers use (None: every row)."""
     exported: Exported | None
-    """Its export.json and demos.json, None for a run directory."""
+    """Its export.json and demos.json (the fingerprints those used), None for a run directory."""
+    models: JudgedModels = JudgedModels([])
+    """Its training runs, one per (learner, run), and the run folders left out."""
+    assumptions: tuple[str, ...] = ()
+    """What `force` made it assume, one line each."""
+
+    def say_assumptions(self) -> None:
+        """Print each assumption as one line on stderr, so that a forced read is never silent."""
+        for line in self.assumptions:
+            print(f"warning: --force: {line}", file=sys.stderr, flush=True)
 
 
 def refuse_tuning_folder(place: RunDir | str | Path) -> None:
@@ -223,10 +242,12 @@ def demonstration_episodes(place: RunDir, settings_id: str) -> tuple[dict, pa.Ta
     return store.summary(settings_id), episodes
 
 
-def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
+def export_results(run_dir: str | Path, out: str | Path, *, force: bool = False) -> ExportOutcome:
     """Write the results folder of the run directory `run_dir` (a path or a URI) into the local
     directory `out`, replacing an earlier export there; UserError when `run_dir` is no run
-    directory with a benchmark, or `out` is a URI or a directory that is not a results folder."""
+    directory with a benchmark, or `out` is a URI or a directory that is not a results folder.
+    `force`: a folder judge_folder doubts is exported as it assumes, each assumption said on
+    stderr (the export then records what was assumed: the rows' fingerprints, the runs kept)."""
     started = time.perf_counter()
     place = RunDir.named(run_dir)
     if place.exists() and place.is_file(TRIALS_FILE) and not place.is_file(CONFIG_FILE):
@@ -234,15 +255,16 @@ def export_results(run_dir: str | Path, out: str | Path) -> ExportOutcome:
     _study_config(place)
     refuse_overlap(out, "--out", run_dir, "RUN_DIR")
     # A results folder exported again keeps its own record: it holds no weights to hash.
-    judged = judge_folder(place)
+    judged = judge_folder(place, force=force)
     config, earlier, fingerprints = judged.config, judged.exported, judged.fingerprints
     target = _export_target(out)
+    judged.say_assumptions()
     staging = _staging(target)
     outcome = ExportOutcome(target)
     (staging / CONFIG_FILE).write_text(place.read_text(CONFIG_FILE))
     outcome.rows = _export_results_store(place, staging / BENCHMARK_DIR, fingerprints)
     roots = machine_roots(place, earlier)
-    _export_runs(place, staging, roots)
+    _export_runs(place, staging, roots, judged.models.left_out)
     demos = _export_demonstrations(place, config, staging, earlier, roots)
     write_json(
         staging / EXPORT_FILE,
@@ -354,15 +376,16 @@ def _export_results_store(place: RunDir, out: Path, fingerprints: dict[tuple, st
     return rows
 
 
-def _export_runs(place: RunDir, out: Path, roots: tuple[str, ...]) -> None:
+def _export_runs(place: RunDir, out: Path, roots: tuple[str, ...], left_out: tuple[str, ...] = ()) -> None:
     """Each training run's records (EXPORTED_RUN_FILES), nothing else: no weights, no
-    checkpoints; the locations its JSON records name, relative to the folder (publishable)."""
+    checkpoints, no run folder `left_out` (a second claim of a run, with --force); the
+    locations its JSON records name, relative to the folder (publishable)."""
     if not place.exists(MODELS_DIR):
         return
     for relative in place.files(MODELS_DIR):
         parts = relative.split("/")
         in_a_run = len(parts) == 2 or (len(parts) == 3 and run_number(parts[1]) is not None)
-        if in_a_run and parts[-1] in EXPORTED_RUN_FILES:
+        if in_a_run and parts[-1] in EXPORTED_RUN_FILES and "/".join(parts[:-1]) not in left_out:
             target = out / MODELS_DIR / relative
             target.parent.mkdir(parents=True, exist_ok=True)
             write_whole(target, publishable_bytes(parts[-1], place.models.read_bytes(relative), roots))
@@ -510,16 +533,17 @@ class RestoreOutcome:
     """Runs of the folder that no benchmark row is of: they train again."""
 
 
-def check_restorable(results: str | Path, config: ExperimentConfig) -> Exported:
-    """The record of the results folder `results` when `config` is its study (up to PLAN);
-    UserError otherwise, naming what differs."""
+def check_restorable(results: str | Path, config: ExperimentConfig, *, force: bool = False) -> Judgement:
+    """The judgement of the results folder `results` (judge_folder; `force` as there, a folder
+    without its config.yaml taken for one of `config`'s study) when `config` is its study (up
+    to PLAN); UserError otherwise, naming what differs."""
     place = RunDir.named(results)
     if not place.exists() or not place.is_file(EXPORT_FILE):
         raise UserError(
             f"--from {str(results)!r}: no results folder there (no {EXPORT_FILE}); give one that evodemo export wrote"
         )
-    judged = judge_folder(place)
-    record, theirs = judged.exported, judged.config
+    judged = judge_folder(place, force=force)
+    theirs = judged.config or config  # None only with force: assumed (and said) to be this study
     differences = _differences(_study_of(theirs.to_dict()), _study_of(config.to_dict()))
     if differences:
         shown = "; ".join(differences[:4]) + (f"; and {len(differences) - 4} more" if len(differences) > 4 else "")
@@ -527,16 +551,19 @@ def check_restorable(results: str | Path, config: ExperimentConfig) -> Exported:
             f"--from {str(results)!r}: that study differs from this config in {shown}. Go on with the study's own "
             "settings: only learners, train.runs, benchmark.ga_runs, demos.store and tune may change"
         )
-    return record
+    return judged
 
 
-def restore_runs(results: str | Path, run_dir: RunDir, config: ExperimentConfig) -> RestoreOutcome:
+def restore_runs(
+    results: str | Path, run_dir: RunDir, config: ExperimentConfig, *, force: bool = False
+) -> RestoreOutcome:
     """Put the results folder's training runs (their records, with RESTORED_FILE naming the
     fingerprint of their weights) and its result rows into `run_dir`, whose demonstration
     store is made already: runs it has finished and rows it holds are left as they are.
-    UserError when the folder's study is not `config`'s (check_restorable) or its
-    demonstrations are not the ones made here."""
-    record = check_restorable(results, config)
+    UserError when the folder's study is not `config`'s (check_restorable; `force` as there) or
+    its demonstrations are not the ones made here."""
+    judged = check_restorable(results, config, force=force)
+    record = judged.exported
     place = RunDir.named(results)
     _check_same_demonstrations(record, run_dir, config, results)
     outcome = RestoreOutcome(place.shown)
@@ -553,7 +580,7 @@ def restore_runs(results: str | Path, run_dir: RunDir, config: ExperimentConfig)
             target.append(RESULTS_TABLE, table)
         outcome.rows = table.num_rows
     models = place.here / MODELS_DIR
-    for spec in find_learners(models) if models.is_dir() else []:
+    for spec in judged.models.learners:
         key = run_key(spec.name, spec.run)
         relative = Path(spec.run_dir).relative_to(models).as_posix()
         if run_dir.models.is_file(f"{relative}/{METRICS_FILE}"):

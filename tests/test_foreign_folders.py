@@ -218,18 +218,98 @@ def test_a_fingerprint_no_row_carries_is_refused_by_every_reader(command, folder
         "export": ["export", folder, "--out", tmp_path / "G"],
         "run": ["run", "--config", REPO / "configs/quick.yaml", "--from", folder, "--out", tmp_path / "R", "--no-ray"],
     }[command]
-    _refused(argv, "names fingerprint '11b365b5464e2a74' for dqn run 0", capsys)
+    err = _refused(argv, "names fingerprint '11b365b5464e2a74' for dqn run 0", capsys)
+    assert "--force" in err
     assert not (tmp_path / "G").exists() and not (tmp_path / "R").exists()
 
 
-def test_compare_refuses_a_folder_without_its_config(folder, capsys):
+def test_compare_refuses_a_folder_without_its_config_and_names_the_option_that_accepts_it(folder, capsys):
     (folder / "config.yaml").unlink()
-    _refused(["compare", folder, QUICK], "config.yaml: missing", capsys)
+    err = _refused(["compare", folder, QUICK], "config.yaml: missing", capsys)
+    assert "--force" in err
 
 
-def test_two_run_folders_claiming_one_learner_and_run_are_refused(folder, capsys):
+@pytest.mark.parametrize("command", ["report", "benchmark"])
+def test_two_run_folders_claiming_one_learner_and_run_are_refused_by_report_and_benchmark(
+    command, folder, tmp_path, capsys
+):
     shutil.copytree(folder / "models/dqn", folder / "models/dqn-copy")
-    _refused(["report", folder], "says learner 'dqn', run 0, as", capsys)
+    argv = {
+        "report": ["report", folder],
+        "benchmark": ["benchmark", "--config", folder / "config.yaml", "--models", folder / "models"],
+    }[command]
+    err = _refused([*argv, "--out", tmp_path / "B", "--no-ray"] if command == "benchmark" else argv, "says", capsys)
+    assert "learner 'dqn', run 0, as" in err and "--force" in err
+    assert not (tmp_path / "B").exists()
+
+
+# --force: what the judgement doubts is accepted knowingly, each assumption said in one line.
+
+
+def _assumed(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("warning: --force: ")]
+
+
+def test_with_force_a_fingerprint_no_row_carries_is_read_as_its_rows_fingerprint_by_every_reader(folder):
+    from orchestrator.results_export import check_restorable, judge_folder
+    from orchestrator.run_dir import RunDir
+
+    _change_a_fingerprint(folder)
+    forced = judge_folder(folder, force=True)
+    assert forced.fingerprints == judge_folder(QUICK).fingerprints
+    (line,) = forced.assumptions
+    assert str(folder / "export.json") in line and "assumed its rows (fingerprint '11b365b5464e2a73')" in line
+    config = RunDir.named(folder).config()
+    assert check_restorable(folder, config, force=True).exported.fingerprints == forced.fingerprints
+
+
+def test_report_with_force_reads_a_folder_whose_fingerprint_no_row_carries_and_says_what_it_assumed(folder, capsys):
+    _change_a_fingerprint(folder)
+    assert main(["report", str(folder), "--force"]) == 0
+    (line,) = _assumed(capsys.readouterr().err)
+    assert "names fingerprint '11b365b5464e2a74' for dqn run 0" in line and "assumed its rows" in line
+    (dqn,) = [row for row in json.loads((folder / "summary.json").read_text())["agents"] if row["agent"] == "dqn"]
+    assert (dqn["n_runs"], round(dqn["mean"], 2)) == (3, 14.28)  # leaving run 0 out gave 15.20
+
+
+def test_export_with_force_records_the_fingerprint_its_rows_carry(folder, tmp_path, capsys):
+    _change_a_fingerprint(folder)
+    assert main(["export", str(folder), "--out", str(tmp_path / "G"), "--force"]) == 0
+    assert len(_assumed(capsys.readouterr().err)) == 1
+    assert (
+        json.loads((tmp_path / "G/export.json").read_text())["fingerprints"]
+        == json.loads((QUICK / "export.json").read_text())["fingerprints"]
+    )
+
+
+def test_compare_with_force_reads_a_folder_without_its_config_and_says_its_plant_is_not_checked(folder, capsys):
+    (folder / "config.yaml").unlink()
+    assert main(["compare", str(folder), str(QUICK), "--agents", "dqn", "--force"]) == 0
+    out, err = capsys.readouterr()
+    (line,) = _assumed(err)
+    assert str(folder / "config.yaml") in line and "not checked" in line
+    assert re.search(r"^dqn +14\.28 +14\.28 ", out, re.MULTILINE), out
+
+
+def test_with_force_of_two_folders_claiming_one_run_the_layouts_is_read_and_the_other_left_out(folder, tmp_path):
+    from orchestrator.results_export import judge_folder
+
+    shutil.copytree(folder / RUN, folder / "models/dqn-copy/run-0")
+    forced = judge_folder(folder, force=True)
+    def runs(root: Path, judged) -> list[str]:
+        return [Path(spec.run_dir).relative_to(root).as_posix() for spec in judged.models.learners]
+
+    assert runs(folder, forced) == runs(QUICK, judge_folder(QUICK))
+    assert forced.models.left_out == ("dqn-copy/run-0",)
+    (line,) = forced.assumptions
+    assert f"assumed {folder / 'models/dqn/run-0'} is that run and left {folder / 'models/dqn-copy/run-0'} out" in line
+
+
+def test_export_with_force_leaves_out_the_second_claim_of_a_run(folder, tmp_path, capsys):
+    shutil.copytree(folder / RUN, folder / "models/dqn-copy/run-0")
+    assert main(["export", str(folder), "--out", str(tmp_path / "G"), "--force"]) == 0
+    assert len(_assumed(capsys.readouterr().err)) == 1
+    assert not (tmp_path / "G/models/dqn-copy").exists() and (tmp_path / "G/models/dqn/run-0/metrics.json").is_file()
 
 
 # Damage is named: one line naming the file, before anything is written.
@@ -283,6 +363,22 @@ def test_a_damaged_record_is_one_line_naming_it_before_the_report_writes_anythin
     assert _contents(folder) == before
 
 
+def test_a_damaged_run_record_is_one_line_naming_it_before_the_benchmark_writes_anything(folder, tmp_path, capsys):
+    (folder / RUN / "metrics.json").write_text("{not json")
+    argv = ["benchmark", "--config", folder / "config.yaml", "--models", folder / "models", "--out", tmp_path / "B"]
+    _refused([*argv, "--seeds", "1-2", "--no-ray"], "metrics.json: not JSON", capsys)
+    assert not (tmp_path / "B").exists()
+
+
+def test_a_damaged_model_is_one_line_naming_it_before_the_benchmark_writes_anything(tmp_path, capsys):
+    run_dir = _sb3_run(tmp_path / "models")
+    _truncate(run_dir / SB3_MODEL_FILE)
+    argv = ["benchmark", "--config", REPO / "configs/quick.yaml", "--models", tmp_path / "models"]
+    err = _refused([*argv, "--out", tmp_path / "B", "--seeds", "1-2", "--no-ray"], "model.zip: damaged", capsys)
+    assert str(run_dir / SB3_MODEL_FILE) in err and "retrain it" in err
+    assert not (tmp_path / "B").exists()
+
+
 def test_an_artifact_that_is_a_fifo_is_refused_by_the_benchmark_not_waited_on(tmp_path):
     run_dir = tmp_path / "dqn"
     run_dir.mkdir()
@@ -321,7 +417,7 @@ def _sb3_run(root: Path, learner: str = "dqn") -> Path:
     import stable_baselines3
 
     run_dir = root / learner
-    run_dir.mkdir()
+    run_dir.mkdir(parents=True)
     model = stable_baselines3.DQN("MlpPolicy", envs.SortingPlantEnv(), buffer_size=100, device="cpu")
     model.save(run_dir / SB3_MODEL_FILE)
     write_agent_metadata(run_dir, learner, envs.SortingPlantEnv(), SB3_MODEL_FILE, PlantParams(), {"algorithm": "DQN"})

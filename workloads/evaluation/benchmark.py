@@ -64,10 +64,13 @@ def generator_seed(spec: AgentSpec, ga_seed: int, random_seed: int) -> int:
     return ga_seed + (spec.run or 0) if spec.name == "ga" else random_seed
 
 
-def find_learners(models_dir: Path, runs: int | None = None) -> list[AgentSpec]:
+def find_learners(models_dir: Path, runs: int | None = None, *, assumed: list[str] | None = None) -> list[AgentSpec]:
     """Trained learners in a directory of learners: MODELS/<learner>/run-<k>/ (each with
     agent.json), and MODELS/<learner>/ itself as run 0 when it holds agent.json (the layout
-    before runs); only runs below `runs` when it is given."""
+    before runs); only runs below `runs` when it is given. Two folders claiming one (learner,
+    run) are refused (InputError naming both), unless `assumed` is a list: then the folder the
+    layout names for that run is kept (else the first found), the other left out, and a line
+    saying so is appended to `assumed`."""
     specs, claimed = [], {}
     for folder in run_folders(models_dir):
         learner = learner_of(folder.path)
@@ -77,10 +80,21 @@ def find_learners(models_dir: Path, runs: int | None = None) -> list[AgentSpec]:
         # played for both, its rows doubled or the other's lost.
         other = claimed.setdefault((learner, folder.run), folder.path)
         if other != folder.path:
-            raise InputError(
-                f"{folder.path / AGENT_FILE}: says learner {learner!r}, run {folder.run}, as {other / AGENT_FILE} "
-                f"does; a run's agent.json names the learner of its folder: remove or fix one of them"
+            if assumed is None:
+                raise InputError(
+                    f"{folder.path / AGENT_FILE}: says learner {learner!r}, run {folder.run}, as {other / AGENT_FILE} "
+                    "does; a run's agent.json names the learner of its folder: remove or fix one of them "
+                    "(or pass --force to read the folder the layout names for it and leave the other out)"
+                )
+            kept, left = (folder.path, other) if folder.learner_dir == learner else (other, folder.path)
+            claimed[(learner, folder.run)] = kept
+            specs = [s for s in specs if Path(s.run_dir) != left]
+            assumed.append(
+                f"{left / AGENT_FILE}: says learner {learner!r}, run {folder.run}, as {kept / AGENT_FILE} does; "
+                f"assumed {kept} is that run and left {left} out"
             )
+            if kept == other:
+                continue
         if runs is None or folder.run < runs:
             specs.append(AgentSpec(learner, str(folder.path), folder.run))
     return specs
