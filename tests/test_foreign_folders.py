@@ -296,6 +296,7 @@ def test_with_force_of_two_folders_claiming_one_run_the_layouts_is_read_and_the_
 
     shutil.copytree(folder / RUN, folder / "models/dqn-copy/run-0")
     forced = judge_folder(folder, force=True)
+
     def runs(root: Path, judged) -> list[str]:
         return [Path(spec.run_dir).relative_to(root).as_posix() for spec in judged.models.learners]
 
