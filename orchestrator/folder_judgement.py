@@ -141,7 +141,7 @@ def judge_models(models: RunDir, local: Path, runs: int | None = None, *, force:
     try:
         learners = find_learners(local, runs, assumed=assumed) if local.is_dir() else []
     except InputError as error:
-        raise UserError(str(error)) from None
+        raise UserError(f"{error}, or pass --force to read the folder the layout names for that run") from None
     kept = {Path(spec.run_dir) for spec in learners}
     left_out = tuple(
         folder.path.relative_to(local).as_posix()

@@ -171,11 +171,10 @@ def judge_folder(
         return Judgement(place, config, None, None)  # nothing to judge: each reader says what it misses
     refuse_tuning_folder(place)
     check_records(place)
-    assumed: list[str] | None = [] if force else None
     record = exported(place)
     local = place.models.pull(exact=True) if place.exists(MODELS_DIR) else place.here / MODELS_DIR
     models = judge_models(place.models, local, force=force)
-    assumed = None if assumed is None else [*assumed, *models.assumptions]
+    assumed = [*models.assumptions] if force else None  # what force makes it assume, one line each
     config = config or (require_config(place, assumed) if record is not None else place.config())
     if record is not None:
         results = place.results_location()

@@ -83,8 +83,7 @@ def find_learners(models_dir: Path, runs: int | None = None, *, assumed: list[st
             if assumed is None:
                 raise InputError(
                     f"{folder.path / AGENT_FILE}: says learner {learner!r}, run {folder.run}, as {other / AGENT_FILE} "
-                    "does; a run's agent.json names the learner of its folder: remove or fix one of them "
-                    "(or pass --force to read the folder the layout names for it and leave the other out)"
+                    "does; a run's agent.json names the learner of its folder: remove or fix one of them"
                 )
             kept, left = (folder.path, other) if folder.learner_dir == learner else (other, folder.path)
             claimed[(learner, folder.run)] = kept
