@@ -380,6 +380,21 @@ def test_a_damaged_model_is_one_line_naming_it_before_the_benchmark_writes_anyth
     assert not (tmp_path / "B").exists()
 
 
+def test_benchmark_with_force_plays_the_run_the_layout_names_once_when_two_folders_claim_it(tmp_path, capsys):
+    from orchestrator.benchmark_runs import read_results
+    from orchestrator.store import ResultsStore
+
+    run_dir = _sb3_run(tmp_path / "models/dqn", "run-0")
+    shutil.copytree(run_dir, tmp_path / "models/dqn-copy/run-0")
+    argv = ["benchmark", "--config", REPO / "configs/quick.yaml", "--models", tmp_path / "models"]
+    assert main([str(a) for a in [*argv, "--out", tmp_path / "B", "--seeds", "1-2", "--no-ray", "--force"]]) == 0
+    (line,) = _assumed(capsys.readouterr().err)
+    assert f"assumed {run_dir} is that run and left {tmp_path / 'models/dqn-copy/run-0'} out" in line
+    rows = read_results(ResultsStore(str(tmp_path / "B")))
+    played = [(a, r, s) for a, r, s in zip(*(rows[c].to_pylist() for c in ("agent", "run", "seed")), strict=True)]
+    assert sorted(row for row in played if row[0] == "dqn") == [("dqn", 0, 1), ("dqn", 0, 2)]
+
+
 def test_an_artifact_that_is_a_fifo_is_refused_by_the_benchmark_not_waited_on(tmp_path):
     run_dir = tmp_path / "dqn"
     run_dir.mkdir()
@@ -413,15 +428,15 @@ def test_a_finished_run_whose_config_holds_a_yaml_tag_is_one_line_naming_it(tmp_
 # Loading runs no code.
 
 
-def _sb3_run(root: Path, learner: str = "dqn") -> Path:
-    """A run directory holding a real stable-baselines3 DQN model, untrained."""
+def _sb3_run(root: Path, folder: str = "dqn") -> Path:
+    """A run directory `root/folder` holding a real stable-baselines3 DQN model, untrained."""
     import stable_baselines3
 
-    run_dir = root / learner
+    run_dir = root / folder
     run_dir.mkdir(parents=True)
     model = stable_baselines3.DQN("MlpPolicy", envs.SortingPlantEnv(), buffer_size=100, device="cpu")
     model.save(run_dir / SB3_MODEL_FILE)
-    write_agent_metadata(run_dir, learner, envs.SortingPlantEnv(), SB3_MODEL_FILE, PlantParams(), {"algorithm": "DQN"})
+    write_agent_metadata(run_dir, "dqn", envs.SortingPlantEnv(), SB3_MODEL_FILE, PlantParams(), {"algorithm": "DQN"})
     return run_dir
 
 
