@@ -99,11 +99,11 @@ def measure_jax(learner: str, settings, train_seeds, eval_seeds, plant, timestep
     import numpy as np
 
     module = importlib.import_module(f"workloads.learners.jax_{learner}")
+    from workloads.learners.jax_arrays import core_returns
+
     trainer = module.make_train(settings, train_seeds, eval_seeds, timesteps, plant)
-    if learner == "dqn":
-        chunks, steps_per_chunk, options = trainer.total_rounds, trainer.env_steps_per_round, {"donate": True}
-    else:
-        chunks, steps_per_chunk, options = trainer.total_updates, trainer.env_steps_per_update, {}
+    chunks, steps_per_chunk = trainer.units, trainer.steps_per_unit
+    options = {"donate": True} if learner == "dqn" else {}
     started = time.perf_counter()
     state = jax.block_until_ready(trainer.init_state(seeds[0]))
     # A chunk of zero: its compile (the chunk's length is an argument, so this is the only one).
@@ -116,7 +116,7 @@ def measure_jax(learner: str, settings, train_seeds, eval_seeds, plant, timestep
             lambda state=state: jax.block_until_ready(trainer.train_chunk(state, chunks, **options))
         )
         actions, _ = trainer.evaluate(state.params)
-        eval_return = float(module.core_returns(eval_seeds, np.asarray(actions), plant).mean())
+        eval_return = float(core_returns(eval_seeds, np.asarray(actions), plant).mean())
         runs.append((wall, cpu, eval_return, float(metrics["episode_return_sum"] / metrics["episodes"])))
     env_steps = chunks * steps_per_chunk
     return {

@@ -48,9 +48,9 @@ def _measured(seeds: list[int], timesteps: int, train) -> dict:
     train(model, seeds, 0)
     compile_s = time.perf_counter() - started
     started = time.perf_counter()
-    train(model, seeds, model.total_updates)
+    train(model, seeds, model.units)
     seconds = time.perf_counter() - started
-    env_steps = len(seeds) * model.total_updates * model.env_steps_per_update
+    env_steps = len(seeds) * model.units * model.steps_per_unit
     return {"env_steps": env_steps, "seconds": seconds, "compile_s": compile_s}
 
 

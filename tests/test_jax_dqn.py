@@ -25,7 +25,7 @@ import torch
 
 import envs
 from workloads.demos import Transitions
-from workloads.learners import jax_dqn
+from workloads.learners import jax_arrays, jax_dqn
 from workloads.learners.sb3_settings import DQNSettings
 
 TRAIN_SEEDS = list(range(100, 140))
@@ -66,11 +66,11 @@ def terminating():
 @pytest.fixture(scope="module")
 def trained(trainer):
     """The small learner's state after its whole budget, and the chunk's metrics."""
-    return trainer.train_chunk(trainer.init_state(0), trainer.total_rounds)
+    return trainer.train_chunk(trainer.init_state(0), trainer.units)
 
 
 def arrays(state) -> dict:
-    return jax_dqn.state_arrays(state)
+    return jax_arrays.state_arrays(state)
 
 
 def assert_same_bits(a: dict, b: dict) -> None:
@@ -128,10 +128,10 @@ def rounds_one_by_one(trainer, state, n: int) -> list:
 
 def test_chunks_of_rounds_equal_one_long_training_bit_for_bit(eager):
     start = eager.init_state(7)
-    long, _ = eager.train_chunk(start, eager.total_rounds)
+    long, _ = eager.train_chunk(start, eager.units)
     state, _ = eager.train_chunk(start, 37)
     state, _ = eager.train_chunk(state, 1)
-    state, _ = eager.train_chunk(state, eager.total_rounds - 38)
+    state, _ = eager.train_chunk(state, eager.units - 38)
     assert int(state.rounds) == 100 and int(state.timesteps) == 400 and bool(state.buffer.full)
     assert_same_bits(arrays(long), arrays(state))
 
@@ -142,7 +142,7 @@ def test_a_chunk_that_donates_its_buffer_computes_the_same_bits_and_leaves_the_r
     donated, _ = eager.train_chunk(start, 30, donate=True)
     assert_same_bits(arrays(copied), arrays(donated))
     assert start.buffer.rows.is_deleted() and int(start.timesteps) == 0
-    assert_same_bits(jax_dqn.state_arrays(start.params), jax_dqn.state_arrays(eager.init_state(7).params))
+    assert_same_bits(jax_arrays.state_arrays(start.params), jax_arrays.state_arrays(eager.init_state(7).params))
 
 
 def test_chunks_across_the_start_of_learning_equal_one_long_training(trainer):
@@ -157,21 +157,21 @@ def test_a_saved_state_resumes_bit_for_bit_and_loads_without_pickle(eager, tmp_p
     start = eager.init_state(7)
     long, _ = eager.train_chunk(start, 100)
     half, _ = eager.train_chunk(start, 40)
-    jax_dqn.save_state(tmp_path / "state.npz", half)
+    jax_arrays.save_state(tmp_path / "state.npz", half)
     with np.load(tmp_path / "state.npz", allow_pickle=False) as stored:
         assert all(stored[name].dtype != object for name in stored.files)
         assert "buffer/rows" in stored.files and "target_params/2/kernel" in stored.files
-    resumed = jax_dqn.load_state(tmp_path / "state.npz", eager.init_state(0))
+    resumed = eager.load_state(tmp_path / "state.npz", eager.init_state(0))
     assert_same_bits(arrays(half), arrays(resumed))
     resumed, _ = eager.train_chunk(resumed, 60)
     assert_same_bits(arrays(long), arrays(resumed))
 
 
 def test_a_state_of_other_settings_is_refused(eager, tmp_path):
-    jax_dqn.save_state(tmp_path / "state.npz", eager.init_state(0))
+    jax_arrays.save_state(tmp_path / "state.npz", eager.init_state(0))
     larger = eager.init_state(0)._replace(buffer=jax_dqn.empty_buffer(400))
     with pytest.raises(ValueError, match=r"'buffer/rows' is float32\[300, 69\], expected float32\[400, 69\]"):
-        jax_dqn.load_state(tmp_path / "state.npz", larger)
+        eager.load_state(tmp_path / "state.npz", larger)
 
 
 def test_the_same_seed_gives_the_same_training_and_another_seed_another(eager):
@@ -284,9 +284,10 @@ def test_the_budget_and_evaluation_schedule_are_sb3s():
 
     model = sb3_dqn(buffer_size=1_000, learning_starts=0)
     model.learn(budget, callback=Record())
-    assert model.num_timesteps == jax_dqn.total_rounds(budget, 4) * 4 == 52
-    assert seen == jax_dqn.evaluation_points(budget, 4, eval_freq)
-    assert jax_dqn.total_rounds(1_000_000, 4) == 250_000
+    ours = jax_dqn.make_train({"buffer_size": 1_000, "learning_starts": 0}, TRAIN_SEEDS, EVAL_SEEDS, budget)
+    assert model.num_timesteps == ours.units * ours.steps_per_unit == 52
+    assert seen == ours.evaluation_points(eval_freq)
+    assert jax_arrays.total_units(1_000_000, 4) == 250_000
 
 
 # SB3's semantics: the network, the loss and the gradient steps.
@@ -314,8 +315,8 @@ def test_the_initial_network_is_initialised_as_torch_linear_layers_and_copied_to
             assert np.abs(values).max() > 0.9 * bound
             assert values.std() == pytest.approx(bound / np.sqrt(3), rel=0.15)
     target = jax_dqn.params_from_state_dict(theirs, (64, 64), prefix="q_net_target.q_net")
-    assert_same_bits(jax_dqn.state_arrays(target), jax_dqn.state_arrays(ours))
-    assert_same_bits(jax_dqn.state_arrays(state.target_params), jax_dqn.state_arrays(state.params))
+    assert_same_bits(jax_arrays.state_arrays(target), jax_arrays.state_arrays(ours))
+    assert_same_bits(jax_arrays.state_arrays(state.target_params), jax_arrays.state_arrays(state.params))
 
 
 def test_the_network_computes_sb3s_q_values_and_greedy_actions():
@@ -421,7 +422,7 @@ def test_gradient_steps_equal_sb3s_dqn_train_on_the_same_batch():
         np.testing.assert_allclose(np.asarray(ours_leaf), np.asarray(their_leaf), atol=2e-6, err_msg=str(path))
     # DQN.train never touches the target network.
     unchanged = jax_dqn.params_from_state_dict(model.policy.state_dict(), (64, 64), prefix="q_net_target.q_net")
-    assert_same_bits(jax_dqn.state_arrays(unchanged), jax_dqn.state_arrays(target_params))
+    assert_same_bits(jax_arrays.state_arrays(unchanged), jax_arrays.state_arrays(target_params))
 
 
 def test_the_config_reads_every_dqn_setting_and_sb3s_defaults():
@@ -550,8 +551,9 @@ def test_a_short_training_beats_the_initial_random_and_constant_policies(trainer
     assert int(state.timesteps) == 20_000 and int(state.gradient_steps) == 4_875
     before = trainer.eval_returns(trainer.init_state(0).params).mean()
     rng = np.random.default_rng(0)
-    random = np.mean([jax_dqn.core_returns(EVAL_SEEDS, rng.integers(0, 2, (len(EVAL_SEEDS), 100))) for _ in range(5)])
-    constant = max(jax_dqn.core_returns(EVAL_SEEDS, np.full((len(EVAL_SEEDS), 100), mode)).mean() for mode in (0, 1))
+    random_actions = [rng.integers(0, 2, (len(EVAL_SEEDS), 100)) for _ in range(5)]
+    random = np.mean([jax_arrays.core_returns(EVAL_SEEDS, actions) for actions in random_actions])
+    constant = max(jax_arrays.core_returns(EVAL_SEEDS, np.full((len(EVAL_SEEDS), 100), mode)).mean() for mode in (0, 1))
     after = trainer.eval_returns(state.params).mean()
     # Random sensor modes return about 5 here, six seeds of this training 12 to 19.
     assert after > max(before, random, constant) + 5, (before, random, constant, after)
@@ -564,7 +566,7 @@ def test_evaluation_equals_the_cores_replay_and_the_gymnasium_evaluation_of_the_
     params = trained[0].params
     actions = np.asarray(trainer.evaluate(params)[0])
     assert 0.1 < actions.mean() < 0.9  # a trained policy's actions follow the observations
-    np.testing.assert_allclose(trainer.eval_returns(params), jax_dqn.core_returns(EVAL_SEEDS, actions), atol=1e-9)
+    np.testing.assert_allclose(trainer.eval_returns(params), jax_arrays.core_returns(EVAL_SEEDS, actions), atol=1e-9)
     agent = jax_dqn.JaxQAgent(params)
     np.testing.assert_allclose(evaluate(agent, EVAL_SEEDS), trainer.eval_returns(params), rtol=0, atol=1e-9)
 

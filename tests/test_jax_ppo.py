@@ -18,7 +18,7 @@ import pytest
 import torch
 
 import envs
-from workloads.learners import jax_ppo
+from workloads.learners import jax_arrays, jax_ppo
 from workloads.learners.sb3_settings import PPOSettings
 
 SMALL = {"n_steps": 128, "batch_size": 32, "n_epochs": 2, "learning_rate": 1e-3}
@@ -32,7 +32,7 @@ def trainer():
 
 
 def arrays(state) -> dict:
-    return jax_ppo.state_arrays(state)
+    return jax_arrays.state_arrays(state)
 
 
 def assert_same_bits(a: dict, b: dict) -> None:
@@ -72,22 +72,22 @@ def test_a_saved_state_resumes_bit_for_bit_and_loads_without_pickle(trainer, tmp
     start = trainer.init_state(7)
     long, _ = trainer.train_chunk(start, 4)
     half, _ = trainer.train_chunk(start, 2)
-    jax_ppo.save_state(tmp_path / "state.npz", half)
+    jax_arrays.save_state(tmp_path / "state.npz", half)
     with np.load(tmp_path / "state.npz", allow_pickle=False) as stored:
         assert all(stored[name].dtype != object for name in stored.files)
-    resumed = jax_ppo.load_state(tmp_path / "state.npz", trainer.init_state(0))
+    resumed = trainer.load_state(tmp_path / "state.npz", trainer.init_state(0))
     assert_same_bits(arrays(half), arrays(resumed))
     resumed, _ = trainer.train_chunk(resumed, 2)
     assert_same_bits(arrays(long), arrays(resumed))
 
 
 def test_a_state_of_other_settings_is_refused(trainer, tmp_path):
-    jax_ppo.save_state(tmp_path / "state.npz", trainer.init_state(0))
+    jax_arrays.save_state(tmp_path / "state.npz", trainer.init_state(0))
     template = trainer.init_state(0)
     first = {"kernel": jnp.zeros((33, 64)), "bias": jnp.zeros(64)}
     wider = template._replace(params={**template.params, "pi": [first, *template.params["pi"][1:]]})
     with pytest.raises(ValueError, match=r"'params/pi/0/bias' is float32\[32\], expected float32\[64\]"):
-        jax_ppo.load_state(tmp_path / "state.npz", wider)
+        trainer.load_state(tmp_path / "state.npz", wider)
 
 
 def test_the_same_seed_gives_the_same_training_and_another_seed_another(trainer):
@@ -279,7 +279,7 @@ def test_target_kl_stops_before_the_step_that_would_exceed_it():
     far = batch._replace(old_log_probs=log_probs - 1.0)  # approx_kl = e - 2 > 1.5 * 0.01
     kept, kept_opt_state, stats, going = step(params, opt_state, far, jnp.ones(8), config)
     assert not bool(going) and float(stats["approx_kl"]) == pytest.approx(np.e - 2, rel=1e-5)
-    assert_same_bits(jax_ppo.state_arrays(kept), jax_ppo.state_arrays(params))
+    assert_same_bits(jax_arrays.state_arrays(kept), jax_arrays.state_arrays(params))
     assert int(kept_opt_state[0].count) == 0
 
 
@@ -297,9 +297,10 @@ def test_the_budget_and_evaluation_schedule_are_sb3s():
 
     model = sb3_ppo(n_steps=n_steps, batch_size=32, n_epochs=1)
     model.learn(budget, callback=Record())
-    assert model.num_timesteps == jax_ppo.total_updates(budget, n_steps) * n_steps == 256
-    assert seen == jax_ppo.evaluation_points(budget, n_steps, eval_freq)
-    assert jax_ppo.total_updates(100_000, 2048) == 49
+    ours = jax_ppo.make_train({"n_steps": n_steps, "batch_size": 32}, TRAIN_SEEDS, EVAL_SEEDS, budget)
+    assert model.num_timesteps == ours.units * ours.steps_per_unit == 256
+    assert seen == ours.evaluation_points(eval_freq)
+    assert jax_arrays.total_units(100_000, 2048) == 49
 
 
 def test_config_reads_every_ppo_setting():
@@ -321,10 +322,10 @@ def test_config_reads_every_ppo_setting():
 
 def test_evaluation_returns_equal_the_cores_replay_of_the_same_actions(trainer):
     # A trained policy: its deterministic actions follow the observations (an untrained one's are constant).
-    params = trainer.train_chunk(trainer.init_state(5), trainer.total_updates)[0].params
+    params = trainer.train_chunk(trainer.init_state(5), trainer.units)[0].params
     actions = np.asarray(trainer.evaluate(params)[0])
     assert 0.1 < actions.mean() < 0.9
-    core = jax_ppo.core_returns(EVAL_SEEDS, actions)
+    core = jax_arrays.core_returns(EVAL_SEEDS, actions)
     np.testing.assert_allclose(trainer.eval_returns(params), core, rtol=0, atol=1e-9)
     # The episodes are the policy's on the core's observations: the same actions, step for step.
     for n, seed in enumerate(EVAL_SEEDS):
@@ -335,7 +336,7 @@ def test_evaluation_returns_equal_the_cores_replay_of_the_same_actions(trainer):
 def test_the_gymnasium_evaluation_of_the_agent_equals_the_compiled_one(trainer):
     from workloads.learners.keep_best import evaluate
 
-    params = trainer.train_chunk(trainer.init_state(5), trainer.total_updates)[0].params
+    params = trainer.train_chunk(trainer.init_state(5), trainer.units)[0].params
     agent = jax_ppo.JaxPolicyAgent(params)
     np.testing.assert_allclose(evaluate(agent, EVAL_SEEDS), trainer.eval_returns(params), rtol=0, atol=1e-9)
 
@@ -343,9 +344,9 @@ def test_the_gymnasium_evaluation_of_the_agent_equals_the_compiled_one(trainer):
 def test_a_short_training_beats_the_initial_policy_and_every_constant_one(trainer):
     state = trainer.init_state(0)
     before = trainer.eval_returns(state.params).mean()
-    constant = max(jax_ppo.core_returns(EVAL_SEEDS, np.full((len(EVAL_SEEDS), 100), mode)).mean() for mode in (0, 1))
-    state, metrics = trainer.train_chunk(state, trainer.total_updates)
-    assert int(state.updates) * trainer.env_steps_per_update >= 20_000
+    constant = max(jax_arrays.core_returns(EVAL_SEEDS, np.full((len(EVAL_SEEDS), 100), mode)).mean() for mode in (0, 1))
+    state, metrics = trainer.train_chunk(state, trainer.units)
+    assert int(state.updates) * trainer.steps_per_unit >= 20_000
     after = trainer.eval_returns(state.params).mean()
     assert after > max(before, constant) + 10, (before, constant, after)
 
@@ -364,7 +365,7 @@ def test_a_warm_start_from_bc_has_bcs_action_probabilities(trainer):
     np.testing.assert_allclose(np.asarray(jax_ppo.action_probabilities(params, obs)), probabilities, atol=1e-5)
     state = trainer.init_state(0, params=params)
     np.testing.assert_array_equal(
-        jax_ppo.state_arrays(state)["params/pi/0/kernel"], np.asarray(params["pi"][0]["kernel"])
+        jax_arrays.state_arrays(state)["params/pi/0/kernel"], np.asarray(params["pi"][0]["kernel"])
     )
     assert int(state.opt_state[0].count) == 0  # a fresh Adam, as ppobc's PPO has
 

@@ -193,14 +193,15 @@ def test_runs_vmapped_in_one_program_end_as_each_run_alone_to_float_rounding():
     import jax
 
     from workloads.learners import jax_ppo
+    from workloads.learners.jax_arrays import state_arrays
 
     model = jax_ppo.make_train(TINY.train.ppo, TINY.train_seeds, TINY.eval_seeds, 400, TINY.plant)
-    together, _ = model.train_chunks(model.init_states([0, 3]), model.total_updates)
+    together, _ = model.train_chunks(model.init_states([0, 3]), model.units)
     for k, seed in enumerate([0, 3]):
-        alone, _ = model.train_chunk(model.init_state(seed), model.total_updates)
+        alone, _ = model.train_chunk(model.init_state(seed), model.units)
         batched = jax.tree_util.tree_map(lambda leaf, k=k: leaf[k], together)
-        for name, value in jax_ppo.state_arrays(alone).items():
-            np.testing.assert_allclose(jax_ppo.state_arrays(batched)[name], value, rtol=0, atol=1e-5, err_msg=name)
+        for name, value in state_arrays(alone).items():
+            np.testing.assert_allclose(state_arrays(batched)[name], value, rtol=0, atol=1e-5, err_msg=name)
 
 
 def test_train_with_backend_jax_then_benchmark_reads_the_run_like_any_other(tmp_path, tiny_bc_run):

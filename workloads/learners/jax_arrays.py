@@ -1,6 +1,9 @@
 """What the compiled learners share outside their algorithms: their settings read from the
-SB3 backend's, the compiled programs of one plant and seed pools with the evaluation on the
-eval seeds, a training state (any pytree of arrays) written and read as named arrays, and an
+SB3 backend's, the budget cut into units (a PPO update, a DQN collection round) and the
+evaluation points SB3's callback sees, the gradient clip of torch, the loop that sums a
+chunk's metrics, the deterministic play on the eval seeds, the check of a torch state dict,
+a training state (any pytree of arrays) written and read as named arrays, the common base of
+the compiled programs (`CompiledLearner`, the one interface the training job drives) and an
 agent over a jitted action function.
 
 A state is saved with np.savez, one array per leaf named by its path ('params/pi/0/kernel'),
@@ -14,13 +17,19 @@ import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
+from jax import lax
 
+from envs import jax_plant
 from workloads.folder_files import save_whole
+
+CLIP_GRAD_EPS = 1e-6
+"""torch.nn.utils.clip_grad_norm_ divides max_norm by (total_norm + 1e-6)."""
 
 
 def settings_values(config_class: type, settings: Any, widths: Sequence[str]) -> dict[str, Any]:
@@ -54,13 +63,74 @@ def core_returns(eval_seeds: Sequence[int], actions: np.ndarray, plant=None) -> 
     return np.array([envs.simulate(int(s), actions[n], params=plant).returns[0] for n, s in enumerate(eval_seeds)])
 
 
+def total_units(budget: int, steps_per_unit: int) -> int:
+    """Units (PPO's rollouts and updates, DQN's collection rounds) SB3's
+    `learn(total_timesteps=budget)` runs: it collects whole units of `steps_per_unit` env steps
+    while the step counter is below the budget."""
+    return -(-int(budget) // int(steps_per_unit))
+
+
+def evaluation_points(budget: int, steps_per_unit: int, eval_freq: int) -> list[tuple[int, int]]:
+    """(env step, units done) of each evaluation SB3's callback makes: at every multiple of
+    eval_freq up to the last step collected, with the policy collecting that step, which has
+    had the learning of ceil(step / steps_per_unit) - 1 units."""
+    last_step = total_units(budget, steps_per_unit) * steps_per_unit
+    return [(step, -(-step // steps_per_unit) - 1) for step in range(eval_freq, last_step + 1, eval_freq)]
+
+
+def clip_by_global_norm_like_torch(grads, max_norm: float):
+    """torch.nn.utils.clip_grad_norm_: scale by min(1, max_norm / (norm + 1e-6))."""
+    norm = optax.global_norm(grads)
+    scale = jnp.minimum(max_norm / (norm + CLIP_GRAD_EPS), 1.0)
+    return jax.tree.map(lambda g: g * scale, grads)
+
+
+def sum_over_units(one_unit: Callable, metric_names: Sequence[str], state, n_units: jax.Array):
+    """`n_units` units from `state` (a traced count: one program for any), `one_unit(state) ->
+    (state, stats)` each: (state, the stats named `metric_names` summed over them, float32)."""
+    totals = {name: jnp.zeros((), jnp.float32) for name in metric_names}
+
+    def body(_, carry):
+        state, totals = carry
+        state, stats = one_unit(state)
+        return state, {name: totals[name] + stats[name] for name in metric_names}
+
+    return lax.fori_loop(0, n_units, body, (state, totals))
+
+
+def play_deterministic(act: Callable, horizon: int, params, env_params: jax_plant.EnvParams):
+    """(actions, rewards) (E, T) of the deterministic policy `act(params, obs)`, one episode
+    per seed of `env_params`."""
+    return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
+
+
+def state_dict_tensor(state_dict: Mapping[str, Any], key: str, network: str) -> np.ndarray:
+    """The float32 array of a torch state dict's `key` (a tensor or an array); ValueError
+    when it has none, saying it is not a `network` of this architecture."""
+    if key not in state_dict:
+        raise ValueError(f"state dict has no {key!r}; it is not {network} of this architecture")
+    value = state_dict[key]
+    return np.asarray(value.detach().cpu().numpy() if hasattr(value, "detach") else value, np.float32)
+
+
+def state_dict_array(state_dict: Mapping[str, Any], key: str, shape: tuple[int, ...], network: str) -> np.ndarray:
+    """`state_dict_tensor`, and ValueError naming the key when it has another shape than `shape`."""
+    value = state_dict_tensor(state_dict, key, network)
+    if value.shape != shape:
+        raise ValueError(f"state dict's {key!r} has shape {value.shape}, expected {shape}")
+    return value
+
+
 @dataclass(frozen=True)
 class CompiledLearner:
     """The compiled programs of one learner for one plant, seed pools and settings: `config`
     (the learner's settings), the scenarios of the training and of the eval seeds, `budget`
     env steps, and the jitted init, chunk and evaluation programs; a learner's make_train
-    builds its subclass. evaluate(params) -> (actions (E, T) int32, rewards (E, T) float32)
-    of the deterministic policy, one episode per eval seed from a reset."""
+    builds its subclass, which says what its unit of training is (`steps_per_unit`,
+    `units_done`), its agent and its networks. Every compiled learner is driven through this
+    interface alone (workloads.learners.jax_training). evaluate(params) -> (actions (E, T)
+    int32, rewards (E, T) float32) of the deterministic policy, one episode per eval seed
+    from a reset."""
 
     config: Any
     train_params: Any
@@ -71,6 +141,46 @@ class CompiledLearner:
     _chunk: Any
     _evaluate: Any
 
+    algorithm = "compiled"
+    """Its name in errors ('PPO', 'DQN')."""
+    agent_class: ClassVar[type[JaxAgent]]
+    """The agent that plays its parameters; a subclass sets it (a class attribute, not a field)."""
+
+    @property
+    def steps_per_unit(self) -> int:
+        """Env steps one unit of training collects."""
+        raise NotImplementedError
+
+    def units_done(self, state) -> int:
+        """Units a training state has done."""
+        raise NotImplementedError
+
+    def agent(self, params) -> JaxAgent:
+        """Parameters -> the agent that plays them (predict(obs, deterministic=True))."""
+        return self.agent_class(params)
+
+    def network(self) -> dict:
+        """What agent.json says of the networks, for the loader (`JaxAgent.from_file`)."""
+        raise NotImplementedError
+
+    @property
+    def units(self) -> int:
+        """Units of the whole budget (`total_units`)."""
+        return total_units(self.budget, self.steps_per_unit)
+
+    def evaluation_points(self, eval_freq: int) -> list[tuple[int, int]]:
+        """(env step, units done) of every evaluation, as SB3's evaluation callback sees them."""
+        return evaluation_points(self.budget, self.steps_per_unit, eval_freq)
+
+    def train_chunk(self, state, n_units: int) -> tuple[Any, dict]:
+        """(state, metrics) after n_units more units; metrics are sums over the chunk."""
+        return self._chunk(state, jnp.int32(n_units), self.train_params)
+
+    def train_units(self, state, n_units: int) -> tuple[Any, dict]:
+        """`train_chunk` for a training that does not use `state` again (a learner may write
+        into it in place)."""
+        return self.train_chunk(state, n_units)
+
     def evaluate(self, params) -> tuple[jax.Array, jax.Array]:
         return self._evaluate(params, self.eval_params)
 
@@ -79,6 +189,20 @@ class CompiledLearner:
         the numba core's returns of the same actions (the learners' tests replay them)."""
         _, rewards = self.evaluate(params)
         return episode_returns(np.asarray(rewards))
+
+    def save_state(self, path: Path | str, state) -> None:
+        """Write a training state (a checkpoint's) as named arrays (`save_state`)."""
+        save_state(path, state)
+
+    def load_state(self, path: Path | str, template):
+        """A training state written by `save_state`, shaped like `template` (a fresh
+        `init_state` of the same settings); ValueError naming the first array of other settings."""
+        return load_state(path, template, f"{self.algorithm} state")
+
+    def load_params(self, path: Path | str, template):
+        """Parameters written by `save_state`, shaped like `template`; ValueError naming the
+        first array of other networks."""
+        return load_state(path, template, self.agent_class.parameters)
 
 
 def _path_name(path) -> str:
@@ -133,12 +257,28 @@ class JaxAgent:
 
     name = "jax"
     label = "JAX agent"
+    network = ""
+    """What agent.json's `network` names for this agent's parameters ('actor_critic', ...)."""
+    parameters = "parameters"
+    """What its parameters are, in errors ('PPO networks', 'DQN Q-network')."""
     act: Callable = staticmethod(lambda params, obs: None)
     scores: Callable = staticmethod(lambda params, obs: None)
     """The (n, 2) values `act` takes the argmax of (Q-values, action probabilities)."""
 
     def __init__(self, params) -> None:
         self.params = params
+
+    @classmethod
+    def template(cls, meta: Mapping[str, Any]):
+        """Fresh parameters of the networks agent.json (`meta`) describes: the shapes a file
+        of them is read into."""
+        raise NotImplementedError
+
+    @classmethod
+    def from_file(cls, path: Path | str, meta: Mapping[str, Any]) -> JaxAgent:
+        """The agent of the parameters saved at `path` (`save_state`), its networks as
+        agent.json (`meta`) describes; ValueError naming the first array of other networks."""
+        return cls(load_state(path, cls.template(meta), cls.parameters))
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
         from workloads.baselines import check_observations, near_ties

@@ -21,7 +21,8 @@ rule names the place in SB3's source (`stable_baselines3/...`, version 2.2.1) th
   learning_starts is 0 (`exploration_rate`).
 - Collection and training (common/off_policy_algorithm.py `learn`, `collect_rollouts`,
   common/utils.py `should_collect_more_steps`): rounds of `train_freq` steps while the step
-  counter is below the budget, so `ceil(budget / train_freq)` rounds (`total_rounds`); after a
+  counter is below the budget, so `ceil(budget / train_freq)` rounds (`JaxDQN.units`: a round
+  is the unit of training, `jax_arrays.total_units`); after a
   round, `gradient_steps` gradient steps when `num_timesteps > learning_starts` (strictly).
 - Target network (dqn/dqn.py `_on_step`, common/utils.py `polyak_update`): after every
   step, when the call count (`_n_calls`, the step counter with one environment) is a
@@ -58,10 +59,10 @@ replay buffer's fixed-capacity arrays included), run in chunks of whole rounds:
 rounds, each a scan over its steps and one over its gradient steps), so the caller evaluates
 and checkpoints between chunks, and any cut of the same rounds into chunks gives the same
 state bit for bit; `train_chunk(state, n, donate=True)` writes into the state's replay buffer
-in place instead of copying it (a training that evaluates between chunks wants it). `save_state`
-and `load_state` write and read a state as named arrays (np.savez, loaded without pickle).
-`evaluation_points` says after how many rounds SB3's evaluation callback would have seen the
-Q-network at each multiple of eval_freq.
+in place instead of copying it (a training that evaluates between chunks wants it, and
+`train_units` does it). What every compiled learner shares (saving a state, the evaluation
+points, the gradient clip, the metric sums, the deterministic play) is
+workloads.learners.jax_arrays'; this file holds DQN.
 """
 
 from __future__ import annotations
@@ -70,7 +71,6 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -90,8 +90,7 @@ from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE  # noqa: E402
 from envs.settings import probability  # noqa: E402
 from workloads.learners import jax_arrays  # noqa: E402
-from workloads.learners.jax_arrays import CompiledLearner, JaxAgent, core_returns, save_state, state_arrays  # noqa: E402
-from workloads.learners.jax_ppo import clip_by_global_norm_like_torch  # noqa: E402
+from workloads.learners.jax_arrays import CompiledLearner, JaxAgent  # noqa: E402
 from workloads.learners.sb3_settings import DQNSettings  # noqa: E402
 
 if TYPE_CHECKING:
@@ -104,15 +103,9 @@ __all__ = [
     "JaxDQN",
     "JaxQAgent",
     "TrainState",
-    "core_returns",
-    "evaluation_points",
     "exploration_rate",
-    "load_state",
     "make_train",
     "params_from_state_dict",
-    "save_state",
-    "state_arrays",
-    "total_rounds",
 ]
 
 N_ACTIONS = 2
@@ -138,20 +131,6 @@ class DQNConfig(DQNSettings):
     @classmethod
     def from_settings(cls, settings: Any) -> DQNConfig:
         return cls(**jax_arrays.settings_values(cls, settings, ("net_arch",)))
-
-
-def total_rounds(budget: int, train_freq: int) -> int:
-    """Collection rounds SB3's `learn(total_timesteps=budget)` runs: it collects train_freq
-    steps at a time while the step counter is below the budget."""
-    return -(-int(budget) // int(train_freq))
-
-
-def evaluation_points(budget: int, train_freq: int, eval_freq: int) -> list[tuple[int, int]]:
-    """(env step, rounds done) of each evaluation SB3's callback makes: at every multiple of
-    eval_freq up to the last step collected, with the Q-network collecting that step, which
-    has had the gradient steps of ceil(step / train_freq) - 1 rounds."""
-    last_step = total_rounds(budget, train_freq) * train_freq
-    return [(step, -(-step // train_freq) - 1) for step in range(eval_freq, last_step + 1, eval_freq)]
 
 
 def last_linear_step(budget: int, fraction: float) -> int:
@@ -223,13 +202,7 @@ def params_from_state_dict(
     sizes = [OBS_SIZE, *net_arch, N_ACTIONS]
 
     def array(key: str, shape: tuple[int, ...]) -> np.ndarray:
-        if key not in state_dict:
-            raise ValueError(f"state dict has no {key!r}; it is not a DQN policy of this architecture")
-        tensor = state_dict[key]
-        value = np.asarray(tensor.detach().cpu().numpy() if hasattr(tensor, "detach") else tensor, np.float32)
-        if value.shape != shape:
-            raise ValueError(f"state dict's {key!r} has shape {value.shape}, expected {shape}")
-        return value
+        return jax_arrays.state_dict_array(state_dict, key, shape, "a DQN policy")
 
     # nn.Sequential(Linear, ReLU, Linear, ReLU, ..., Linear): the linear layers are at even indices.
     return [
@@ -410,7 +383,7 @@ def gradient_step(params: list[dict], opt_state, target_params: list[dict], batc
     (loss, q_mean), grads = jax.value_and_grad(dqn_loss, has_aux=True)(params, target_params, batch, config.gamma)
     # One flat vector: the same arithmetic as leaf by leaf, in a few compiled kernels instead of dozens.
     flat_grads, unravel = ravel_pytree(grads)
-    flat_grads = clip_by_global_norm_like_torch(flat_grads, config.max_grad_norm)
+    flat_grads = jax_arrays.clip_by_global_norm_like_torch(flat_grads, config.max_grad_norm)
     updates, opt_state = _optimizer(config).update(flat_grads, opt_state)
     return optax.apply_updates(params, unravel(updates)), opt_state, loss, q_mean
 
@@ -492,28 +465,48 @@ def round_draws(key: jax.Array, train_freq: int, gradient_steps: int, batch_size
     )
 
 
+class JaxQAgent(JaxAgent):
+    """A JAX Q-network as an agent: the greedy action."""
+
+    name = "jax_dqn"
+    label = "JAX DQN agent"
+    network = "q_network"
+    parameters = "DQN Q-network"
+    act = staticmethod(jax.jit(act))
+    scores = staticmethod(jax.jit(q_values))
+
+    @classmethod
+    def template(cls, meta: Mapping[str, Any]) -> list[dict]:
+        return init_params(jax.random.PRNGKey(0), meta["net_arch"])
+
+
 @dataclass(frozen=True)
 class JaxDQN(CompiledLearner):
-    """A compiled DQN for one plant, seed pools and settings (see `make_train`).
+    """A compiled DQN for one plant, seed pools and settings (see `make_train`); its unit of
+    training is a collection round.
 
     init_state(seed, demonstrations=None, params=None) -> TrainState; train_chunk(state,
     n_rounds, donate=False) -> (state, metrics): n_rounds rounds, each train_freq env steps
     and, past learning_starts, gradient_steps gradient steps; metrics are sums over the
     chunk (METRIC_NAMES). evaluate(params) -> (actions (E, T) int32, rewards (E, T) float32)
-    of the greedy policy, one episode per eval seed from a reset. total_rounds: the budget's
-    rounds.
+    of the greedy policy, one episode per eval seed from a reset. units: the budget's rounds.
     """
 
     config: DQNConfig
     _chunk_donating: Any
 
-    @property
-    def total_rounds(self) -> int:
-        return total_rounds(self.budget, self.config.train_freq)
+    algorithm = "DQN"
+    agent_class = JaxQAgent
 
     @property
-    def env_steps_per_round(self) -> int:
+    def steps_per_unit(self) -> int:
         return self.config.train_freq
+
+    def units_done(self, state: TrainState) -> int:
+        return int(state.rounds)
+
+    def network(self) -> dict:
+        return {"network": self.agent_class.network, "net_arch": list(self.config.net_arch)}
 
     def init_state(
         self, seed: int, demonstrations: Transitions | None = None, params: list[dict] | None = None
@@ -545,6 +538,11 @@ class JaxDQN(CompiledLearner):
             return self._chunk_donating(state.buffer, state._replace(buffer=None), n_rounds, self.train_params)
         return self._chunk(state, n_rounds, self.train_params)
 
+    def train_units(self, state: TrainState, n_rounds: int) -> tuple[TrainState, dict]:
+        """n_rounds rounds writing into `state`'s replay buffer in place: a copy per chunk would
+        cost a tenth of a second or more for a million transitions."""
+        return self.train_chunk(state, n_rounds, donate=True)
+
 
 def make_train(
     settings: Any,
@@ -556,7 +554,7 @@ def make_train(
 ) -> JaxDQN:
     """Compiled DQN (SB3 2.2's semantics) on SortingPlantJax: episodes draw their scenario
     from `train_seeds`; evaluation plays one episode on each of `eval_seeds`; `budget` env
-    steps give `total_rounds(budget, train_freq)` rounds and set the exploration schedule.
+    steps give `jax_arrays.total_units(budget, train_freq)` rounds and set the exploration schedule.
     `settings`: a DQNSettings (or any object or mapping with its field names, and optionally
     tau and max_grad_norm); its horizon_as_termination decides the episode end.
 
@@ -586,7 +584,7 @@ def make_train(
             lambda buffer, state, n_rounds, env_params: chunk(state._replace(buffer=buffer), n_rounds, env_params),
             donate_argnums=0,
         ),
-        _evaluate=jax.jit(functools.partial(play_greedy, horizon)),
+        _evaluate=jax.jit(functools.partial(jax_arrays.play_deterministic, act, horizon)),
     )
 
 
@@ -722,31 +720,6 @@ def train_rounds(
 ):
     """`n_rounds` rounds from `state` (a traced count: one program for any): (state, the
     METRIC_NAMES summed over them)."""
-    totals = {name: jnp.zeros((), jnp.float32) for name in METRIC_NAMES}
-
-    def body(_, carry):
-        state, totals = carry
-        state, stats = dqn_round(config, env, budget, state, env_params)
-        return state, {name: totals[name] + stats[name] for name in METRIC_NAMES}
-
-    return lax.fori_loop(0, n_rounds, body, (state, totals))
-
-
-def play_greedy(horizon: int, params: list[dict], env_params: jax_plant.EnvParams):
-    """(actions, rewards) (E, T) of the greedy policy, one episode per seed of `env_params`."""
-    return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
-
-
-class JaxQAgent(JaxAgent):
-    """A JAX Q-network as an agent: the greedy action."""
-
-    name = "jax_dqn"
-    label = "JAX DQN agent"
-    act = staticmethod(jax.jit(act))
-    scores = staticmethod(jax.jit(q_values))
-
-
-def load_state(path: Path | str, template: TrainState) -> TrainState:
-    """A DQN state saved by `save_state`, shaped like `template` (a fresh `init_state` of the
-    same settings); ValueError naming the first array of other settings."""
-    return jax_arrays.load_state(path, template, "DQN state")
+    return jax_arrays.sum_over_units(
+        lambda state: dqn_round(config, env, budget, state, env_params), METRIC_NAMES, state, n_rounds
+    )

@@ -25,7 +25,8 @@ as SB3's `PPO` with `MlpPolicy` does; each rule names the place in SB3's source
   n_steps is not a multiple of batch_size (`RolloutBuffer.get`); early stop on
   `target_kl` when given (checked before the step, as SB3 does).
 - Budget (common/on_policy_algorithm.py `learn`): whole rollouts while the step counter is
-  below the budget, so `ceil(budget / n_steps)` updates (`total_updates`).
+  below the budget, so `ceil(budget / n_steps)` updates (`JaxPPO.units`: an update is the
+  unit of training, `jax_arrays.total_units`).
 
 The random streams are JAX's, not torch's and numpy's: a run equals SB3's in distribution,
 not draw for draw.
@@ -34,10 +35,9 @@ Training is a pure function of an explicit state (`TrainState`, a pytree of arra
 chunks of whole updates: `train_chunk(state, n)` is one compiled program for any n (the
 updates are a loop over a traced count, the rollout, epochs and minibatches scans inside
 it), so the caller evaluates and checkpoints between chunks, and any cut of the same updates
-into chunks gives the same state bit for bit. `save_state` and
-`load_state` write and read a state as named arrays (np.savez, loaded without pickle).
-`evaluation_points` says after how many updates SB3's evaluation callback would have seen the
-policy at each multiple of eval_freq.
+into chunks gives the same state bit for bit. What every compiled learner shares (saving a
+state, the evaluation points, the gradient clip, the metric sums, the deterministic play) is
+workloads.learners.jax_arrays'; this file holds PPO.
 """
 
 from __future__ import annotations
@@ -46,10 +46,7 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, NamedTuple
-
-import numpy as np
 
 from envs import jax_runtime
 
@@ -64,14 +61,7 @@ from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE, PlantParams  # noqa: E402
 from workloads.learners import jax_arrays  # noqa: E402
-from workloads.learners.jax_arrays import (  # noqa: E402, F401
-    CompiledLearner,
-    JaxAgent,
-    core_returns,
-    episode_returns,
-    save_state,
-    state_arrays,
-)
+from workloads.learners.jax_arrays import CompiledLearner, JaxAgent  # noqa: E402
 from workloads.learners.sb3_settings import PPOSettings, is_value_key  # noqa: E402
 
 N_ACTIONS = 2
@@ -80,8 +70,6 @@ ACTION_GAIN = 0.01
 VALUE_GAIN = 1.0
 ADAM_EPS = 1e-5
 """ActorCriticPolicy's Adam epsilon (common/policies.py: optimizer_kwargs["eps"] = 1e-5)."""
-CLIP_GRAD_EPS = 1e-6
-"""torch.nn.utils.clip_grad_norm_ divides max_norm by (total_norm + 1e-6)."""
 ADVANTAGE_EPS = 1e-8
 
 
@@ -102,20 +90,6 @@ class PPOConfig(PPOSettings):
     @property
     def n_minibatches(self) -> int:
         return -(-self.n_steps // self.batch_size)
-
-
-def total_updates(budget: int, n_steps: int) -> int:
-    """Rollouts (and updates) SB3's `learn(total_timesteps=budget)` runs: it collects whole
-    rollouts while the step counter is below the budget."""
-    return -(-int(budget) // int(n_steps))
-
-
-def evaluation_points(budget: int, n_steps: int, eval_freq: int) -> list[tuple[int, int]]:
-    """(env step, updates done) of each evaluation SB3's callback makes: at every multiple of
-    eval_freq up to the last step collected, with the policy collecting that step, which has
-    had ceil(step / n_steps) - 1 updates."""
-    last_step = total_updates(budget, n_steps) * n_steps
-    return [(step, -(-step // n_steps) - 1) for step in range(eval_freq, last_step + 1, eval_freq)]
 
 
 # The networks: plain functions over a dict of arrays (kernels are (in, out), torch's weight transposed).
@@ -184,17 +158,10 @@ def params_from_state_dict(
     parameters PPO would start from) a value network of other widths than vf_arch is not
     copied and initial's is kept, as copy_bc_into_ppo does (BC never trains its own)."""
 
-    def tensor(key: str) -> np.ndarray:
-        if key not in state_dict:
-            raise ValueError(f"state dict has no {key!r}; it is not an actor-critic policy of this architecture")
-        value = state_dict[key]
-        return np.asarray(value.detach().cpu().numpy() if hasattr(value, "detach") else value, np.float32)
+    network = "an actor-critic policy"
 
     def array(key: str, shape: tuple[int, ...]) -> jax.Array:
-        value = tensor(key)
-        if value.shape != shape:
-            raise ValueError(f"state dict's {key!r} has shape {value.shape}, expected {shape}")
-        return jnp.asarray(value)
+        return jnp.asarray(jax_arrays.state_dict_array(state_dict, key, shape, network))
 
     def shapes(prefix: str, n_in: int, n_out: int) -> dict[str, tuple[int, ...]]:
         return {f"{prefix}.weight": (n_out, n_in), f"{prefix}.bias": (n_out,)}
@@ -216,7 +183,7 @@ def params_from_state_dict(
     value_shapes.update(shapes("value_net", last_vf, 1))
     value_keys = [key for key in state_dict if is_value_key(key)]
     fits = sorted(value_keys) == sorted(value_shapes) and all(
-        tensor(key).shape == shape for key, shape in value_shapes.items()
+        jax_arrays.state_dict_tensor(state_dict, key, network).shape == shape for key, shape in value_shapes.items()
     )
     if initial is not None and not fits:
         return {**params, "vf": initial["vf"], "value": initial["value"]}
@@ -299,13 +266,6 @@ METRIC_NAMES = (
 )
 
 
-def clip_by_global_norm_like_torch(grads, max_norm: float):
-    """torch.nn.utils.clip_grad_norm_: scale by min(1, max_norm / (norm + 1e-6))."""
-    norm = optax.global_norm(grads)
-    scale = jnp.minimum(max_norm / (norm + CLIP_GRAD_EPS), 1.0)
-    return jax.tree.map(lambda g: g * scale, grads)
-
-
 class Minibatch(NamedTuple):
     """What one gradient step reads (B samples): SB3's RolloutBufferSamples."""
 
@@ -366,7 +326,7 @@ def minibatch_update(params: dict, opt_state, batch: Minibatch, mask: jax.Array,
     going = jnp.bool_(True)
     if config.target_kl is not None:
         going = stats["approx_kl"] <= 1.5 * config.target_kl
-    grads = clip_by_global_norm_like_torch(grads, config.max_grad_norm)
+    grads = jax_arrays.clip_by_global_norm_like_torch(grads, config.max_grad_norm)
     updates, new_opt_state = _optimizer(config).update(grads, opt_state, params)
     new_params = optax.apply_updates(params, updates)
     params, opt_state = jax.tree.map(
@@ -375,15 +335,31 @@ def minibatch_update(params: dict, opt_state, batch: Minibatch, mask: jax.Array,
     return params, opt_state, stats, going
 
 
+class JaxPolicyAgent(JaxAgent):
+    """A JAX PPO policy as an agent: the argmax of its action probabilities."""
+
+    name = "jax_ppo"
+    label = "JAX PPO agent"
+    network = "actor_critic"
+    parameters = "PPO networks"
+    act = staticmethod(jax.jit(act))
+    scores = staticmethod(jax.jit(action_probabilities))
+
+    @classmethod
+    def template(cls, meta: Mapping[str, Any]) -> dict:
+        return init_params(jax.random.PRNGKey(0), meta["pi_arch"], meta["vf_arch"])
+
+
 @dataclass(frozen=True)
 class JaxPPO(CompiledLearner):
-    """A compiled PPO for one plant, seed pools and settings (see `make_train`).
+    """A compiled PPO for one plant, seed pools and settings (see `make_train`); its unit of
+    training is an update.
 
     init_state(seed, params=None) -> TrainState; train_chunk(state, n_updates) -> (state,
     metrics): n_updates updates, each a rollout of n_steps env steps and its n_epochs
     passes; metrics are sums over the chunk (METRIC_NAMES). evaluate(params) -> (actions
     (E, T) int32, rewards (E, T) float32) of the deterministic policy, one episode per eval
-    seed from a reset. total_updates: the budget's updates.
+    seed from a reset. units: the budget's updates.
     """
 
     config: PPOConfig
@@ -391,13 +367,19 @@ class JaxPPO(CompiledLearner):
     _init_many: Any
     _chunk_many: Any
 
-    @property
-    def total_updates(self) -> int:
-        return total_updates(self.budget, self.config.n_steps)
+    algorithm = "PPO"
+    agent_class = JaxPolicyAgent
 
     @property
-    def env_steps_per_update(self) -> int:
+    def steps_per_unit(self) -> int:
         return self.config.n_steps
+
+    def units_done(self, state: TrainState) -> int:
+        return int(state.updates)
+
+    def network(self) -> dict:
+        config = self.config
+        return {"network": self.agent_class.network, "pi_arch": list(config.pi_arch), "vf_arch": list(config.vf_arch)}
 
     def init_state(self, seed: int, params: dict | None = None) -> TrainState:
         """The state before the first update: networks from `seed` (or `params`, a warm start),
@@ -407,9 +389,6 @@ class JaxPPO(CompiledLearner):
         if params is not None:
             state = state._replace(params=params, opt_state=_optimizer(self.config).init(params))
         return state
-
-    def train_chunk(self, state: TrainState, n_updates: int) -> tuple[TrainState, dict]:
-        return self._chunk(state, jnp.int32(n_updates), self.train_params)
 
     def init_states(self, seeds: Sequence[int]) -> TrainState:
         """K runs' states stacked on a leading axis (run k from seeds[k], as `init_state`)."""
@@ -428,15 +407,6 @@ class JaxPPO(CompiledLearner):
         return self._rollout(state, self.train_params)
 
 
-class JaxPolicyAgent(JaxAgent):
-    """A JAX PPO policy as an agent: the argmax of its action probabilities."""
-
-    name = "jax_ppo"
-    label = "JAX PPO agent"
-    act = staticmethod(jax.jit(act))
-    scores = staticmethod(jax.jit(action_probabilities))
-
-
 def _optimizer(config: PPOConfig) -> optax.GradientTransformation:
     return optax.adam(config.learning_rate, b1=0.9, b2=0.999, eps=ADAM_EPS)
 
@@ -452,7 +422,7 @@ def make_train(
 ) -> JaxPPO:
     """Compiled PPO (SB3 2.2's semantics) on SortingPlantJax: episodes draw their scenario
     from `train_seeds`; evaluation plays one episode on each of `eval_seeds`; `budget` env
-    steps give `total_updates(budget, n_steps)` updates. `settings`: a PPOSettings (or any
+    steps give `jax_arrays.total_units(budget, n_steps)` updates. `settings`: a PPOSettings (or any
     object or mapping with its field names, and optionally max_grad_norm, clip_range_vf,
     normalize_advantage, target_kl).
 
@@ -473,7 +443,7 @@ def make_train(
         _init=jax.jit(init),
         _chunk=jax.jit(chunk),
         _rollout=jax.jit(functools.partial(first_rollout, config, env)),
-        _evaluate=jax.jit(functools.partial(play_deterministic, horizon)),
+        _evaluate=jax.jit(functools.partial(jax_arrays.play_deterministic, act, horizon)),
         _init_many=jax.jit(jax.vmap(init, in_axes=(0, None))),
         _chunk_many=jax.jit(jax.vmap(chunk, in_axes=(0, None, None))),
     )
@@ -594,14 +564,9 @@ def train_updates(
 ):
     """`n_updates` updates from `state` (a traced count: one program for any): (state, the
     METRIC_NAMES summed over them)."""
-    totals = {name: jnp.zeros((), jnp.float32) for name in METRIC_NAMES}
-
-    def body(_, carry):
-        state, totals = carry
-        state, stats = ppo_update(config, env, state, env_params)
-        return state, {name: totals[name] + stats[name] for name in METRIC_NAMES}
-
-    return lax.fori_loop(0, n_updates, body, (state, totals))
+    return jax_arrays.sum_over_units(
+        lambda state: ppo_update(config, env, state, env_params), METRIC_NAMES, state, n_updates
+    )
 
 
 def first_rollout(config: PPOConfig, env: SortingPlantJax, state: TrainState, env_params: jax_plant.EnvParams):
@@ -609,17 +574,3 @@ def first_rollout(config: PPOConfig, env: SortingPlantJax, state: TrainState, en
     _, rollout_key, _ = jax.random.split(state.key, 3)
     _, rollout, rewards, advantages, returns = collect_rollout(config, env, state, rollout_key, env_params)
     return rollout, rewards, advantages, returns
-
-
-def play_deterministic(horizon: int, params: dict, env_params: jax_plant.EnvParams):
-    """(actions, rewards) (E, T) of the deterministic policy, one episode per seed of `env_params`."""
-    return jax_plant.play_every_seed(lambda obs: act(params, obs), env_params, horizon)
-
-
-# Saving a state as named arrays (workloads.learners.jax_arrays).
-
-
-def load_state(path: Path | str, template: TrainState) -> TrainState:
-    """A PPO state saved by `save_state`, shaped like `template` (a fresh `init_state` of the
-    same settings); ValueError naming the first array of other settings."""
-    return jax_arrays.load_state(path, template, "PPO state")

@@ -4,52 +4,38 @@ dqnrb; bc stays in torch, imitation's, and ppobc starts from its weights).
 
 What the job does is the SB3 backend's, step for step of its schedule: an evaluation on the
 eval seeds at every multiple of eval_freq (with the policy SB3's callback would see there,
-`evaluation_points`), the best kept (`KeepBest`), a checkpoint at the first update (or
-collection round) boundary past each multiple of checkpoint_every (`Checkpoints`: a killed run resumes from it and ends
-with exactly its budget), and the paper's last step, the final and the best policy compared
-on the final evaluation episodes. Between those points the training runs as one compiled
-program (`train_chunk`), so nothing happens per step in Python.
+`evaluation_points`), the best kept (`KeepBest`), a checkpoint at the first unit boundary (a
+PPO update, a DQN collection round) past each multiple of checkpoint_every (`Checkpoints`: a
+killed run resumes from it and ends with exactly its budget), and the paper's last step, the
+final and the best policy compared on the final evaluation episodes. Between those points
+the training runs as one compiled program (`train_units`), so nothing happens per step in
+Python.
 
 The artifact is `jax_params.npz`, the kept policy's parameters as named arrays (read without
 pickle), with agent.json naming the backend and the networks; `loading.load_agent` plays it.
 Before training, a chunk of no units and one evaluation compile the programs (or load them
 from JAX's persistent cache, envs.jax_runtime); their seconds are metrics.json's `compile_s`.
+Both learners are driven through one interface, `jax_arrays.CompiledLearner` (units of
+training, steps per unit, evaluation points, saving and loading, the agent and its networks).
 """
 
 from __future__ import annotations
 
 import time
 import zipfile
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from envs import numerics
 from workloads.artifacts import write_agent_metadata
-from workloads.folder_files import save_whole
 from workloads.learners.checkpoints import Checkpoints
 from workloads.learners.keep_best import KeepBest
 from workloads.learners.sb3_settings import is_value_key
 from workloads.learners.training_job import TrainingJob, finish, make_training_env
 from workloads.run_layout import BEST_PARAMS_FILE, JAX_PARAMS_FILE, JAX_STATE_FILE
 
-
-def save_params(path: Path, params: dict) -> None:
-    """A parameter pytree as named arrays ('pi/0/kernel', ...), written with np.savez."""
-    from workloads.learners import jax_ppo
-
-    save_whole(Path(path), lambda target: np.savez(target, **jax_ppo.state_arrays(params)))
-
-
-def load_params(path: Path, template: dict) -> dict:
-    """Parameters written by `save_params`, shaped like `template`; ValueError naming an array
-    that is missing or of another shape (the file is of other settings)."""
-    from workloads.learners import jax_ppo
-
-    return jax_ppo.load_state(path, template)
+if TYPE_CHECKING:
+    from workloads.learners.jax_arrays import CompiledLearner
 
 
 def train_ppo(job: TrainingJob) -> dict:
@@ -66,62 +52,21 @@ def train_ppobc(job: TrainingJob) -> dict:
     return _train_ppo(job, "ppobc", warm_start=(bc_run, load_bc_state(bc_run)))
 
 
-@dataclass(frozen=True)
-class Compiled:
-    """A compiled learner as the training job drives it."""
-
-    model: Any
-    """Its compiled program: eval_returns(params) -> (E,) returns on the eval seeds."""
-    chunk: Callable[[Any, int], Any]
-    """(state, n) -> (state, metrics): n more units; the state passed in is not used again."""
-    module: Any
-    """Its module: save_state(path, state), load_state(path, template)."""
-    agent: Callable[[Any], Any]
-    """Parameters -> an agent with predict(obs, deterministic=True)."""
-    units: int
-    """Units (PPO: updates, DQN: collection rounds) of the whole budget."""
-    steps_per_unit: int
-    """Env steps one unit collects."""
-    done: Callable[[Any], int]
-    """A state -> units it has done."""
-    schedule: list[tuple[int, int]]
-    """(env step, units done) of every evaluation, as SB3's evaluation callback sees them."""
-    network: dict
-    """What agent.json says of the networks, for the loader."""
-
-
-def _ppo(job: TrainingJob) -> tuple[Compiled, Any]:
-    from workloads.learners import jax_ppo
-
-    settings = job.settings.ppo
-    model = jax_ppo.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
-    compiled = Compiled(
-        model=model,
-        chunk=model.train_chunk,
-        module=jax_ppo,
-        agent=jax_ppo.JaxPolicyAgent,
-        units=model.total_updates,
-        steps_per_unit=model.env_steps_per_update,
-        done=lambda state: int(state.updates),
-        schedule=jax_ppo.evaluation_points(job.budget, settings.n_steps, job.settings.eval_freq),
-        network={"network": "actor_critic", "pi_arch": list(settings.pi_arch), "vf_arch": list(settings.vf_arch)},
-    )
-    return compiled, jax_ppo
-
-
 def _train_ppo(job: TrainingJob, learner: str, warm_start) -> dict:
     numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
+    from workloads.learners import jax_ppo
+
     job.run_dir.mkdir(parents=True, exist_ok=True)
-    compiled, jax_ppo = _ppo(job)
     settings = job.settings.ppo
+    model = jax_ppo.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
     params, extra = None, {}
     if warm_start is not None:
         bc_run, bc_state = warm_start
-        initial = compiled.model.init_state(job.settings.seed).params
+        initial = model.init_state(job.settings.seed).params
         params = jax_ppo.params_from_state_dict(bc_state, settings.pi_arch, settings.vf_arch, initial=initial)
         copied = [key for key in bc_state if params["vf"] is not initial["vf"] or not is_value_key(key)]
         extra = {"warm_start_parameters": len(copied), "bc_run": str(bc_run)}
-    return _train_compiled(job, learner, compiled, compiled.model.init_state(job.settings.seed, params), extra)
+    return _train_compiled(job, learner, model, model.init_state(job.settings.seed, params), extra)
 
 
 def train_dqn(job: TrainingJob) -> dict:
@@ -136,46 +81,31 @@ def train_dqnrb(job: TrainingJob) -> dict:
 
 
 def _train_dqn(job: TrainingJob, learner: str, demonstrations) -> dict:
+    numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
     from workloads.learners import jax_dqn
 
-    numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
     job.run_dir.mkdir(parents=True, exist_ok=True)
-    settings = job.settings.dqn
-    model = jax_dqn.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
-    compiled = Compiled(
-        model=model,
-        # The replay buffer is written in place: a copy per chunk would cost a tenth of a second
-        # or more for a million transitions.
-        chunk=lambda state, n: model.train_chunk(state, n, donate=True),
-        module=jax_dqn,
-        agent=jax_dqn.JaxQAgent,
-        units=model.total_rounds,
-        steps_per_unit=model.env_steps_per_round,
-        done=lambda state: int(state.rounds),
-        schedule=jax_dqn.evaluation_points(job.budget, settings.train_freq, job.settings.eval_freq),
-        network={"network": "q_network", "net_arch": list(settings.net_arch)},
-    )
+    model = jax_dqn.make_train(job.settings.dqn, job.train_seeds, job.eval_seeds, job.budget, job.plant)
     extra = {"preloaded_transitions": len(demonstrations)} if demonstrations is not None else {}
-    return _train_compiled(job, learner, compiled, model.init_state(job.settings.seed, demonstrations), extra)
+    return _train_compiled(job, learner, model, model.init_state(job.settings.seed, demonstrations), extra)
 
 
-def _train_compiled(job: TrainingJob, learner: str, compiled: Compiled, initial, extra: dict) -> dict:
-    """Train from state `initial` for the whole budget, evaluating at the schedule's points
-    and checkpointing when due, resuming from the run's checkpoint when it has one; write the
-    run directory and return its metrics."""
-    model = compiled.model
+def _train_compiled(job: TrainingJob, learner: str, model: CompiledLearner, initial, extra: dict) -> dict:
+    """Train from state `initial` for the whole budget, evaluating at the learner's evaluation
+    points and checkpointing when due, resuming from the run's checkpoint when it has one;
+    write the run directory and return its metrics."""
     checkpoints = Checkpoints(job, learner)
     best_path = job.run_dir / BEST_PARAMS_FILE
     state = initial
 
     def snapshot() -> Path:
-        save_params(best_path, state.params)
+        model.save_state(best_path, state.params)
         return best_path
 
     keeper = KeepBest(job, learner, snapshot)
     if checkpoints.resumed is not None:
         try:
-            state = compiled.module.load_state(checkpoints.resumed.directory / JAX_STATE_FILE, initial)
+            state = model.load_state(checkpoints.resumed.directory / JAX_STATE_FILE, initial)
         except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
             # A truncated file, an object array (refused: no pickle), arrays of other settings.
             checkpoints.discard_resumed(f"damaged ({type(error).__name__} reading {JAX_STATE_FILE})")
@@ -185,46 +115,46 @@ def _train_compiled(job: TrainingJob, learner: str, compiled: Compiled, initial,
         checkpoints.restore_keeper(keeper)
     started = time.perf_counter()
     # No units and one evaluation: the programs compile (or load from the cache) here.
-    state, _ = compiled.chunk(state, 0)
+    state, _ = model.train_units(state, 0)
     model.eval_returns(state.params)
     compile_s = time.perf_counter() - started
-    done = compiled.done(state)
-    per = compiled.steps_per_unit
-    for step, units in [*compiled.schedule, (None, compiled.units)]:
+    done = model.units_done(state)
+    per = model.steps_per_unit
+    for step, units in [*model.evaluation_points(job.settings.eval_freq), (None, model.units)]:
         if step is not None and step <= checkpoints.last_step:
             continue  # evaluated before the checkpoint this run resumed from
         while done < units:
             target = _next_stop(done, units, per, checkpoints)
-            state, _ = compiled.chunk(state, target - done)
+            state, _ = model.train_units(state, target - done)
             done = target
             job.report(learner, timesteps=done * per)
-            if checkpoints.due(done * per) and done < compiled.units:
-                _save_checkpoint(checkpoints, keeper, compiled, state, done * per, extra)
+            if checkpoints.due(done * per) and done < model.units:
+                _save_checkpoint(checkpoints, keeper, model, state, done * per, extra)
         if step is not None:
             keeper.record(step, model.eval_returns(state.params))
-    final = compiled.agent(state.params)
-    kept, record = keeper.keep_better(final, lambda path: compiled.agent(load_params(path, state.params)))
-    save_params(job.run_dir / JAX_PARAMS_FILE, kept.params)
+    final = model.agent(state.params)
+    kept, record = keeper.keep_better(final, lambda path: model.agent(model.load_params(path, state.params)))
+    model.save_state(job.run_dir / JAX_PARAMS_FILE, kept.params)
     best_path.unlink(missing_ok=True)
     write_agent_metadata(
-        job.run_dir, learner, make_training_env(job), JAX_PARAMS_FILE, job.plant, {"backend": "jax", **compiled.network}
+        job.run_dir, learner, make_training_env(job), JAX_PARAMS_FILE, job.plant, {"backend": "jax", **model.network()}
     )
     metrics = {"env_steps": done * per, "compile_s": compile_s, **record, **extra}
     return finish(job, learner, keeper.curve, checkpoints.started, metrics, checkpoints)
 
 
-def _next_stop(done: int, until: int, steps_per_update: int, checkpoints: Checkpoints) -> int:
-    """The update count the next chunk trains to: `until`, or earlier where a checkpoint falls
-    due (the first update boundary past a multiple of checkpoint_every)."""
+def _next_stop(done: int, until: int, steps_per_unit: int, checkpoints: Checkpoints) -> int:
+    """The unit count the next chunk trains to: `until`, or earlier where a checkpoint falls
+    due (the first unit boundary past a multiple of checkpoint_every)."""
     if checkpoints.every <= 0:
         return until
-    step = done * steps_per_update
+    step = done * steps_per_unit
     next_multiple = (step // checkpoints.every + 1) * checkpoints.every
-    return min(until, -(-next_multiple // steps_per_update))
+    return min(until, -(-next_multiple // steps_per_unit))
 
 
-def _save_checkpoint(checkpoints: Checkpoints, keeper: KeepBest, compiled: Compiled, state, step: int, extra) -> None:
+def _save_checkpoint(checkpoints: Checkpoints, keeper: KeepBest, model: CompiledLearner, state, step: int, extra):
     def write_files(directory: Path) -> None:
-        compiled.module.save_state(directory / JAX_STATE_FILE, state)
+        model.save_state(directory / JAX_STATE_FILE, state)
 
-    checkpoints.save(step, keeper, {"units": compiled.done(state)}, write_files, extra)
+    checkpoints.save(step, keeper, {"units": model.units_done(state)}, write_files, extra)

@@ -267,16 +267,11 @@ def _load_jax(run_dir: Path, learner: str, meta: dict):
 def _jax_agent(path: Path, meta: dict):
     """The agent of a compiled run's parameters at `path`, its networks as agent.json (`meta`)
     says; ValueError when the file holds other networks."""
-    import jax
-
     from workloads.learners import jax_dqn, jax_ppo
 
-    key = jax.random.PRNGKey(0)
-    if meta.get("network") == "actor_critic":
-        template = jax_ppo.init_params(key, meta["pi_arch"], meta["vf_arch"])
-        return jax_ppo.JaxPolicyAgent(jax_ppo.load_state(path, template))
-    if meta.get("network") == "q_network":
-        return jax_dqn.JaxQAgent(jax_ppo.load_state(path, jax_dqn.init_params(key, meta["net_arch"])))
+    for agent_class in (jax_ppo.JaxPolicyAgent, jax_dqn.JaxQAgent):
+        if meta.get("network") == agent_class.network:
+            return agent_class.from_file(path, meta)
     raise ValueError(f"unknown network {meta.get('network')!r}")
 
 
