@@ -575,3 +575,18 @@ def test_the_agent_acts_only_greedily():
     agent = jax_dqn.JaxQAgent(init_params(jax.random.PRNGKey(0), (64, 64)))
     with pytest.raises(ValueError, match="deterministic=True"):
         agent.predict(observations(1)[0], deterministic=False)
+
+
+def test_a_saved_q_network_is_read_back_as_the_agent_agent_json_describes(tmp_path):
+    params = init_params(jax.random.PRNGKey(3), (64, 64))
+    jax_arrays.save_state(tmp_path / "params.npz", params)
+    agent = jax_dqn.JaxQAgent.from_file(tmp_path / "params.npz", {"network": "q_network", "net_arch": [64, 64]})
+    assert_same_bits(jax_arrays.state_arrays(agent.params), jax_arrays.state_arrays(params))
+
+
+def test_a_file_of_other_networks_read_as_a_q_network_is_refused_naming_the_dqn_q_network(tmp_path):
+    from workloads.learners import jax_ppo
+
+    jax_arrays.save_state(tmp_path / "params.npz", jax_ppo.init_params(jax.random.PRNGKey(0), (32, 32), (32, 32)))
+    with pytest.raises(ValueError, match="no array '0/bias'; it holds no DQN Q-network of these settings"):
+        jax_dqn.JaxQAgent.from_file(tmp_path / "params.npz", {"network": "q_network", "net_arch": [64, 64]})
