@@ -291,13 +291,14 @@ def _load_config(args):
 
 
 def _add_backend_option(parser) -> None:
-    from workloads.learners.registry import BACKENDS
+    from workloads.learners import registry
 
+    backends = [registry.backend(name) for name in registry.backend_names()]
     parser.add_argument(
         "--backend",
-        choices=BACKENDS,
-        help="train the learners that have it on this backend (overrides train.backend): sb3, the reference; "
-        "jax, the whole training loop compiled",
+        choices=[backend.name for backend in backends],
+        help="train the learners that have it on this backend (overrides train.backend): "
+        + "; ".join(f"{backend.name}, {backend.summary}" for backend in backends),
     )
 
 

@@ -170,7 +170,7 @@ def run_learner(
         bc_policy=bc_run.pull_artifacts() if bc_run is not None else job.bc_policy,
         checkpoint_published=run.checkpoint_published,
         # Which node trained it: on a cluster, runs of one learner spread over the nodes.
-        noted={**job.noted, "node_id": node_id(), "backend": backend},
+        noted={**job.noted, "node_id": node_id()},
     )
     run.record_start(job_config, job.demo_fingerprint)
     metrics = spec.trainer(backend)(job)

@@ -1,7 +1,8 @@
 """The learner registry names its train functions and imports them when a learner is used:
 reading the registry, loading a config and unpickling one (what every demonstration-sweep
-worker does) import neither torch nor stable-baselines3 nor imitation. A learner declares all
-its backends in its one spec."""
+worker does) import neither torch nor stable-baselines3 nor imitation. A backend is declared
+once (its learners' train functions, its artifact file, its loader), and a learner's spec lists
+the backends it has."""
 
 import json
 import pickle
@@ -163,3 +164,60 @@ def test_the_paper_s_learners_have_the_reference_backend_and_the_rl_ones_jax_nam
             assert entry.name.startswith("workloads.learners.")
             assert entry.name.split(":")[1] == f"train_{name}"
             assert entry.backend == backend
+
+
+@pytest.mark.parametrize("name", registry.backend_names())
+def test_every_declared_backend_s_loader_resolves_and_names_each_learner_s_artifact(name):
+    backend = registry.backend(name)
+    assert callable(backend.loader.load())
+    for spec in registry.specs():
+        if name in spec.backends:
+            assert registry.artifact_file(spec, name) in ("model.zip", "bc_policy.pt", "jax_params.npz")
+
+
+def test_the_compiled_backend_gives_the_paper_s_rl_learners_their_train_functions():
+    compiled = registry.backend("jax")
+    assert sorted(compiled.trains) == ["dqn", "dqnrb", "ppo", "ppobc"]
+    assert all(registry.get(name).trainer("jax") is entry for name, entry in compiled.trains.items())
+    assert registry.artifact_file(registry.get("ppo"), "jax") == "jax_params.npz"
+    assert registry.artifact_file(registry.get("ppo")) == "model.zip"
+
+
+def test_a_backend_naming_an_unregistered_learner_is_refused():
+    spec = registry.BackendSpec(name="tpu", summary="-", loader="m:f", trains={"gizmo": "m:train"})
+    with pytest.raises(SettingError, match="^trains of backend tpu names unregistered learners: gizmo$"):
+        registry.register_backend(spec)
+    assert "tpu" not in registry.backend_names()
+
+
+def test_a_backend_declared_twice_is_refused():
+    with pytest.raises(SettingError, match="backend 'jax' is registered already"):
+        registry.register_backend(registry.BackendSpec(name="jax", summary="-", loader="m:f"))
+
+
+def test_an_unknown_backend_is_refused_naming_the_declared_ones():
+    with pytest.raises(SettingError, match=r"^train.backend must be one of sb3, jax, got 'tpu'$"):
+        registry.backend("tpu")
+
+
+def _backend_names_spelled(path: Path) -> list[int]:
+    import ast
+
+    names = set(registry.backend_names()) - {registry.REFERENCE_BACKEND}
+    tree = ast.parse(path.read_text())
+    return [node.lineno for node in ast.walk(tree) if isinstance(node, ast.Constant) and node.value in names]
+
+
+def test_no_module_but_its_declaration_spells_a_backend_s_name():
+    """Beyond the reference backend's, which the registry declares. envs/ names the JAX library
+    (its runtime, its module), not the backend; the results pages read the benchmarks' figures
+    under their JSON keys (benchmarks/results/*.json)."""
+    declarations = {ROOT / "workloads/learners/jax_backend.py"}
+    found = [
+        f"{path.relative_to(ROOT)}:{line}"
+        for package in ("workloads", "orchestrator")
+        for path in sorted((ROOT / package).rglob("*.py"))
+        if path not in declarations and "results_pages" not in path.parts
+        for line in _backend_names_spelled(path)
+    ]
+    assert not found, found

@@ -8,9 +8,10 @@ declares its settings classes and registers its `LearnerSpec` in `registry`.
 - `common`: the train settings and job, and the shared evaluate-and-keep-the-best helper;
   `loading`: a run directory as an agent.
 
-Importing this package registers every learner, the paper's five first, and imports none of
-their code: a spec names its train function, imported (with torch and stable-baselines3)
-when the learner trains.
+Importing this package registers every learner, the paper's five first, then every backend
+beyond the reference one (`jax_backend`: the compiled one), and imports none of their code: a
+spec names its train functions, imported (with torch, stable-baselines3 or JAX) when the
+learner trains.
 """
 
 # isort: off
@@ -18,6 +19,9 @@ when the learner trains.
 # the paper's five first.
 from workloads.learners import bc_settings, sb3_settings  # noqa: F401
 from workloads.learners import demo_dqn_settings, ppo_kl_settings, bcpi_settings  # noqa: F401
+
+# Backends beyond the reference one, after the learners they train.
+from workloads.learners import jax_backend  # noqa: F401
 
 # isort: on
 from workloads.learners.registry import LearnerSpec, get, names, paper_learners, register, registered, specs

@@ -255,7 +255,7 @@ class JaxAgent:
     (KeepBest, the benchmark). Only the deterministic action is offered, as SB3's evaluation
     takes it: deterministic=False raises. A subclass names itself and its jitted `act`."""
 
-    name = "jax"
+    name = "compiled"
     label = "JAX agent"
     network = ""
     """What agent.json's `network` names for this agent's parameters ('actor_critic', ...)."""

@@ -1,4 +1,4 @@
-"""The paper's learners on the compiled backend ('jax'): one training job, as the SB3 backend
+"""The paper's learners on the compiled backend (declared in `jax_backend`): one training job, as the SB3 backend
 runs it, around a learner compiled in JAX (`jax_ppo` for ppo and ppobc, `jax_dqn` for dqn and
 dqnrb; bc stays in torch, imitation's, and ppobc starts from its weights).
 
@@ -29,10 +29,11 @@ from typing import TYPE_CHECKING
 from envs import numerics
 from workloads.artifacts import write_agent_metadata
 from workloads.learners.checkpoints import Checkpoints
+from workloads.learners.jax_backend import COMPILED
 from workloads.learners.keep_best import KeepBest
 from workloads.learners.sb3_settings import is_value_key
 from workloads.learners.training_job import TrainingJob, finish, make_training_env
-from workloads.run_layout import BEST_PARAMS_FILE, JAX_PARAMS_FILE, JAX_STATE_FILE
+from workloads.run_layout import BEST_PARAMS_FILE, JAX_STATE_FILE
 
 if TYPE_CHECKING:
     from workloads.learners.jax_arrays import CompiledLearner
@@ -110,7 +111,7 @@ def _train_compiled(job: TrainingJob, learner: str, model: CompiledLearner, init
             # A truncated file, an object array (refused: no pickle), arrays of other settings.
             checkpoints.discard_resumed(f"damaged ({type(error).__name__} reading {JAX_STATE_FILE})")
     resumed = checkpoints.resumed
-    extra = {**(resumed.extra if resumed is not None else {}), **extra, "backend": "jax"}
+    extra = {**(resumed.extra if resumed is not None else {}), **extra}
     if resumed is not None:
         checkpoints.restore_keeper(keeper)
     started = time.perf_counter()
@@ -134,11 +135,10 @@ def _train_compiled(job: TrainingJob, learner: str, model: CompiledLearner, init
             keeper.record(step, model.eval_returns(state.params))
     final = model.agent(state.params)
     kept, record = keeper.keep_better(final, lambda path: model.agent(model.load_params(path, state.params)))
-    model.save_state(job.run_dir / JAX_PARAMS_FILE, kept.params)
+    model.save_state(job.run_dir / COMPILED.artifact, kept.params)
     best_path.unlink(missing_ok=True)
-    write_agent_metadata(
-        job.run_dir, learner, make_training_env(job), JAX_PARAMS_FILE, job.plant, {"backend": "jax", **model.network()}
-    )
+    network = {"backend": COMPILED.name, **model.network()}
+    write_agent_metadata(job.run_dir, learner, make_training_env(job), COMPILED.artifact, job.plant, network)
     metrics = {"env_steps": done * per, "compile_s": compile_s, **record, **extra}
     return finish(job, learner, keeper.curve, checkpoints.started, metrics, checkpoints)
 

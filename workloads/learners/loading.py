@@ -251,7 +251,17 @@ def _check_architecture(run_dir: Path, meta: dict) -> None:
             )
 
 
-def _load_jax(run_dir: Path, learner: str, meta: dict):
+def load_reference_agent(run_dir: Path, learner: str, meta: dict):
+    """The agent of a run the reference backend trained: its learner's artifact kind decides
+    how it is read (a stable-baselines3 model.zip, or a torch policy state); AgentLoadError
+    when it is damaged or foreign."""
+    return LOADERS[registry.get(learner).artifact](run_dir, learner, meta)
+
+
+def load_compiled_agent(run_dir: Path, learner: str, meta: dict):
+    """The agent of a run the compiled backend trained (workloads.learners.jax_backend): its
+    kept parameters, of the networks agent.json (`meta`) describes; AgentLoadError when they
+    are missing, damaged or of other networks."""
     _check_architecture(run_dir, meta)
     path = run_dir / JAX_PARAMS_FILE
     if not path.is_file():
@@ -286,24 +296,18 @@ def load_agent(run_dir, expected_learner: str | None = None) -> LoadedAgent:
         raise AgentLoadError(
             f"{run_dir}: learner {learner!r} is not one this version knows ({', '.join(registry.names())})"
         ) from None
+    # A run trained before backends existed names none: the reference backend trained it.
     backend = meta.get("backend", registry.REFERENCE_BACKEND)
-    if backend != registry.REFERENCE_BACKEND:
-        if backend not in spec.backends:
-            raise AgentLoadError(
-                f"{run_dir}: agent.json names backend {backend!r}, which {learner} does not have "
-                f"({', '.join(spec.backends)})"
-            )
-        if meta.get("artifact") != JAX_PARAMS_FILE:
-            raise AgentLoadError(
-                f"{run_dir}: agent.json names artifact {meta.get('artifact')!r}, expected {JAX_PARAMS_FILE!r}"
-            )
-        return LoadedAgent(learner, _load_jax(run_dir, learner, meta), run_dir)
-    if meta.get("artifact") != _artifact_file(spec.artifact):
+    if not isinstance(backend, str) or backend not in spec.backends:
         raise AgentLoadError(
-            f"{run_dir}: agent.json names artifact {meta.get('artifact')!r}, expected {_artifact_file(spec.artifact)!r}"
+            f"{run_dir}: agent.json names backend {backend!r}, which {learner} does not have "
+            f"({', '.join(spec.backends)})"
         )
-    return LoadedAgent(learner, LOADERS[spec.artifact](run_dir, learner, meta), run_dir)
+    expected = registry.artifact_file(spec, backend)
+    if meta.get("artifact") != expected:
+        raise AgentLoadError(f"{run_dir}: agent.json names artifact {meta.get('artifact')!r}, expected {expected!r}")
+    return LoadedAgent(learner, registry.backend(backend).load(run_dir, learner, meta), run_dir)
 
 
 def _artifact_file(kind: str) -> str:
-    return SB3_MODEL_FILE if kind == registry.SB3_ZIP else BC_POLICY_FILE
+    return registry.ARTIFACT_FILES[kind]

@@ -1,8 +1,11 @@
-"""The learner registry: every learner is declared once, beside its code, as a `LearnerSpec`.
+"""The learner registry: every learner is declared once, beside its code, as a `LearnerSpec`,
+and every training backend once as a `BackendSpec` (its name, each learner's train function on
+it, the file of a run's artifact on it and the function that loads one).
 
-Everything else that needs to know about learners (the training order and its dependencies,
-which learners read the demonstrations, which settings decide retraining, the tuning
-targets, the command line's choices, the report's rows, artifact loading) asks this module.
+Everything else that needs to know about learners or backends (the training order and its
+dependencies, which learners read the demonstrations, which settings decide retraining, the
+tuning targets, the command line's choices, the report's rows, artifact loading) asks this
+module.
 
 A spec names its train functions ("module:function", as Gymnasium's registry names entry
 points) and they are imported when the learner trains: the specs and settings classes live in
@@ -20,22 +23,28 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from envs.settings import EvodemoError, SettingError
+from workloads.run_layout import BC_POLICY_FILE, SB3_MODEL_FILE
 
 # The public API (docs/reference/api-*.md renders it from the docstrings).
 __all__ = [
+    "ARTIFACT_FILES",
     "ARTIFACT_KINDS",
-    "BACKENDS",
     "BUDGET_UNITS",
     "POLICY_STATE",
     "REFERENCE_BACKEND",
     "SB3_ZIP",
+    "BackendSpec",
     "EntryPoint",
     "EntryPointError",
     "LearnerSpec",
+    "artifact_file",
+    "backend",
+    "backend_names",
     "get",
     "names",
     "paper_learners",
     "register",
+    "register_backend",
     "registered",
     "settings_sections",
     "specs",
@@ -51,15 +60,16 @@ POLICY_STATE = "policy_state"
 """Artifact kind: a torch state dict of imitation's FeedForward32Policy (`bc_policy.pt`), loaded with weights_only."""
 ARTIFACT_KINDS = (SB3_ZIP, POLICY_STATE)
 """The kinds of artifact a learner's run may save (`LearnerSpec.artifact`)."""
+ARTIFACT_FILES = {SB3_ZIP: SB3_MODEL_FILE, POLICY_STATE: BC_POLICY_FILE}
+"""The file of each kind of artifact on the reference backend."""
 BUDGET_UNITS = ("env step", "plant step", "epoch")
 """What a learner's training budget counts (`LearnerSpec.budget_unit`)."""
 # Not a hyperparameter: which question a run answers (the published code's episode flags).
 UNTUNABLE = ("horizon_as_termination",)
 REFERENCE_BACKEND = "sb3"
 """The backend every learner has, its `train`: stable-baselines3 and the torch code built on its
-policies (imitation's BC, bcpi), what the paper ran."""
-BACKENDS = (REFERENCE_BACKEND, "jax")
-"""Backends a learner may have; 'jax' compiles the whole training loop, plant included."""
+policies (imitation's BC, bcpi), what the paper ran. Every other backend is declared with
+`register_backend` (workloads.learners.jax_backend: the compiled one)."""
 
 
 class EntryPointError(EvodemoError, ImportError):
@@ -74,13 +84,15 @@ class EntryPoint:
     target: str | Callable
     learner: str
     backend: str = REFERENCE_BACKEND
+    role: str = "train function"
+    """What it is, in errors ('train function', 'loader')."""
 
     def __post_init__(self) -> None:
         if isinstance(self.target, str):
             module, _, function = self.target.partition(":")
             if not module or not function:
                 raise SettingError(
-                    "train",
+                    self.role.split()[0],  # 'train', 'loader'
                     f"of {self.learner} ({self.backend} backend) must name a function as 'module:function', "
                     f"got {self.target!r}",
                 )
@@ -102,7 +114,7 @@ class EntryPoint:
         if not isinstance(self.target, str):
             return self.target
         module_name, _, function_name = self.target.partition(":")
-        unresolved = f"learner {self.learner} ({self.backend} backend): train function {self.target!r} does not resolve"
+        unresolved = f"learner {self.learner} ({self.backend} backend): {self.role} {self.target!r} does not resolve"
         try:
             module = importlib.import_module(module_name)
         except ImportError as error:
@@ -166,16 +178,17 @@ class LearnerSpec:
     """Settings of its own section a tuning study may not search, e.g. ppobc's pi_arch: its
     policy network is the BC network it starts from, so its shape is BC's."""
     other_backends: Mapping[str, EntryPoint | str | Callable] = field(default_factory=dict, hash=False)
-    """Its backends besides the reference one: backend name (one of BACKENDS) -> its train
-    function, as `train`; `backends` lists them all."""
+    """Train functions on backends besides the reference one that its backends' declarations
+    do not give it (a learner registered from a test): backend name (a registered backend) ->
+    its train function, as `train`; `backends` lists them all."""
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
             raise SettingError("name", f"of a learner must be an identifier, got {self.name!r}")
         object.__setattr__(self, "train", _entry_point(self.train, self.name, REFERENCE_BACKEND))
         for backend in self.other_backends:
-            if backend not in BACKENDS or backend == REFERENCE_BACKEND:
-                others = [b for b in BACKENDS if b != REFERENCE_BACKEND]
+            if backend not in _BACKENDS or backend == REFERENCE_BACKEND:
+                others = [b for b in _BACKENDS if b != REFERENCE_BACKEND]
                 raise SettingError("other_backends", f"of {self.name} may name {', '.join(others)}, got {backend!r}")
         entries = {b: _entry_point(t, self.name, b) for b, t in self.other_backends.items()}
         object.__setattr__(self, "other_backends", entries)
@@ -190,8 +203,10 @@ class LearnerSpec:
 
     @property
     def backends(self) -> dict[str, EntryPoint]:
-        """Backend name -> its train function, the reference backend ('sb3') first."""
-        return {REFERENCE_BACKEND: self.train, **self.other_backends}
+        """Backend name -> its train function, the reference backend ('sb3') first, then the
+        registered backends that declare one for it, in their order."""
+        declared = {name: spec.trains[self.name] for name, spec in _BACKENDS.items() if self.name in spec.trains}
+        return {REFERENCE_BACKEND: self.train, **declared, **self.other_backends}
 
     def backend_for(self, requested: str) -> str:
         """The backend it trains on when a config asks for `requested`: that one if it has it,
@@ -243,9 +258,75 @@ class LearnerSpec:
         return [f.name for f in dataclasses.fields(self.settings_class) if f.name not in refused]
 
 
-def _entry_point(target, learner: str, backend: str) -> EntryPoint:
+def _entry_point(target, learner: str, backend: str, role: str = "train function") -> EntryPoint:
     # A spec rebuilt by dataclasses.replace passes its EntryPoints back in, maybe under a new name.
-    return EntryPoint(target.target if isinstance(target, EntryPoint) else target, learner, backend)
+    return EntryPoint(target.target if isinstance(target, EntryPoint) else target, learner, backend, role)
+
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """One training backend, declared once as a learner is: its name (what `train.backend`
+    and `--backend` choose, and what metrics.json and agent.json record), each learner's train
+    function on it, the file of a run's artifact and the function that loads one."""
+
+    name: str
+    summary: str
+    """One line for the command line's help."""
+    loader: EntryPoint | str | Callable
+    """load(run_dir, learner, meta) -> the agent of a run it trained, agent.json being `meta`
+    (by name, "module:function", imported when a run of it is loaded)."""
+    trains: Mapping[str, EntryPoint | str | Callable] = field(default_factory=dict, hash=False)
+    """Learner name -> its train function on this backend, as `LearnerSpec.train` (the
+    reference backend names none: a learner's own `train` is its)."""
+    artifact: str | None = None
+    """The file of a run's artifact on it; None: the learner's artifact kind decides
+    (`ARTIFACT_FILES`), as on the reference backend."""
+
+    def __post_init__(self) -> None:
+        if not self.name.isidentifier():
+            raise SettingError("name", f"of a backend must be an identifier, got {self.name!r}")
+        object.__setattr__(self, "loader", _entry_point(self.loader, "any", self.name, "loader"))
+        entries = {learner: _entry_point(t, learner, self.name) for learner, t in self.trains.items()}
+        object.__setattr__(self, "trains", entries)
+
+    def load(self, run_dir, learner: str, meta: Mapping) -> object:
+        """The agent of `learner`'s run directory it trained (its loader, imported on use)."""
+        return self.loader(run_dir, learner, meta)
+
+
+_BACKENDS: dict[str, BackendSpec] = {}
+
+
+def register_backend(spec: BackendSpec) -> BackendSpec:
+    """Add a backend. SettingError if the name is taken, or it names a train function for a
+    learner that is not registered (a backend is declared after the learners it trains)."""
+    if spec.name in _BACKENDS:
+        raise SettingError("name", f"backend {spec.name!r} is registered already")
+    if spec.name == REFERENCE_BACKEND and spec.trains:
+        raise SettingError("trains", f"of {spec.name}, the reference backend, must be empty (a learner's train is its)")
+    unknown = [learner for learner in spec.trains if learner not in _LEARNERS]
+    if unknown:
+        raise SettingError("trains", f"of backend {spec.name} names unregistered learners: {', '.join(unknown)}")
+    _BACKENDS[spec.name] = spec
+    return spec
+
+
+def backend(name: str) -> BackendSpec:
+    """The declaration of a backend; SettingError naming the known backends otherwise."""
+    try:
+        return _BACKENDS[name]
+    except (KeyError, TypeError):
+        raise SettingError("train.backend", f"must be one of {', '.join(_BACKENDS)}, got {name!r}") from None
+
+
+def backend_names() -> list[str]:
+    """Every backend, the reference one first, in registration order."""
+    return list(_BACKENDS)
+
+
+def artifact_file(spec: LearnerSpec, backend_name: str = REFERENCE_BACKEND) -> str:
+    """The file name of `spec`'s artifact in a run directory trained on `backend_name`."""
+    return backend(backend_name).artifact or ARTIFACT_FILES[spec.artifact]
 
 
 _LEARNERS: dict[str, LearnerSpec] = {}
@@ -331,3 +412,10 @@ def training_order(selected) -> list[str]:
     """`selected` learners in registration order, which puts bc before the learners that start from it."""
     chosen = set(selected)
     return [name for name in _LEARNERS if name in chosen]
+
+
+register_backend(
+    BackendSpec(
+        name=REFERENCE_BACKEND, summary="the reference", loader="workloads.learners.loading:load_reference_agent"
+    )
+)

@@ -183,7 +183,6 @@ registry.register(
     registry.LearnerSpec(
         name="dqn",
         train="workloads.learners.sb3:train_dqn",
-        other_backends={"jax": "workloads.learners.jax_training:train_dqn"},
         summary="DQN from scratch (the paper)",
         settings=(("dqn", DQNSettings),),
         artifact=registry.SB3_ZIP,
@@ -197,7 +196,6 @@ registry.register(
     registry.LearnerSpec(
         name="dqnrb",
         train="workloads.learners.sb3:train_dqnrb",
-        other_backends={"jax": "workloads.learners.jax_training:train_dqnrb"},
         summary="DQN with the demonstrations preloaded into its replay buffer (the paper)",
         settings=(("dqn", DQNSettings),),
         artifact=registry.SB3_ZIP,
@@ -212,7 +210,6 @@ registry.register(
     registry.LearnerSpec(
         name="ppo",
         train="workloads.learners.sb3:train_ppo",
-        other_backends={"jax": "workloads.learners.jax_training:train_ppo"},
         summary="PPO from scratch (the paper)",
         settings=(("ppo", PPOSettings),),
         artifact=registry.SB3_ZIP,
@@ -226,7 +223,6 @@ registry.register(
     registry.LearnerSpec(
         name="ppobc",
         train="workloads.learners.sb3:train_ppobc",
-        other_backends={"jax": "workloads.learners.jax_training:train_ppobc"},
         summary="PPO warm-started from BC (the paper)",
         settings=(("ppo", PPOSettings),),
         artifact=registry.SB3_ZIP,

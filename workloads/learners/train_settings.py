@@ -77,11 +77,12 @@ class TrainSettings:
     checkpoints after every iteration, which its small state makes cheap. Not part of what
     the training is: changing it neither changes the result nor voids a checkpoint."""
     backend: str = registry.REFERENCE_BACKEND
-    """Which backend trains the learners that have it: 'sb3' (stable-baselines3 and the torch
-    code built on it: the reference, what the paper ran) or 'jax' (the whole training loop,
-    plant included, compiled with JAX: dqn, dqnrb, ppo, ppobc, with SB3 2.2's semantics). A
-    learner with only one backend (bc, the learners beyond the paper) trains on it whatever
-    this says; metrics.json and agent.json name the backend that trained a run."""
+    """Which backend trains the learners that have it, one the registry declares: 'sb3'
+    (stable-baselines3 and the torch code built on it: the reference, what the paper ran) or
+    the compiled one (workloads.learners.jax_backend: the whole training loop, plant included,
+    compiled with JAX: dqn, dqnrb, ppo, ppobc, with SB3 2.2's semantics). A learner with only
+    one backend (bc, the learners beyond the paper) trains on it whatever this says;
+    metrics.json and agent.json name the backend that trained a run."""
     numerics: str = numerics_of_process.NATIVE
     """Which instructions the libraries may use, and so on which machines a run's floats
     repeat: 'native' (the best this CPU has: bit for bit on the machine that trained it, in
@@ -114,8 +115,8 @@ class TrainSettings:
             raise SettingError(
                 "numerics", f"must be one of {', '.join(numerics_of_process.NUMERICS)}, got {self.numerics!r}"
             )
-        if self.backend not in registry.BACKENDS:
-            raise SettingError("backend", f"must be one of {', '.join(registry.BACKENDS)}, got {self.backend!r}")
+        if self.backend not in registry.backend_names():
+            raise SettingError("backend", f"must be one of {', '.join(registry.backend_names())}, got {self.backend!r}")
         known = registry.settings_sections()
         for name, value in self.sections.items():
             if name not in known:
@@ -188,7 +189,7 @@ def deciding_settings(train: Mapping[str, object], learner: str) -> dict:
     else:
         ignored, read = (), set(known)
 
-    backends = registry.get(learner).backends if learner in registry.names() else registry.BACKENDS
+    backends = registry.get(learner).backends if learner in registry.names() else registry.backend_names()
 
     def decides(key: str, value) -> bool:
         if key in known:

@@ -74,6 +74,13 @@ class TrainingJob:
     def budget(self) -> int:
         return self.timesteps if self.timesteps is not None else self.settings.timesteps
 
+    def backend_of(self, learner: str) -> str:
+        """The backend `learner` trains on in this job: train.backend if it has that one, else
+        the reference backend (a learner outside the registry: train.backend)."""
+        if learner not in registry.names():
+            return self.settings.backend
+        return registry.get(learner).backend_for(self.settings.backend)
+
     def require_demonstrations(self, learner: str):
         if self.demonstrations is None or len(self.demonstrations) == 0:
             raise MissingDemonstrationsError(
@@ -147,6 +154,7 @@ def finish(job: TrainingJob, learner: str, curve: LearningCurve, started: float,
     best = curve.best
     metrics = {
         "learner": learner,
+        "backend": job.backend_of(learner),
         "timesteps": job.budget,
         "wall_s": time.perf_counter() - started,
         "best_eval_return_during_training": best["eval_mean"] if best else None,
