@@ -98,9 +98,9 @@ def measure_jax(learner: str, settings, train_seeds, eval_seeds, plant, timestep
     import jax
     import numpy as np
 
-    module = importlib.import_module(f"workloads.learners.jax_{learner}")
     from workloads.learners.jax_arrays import core_returns
 
+    module = importlib.import_module(f"workloads.learners.jax_{learner}")
     trainer = module.make_train(settings, train_seeds, eval_seeds, timesteps, plant)
     chunks, steps_per_chunk = trainer.units, trainer.steps_per_unit
     options = {"donate": True} if learner == "dqn" else {}

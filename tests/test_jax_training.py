@@ -270,3 +270,23 @@ def test_a_damaged_jax_checkpoint_is_set_aside_with_a_warning_and_the_run_trains
         metrics = train("ppo", tmp_path)
     assert metrics["resumed_from_step"] is None and metrics["env_steps"] == BUDGET
     assert published_directory(tmp_path / CHECKPOINT_DIR) is None
+
+
+@pytest.mark.parametrize("name, module", [("ppo", "jax_ppo"), ("dqn", "jax_dqn")])
+def test_a_compiled_learner_counts_its_budget_in_units_and_its_networks_read_back_as_agent_json_says(
+    name, module, tmp_path
+):
+    import importlib
+
+    from workloads.learners.jax_arrays import CompiledLearner, state_arrays
+
+    compiled = importlib.import_module(f"workloads.learners.{module}")
+    model = compiled.make_train(getattr(TINY.train, name), TINY.train_seeds, list(TINY.eval_seeds)[:3], 500)
+    state = model.init_state(0)
+    assert isinstance(model, CompiledLearner) and model.units_done(state) == 0
+    assert (model.units - 1) * model.steps_per_unit < 500 <= model.units * model.steps_per_unit
+    model.save_state(tmp_path / "params.npz", state.params)
+    agent = model.agent_class.from_file(tmp_path / "params.npz", model.network_metadata())
+    assert model.network_metadata()["network"] == NETWORKS[name]
+    for array_name, value in state_arrays(state.params).items():
+        np.testing.assert_array_equal(state_arrays(agent.params)[array_name], value, err_msg=array_name)

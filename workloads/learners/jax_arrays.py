@@ -159,7 +159,7 @@ class CompiledLearner:
         """Parameters -> the agent that plays them (predict(obs, deterministic=True))."""
         return self.agent_class(params)
 
-    def network(self) -> dict:
+    def network_metadata(self) -> dict:
         """What agent.json says of the networks, for the loader (`JaxAgent.from_file`)."""
         raise NotImplementedError
 

@@ -505,7 +505,7 @@ class JaxDQN(CompiledLearner):
     def units_done(self, state: TrainState) -> int:
         return int(state.rounds)
 
-    def network(self) -> dict:
+    def network_metadata(self) -> dict:
         return {"network": self.agent_class.network, "net_arch": list(self.config.net_arch)}
 
     def init_state(

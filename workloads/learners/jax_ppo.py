@@ -377,7 +377,7 @@ class JaxPPO(CompiledLearner):
     def units_done(self, state: TrainState) -> int:
         return int(state.updates)
 
-    def network(self) -> dict:
+    def network_metadata(self) -> dict:
         config = self.config
         return {"network": self.agent_class.network, "pi_arch": list(config.pi_arch), "vf_arch": list(config.vf_arch)}
 

@@ -137,7 +137,7 @@ def _train_compiled(job: TrainingJob, learner: str, model: CompiledLearner, init
     kept, record = keeper.keep_better(final, lambda path: model.agent(model.load_params(path, state.params)))
     model.save_state(job.run_dir / COMPILED.artifact, kept.params)
     best_path.unlink(missing_ok=True)
-    network = {"backend": COMPILED.name, **model.network()}
+    network = {"backend": COMPILED.name, **model.network_metadata()}
     write_agent_metadata(job.run_dir, learner, make_training_env(job), COMPILED.artifact, job.plant, network)
     metrics = {"env_steps": done * per, "compile_s": compile_s, **record, **extra}
     return finish(job, learner, keeper.curve, checkpoints.started, metrics, checkpoints)
