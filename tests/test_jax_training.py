@@ -193,14 +193,15 @@ def test_runs_vmapped_in_one_program_end_as_each_run_alone_to_float_rounding():
     import jax
 
     from workloads.learners import jax_ppo
+    from workloads.learners.jax_arrays import state_arrays
 
     model = jax_ppo.make_train(TINY.train.ppo, TINY.train_seeds, TINY.eval_seeds, 400, TINY.plant)
-    together, _ = model.train_chunks(model.init_states([0, 3]), model.total_updates)
+    together, _ = model.train_chunks(model.init_states([0, 3]), model.units)
     for k, seed in enumerate([0, 3]):
-        alone, _ = model.train_chunk(model.init_state(seed), model.total_updates)
+        alone, _ = model.train_chunk(model.init_state(seed), model.units)
         batched = jax.tree_util.tree_map(lambda leaf, k=k: leaf[k], together)
-        for name, value in jax_ppo.state_arrays(alone).items():
-            np.testing.assert_allclose(jax_ppo.state_arrays(batched)[name], value, rtol=0, atol=1e-5, err_msg=name)
+        for name, value in state_arrays(alone).items():
+            np.testing.assert_allclose(state_arrays(batched)[name], value, rtol=0, atol=1e-5, err_msg=name)
 
 
 def test_train_with_backend_jax_then_benchmark_reads_the_run_like_any_other(tmp_path, tiny_bc_run):
@@ -269,3 +270,23 @@ def test_a_damaged_jax_checkpoint_is_set_aside_with_a_warning_and_the_run_trains
         metrics = train("ppo", tmp_path)
     assert metrics["resumed_from_step"] is None and metrics["env_steps"] == BUDGET
     assert published_directory(tmp_path / CHECKPOINT_DIR) is None
+
+
+@pytest.mark.parametrize("name, module", [("ppo", "jax_ppo"), ("dqn", "jax_dqn")])
+def test_a_compiled_learner_counts_its_budget_in_units_and_its_networks_read_back_as_agent_json_says(
+    name, module, tmp_path
+):
+    import importlib
+
+    from workloads.learners.jax_arrays import CompiledLearner, state_arrays
+
+    compiled = importlib.import_module(f"workloads.learners.{module}")
+    model = compiled.make_train(getattr(TINY.train, name), TINY.train_seeds, list(TINY.eval_seeds)[:3], 500)
+    state = model.init_state(0)
+    assert isinstance(model, CompiledLearner) and model.units_done(state) == 0
+    assert (model.units - 1) * model.steps_per_unit < 500 <= model.units * model.steps_per_unit
+    model.save_state(tmp_path / "params.npz", state.params)
+    agent = model.agent_class.from_file(tmp_path / "params.npz", model.network_metadata())
+    assert model.network_metadata()["network"] == NETWORKS[name]
+    for array_name, value in state_arrays(state.params).items():
+        np.testing.assert_array_equal(state_arrays(agent.params)[array_name], value, err_msg=array_name)
