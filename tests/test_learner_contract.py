@@ -4,17 +4,17 @@ the report. A learner registered here, from inside a test, goes through the same
 
 import json
 import shutil
-import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
+from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-import torch
 import yaml
 
 from envs import SortingPlantEnv
-from envs.settings import SettingError, within
+from envs.settings import SettingError
 from orchestrator.benchmark_runs import BENCHMARK, latest_results, run_benchmark
 from orchestrator.config import load_config
 from orchestrator.report import build_report
@@ -22,12 +22,9 @@ from orchestrator.store import ResultsStore
 from orchestrator.train_runs import parse_algos, train
 from workloads.evaluation.episodes import play, play_seeds
 from workloads.learners import registry
-from workloads.learners.bc import bc_policy_for
 from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
 from workloads.learners.demo_dqn import DemoDQNSettings
-from workloads.learners.keep_best import KeepBest, restore_state, save_policy_state, state_snapshot
 from workloads.learners.loading import load_agent
-from workloads.learners.training_job import finish, make_training_env, prepare
 from workloads.run_layout import run_path
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
@@ -169,42 +166,27 @@ def test_a_registered_learner_plays_in_lockstep_the_actions_and_rewards_it_plays
         assert episode.episode_return == alone.episode_return, episode.scenario_seed
 
 
-@dataclass(frozen=True)
-class FixedModeSettings:
-    """The throwaway learner's one knob."""
-
-    mode: int = 1
-    """The sensor mode it always takes."""
-
-    def __post_init__(self) -> None:
-        within(self, "mode", 0, 1)
+GUIDE = Path(__file__).resolve().parent.parent / "docs" / "guides" / "adding-a-learner.md"
 
 
-def train_fixed_mode(job):
-    """A 'learner' whose policy is BC's network wired to always take `mode`."""
-    prepare(job)
-    started = time.perf_counter()
-    env = make_training_env(job)
-    policy = bc_policy_for(env, job.settings.seed)
-    with torch.no_grad():
-        policy.action_net.weight.zero_()
-        policy.action_net.bias.copy_(torch.tensor([0.0, 0.0]))
-        policy.action_net.bias[job.settings.fixed_mode.mode] = 10.0
-    keeper = KeepBest(job, "fixed_mode", state_snapshot(policy))
-    keeper.evaluate(policy, 0)
-    kept, record = keeper.keep_better(policy, restore_state(policy))
-    save_policy_state(job, "fixed_mode", policy, env, kept)
-    return finish(job, "fixed_mode", keeper.curve, started, {"timesteps": 0, **record})
+def _guide_learner() -> tuple[type, registry.LearnerSpec]:
+    """The adding-a-learner guide's learner as its page writes it: the settings module (its
+    registration held back, so that each test registers it for its own length) and the train
+    function of its code module, which the spec names by the module the page saves it as."""
+    from test_readme_snippets import blocks_of
+
+    settings_code, train_code, import_line = (b.code for b in blocks_of(GUIDE) if b.language == "python")
+    assert import_line.strip() == "from workloads.learners import fixed_mode_settings  # noqa: F401"
+    declared, settings_module, train_module = [], {"__name__": "guide"}, {"__name__": "guide"}
+    with mock.patch.object(registry, "register", declared.append):
+        exec(compile(settings_code, str(GUIDE), "exec"), settings_module)
+    exec(compile(train_code, str(GUIDE), "exec"), train_module)
+    (spec,) = declared
+    assert spec.train.target == "workloads.learners.fixed_mode:train_fixed_mode"
+    return settings_module["FixedModeSettings"], replace(spec, train=train_module["train_fixed_mode"])
 
 
-FIXED_MODE = registry.LearnerSpec(
-    name="fixed_mode",
-    train=train_fixed_mode,
-    summary="always the same sensor mode (a test's learner)",
-    settings=(("fixed_mode", FixedModeSettings),),
-    artifact=registry.POLICY_STATE,
-    budget=lambda train, timesteps: 0,
-)
+FixedModeSettings, FIXED_MODE = _guide_learner()
 
 
 def test_a_learner_registered_in_a_test_trains_loads_and_is_benchmarked_and_reported(tmp_path, tiny_bc_run):
