@@ -492,9 +492,18 @@ def _selected_fingerprint(place: RunDir, config: ExperimentConfig) -> dict | Non
         return None
 
 
-PLAN = (("learners",), ("train", "runs"), ("benchmark", "ga_runs"), ("demos", "store"), ("tune",))
+PLAN = (
+    ("learners",),
+    ("train", "runs"),
+    ("benchmark", "ga_runs"),
+    ("demos", "store"),
+    ("benchmark", "chunk_size"),
+    ("tune",),
+)
 """What a study may change and go on from its results folder: how many runs of what, where its
-demonstration store is, its tuning. Everything else decides its runs or its rows."""
+demonstration store is, how its benchmark is split into Ray tasks (a seed's row is the same in
+any split; the default changed from 25 seeds a task after the published studies), its tuning.
+Everything else decides its runs or its rows."""
 
 
 @dataclass
@@ -525,7 +534,7 @@ def check_restorable(results: str | Path, config: ExperimentConfig) -> Exported:
         shown = "; ".join(differences[:4]) + (f"; and {len(differences) - 4} more" if len(differences) > 4 else "")
         raise UserError(
             f"--from {str(results)!r}: that study differs from this config in {shown}. Go on with the study's own "
-            "settings: only learners, train.runs, benchmark.ga_runs, demos.store and tune may change"
+            f"settings: only {', '.join('.'.join(path) for path in PLAN)} may change"
         )
     return record
 

@@ -646,3 +646,14 @@ def test_question_3_compares_bcpi_with_ppobc_at_each_budget_and_each_learner_acr
         smaller, larger = row["mean (smaller → larger)"].split(" → ")
         assert smaller == larger and row["difference"] in ("+0.00", "-0.00") and row["runs"] == "2, 2"
     assert [(row[0], row[2]) for row in costs] == [(label, "2") for label, _, _ in QUESTION_3_TRAINING]
+
+
+def test_question_1_s_published_study_goes_on_from_its_results_folder_with_the_configs_of_today():
+    """The resuming guide's `--from results/paper-runs` with configs/paper.yaml and
+    configs/paper-runs.yaml as they are now: benchmark.chunk_size's default changed (25 there,
+    0 here) after the study, and how a benchmark is split into tasks does not change its rows."""
+    from orchestrator.config import load_config
+    from orchestrator.results_export import check_restorable
+
+    config = load_config([str(ROOT / "configs/paper.yaml"), str(ROOT / "configs/paper-runs.yaml")])
+    assert check_restorable(ROOT / "results/paper-runs", config) is not None
