@@ -4,7 +4,8 @@
 # configs/paper.yaml; three runs of bc, ppobc and dqfd, then compare with the same learners
 # on the paper GA's demonstrations (configs/paper-runs.yaml):
 #   evodemo run --config configs/paper.yaml --config configs/paper-tuned-teacher.yaml --final
-#   evodemo compare runs/paper-runs runs/paper-tuned-teacher --agents bc,ppobc,dqfd --final
+#   evodemo compare results/paper-runs runs/paper-tuned-teacher --agents bc,ppobc,dqfd --final \
+#       --differ-in demonstrations
 name: paper-tuned-teacher
 ga:
   population_size: 64
