@@ -71,24 +71,30 @@ def check_cluster_address(address: str, timeout_s: float | None = None) -> None:
 
 
 @contextlib.contextmanager
-def ray_session(address: str | None = None, workers: int | None = None):
+def ray_session(address: str | None = None, workers: int | None = None, env_vars: dict[str, str] | None = None):
     """Use the running Ray (tests start one), join `address`, or start a local one.
 
     A local Ray uses `workers` CPUs (default: all) and binds to 127.0.0.1 with no dashboard.
     Ray is shut down on exit only if this session started it. An `address` where no cluster
     answers is a UserError within seconds (see check_cluster_address), before Ray is asked.
+    `env_vars` is the environment every worker of this session's job starts with (its
+    runtime_env, which Ray merges into each task's and actor's own), for work whose libraries
+    read it when they load, such as Ray Tune's trials; a Ray this process runs already must
+    have it (UserError otherwise: it cannot be given to a job that started).
     """
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
 
     if ray.is_initialized():
+        _check_job_environment(ray, env_vars or {})
         yield ray
         return
+    runtime_env = {"env_vars": dict(env_vars)} if env_vars else None
     if address:
         check_cluster_address(address)
     try:
         if address:
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
         else:
             # While Ray starts, the plant's kernels compile once in a child process, so that the
             # workers load them from the shared cache instead of each compiling them.
@@ -100,6 +106,7 @@ def ray_session(address: str | None = None, workers: int | None = None):
                     log_to_driver=False,
                     configure_logging=True,
                     logging_level="WARNING",
+                    runtime_env=runtime_env,
                 )
             except BaseException:
                 compiling.kill()
@@ -113,6 +120,18 @@ def ray_session(address: str | None = None, workers: int | None = None):
         yield ray
     finally:
         ray.shutdown()
+
+
+def _check_job_environment(ray, env_vars: dict[str, str]) -> None:
+    """UserError when the job of the Ray this process already runs does not give its workers
+    `env_vars`."""
+    given = ray.get_runtime_context().runtime_env.get("env_vars") or {}
+    missing = sorted(key for key, value in env_vars.items() if given.get(key) != value)
+    if missing:
+        raise UserError(
+            f"the Ray this process already started does not start its workers with {', '.join(missing)} set "
+            "as this work needs; run it in a new process, which starts or joins Ray with them"
+        )
 
 
 def node_id() -> str:

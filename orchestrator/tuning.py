@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from envs import numerics
 from envs.settings import InputError, SettingError
 from orchestrator.config import ExperimentConfig
 from orchestrator.errors import UserError
@@ -509,7 +510,7 @@ def _study_into(
     trainable, scheduler = _trainable(target, config, demonstrations, bc_runs)
     if resume:  # before Ray starts: a study that cannot be restored is said in one line
         _check_state_complete(study)
-    with ray_session(address, None):
+    with ray_session(address, None, env_vars=_workers_environment(target, config)):
         if resume:
             if not tune.Tuner.can_restore(study_location, **filesystem):
                 raise UserError(f"--resume: no study to resume in {study}; start one without --resume")
@@ -532,6 +533,16 @@ def _study_into(
     summary = write_outputs(target, config, out_dir, results, rows, names, selection, cost)
     place.push(skip=(TUNING_STORAGE_DIR, "bc"))
     return summary
+
+
+def _workers_environment(target: str, config: ExperimentConfig) -> dict[str, str] | None:
+    """The environment the workers of a learner study start with: that of its train.numerics
+    when portable (Ray Tune gives a trial's actor no runtime_env of its own, and the trial's
+    process has loaded torch before the trainable runs, so it is the study's job's, which the
+    trials and the re-training of the best inherit); None, as always, for native ones and the GA."""
+    if target == "ga" or config.train.numerics == numerics.NATIVE:
+        return None
+    return numerics.environment(config.train.numerics)
 
 
 def _trainable(target: str, config: ExperimentConfig, demonstrations, bc_runs):

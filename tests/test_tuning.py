@@ -2,9 +2,11 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -14,6 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from envs import numerics
 from orchestrator.cli import build_parser, main
 from orchestrator.config import load_config
 from orchestrator.demo_sweep import generate
@@ -359,6 +362,69 @@ def test_a_learner_target_runs_a_one_trial_study_from_the_command_line(target, r
     merged = load_config(["configs/quick.yaml", out / "best.yaml"])
     assert merged.train.section(section).learning_rate == summary["best"]["learning_rate"]
     assert (out / "bc" / "run-0" / "metrics.json").is_file() == registry.get(target).starts_from_bc
+
+
+PORTABLE_ONE_TRIAL = {
+    "train": {"numerics": "portable"},
+    "tune": {
+        "trials": 1,
+        "concurrency": 1,
+        "timesteps": 600,
+        "eval_freq": 300,
+        "grace_period": 300,
+        "select_top": 0,
+        "space": {"learning_rate": {"distribution": "loguniform", "low": 1e-4, "high": 1e-3}},
+    },
+}
+"""A one-trial DQN study (stable-baselines3, torch) under portable numerics."""
+
+
+@pytest.mark.cluster
+@pytest.mark.slow
+def test_a_portable_study_trains_its_trials_on_workers_that_started_under_portable_numerics(tmp_path):
+    """In a new process, as `evodemo tune` runs: its local Ray's workers start with the portable
+    environment, so a trial's torch loads pinned (on a CPU with AVX-512 it would report AVX512)."""
+    (tmp_path / "portable.yaml").write_text(yaml.safe_dump(PORTABLE_ONE_TRIAL))
+    out = tmp_path / "study"
+    ray_files = tempfile.mkdtemp(prefix="ray-", dir="/tmp")  # short: Ray's socket paths have a limit
+    env = {
+        key: value for key, value in os.environ.items() if key not in (numerics.ENV_VAR, *numerics.PORTABLE_TORCH_ENV)
+    }
+    env |= {"RAY_TMPDIR": ray_files, "PYTHONPATH": str(Path.cwd())}
+    configs = [
+        "--config",
+        "configs/quick.yaml",
+        "--config",
+        "tests/tiny.yaml",
+        "--config",
+        str(tmp_path / "portable.yaml"),
+    ]
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "orchestrator.cli", "tune", "dqn", *configs, "--out", str(out)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
+    finally:
+        shutil.rmtree(ray_files, ignore_errors=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+    (trained,) = (out / "ray_tune").rglob("metrics.json")
+    record = json.loads(trained.read_text())["numerics"]
+    assert record["setting"] == "portable" and record["torch_cpu_capability"] == "AVX2"
+    assert record["environment"].items() >= numerics.PORTABLE_TORCH_ENV.items()
+
+
+def test_a_portable_study_is_refused_on_a_ray_this_process_started_without_its_environment(ray_local, tmp_path):
+    config = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
+    space = PORTABLE_ONE_TRIAL["tune"]["space"]
+    config = replace(config, train=replace(config.train, numerics="portable"), tune=replace(config.tune, space=space))
+
+    with pytest.raises(UserError, match="does not start its workers with ATEN_CPU_CAPABILITY, EVODEMO_NUMERICS"):
+        run_tuning_study("dqn", config, tmp_path / "study")
+    assert not (tmp_path / "study" / "ray_tune").exists()
 
 
 # Run in a child process: `evodemo ARGV` whose GA trials each leave a marker (run number, trial
