@@ -1,14 +1,16 @@
 """train.numerics: the flags portable numerics pin, that the setting decides a run only when it
 is portable (so runs recorded before it existed still count as trained), what a run records of
-its numerics, and that portable runs trained in processes that see different host ISAs give
-the same artifact byte for byte."""
+its numerics, and that portable runs trained in processes that see different host ISAs (XLA's
+for JAX, torch's for stable-baselines3) give the same artifact byte for byte."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
 import sys
+import zipfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -97,22 +99,34 @@ train:
   timesteps: 800
   eval_freq: 400
 """
+DQN_OVERLAY = """\
+train:
+  numerics: {numerics}
+"""
+"""tests/tiny.yaml's DQN on stable-baselines3 (torch), 600 steps, of which 400 learn."""
+OLDER_CPU_FOR_TORCH = {"ATEN_CPU_CAPABILITY": "default", "ONEDNN_MAX_CPU_ISA": "SSE41", "MKL_CBWR": "COMPATIBLE"}
+"""An environment in which torch's ATen, oneDNN and MKL pick the kernels of an x86-64 CPU
+older than AVX2 (their defaults without it: the host's best)."""
 
 
-def train_in_a_fresh_process(tmp_path: Path, name: str, setting: str, host_xla_flags: str) -> Path:
-    """A tiny JAX PPO run trained by `evodemo train --no-ray` in a new process whose XLA sees the
-    host ISA `host_xla_flags` caps it at, with its own empty compilation cache (so that no
-    program compiled by the other process is loaded); its run directory."""
+def train_in_a_fresh_process(
+    tmp_path: Path, name: str, setting: str, host_env: dict[str, str], learner: str = "ppo"
+) -> Path:
+    """A tiny run of `learner` (JAX PPO, or DQN on torch) trained by `evodemo train --no-ray` in
+    a new process started with `host_env` (what its libraries read to see the host: XLA_FLAGS'
+    ISA cap for XLA, the variables of OLDER_CPU_FOR_TORCH for torch) and its own empty
+    compilation cache (so that no program compiled by another process is loaded); its run
+    directory."""
     overlay = tmp_path / f"{name}.yaml"
-    overlay.write_text(PPO_OVERLAY.format(numerics=setting))
-    env = {key: value for key, value in os.environ.items() if key not in (numerics.ENV_VAR, "XLA_FLAGS")}
-    env |= {"XLA_FLAGS": host_xla_flags, "JAX_COMPILATION_CACHE_DIR": str(tmp_path / f"{name}-cache")}
-    env |= {"PYTHONPATH": str(ROOT)}
+    overlay.write_text((PPO_OVERLAY if learner == "ppo" else DQN_OVERLAY).format(numerics=setting))
+    inherited = (numerics.ENV_VAR, "XLA_FLAGS", *numerics.PORTABLE_TORCH_ENV)
+    env = {key: value for key, value in os.environ.items() if key not in inherited}
+    env |= {**host_env, "JAX_COMPILATION_CACHE_DIR": str(tmp_path / f"{name}-cache"), "PYTHONPATH": str(ROOT)}
     out = tmp_path / name
     command = ["-m", "orchestrator.cli", "train", "--config", "configs/quick.yaml", "--config", "tests/tiny.yaml"]
-    command += ["--config", str(overlay), "--algo", "ppo", "--out", str(out), "--no-ray"]
+    command += ["--config", str(overlay), "--algo", learner, "--out", str(out), "--no-ray"]
     subprocess.run([sys.executable, *command], cwd=ROOT, env=env, check=True, capture_output=True)
-    return out / "ppo" / "run-0"
+    return out / learner / "run-0"
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +134,9 @@ def portable_runs(tmp_path_factory):
     """Portable runs in a process whose host shows AVX2 only and in one that shows AVX-512."""
     tmp_path = tmp_path_factory.mktemp("numerics")
     return [
-        train_in_a_fresh_process(tmp_path, f"portable-{isa}", numerics.PORTABLE, f"--xla_cpu_max_isa={isa}")
+        train_in_a_fresh_process(
+            tmp_path, f"portable-{isa}", numerics.PORTABLE, {"XLA_FLAGS": f"--xla_cpu_max_isa={isa}"}
+        )
         for isa in ("AVX2", "AVX512")
     ]
 
@@ -148,12 +164,70 @@ def test_native_runs_record_the_isa_their_host_showed(tmp_path):
     differ in the last bits of their floats, and training amplifies them (PPO on the paper's
     settings departed after 90,000 steps, docs/reproducibility.md); what holds on one machine
     is that each run records what it saw."""
-    run = train_in_a_fresh_process(tmp_path, "native-avx2", numerics.NATIVE, "--xla_cpu_max_isa=AVX2")
+    run = train_in_a_fresh_process(tmp_path, "native-avx2", numerics.NATIVE, {"XLA_FLAGS": "--xla_cpu_max_isa=AVX2"})
     record = json.loads((run / "metrics.json").read_text())["numerics"]
 
     assert record["setting"] == "native"
     assert record["environment"]["XLA_FLAGS"].startswith("--xla_cpu_max_isa=AVX2 ")
     assert "MKL_CBWR" not in record["environment"]
+
+
+def policy_weights(run: Path) -> bytes:
+    """The bytes of the weights in a stable-baselines3 run's model.zip (its policy.pth, written
+    by torch.save; the zip's own entries carry the time they were written)."""
+    with zipfile.ZipFile(run / "model.zip") as archive:
+        return archive.read("policy.pth")
+
+
+def eval_curve(run: Path) -> list[tuple[str, str]]:
+    """(timesteps, mean eval return) of a run's learning curve, without its wall times."""
+    with (run / "learning_curve.csv").open() as curve:
+        return [(row["timesteps"], row["eval_mean"]) for row in csv.DictReader(curve)]
+
+
+@pytest.fixture(scope="module")
+def torch_runs(tmp_path_factory):
+    """Tiny DQN runs on torch in fresh processes, {(numerics, host): run directory}: host
+    "plain" lets torch see this CPU, "older" starts the process with OLDER_CPU_FOR_TORCH."""
+    tmp_path = tmp_path_factory.mktemp("torch-numerics")
+    hosts = {"plain": {}, "older": OLDER_CPU_FOR_TORCH}
+    return {
+        (setting, host): train_in_a_fresh_process(tmp_path, f"{setting}-{host}", setting, env, learner="dqn")
+        for setting in numerics.NUMERICS
+        for host, env in hosts.items()
+    }
+
+
+@pytest.mark.slow
+def test_portable_torch_runs_whose_host_shows_another_cpu_give_the_same_weights_byte_for_byte(torch_runs):
+    plain, older = torch_runs[numerics.PORTABLE, "plain"], torch_runs[numerics.PORTABLE, "older"]
+
+    assert policy_weights(plain) == policy_weights(older)
+    assert eval_curve(plain) == eval_curve(older) and len(eval_curve(plain)) == 2
+
+
+@pytest.mark.slow
+def test_portable_torch_runs_record_the_pinned_kernel_level_whatever_their_host_showed(torch_runs):
+    for host in ("plain", "older"):
+        record = json.loads((torch_runs[numerics.PORTABLE, host] / "metrics.json").read_text())["numerics"]
+
+        assert record["torch_cpu_capability"] == "AVX2"
+        assert record["environment"].items() >= numerics.PORTABLE_TORCH_ENV.items()
+
+
+@pytest.mark.slow
+def test_native_torch_runs_record_the_kernel_level_their_host_showed(torch_runs):
+    """Under native numerics torch picks its kernels by what the process sees of the CPU, so a
+    run where it sees an older one trains with other kernels, whose floats may differ in their
+    last bits (at this size the weights may still agree: that is not what holds); what holds is
+    that each run records the level it trained at."""
+    plain = json.loads((torch_runs[numerics.NATIVE, "plain"] / "metrics.json").read_text())["numerics"]
+    older = json.loads((torch_runs[numerics.NATIVE, "older"] / "metrics.json").read_text())["numerics"]
+
+    assert older["torch_cpu_capability"] == "DEFAULT"
+    assert older["environment"].items() >= OLDER_CPU_FOR_TORCH.items()
+    assert plain["torch_cpu_capability"] in ("AVX2", "AVX512")
+    assert not plain["environment"].keys() & OLDER_CPU_FOR_TORCH.keys()
 
 
 def write_metrics(folder: Path, learner: str, run: int, setting: str | None) -> None:
