@@ -21,7 +21,8 @@ the libraries pick for this CPU, and a way to pin them (`train.numerics`).
 
 The libraries read these when they start, so a process's numerics are its environment
 (`EVODEMO_NUMERICS` and the variables above), set before JAX's CPU backend or torch load:
-`enter()` in the process that trains (the serial path), the task's environment on Ray.
+`enter()` in the process that trains (the serial path), the task's environment on Ray (a
+tuning study's: its job's, which Ray Tune's trials inherit).
 `envs.jax_runtime.configure()` composes XLA_FLAGS from it. `record()` is what a run's
 metrics.json keeps of them.
 """
