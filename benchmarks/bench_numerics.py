@@ -1,42 +1,50 @@
 """The speed cost of portable numerics (train.numerics: portable, envs/numerics.py) against
 native ones: PPO and DQN on the JAX backend and BC on torch, with the paper's settings, seeds
-and plant (configs/paper.yaml), each trained in a fresh process that starts under the
-numerics measured (as a Ray worker does), with an empty JAX compilation cache.
+and plant (configs/paper.yaml).
 
-    python benchmarks/bench_numerics.py                    # 100,000 env steps of PPO and DQN, BC's epochs
+    python benchmarks/bench_numerics.py                    # 100,000 env steps of PPO and DQN, BC's epochs, 3 repeats
     python benchmarks/bench_numerics.py --timesteps 20000  # quicker
-    python benchmarks/bench_numerics.py --repeats 3        # the fastest of three processes each
+    python benchmarks/bench_numerics.py --repeats 5 --note "quiet machine"
 
-Each learner trains one run on one core. Figures: the CPU seconds of the training alone
-(`train_cpu_s`: for PPO and DQN, the process's CPU seconds less those of a process that
-trains SHORT_TIMESTEPS, which pays the same start and compile), their ratio portable over
-native (the cost: 1.10 is 10 % slower), and, as measured, the wall seconds of the training
-without the compile (`train_s`), the compile's (`compile_s`) and the process's CPU seconds.
-On a machine shared with other work the wall seconds swing with the load; the CPU seconds
-far less. BC trains on
-transitions of random actions on 40 train seeds (its speed does not depend on what it
-imitates), for the paper's number of epochs.
+What is timed is a whole run of a fixed budget: a fresh process that starts under the numerics
+measured (as a Ray worker does), with an empty JAX compilation cache, imports, builds,
+compiles, trains, evaluates and saves one run on one core. Its wall seconds and its CPU
+seconds (user and system, of the process and its threads, read from the parent's rusage of
+its children: a difference of two readings of a counter that only grows) are what it cost.
+The runs alternate: repeat i trains native then portable when i is even, portable then
+native when odd, so a load that drifts over the benchmark weighs on both alike. Figures, per
+learner and numerics: the median of the repeats with their minimum and maximum; and the cost,
+portable over native (1.10 is 10 % slower), as the ratio of the medians and as the median,
+minimum and maximum of the ratios of the runs trained back to back. The training's own
+figures are kept beside them (`train_s`: the trainer's wall seconds less its compile's,
+`compile_s`), and each run's artifact fingerprint (the first 16 hex digits of its SHA-256:
+the same within one numerics, repeat after repeat, on one machine). The load average before
+and after each run is recorded: on a machine shared with other work the wall seconds swing
+with it, the CPU seconds far less. BC trains on transitions of random actions on 40 train
+seeds (its speed does not depend on what it imitates), for the paper's number of epochs.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 
 from _common import PAPER_CONFIG, ROOT, write_results
 
 sys.path.insert(0, str(ROOT))
 
 LEARNERS = ("ppo", "dqn", "bc")
+SETTINGS = ("native", "portable")
 BC_SEEDS = 40
 BC_EPISODE_STEPS = 300
-SHORT_TIMESTEPS = 4_096
-"""The run whose CPU seconds (start, compile, evaluations) are taken off a JAX learner's."""
 
 
 def bc_demonstrations(config):
@@ -55,7 +63,8 @@ def bc_demonstrations(config):
 
 
 def train_one(learner: str, timesteps: int, out: str) -> dict:
-    """Train `learner` once in this process (its numerics are its environment's); its figures."""
+    """Train `learner` once in this process (its numerics are its environment's); the
+    training's own figures and the fingerprint of the artifact it saved."""
     from dataclasses import replace
     from pathlib import Path
 
@@ -63,6 +72,7 @@ def train_one(learner: str, timesteps: int, out: str) -> dict:
     from orchestrator.config import load_config
     from workloads.learners import registry
     from workloads.learners.training_job import TrainingJob
+    from workloads.run_layout import ARTIFACT_FILES
 
     config = load_config([str(PAPER_CONFIG)])
     backend = "jax" if learner != "bc" else "sb3"
@@ -78,20 +88,21 @@ def train_one(learner: str, timesteps: int, out: str) -> dict:
     )
     spec = registry.get(learner)
     metrics = spec.trainer(spec.backend_for(backend))(job)
-    usage = resource.getrusage(resource.RUSAGE_SELF)
+    (artifact,) = [Path(out) / name for name in ARTIFACT_FILES if (Path(out) / name).is_file()]
     compile_s = metrics.get("compile_s") or 0.0
     return {
         "numerics": setting,
         "train_s": round(metrics["wall_s"] - compile_s, 2),
         "compile_s": round(compile_s, 2),
-        "cpu_s": round(usage.ru_utime + usage.ru_stime, 2),
         "env_steps": metrics.get("env_steps"),
         "kept_eval_return": metrics.get("kept_eval_return"),
+        "fingerprint": hashlib.sha256(artifact.read_bytes()).hexdigest()[:16],
     }
 
 
-def measure(learner: str, setting: str, timesteps: int) -> dict:
-    """train_one in a fresh process under `setting`, with an empty compilation cache."""
+def whole_run(learner: str, setting: str, timesteps: int) -> dict:
+    """train_one in a fresh process under `setting`, with an empty compilation cache: its wall
+    and CPU seconds as the parent saw them, and the training's figures."""
     from envs import numerics
 
     with tempfile.TemporaryDirectory(prefix="bench-numerics-") as scratch:
@@ -102,51 +113,67 @@ def measure(learner: str, setting: str, timesteps: int) -> dict:
             "PYTHONPATH": str(ROOT),
         }
         command = [sys.executable, __file__, "--child", learner, "--timesteps", str(timesteps)]
+        load_before = os.getloadavg()[0]
+        used_before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        started = time.perf_counter()
         done = subprocess.run(
             [*command, "--out", os.path.join(scratch, "run")], env=env, capture_output=True, text=True
         )
+        wall_s = time.perf_counter() - started
+        used_after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         raise SystemExit(f"{learner} under {setting} numerics failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    cpu_s = (used_after.ru_utime - used_before.ru_utime) + (used_after.ru_stime - used_before.ru_stime)
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    load = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+    return {"wall_s": round(wall_s, 2), "cpu_s": round(cpu_s, 2), "load_1min": load, **figures}
 
 
-def training_cpu(learner: str, setting: str, timesteps: int) -> dict:
-    """measure(), with `train_cpu_s`: the CPU seconds of the training alone. For a JAX learner,
-    those of a run of SHORT_TIMESTEPS (start, compile, one evaluation) are taken off, so that
-    the figure is the CPU of the steps between, which a machine shared with other processes
-    slows far less than their wall time."""
-    run = measure(learner, setting, timesteps)
-    if learner == "bc":
-        return {**run, "train_cpu_s": run["cpu_s"]}
-    short = measure(learner, setting, SHORT_TIMESTEPS)
-    steps = run["env_steps"] - short["env_steps"]
-    spent = run["cpu_s"] - short["cpu_s"]
-    return {**run, "train_cpu_s": round(spent, 2), "env_steps_per_cpu_s": round(steps / spent)}
+def spread(values: list[float]) -> dict:
+    """The median, minimum and maximum of `values`."""
+    return {"median": round(statistics.median(values), 3), "min": round(min(values), 3), "max": round(max(values), 3)}
+
+
+def summarise(runs: dict[str, list[dict]]) -> dict:
+    """Per numerics: the spread of wall and CPU seconds over the repeats; the cost, portable
+    over native, as the ratio of the medians and the spread of the back-to-back ratios."""
+    found = {}
+    for setting in SETTINGS:
+        found[setting] = {measure: spread([run[measure] for run in runs[setting]]) for measure in ("wall_s", "cpu_s")}
+        found[setting]["fingerprints"] = sorted({run["fingerprint"] for run in runs[setting]})
+    for measure in ("wall_s", "cpu_s"):
+        ratios = [p[measure] / n[measure] for p, n in zip(runs["portable"], runs["native"], strict=True)]
+        found[f"portable_over_native_{measure}"] = {
+            "of_medians": round(found["portable"][measure]["median"] / found["native"][measure]["median"], 3),
+            "pairs": spread(ratios),
+        }
+    return found
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--timesteps", type=int, default=100_000, help="env steps of PPO and DQN")
-    parser.add_argument("--repeats", type=int, default=1, help="processes of each (learner, numerics); the fastest")
+    parser.add_argument("--repeats", type=int, default=3, help="whole runs of each (learner, numerics)")
     parser.add_argument("--only", choices=LEARNERS, help="one learner")
+    parser.add_argument("--note", default="", help="what the machine was doing meanwhile, kept in the JSON")
     parser.add_argument("--child", choices=LEARNERS, help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         print(json.dumps(train_one(args.child, args.timesteps, args.out)))
         return
-    figures = {"timesteps": args.timesteps, "repeats": args.repeats}
-    for learner in [args.only] if args.only else LEARNERS:
-        found = {}
-        for setting in ("native", "portable"):
-            found[setting] = min(
-                (training_cpu(learner, setting, args.timesteps) for _ in range(args.repeats)),
-                key=lambda run: run["train_cpu_s"],
-            )
-        found["portable_over_native_train_cpu_s"] = round(
-            found["portable"]["train_cpu_s"] / found["native"]["train_cpu_s"], 3
-        )
-        figures[learner] = found
+    learners = [args.only] if args.only else list(LEARNERS)
+    figures = {"timesteps": args.timesteps, "repeats": args.repeats, "note": args.note}
+    runs = {learner: {setting: [] for setting in SETTINGS} for learner in learners}
+    for repeat in range(args.repeats):
+        order = SETTINGS if repeat % 2 == 0 else SETTINGS[::-1]
+        for learner in learners:
+            for setting in order:
+                run = whole_run(learner, setting, args.timesteps)
+                print(f"repeat {repeat} {learner} {setting}: {run}", file=sys.stderr, flush=True)
+                runs[learner][setting].append(run)
+    for learner in learners:
+        figures[learner] = {**summarise(runs[learner]), "runs": runs[learner]}
     write_results("numerics", figures)
 
 
