@@ -125,6 +125,8 @@ def ray_session(address: str | None = None, workers: int | None = None, env_vars
 def _check_job_environment(ray, env_vars: dict[str, str]) -> None:
     """UserError when the job of the Ray this process already runs does not give its workers
     `env_vars`."""
+    if not env_vars:
+        return
     given = ray.get_runtime_context().runtime_env.get("env_vars") or {}
     missing = sorted(key for key, value in env_vars.items() if given.get(key) != value)
     if missing:
