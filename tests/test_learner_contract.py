@@ -175,7 +175,15 @@ def _guide_learner() -> tuple[type, registry.LearnerSpec]:
     function of its code module, which the spec names by the module the page saves it as."""
     from test_readme_snippets import blocks_of
 
-    settings_code, train_code, import_line = (b.code for b in blocks_of(GUIDE) if b.language == "python")
+    blocks = [b.code for b in blocks_of(GUIDE) if b.language == "python"]
+
+    def block(says: str) -> str:
+        (code,) = [code for code in blocks if says in code]
+        return code
+
+    # The page's other Python (how a backend is declared) is run by test_readme_snippets.
+    settings_code, train_code = block("class FixedModeSettings"), block("def train_fixed_mode")
+    import_line = block("import fixed_mode_settings")
     assert import_line.strip() == "from workloads.learners import fixed_mode_settings  # noqa: F401"
     declared, settings_module, train_module = [], {"__name__": "guide"}, {"__name__": "guide"}
     with mock.patch.object(registry, "register", declared.append):
