@@ -8,9 +8,9 @@ import torch
 
 from workloads.demos import Transitions
 from workloads.learners.bc_settings import BCSettings as BCSettings
-from workloads.learners.checkpoints import Checkpoints
-from workloads.learners.keep_best import KeepBest, restore_state, save_policy_state, state_snapshot
-from workloads.learners.training_job import TrainingJob, finish, make_training_env, prepare
+from workloads.learners.checkpoints import Resumed
+from workloads.learners.lifecycle import PolicyStateAdapter, TrainingRun, train_with
+from workloads.learners.training_job import TrainingJob, make_training_env
 
 
 def bc_policy_for(env, seed: int):
@@ -39,73 +39,73 @@ def train_bc(job: TrainingJob) -> dict:
     Checkpoints at those evaluation points (unless train.checkpoint_every is 0): the policy,
     the optimiser, the trainer's generator and the global ones (torch's draws every epoch's
     shuffle), so a resumed run is bit for bit the uninterrupted one."""
-    prepare(job)
-    from imitation.algorithms import bc
-    from imitation.util import logger as imitation_logger
+    job.require_demonstrations("bc")  # before a finished run's metrics.json is removed
+    return train_with(job, "bc", BCAdapter)
 
-    demonstrations = job.require_demonstrations("bc")
-    checkpoints = Checkpoints(job, "bc")
-    settings = job.settings.bc
-    env = make_training_env(job)
-    policy = bc_policy_for(env, job.settings.seed)
-    trainer = bc.BC(
-        observation_space=env.observation_space,
-        action_space=env.action_space,
-        rng=np.random.default_rng(job.settings.seed),
-        policy=policy,
-        demonstrations=demonstrations.to_imitation(),
-        batch_size=settings.batch_size,
-        optimizer_kwargs={"lr": settings.learning_rate},
-        ent_weight=settings.ent_weight,
-        l2_weight=settings.l2_weight,
-        device="cpu",
-        custom_logger=imitation_logger.configure(str(job.run_dir / "tb"), ["tensorboard"]),
-    )
-    keeper = KeepBest(job, "bc", state_snapshot(trainer.policy))
-    every = max(1, settings.epochs // 10)
-    epochs_done = 0
-    if (resumed := checkpoints.resumed) is not None:
-        epochs_done = resumed.step
-        trainer.policy.load_state_dict(resumed.state["policy"])
-        trainer.optimizer.load_state_dict(resumed.state["optimizer"])
-        trainer.rng.bit_generator.state = resumed.state["trainer_rng"]
-        checkpoints.restore_keeper(keeper, progress_steps=epochs_done)
-        checkpoints.restore_random_state()
 
-    def after_epoch() -> None:
-        nonlocal epochs_done
-        epochs_done += 1
-        if epochs_done % every == 0 or epochs_done == settings.epochs:
-            keeper.evaluate(trainer.policy, epochs_done * len(demonstrations), progress_steps=epochs_done)
-            # Between epochs: the next epoch's shuffle is drawn from torch's generator, saved here.
-            if checkpoints.every > 0 and epochs_done < settings.epochs:
-                checkpoints.save(
-                    epochs_done,
-                    keeper,
-                    {
-                        "policy": trainer.policy.state_dict(),
-                        "optimizer": trainer.optimizer.state_dict(),
-                        "trainer_rng": trainer.rng.bit_generator.state,
-                    },
-                )
+class BCAdapter(PolicyStateAdapter):
+    """imitation's BC trained by `lifecycle.TrainingRun`; its budget's unit is the epoch
+    (checkpoints and progress count epochs, the curve demonstration transitions seen)."""
 
-    if epochs_done < settings.epochs:
-        trainer.train(
-            n_epochs=settings.epochs - epochs_done, on_epoch_end=after_epoch, progress_bar=False, log_interval=10**9
+    def __init__(self, run: TrainingRun) -> None:
+        from imitation.algorithms import bc
+        from imitation.util import logger as imitation_logger
+
+        job = run.job
+        self.demonstrations = job.require_demonstrations("bc")
+        self.settings = job.settings.bc
+        self.env = make_training_env(job)
+        self.policy = bc_policy_for(self.env, job.settings.seed)
+        self.trainer = bc.BC(
+            observation_space=self.env.observation_space,
+            action_space=self.env.action_space,
+            rng=np.random.default_rng(job.settings.seed),
+            policy=self.policy,
+            demonstrations=self.demonstrations.to_imitation(),
+            batch_size=self.settings.batch_size,
+            optimizer_kwargs={"lr": self.settings.learning_rate},
+            ent_weight=self.settings.ent_weight,
+            l2_weight=self.settings.l2_weight,
+            device="cpu",
+            custom_logger=imitation_logger.configure(str(job.run_dir / "tb"), ["tensorboard"]),
         )
-    kept, record = keeper.keep_better(trainer.policy, restore_state(trainer.policy))
-    save_policy_state(job, "bc", trainer.policy, env, kept)
-    return finish(
-        job,
-        "bc",
-        keeper.curve,
-        checkpoints.started,
-        {
+        self.policy = self.trainer.policy
+        self.extra = {}
+        self.epochs_done = 0
+
+    def restore(self, run: TrainingRun, resumed: Resumed) -> None:
+        self.epochs_done = resumed.step
+        self.trainer.policy.load_state_dict(resumed.state["policy"])
+        self.trainer.optimizer.load_state_dict(resumed.state["optimizer"])
+        self.trainer.rng.bit_generator.state = resumed.state["trainer_rng"]
+
+    def train(self, run: TrainingRun) -> None:
+        epochs, every = self.settings.epochs, max(1, self.settings.epochs // 10)
+
+        def after_epoch() -> None:
+            self.epochs_done += 1
+            if self.epochs_done % every == 0 or self.epochs_done == epochs:
+                run.evaluate(self.policy, self.epochs_done * len(self.demonstrations), progress_step=self.epochs_done)
+                # Between epochs: the next epoch's shuffle is drawn from torch's generator, saved here.
+                if run.checkpoints.every > 0 and self.epochs_done < epochs:
+                    run.checkpoint(self.epochs_done)
+
+        if self.epochs_done < epochs:
+            self.trainer.train(
+                n_epochs=epochs - self.epochs_done, on_epoch_end=after_epoch, progress_bar=False, log_interval=10**9
+            )
+
+    def checkpoint_state(self) -> dict:
+        return {
+            "policy": self.trainer.policy.state_dict(),
+            "optimizer": self.trainer.optimizer.state_dict(),
+            "trainer_rng": self.trainer.rng.bit_generator.state,
+        }
+
+    def metrics(self) -> dict:
+        return {
             "timesteps": None,
-            "epochs": settings.epochs,
-            "demonstration_transitions": len(demonstrations),
-            "training_accuracy": training_accuracy(trainer.policy, demonstrations),
-            **record,
-        },
-        checkpoints,
-    )
+            "epochs": self.settings.epochs,
+            "demonstration_transitions": len(self.demonstrations),
+            "training_accuracy": training_accuracy(self.policy, self.demonstrations),
+        }

@@ -35,10 +35,10 @@ from envs.settings import InputError, SettingError
 from workloads.learners.bc import bc_policy_for
 from workloads.learners.bcpi_settings import BCPISettings as BCPISettings
 from workloads.learners.bcpi_settings import bcpi_budget, plant_steps_per_episode
-from workloads.learners.checkpoints import Checkpoints
-from workloads.learners.keep_best import KeepBest, restore_state, save_policy_state, state_snapshot
+from workloads.learners.checkpoints import Resumed
+from workloads.learners.lifecycle import PolicyStateAdapter, TrainingRun, train_with
 from workloads.learners.loading import load_bc_state
-from workloads.learners.training_job import TrainingJob, finish, make_training_env, prepare
+from workloads.learners.training_job import TrainingJob, make_training_env
 
 Actor = Callable[[np.ndarray], np.ndarray]
 """Deterministic sensor modes (n,) int for observations (n, 33) float32."""
@@ -177,79 +177,90 @@ def train_bcpi(job: TrainingJob) -> dict:
     """BC's policy improved by approximate policy iteration on branched rollouts (beyond the
     paper). Evaluates the BC start, then after the iteration that crosses each eval_freq
     simulator steps and after the last one, keeping the best."""
-    prepare(job)
-    bc_run = job.require_bc_policy("bcpi")
-    checkpoints = Checkpoints(job, "bcpi")
-    settings = job.settings.bcpi
-    budget, branches, episode_cost = _budget_of(job)
-    env = make_training_env(job)
-    policy = bc_policy_for(env, job.settings.seed)
-    policy.load_state_dict(load_bc_state(bc_run))
-    optimizer = torch.optim.Adam(policy.parameters(), lr=settings.learning_rate)
-    generator = torch.Generator().manual_seed(job.settings.seed)
-    seed_rng = np.random.default_rng([job.settings.seed, len(job.train_seeds)])
-    train_seeds = np.asarray(list(job.train_seeds))
-    act = greedy_actor(policy)
-    keeper = KeepBest(job, "bcpi", state_snapshot(policy))
-    observations, labels, weights, iterations = [], [], [], []
-    used = evaluated = 0
-    if (resumed := checkpoints.resumed) is not None:
-        resumed_state = _resume(resumed.state, policy, optimizer, generator, seed_rng)
-        observations, labels, weights, iterations, used, evaluated = resumed_state
-        checkpoints.restore_keeper(keeper)
-        checkpoints.restore_random_state()
-    else:
-        # The BC start is a candidate too: if no iteration beats it, it is what is kept.
-        keeper.evaluate(policy, 0)
+    job.require_bc_policy("bcpi")  # before a finished run's metrics.json is removed
+    return train_with(job, "bcpi", BCPIAdapter)
 
-    def branch_steps() -> np.ndarray | None:
-        return None if branches == HORIZON else seed_rng.choice(HORIZON, branches, replace=False)
 
-    # Episodes are planned at their dearest cost, so the budget is never overrun.
-    while (episodes := min(settings.seeds_per_iteration, (budget - used) // episode_cost)) > 0:
-        seeds = seed_rng.choice(train_seeds, episodes, replace=episodes > len(train_seeds))
-        rollouts = [branch_rollout(act, int(seed), HORIZON, job.plant, branch_steps()) for seed in seeds]
-        used += sum(r.plant_steps for r in rollouts)
-        observations += [r.branched_observations for r in rollouts]
-        labels += [r.better_actions for r in rollouts]
-        weights += [np.abs(r.advantages) for r in rollouts]
+class BCPIAdapter(PolicyStateAdapter):
+    """bcpi trained by `lifecycle.TrainingRun`: its budget's unit is the simulator step
+    (branches included); a checkpoint holds the labelled states so far. TensorBoard gets each
+    iteration's weighted loss."""
+
+    def __init__(self, run: TrainingRun) -> None:
+        job = run.job
+        self.job, self.settings = job, job.settings.bcpi
+        self.budget, self.branches, self.episode_cost = _budget_of(job)
+        self.env = make_training_env(job)
+        self.policy = bc_policy_for(self.env, job.settings.seed)
+        self.policy.load_state_dict(load_bc_state(job.require_bc_policy("bcpi")))
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=self.settings.learning_rate)
+        self.generator = torch.Generator().manual_seed(job.settings.seed)
+        self.seed_rng = np.random.default_rng([job.settings.seed, len(job.train_seeds)])
+        self.extra = {}
+        self.observations, self.labels, self.weights, self.iterations = [], [], [], []
+        self.used = self.evaluated = 0
+
+    def restore(self, run: TrainingRun, resumed: Resumed) -> None:
+        aggregate = _resume(resumed.state, self.policy, self.optimizer, self.generator, self.seed_rng)
+        self.observations, self.labels, self.weights, self.iterations, self.used, self.evaluated = aggregate
+
+    def train(self, run: TrainingRun) -> None:
+        budget, episode_cost, job = self.budget, self.episode_cost, self.job
+        if run.resumed is None:
+            # The BC start is a candidate too: if no iteration beats it, it is what is kept.
+            run.evaluate(self.policy, 0)
+        # Episodes are planned at their dearest cost, so the budget is never overrun.
+        while (episodes := min(self.settings.seeds_per_iteration, (budget - self.used) // episode_cost)) > 0:
+            rollouts, loss = self._iterate(episodes)
+            eval_mean = None
+            last_iteration = (budget - self.used) // episode_cost == 0
+            if self.used // job.settings.eval_freq > self.evaluated // job.settings.eval_freq or last_iteration:
+                self.evaluated = self.used
+                eval_mean = run.evaluate(self.policy, self.used)
+            self.iterations.append(_iteration_record(self.used, episodes, rollouts, loss, eval_mean))
+            run.scalars(self.used, {"train/loss": loss})
+            if run.due(self.used) and not last_iteration:
+                run.checkpoint(self.used)
+
+    def _iterate(self, episodes: int) -> tuple[list[Branches], float]:
+        """One iteration: `episodes` branched rollouts on train seeds, their states labelled and
+        added to the aggregate, the policy fitted on all of it; (the rollouts, the loss)."""
+        branches = self.branches
+        train_seeds = np.asarray(list(self.job.train_seeds))
+        seeds = self.seed_rng.choice(train_seeds, episodes, replace=episodes > len(train_seeds))
+        act = greedy_actor(self.policy)
+        rollouts = []
+        for seed in seeds:
+            steps = None if branches == HORIZON else self.seed_rng.choice(HORIZON, branches, replace=False)
+            rollouts.append(branch_rollout(act, int(seed), HORIZON, self.job.plant, steps))
+        self.used += sum(r.plant_steps for r in rollouts)
+        self.observations += [r.branched_observations for r in rollouts]
+        self.labels += [r.better_actions for r in rollouts]
+        self.weights += [np.abs(r.advantages) for r in rollouts]
         loss = fit_weighted(
-            policy,
-            optimizer,
-            np.concatenate(observations),
-            np.concatenate(labels),
-            np.concatenate(weights),
-            epochs=settings.epochs,
-            batch_size=settings.batch_size,
-            generator=generator,
+            self.policy,
+            self.optimizer,
+            np.concatenate(self.observations),
+            np.concatenate(self.labels),
+            np.concatenate(self.weights),
+            epochs=self.settings.epochs,
+            batch_size=self.settings.batch_size,
+            generator=self.generator,
         )
-        eval_mean = None
-        last_iteration = (budget - used) // episode_cost == 0
-        if used // job.settings.eval_freq > evaluated // job.settings.eval_freq or last_iteration:
-            evaluated = used
-            eval_mean = keeper.evaluate(policy, used)
-        iterations.append(_iteration_record(used, episodes, rollouts, loss, eval_mean))
-        job.report("bcpi", timesteps=used, **({} if eval_mean is None else {"eval_return": eval_mean}))
-        if checkpoints.due(used) and not last_iteration:
-            aggregate = (observations, labels, weights, iterations, used, evaluated)
-            checkpoints.save(used, keeper, _checkpoint_state(policy, optimizer, generator, seed_rng, *aggregate))
-    kept, record = keeper.keep_better(policy, restore_state(policy))
-    save_policy_state(job, "bcpi", policy, env, kept)
-    return finish(
-        job,
-        "bcpi",
-        keeper.curve,
-        checkpoints.started,
-        {
-            "timesteps": budget,
-            "simulator_steps": used,
-            "bc_run": str(job.bc_policy),
-            "labelled_states": int(sum(len(x) for x in labels)),
-            "iterations": iterations,
-            **record,
-        },
-        checkpoints,
-    )
+        return rollouts, loss
+
+    def checkpoint_state(self) -> dict:
+        aggregate = (self.observations, self.labels, self.weights, self.iterations, self.used, self.evaluated)
+        return _checkpoint_state(self.policy, self.optimizer, self.generator, self.seed_rng, *aggregate)
+
+    def metrics(self) -> dict:
+        return {
+            "timesteps": self.budget,
+            "simulator_steps": self.used,
+            "bc_run": str(self.job.bc_policy),
+            "labelled_states": int(sum(len(x) for x in self.labels)),
+            "iterations": self.iterations,
+        }
 
 
 def _budget_of(job: TrainingJob) -> tuple[int, int, int]:

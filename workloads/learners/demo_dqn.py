@@ -24,10 +24,10 @@ import torch.nn.functional as F
 from stable_baselines3 import DQN
 
 from workloads.demos import Transitions
-from workloads.learners.checkpoints import Checkpoints
 from workloads.learners.demo_dqn_settings import DemoDQNSettings as DemoDQNSettings
-from workloads.learners.sb3 import sb3_model, train_sb3
-from workloads.learners.training_job import TrainingJob, prepare
+from workloads.learners.lifecycle import TrainingRun, train_with
+from workloads.learners.sb3 import SB3Adapter, sb3_model
+from workloads.learners.training_job import TrainingJob
 
 
 class DemonstrationBuffer:
@@ -176,19 +176,21 @@ class DemoDQN(DQN):
 
 
 def _train_demo_dqn(job: TrainingJob, learner: str) -> dict:
-    prepare(job)
-    demonstrations = job.require_demonstrations(learner)
-    settings = job.settings.demo_dqn
-    checkpoints = Checkpoints(job, learner)
-    model = sb3_model(
-        job, "DQN", model_class=DemoDQN, demonstrations=demonstrations, demo=settings, dqfd=learner == "dqfd"
-    )
-    extra = {"demonstration_transitions": len(demonstrations), "demo_share": settings.demo_share}
-    # A resumed run's networks are past their pre-training; its record comes from the checkpoint.
-    if learner == "dqfd" and settings.pretrain_steps and checkpoints.resumed is None:
-        history = model.pretrain(settings.pretrain_steps)
-        extra |= {"pretrain_steps": settings.pretrain_steps, "pretrain_final_losses": history[-1]}
-    return train_sb3(job, learner, model, extra, checkpoints=checkpoints)
+    def build(run: TrainingRun) -> SB3Adapter:
+        demonstrations = job.require_demonstrations(learner)
+        settings = job.settings.demo_dqn
+        model = sb3_model(
+            job, "DQN", model_class=DemoDQN, demonstrations=demonstrations, demo=settings, dqfd=learner == "dqfd"
+        )
+        extra = {"demonstration_transitions": len(demonstrations), "demo_share": settings.demo_share}
+        # A resumed run's networks are past their pre-training; its record comes from the checkpoint.
+        if learner == "dqfd" and settings.pretrain_steps and run.resumed is None:
+            history = model.pretrain(settings.pretrain_steps)
+            extra |= {"pretrain_steps": settings.pretrain_steps, "pretrain_final_losses": history[-1]}
+        return SB3Adapter(run, model, extra)
+
+    job.require_demonstrations(learner)  # before a finished run's metrics.json is removed
+    return train_with(job, learner, build)
 
 
 def train_dqn_sym(job: TrainingJob) -> dict:

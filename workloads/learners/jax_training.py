@@ -26,13 +26,11 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from envs import numerics
-from workloads.artifacts import write_agent_metadata
-from workloads.learners.checkpoints import Checkpoints
+from workloads.learners.checkpoints import Checkpoints, Resumed
 from workloads.learners.jax_backend import COMPILED
-from workloads.learners.keep_best import KeepBest
+from workloads.learners.lifecycle import TrainingAdapter, TrainingRun, train_with
 from workloads.learners.sb3_settings import is_value_key
-from workloads.learners.training_job import TrainingJob, finish, make_training_env
+from workloads.learners.training_job import TrainingJob, make_training_env
 from workloads.run_layout import BEST_PARAMS_FILE, JAX_STATE_FILE
 
 if TYPE_CHECKING:
@@ -41,106 +39,133 @@ if TYPE_CHECKING:
 
 def train_ppo(job: TrainingJob) -> dict:
     """PPO on the compiled backend (SB3 2.2's semantics, workloads.learners.jax_ppo)."""
-    return _train_ppo(job, "ppo", warm_start=None)
+    return train_with(job, "ppo", lambda run: _ppo_adapter(run, warm_start=False))
 
 
 def train_ppobc(job: TrainingJob) -> dict:
     """PPO on the compiled backend whose policy starts from BC run k's weights (job.bc_policy):
     BC's network is PPO's policy network, so PPO's first policy acts as BC does."""
-    from workloads.learners.loading import load_bc_state
-
-    bc_run = job.require_bc_policy("ppobc")
-    return _train_ppo(job, "ppobc", warm_start=(bc_run, load_bc_state(bc_run)))
+    job.require_bc_policy("ppobc")  # before a finished run's metrics.json is removed
+    return train_with(job, "ppobc", lambda run: _ppo_adapter(run, warm_start=True))
 
 
-def _train_ppo(job: TrainingJob, learner: str, warm_start) -> dict:
-    numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
+def _ppo_adapter(run: TrainingRun, warm_start: bool) -> CompiledAdapter:
     from workloads.learners import jax_ppo
 
-    job.run_dir.mkdir(parents=True, exist_ok=True)
+    job = run.job
     settings = job.settings.ppo
     model = jax_ppo.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
     params, extra = None, {}
-    if warm_start is not None:
-        bc_run, bc_state = warm_start
+    if warm_start:
+        from workloads.learners.loading import load_bc_state
+
+        bc_run = job.require_bc_policy(run.learner)
+        bc_state = load_bc_state(bc_run)
         initial = model.init_state(job.settings.seed).params
         params = jax_ppo.params_from_state_dict(bc_state, settings.pi_arch, settings.vf_arch, initial=initial)
         copied = [key for key in bc_state if params["vf"] is not initial["vf"] or not is_value_key(key)]
         extra = {"warm_start_parameters": len(copied), "bc_run": str(bc_run)}
-    return _train_compiled(job, learner, model, model.init_state(job.settings.seed, params), extra)
+    return CompiledAdapter(run, model, model.init_state(job.settings.seed, params), extra)
 
 
 def train_dqn(job: TrainingJob) -> dict:
     """DQN on the compiled backend (SB3 2.2's semantics, workloads.learners.jax_dqn)."""
-    return _train_dqn(job, "dqn", demonstrations=None)
+    return train_with(job, "dqn", lambda run: _dqn_adapter(run, demonstrations=False))
 
 
 def train_dqnrb(job: TrainingJob) -> dict:
     """DQN whose replay buffer holds the demonstrations before training starts (they count
     toward its capacity and are overwritten in turn once it is full, as in SB3)."""
-    return _train_dqn(job, "dqnrb", demonstrations=job.require_demonstrations("dqnrb"))
+    job.require_demonstrations("dqnrb")  # before a finished run's metrics.json is removed
+    return train_with(job, "dqnrb", lambda run: _dqn_adapter(run, demonstrations=True))
 
 
-def _train_dqn(job: TrainingJob, learner: str, demonstrations) -> dict:
-    numerics.enter(job.settings.numerics)  # NumericsError if JAX loaded here under others
+def _dqn_adapter(run: TrainingRun, demonstrations: bool) -> CompiledAdapter:
     from workloads.learners import jax_dqn
 
-    job.run_dir.mkdir(parents=True, exist_ok=True)
+    job = run.job
+    demos = job.require_demonstrations(run.learner) if demonstrations else None
     model = jax_dqn.make_train(job.settings.dqn, job.train_seeds, job.eval_seeds, job.budget, job.plant)
-    extra = {"preloaded_transitions": len(demonstrations)} if demonstrations is not None else {}
-    return _train_compiled(job, learner, model, model.init_state(job.settings.seed, demonstrations), extra)
+    extra = {"preloaded_transitions": len(demos)} if demos is not None else {}
+    return CompiledAdapter(run, model, model.init_state(job.settings.seed, demos), extra)
 
 
-def _train_compiled(job: TrainingJob, learner: str, model: CompiledLearner, initial, extra: dict) -> dict:
-    """Train from state `initial` for the whole budget, evaluating at the learner's evaluation
-    points and checkpointing when due, resuming from the run's checkpoint when it has one;
-    write the run directory and return its metrics."""
-    checkpoints = Checkpoints(job, learner)
-    best_path = job.run_dir / BEST_PARAMS_FILE
-    state = initial
+class CompiledAdapter(TrainingAdapter):
+    """A compiled learner trained by `lifecycle.TrainingRun` from state `initial`: chunks of
+    units between its evaluation points and due checkpoints (`train`), jax_params.npz the kept
+    policy's parameters."""
 
-    def snapshot() -> Path:
-        model.save_state(best_path, state.params)
-        return best_path
+    artifact = COMPILED.artifact
 
-    keeper = KeepBest(job, learner, snapshot)
-    if checkpoints.resumed is not None:
+    def __init__(self, run: TrainingRun, model: CompiledLearner, initial, extra: dict) -> None:
+        self.job, self.model, self.initial, self.state, self.extra = run.job, model, initial, initial, extra
+        self.best_path = self.job.run_dir / BEST_PARAMS_FILE
+        self.done, self.compile_s = 0, 0.0
+
+    def snapshot(self) -> Path:
+        self.model.save_state(self.best_path, self.state.params)
+        return self.best_path
+
+    def restore_snapshot(self, path: Path):
+        return self.model.agent(self.model.load_params(path, self.state.params))
+
+    def restore(self, run: TrainingRun, resumed: Resumed) -> None:
         try:
-            state = model.load_state(checkpoints.resumed.directory / JAX_STATE_FILE, initial)
+            self.state = self.model.load_state(resumed.directory / JAX_STATE_FILE, self.initial)
         except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as error:
             # A truncated file, an object array (refused: no pickle), arrays of other settings.
-            checkpoints.discard_resumed(f"damaged ({type(error).__name__} reading {JAX_STATE_FILE})")
-    resumed = checkpoints.resumed
-    extra = {**(resumed.extra if resumed is not None else {}), **extra}
-    if resumed is not None:
-        checkpoints.restore_keeper(keeper)
-    started = time.perf_counter()
-    # No units and one evaluation: the programs compile (or load from the cache) here.
-    state, _ = model.train_units(state, 0)
-    model.eval_returns(state.params)
-    compile_s = time.perf_counter() - started
-    done = model.units_done(state)
-    per = model.steps_per_unit
-    for step, units in [*model.evaluation_points(job.settings.eval_freq), (None, model.units)]:
-        if step is not None and step <= checkpoints.last_step:
-            continue  # evaluated before the checkpoint this run resumed from
-        while done < units:
-            target = _next_stop(done, units, per, checkpoints)
-            state, _ = model.train_units(state, target - done)
-            done = target
-            job.report(learner, timesteps=done * per)
-            if checkpoints.due(done * per) and done < model.units:
-                _save_checkpoint(checkpoints, keeper, model, state, done * per, extra)
-        if step is not None:
-            keeper.record(step, model.eval_returns(state.params))
-    final = model.agent(state.params)
-    kept, record = keeper.keep_better(final, lambda path: model.agent(model.load_params(path, state.params)))
-    model.save_state(job.run_dir / COMPILED.artifact, kept.params)
-    best_path.unlink(missing_ok=True)
-    network = {"backend": COMPILED.name, **model.network_metadata()}
-    write_agent_metadata(job.run_dir, learner, make_training_env(job), COMPILED.artifact, job.plant, network)
-    metrics = {"env_steps": done * per, "compile_s": compile_s, **record, **extra}
-    return finish(job, learner, keeper.curve, checkpoints.started, metrics, checkpoints)
+            run.checkpoints.discard_resumed(f"damaged ({type(error).__name__} reading {JAX_STATE_FILE})")
+
+    def train(self, run: TrainingRun) -> None:
+        """The whole (remaining) budget: evaluations at the learner's evaluation points (those
+        before the resumed checkpoint were made before it), checkpoints at the first unit
+        boundary past each multiple of checkpoint_every; TensorBoard gets each chunk's mean losses."""
+        model, per = self.model, self.model.steps_per_unit
+        started = time.perf_counter()
+        # No units and one evaluation: the programs compile (or load from the cache) here.
+        self.state, _ = model.train_units(self.state, 0)
+        model.eval_returns(self.state.params)
+        self.compile_s = time.perf_counter() - started
+        self.done = model.units_done(self.state)
+        for step, units in [*model.evaluation_points(self.job.settings.eval_freq), (None, model.units)]:
+            if step is not None and step <= run.checkpoints.last_step:
+                continue  # evaluated before the checkpoint this run resumed from
+            while self.done < units:
+                target = _next_stop(self.done, units, per, run.checkpoints)
+                self.state, metrics = model.train_units(self.state, target - self.done)
+                self.done = target
+                run.scalars(self.done * per, mean_losses(metrics))
+                if run.due(self.done * per) and self.done < model.units:
+                    run.checkpoint(self.done * per)
+            if step is not None:
+                run.record(step, model.eval_returns(self.state.params))
+
+    def checkpoint_state(self) -> dict:
+        return {"units": self.model.units_done(self.state)}
+
+    def write_checkpoint_files(self, directory: Path) -> None:
+        self.model.save_state(directory / JAX_STATE_FILE, self.state)
+
+    def final_agent(self):
+        return self.model.agent(self.state.params)
+
+    def save(self, kept, path: Path) -> None:
+        self.model.save_state(path, kept.params)
+        self.best_path.unlink(missing_ok=True)
+
+    def agent_metadata(self) -> tuple[object, dict]:
+        return make_training_env(self.job), {"backend": COMPILED.name, **self.model.network_metadata()}
+
+    def metrics(self) -> dict:
+        return {"env_steps": self.done * self.model.steps_per_unit, "compile_s": self.compile_s}
+
+
+def mean_losses(metrics: dict) -> dict:
+    """A chunk's losses per gradient step ('train/<name>'), from its sums (none without a step)."""
+    steps = float(metrics["gradient_steps"])
+    if steps <= 0:
+        return {}
+    return {f"train/{name}": float(value) / steps for name, value in metrics.items() if name.endswith("loss")}
 
 
 def _next_stop(done: int, until: int, steps_per_unit: int, checkpoints: Checkpoints) -> int:
@@ -151,10 +176,3 @@ def _next_stop(done: int, until: int, steps_per_unit: int, checkpoints: Checkpoi
     step = done * steps_per_unit
     next_multiple = (step // checkpoints.every + 1) * checkpoints.every
     return min(until, -(-next_multiple // steps_per_unit))
-
-
-def _save_checkpoint(checkpoints: Checkpoints, keeper: KeepBest, model: CompiledLearner, state, step: int, extra):
-    def write_files(directory: Path) -> None:
-        model.save_state(directory / JAX_STATE_FILE, state)
-
-    checkpoints.save(step, keeper, {"units": model.units_done(state)}, write_files, extra)

@@ -23,6 +23,7 @@ __all__ = [
     "KeepBest",
     "evaluate",
     "restore_state",
+    "save_policy_file",
     "save_policy_state",
     "state_snapshot",
 ]
@@ -101,13 +102,20 @@ def restore_state(policy) -> Callable[[dict], object]:
     return restore
 
 
+POLICY_NETWORK = {"policy": "imitation FeedForward32Policy state dict"}
+"""What agent.json says of a torch policy saved as a state dict (`save_policy_state`)."""
+
+
 def save_policy_state(job: TrainingJob, learner: str, policy, env, kept_policy) -> None:
-    """The kept policy's state dict as the run's artifact (loaded into `policy` too)."""
+    """The kept policy's state dict as the run's artifact (loaded into `policy` too), with its agent.json."""
+    save_policy_file(policy, kept_policy, job.run_dir / BC_POLICY_FILE)
+    write_agent_metadata(job.run_dir, learner, env, BC_POLICY_FILE, job.plant, POLICY_NETWORK)
+
+
+def save_policy_file(policy, kept_policy, path) -> None:
+    """The kept policy's state dict written whole at `path` and loaded into `policy`."""
     import torch
 
     state = copy.deepcopy(kept_policy.state_dict())
     policy.load_state_dict(state)
-    save_whole(job.run_dir / BC_POLICY_FILE, lambda target: torch.save(state, target))
-    write_agent_metadata(
-        job.run_dir, learner, env, BC_POLICY_FILE, job.plant, {"policy": "imitation FeedForward32Policy state dict"}
-    )
+    save_whole(path, lambda target: torch.save(state, target))

@@ -21,10 +21,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from workloads.learners.bc import bc_policy_for
+from workloads.learners.lifecycle import TrainingRun, train_with
 from workloads.learners.loading import load_bc_state
 from workloads.learners.ppo_kl_settings import PPOKLSettings as PPOKLSettings
-from workloads.learners.sb3 import copy_bc_into_ppo, sb3_model, train_sb3
-from workloads.learners.training_job import TrainingJob, prepare
+from workloads.learners.sb3 import SB3Adapter, copy_bc_into_ppo, sb3_model
+from workloads.learners.training_job import TrainingJob
 
 
 def kl_coefficient(initial: float, decay_fraction: float, progress: float) -> float:
@@ -103,20 +104,24 @@ class DecayKLCoefficient(BaseCallback):
 
 def train_ppobc_kl(job: TrainingJob) -> dict:
     """PPO warm-started from BC with a KL penalty towards BC that decays to 0 (beyond the paper)."""
-    prepare(job)
-    bc_run = job.require_bc_policy("ppobc_kl")
-    model = sb3_model(job, "PPO", policy=KLToBCPolicy)
-    bc_state = load_bc_state(bc_run)
-    copied = copy_bc_into_ppo(bc_state, model.policy)
-    reference = bc_policy_for(model.get_env(), job.settings.seed)
-    reference.load_state_dict(bc_state)
-    model.policy.set_reference(reference, job.settings.ppo.ent_coef)
-    kl = job.settings.ppo_kl
-    decay = DecayKLCoefficient(kl.kl_coef, kl.kl_decay_fraction, job.budget)
-    extra = {
-        "warm_start_parameters": len(copied),
-        "bc_run": str(job.bc_policy),
-        "kl_coef": kl.kl_coef,
-        "kl_decay_fraction": kl.kl_decay_fraction,
-    }
-    return train_sb3(job, "ppobc_kl", model, extra, callbacks=[decay])
+
+    def build(run: TrainingRun) -> SB3Adapter:
+        bc_run = job.require_bc_policy("ppobc_kl")
+        model = sb3_model(job, "PPO", policy=KLToBCPolicy)
+        bc_state = load_bc_state(bc_run)
+        copied = copy_bc_into_ppo(bc_state, model.policy)
+        reference = bc_policy_for(model.get_env(), job.settings.seed)
+        reference.load_state_dict(bc_state)
+        model.policy.set_reference(reference, job.settings.ppo.ent_coef)
+        kl = job.settings.ppo_kl
+        decay = DecayKLCoefficient(kl.kl_coef, kl.kl_decay_fraction, job.budget)
+        extra = {
+            "warm_start_parameters": len(copied),
+            "bc_run": str(job.bc_policy),
+            "kl_coef": kl.kl_coef,
+            "kl_decay_fraction": kl.kl_decay_fraction,
+        }
+        return SB3Adapter(run, model, extra, callbacks=[decay])
+
+    job.require_bc_policy("ppobc_kl")  # before a finished run's metrics.json is removed
+    return train_with(job, "ppobc_kl", build)

@@ -30,38 +30,17 @@ import numpy as np
 import torch
 
 from envs.settings import SettingError
-from workloads.artifacts import write_agent_metadata
 from workloads.demos import Transitions
 from workloads.folder_files import save_whole
 from workloads.learners.checkpoints import Checkpoints, Resumed
 from workloads.learners.keep_best import KeepBest
+from workloads.learners.lifecycle import TrainingAdapter, TrainingRun, train_with
 from workloads.learners.loading import load_bc_state
 from workloads.learners.sb3_settings import DQNSettings as DQNSettings
 from workloads.learners.sb3_settings import PPOSettings as PPOSettings
 from workloads.learners.sb3_settings import is_value_key
-from workloads.learners.training_job import PROGRESS_EVERY, TrainingJob, finish, make_training_env, prepare
+from workloads.learners.training_job import TrainingJob, make_training_env
 from workloads.run_layout import SB3_BEST_MODEL_FILE, SB3_MODEL_FILE
-
-
-def sb3_eval_callback(keeper: KeepBest):
-    """An SB3 callback: every eval_freq steps an evaluation (the best model saved as
-    best_model.zip), progress every PROGRESS_EVERY steps in between."""
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    job = keeper.job
-
-    class EvaluateAndKeepBest(BaseCallback):
-        def _on_step(self) -> bool:
-            steps = self.num_timesteps
-            if steps % job.settings.eval_freq == 0:
-                mean = keeper.evaluate(self.model, steps)
-                self.logger.record("eval/mean_return", mean)
-            elif steps % PROGRESS_EVERY == 0:
-                job.report(keeper.learner, timesteps=steps)
-            return True
-
-    return EvaluateAndKeepBest()
-
 
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 # What learn(reset_num_timesteps=False) continues from besides the networks and optimiser:
@@ -78,65 +57,94 @@ RESUMED_ATTRIBUTES = (
 )
 
 
-def train_sb3(
-    job: TrainingJob,
-    learner: str,
-    model,
-    extra: dict | None = None,
-    callbacks: list | None = None,
-    checkpoints: Checkpoints | None = None,
-) -> dict:
-    """Learn for the job's budget with evaluation on schedule and checkpoints, keep the better
-    of final and best model as model.zip, and write the run directory.
+class SB3Adapter(TrainingAdapter):
+    """An SB3 model trained by `lifecycle.TrainingRun`: `learn` for the job's budget with an
+    evaluation every eval_freq steps (the best saved as best_model.zip, the mean return in
+    SB3's TensorBoard log) and a checkpoint at the first rollout start past each multiple of
+    checkpoint_every; the kept model is model.zip.
 
-    Resumes from the run's checkpoint when it has one: pass the `Checkpoints` when the
-    caller's setup differs on resume (a preloaded buffer or a pre-training is in the
-    checkpoint already, and the `extra` it recorded is kept). `callbacks` and the model may
-    keep state across a resume with checkpoint_state() and restore_checkpoint_state(state)."""
-    checkpoints = checkpoints if checkpoints is not None else Checkpoints(job, learner)
-    import stable_baselines3
+    `callbacks` and the model may keep state across a resume with checkpoint_state() and
+    restore_checkpoint_state(state); `extra` is the setup record (a resumed run keeps the one
+    its checkpoint recorded, updated by what is given)."""
 
-    # A subclass (DemoDQN, a PPO with a KL policy) is saved and loaded as its SB3 class.
-    model_class = getattr(stable_baselines3, _algorithm(model))
-    best_path = job.run_dir / SB3_BEST_MODEL_FILE
+    artifact = SB3_MODEL_FILE
 
-    def snapshot() -> Path:
-        model.save(best_path)
-        return best_path
+    def __init__(self, run: TrainingRun, model, extra: dict | None = None, callbacks: list | None = None) -> None:
+        import stable_baselines3
 
-    keeper = KeepBest(job, learner, snapshot)
-    callbacks = list(callbacks or [])
-    resumed = checkpoints.resumed
-    extra = {**(resumed.extra if resumed is not None else {}), **(extra or {})}
-    if resumed is not None:
-        restore_sb3(model, resumed, callbacks)
-        checkpoints.restore_keeper(keeper)
-        checkpoints.restore_random_state()
-    checkpoint = sb3_checkpoint_callback(checkpoints, keeper, callbacks, extra)
-    model.learn(
-        total_timesteps=job.budget - model.num_timesteps if resumed is not None else job.budget,
-        callback=[sb3_eval_callback(keeper), checkpoint, *callbacks],
-        tb_log_name=learner,
-        reset_num_timesteps=resumed is None,
-    )
-    kept, record = keeper.keep_better(model, lambda path: model_class.load(path, device="cpu"))
-    save_whole(job.run_dir / SB3_MODEL_FILE, kept.save)
-    write_agent_metadata(
-        job.run_dir, learner, model.get_env(), SB3_MODEL_FILE, job.plant, {"algorithm": model_class.__name__}
-    )
-    metrics = {"env_steps": model.num_timesteps, **record, **extra}
-    return finish(job, learner, keeper.curve, checkpoints.started, metrics, checkpoints)
+        self.job, self.learner, self.model = run.job, run.learner, model
+        # A subclass (DemoDQN, a PPO with a KL policy) is saved and loaded as its SB3 class.
+        self.model_class = getattr(stable_baselines3, _algorithm(model))
+        self.extra = dict(extra or {})
+        self.callbacks = list(callbacks or [])
+        self.best_path = self.job.run_dir / SB3_BEST_MODEL_FILE
+
+    def scalars(self, step: int, values: dict) -> None:
+        for tag, value in values.items():
+            self.model.logger.record(tag, value)
+
+    def snapshot(self) -> Path:
+        self.model.save(self.best_path)
+        return self.best_path
+
+    def restore_snapshot(self, path: Path):
+        return self.model_class.load(path, device="cpu")
+
+    def restore(self, run: TrainingRun, resumed: Resumed) -> None:
+        restore_sb3(self.model, resumed, self.callbacks)
+
+    def train(self, run: TrainingRun) -> None:
+        model, resumed = self.model, run.resumed
+        model.learn(
+            total_timesteps=self.job.budget - model.num_timesteps if resumed is not None else self.job.budget,
+            callback=[sb3_eval_callback(run), sb3_checkpoint_callback(run), *self.callbacks],
+            tb_log_name=self.learner,
+            reset_num_timesteps=resumed is None,
+        )
+
+    def checkpoint_state(self) -> dict:
+        return sb3_checkpoint_state(self.model, self.callbacks)
+
+    def write_checkpoint_files(self, directory: Path) -> None:
+        write_sb3_checkpoint_files(self.model, directory)
+
+    def final_agent(self):
+        return self.model
+
+    def save(self, kept, path: Path) -> None:
+        save_whole(path, kept.save)
+
+    def agent_metadata(self) -> tuple[object, dict]:
+        return self.model.get_env(), {"algorithm": self.model_class.__name__}
+
+    def metrics(self) -> dict:
+        return {"env_steps": self.model.num_timesteps}
 
 
-def sb3_checkpoint_callback(checkpoints: Checkpoints, keeper: KeepBest, callbacks: list, extra: dict):
+def sb3_eval_callback(run: TrainingRun):
+    """An SB3 callback: an evaluation every eval_freq steps (`TrainingRun.evaluate`)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    every = run.job.settings.eval_freq
+
+    class EvaluateAndKeepBest(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps % every == 0:
+                run.evaluate(self.model, self.num_timesteps)
+            return True
+
+    return EvaluateAndKeepBest()
+
+
+def sb3_checkpoint_callback(run: TrainingRun):
     """An SB3 callback that checkpoints at the start of a rollout when one is due: there the
     steps collected so far are stored and trained on, and nothing is half done."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class CheckpointOnSchedule(BaseCallback):
         def _on_rollout_start(self) -> None:
-            if checkpoints.due(self.model.num_timesteps):
-                save_sb3_checkpoint(checkpoints, keeper, self.model, callbacks, extra)
+            if run.due(self.model.num_timesteps):
+                run.checkpoint(self.model.num_timesteps)
 
         def _on_step(self) -> bool:
             return True
@@ -144,22 +152,30 @@ def sb3_checkpoint_callback(checkpoints: Checkpoints, keeper: KeepBest, callback
     return CheckpointOnSchedule()
 
 
-def save_sb3_checkpoint(checkpoints: Checkpoints, keeper: KeepBest, model, callbacks: list, extra: dict) -> None:
-    """Publish a checkpoint of `model` at its step counter (see the module's docstring)."""
-    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-
-    def write_files(directory: Path) -> None:
-        model.save(directory / SB3_MODEL_FILE)
-        if isinstance(model, OffPolicyAlgorithm):
-            model.save_replay_buffer(directory / REPLAY_BUFFER_FILE)
-
-    state = {
+def sb3_checkpoint_state(model, callbacks: list) -> dict:
+    """What state.pt keeps of an SB3 training besides model.zip (see the module's docstring)."""
+    return {
         "model": model.checkpoint_state() if hasattr(model, "checkpoint_state") else {},
         "callbacks": {type(c).__name__: c.checkpoint_state() for c in callbacks if hasattr(c, "checkpoint_state")},
         "action_space_rng": model.action_space.np_random.bit_generator.state,
         "env_rngs": [env.unwrapped.np_random.bit_generator.state for env in model.get_env().envs],
     }
-    checkpoints.save(model.num_timesteps, keeper, state, write_files, extra)
+
+
+def write_sb3_checkpoint_files(model, directory: Path) -> None:
+    """model.zip, and replay_buffer.pkl for the DQN family, of a checkpoint."""
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    model.save(directory / SB3_MODEL_FILE)
+    if isinstance(model, OffPolicyAlgorithm):
+        model.save_replay_buffer(directory / REPLAY_BUFFER_FILE)
+
+
+def save_sb3_checkpoint(checkpoints: Checkpoints, keeper: KeepBest, model, callbacks: list, extra: dict) -> None:
+    """Publish a checkpoint of `model` at its step counter outside a `TrainingRun` (what a
+    run's checkpoint holds: benchmarks/bench_checkpoints.py measures it)."""
+    state = sb3_checkpoint_state(model, callbacks)
+    checkpoints.save(model.num_timesteps, keeper, state, lambda d: write_sb3_checkpoint_files(model, d), extra)
 
 
 def restore_sb3(model, resumed: Resumed, callbacks: list) -> None:
@@ -224,8 +240,7 @@ def sb3_model(job: TrainingJob, algorithm: str, policy="MlpPolicy", model_class=
 
 def train_dqn(job: TrainingJob) -> dict:
     """DQN from scratch (SB3 defaults)."""
-    prepare(job)
-    return train_sb3(job, "dqn", sb3_model(job, "DQN"))
+    return train_with(job, "dqn", lambda run: SB3Adapter(run, sb3_model(job, "DQN")))
 
 
 class HorizonAsTermination(gym.Wrapper):
@@ -263,22 +278,24 @@ def preload_replay_buffer(model, demonstrations: Transitions, horizon_as_termina
 def train_dqnrb(job: TrainingJob) -> dict:
     """DQN whose replay buffer holds every demonstration transition before the first update
     (a resumed run's buffer comes from its checkpoint)."""
-    prepare(job)
-    demonstrations = job.require_demonstrations("dqnrb")
-    checkpoints = Checkpoints(job, "dqnrb")
-    model = sb3_model(job, "DQN")
-    extra = {}
-    if checkpoints.resumed is None:
-        extra["preloaded_transitions"] = preload_replay_buffer(
-            model, demonstrations, job.settings.dqn.horizon_as_termination
-        )
-    return train_sb3(job, "dqnrb", model, extra, checkpoints=checkpoints)
+
+    def build(run: TrainingRun) -> SB3Adapter:
+        demonstrations = job.require_demonstrations("dqnrb")
+        model = sb3_model(job, "DQN")
+        extra = {}
+        if run.resumed is None:
+            extra["preloaded_transitions"] = preload_replay_buffer(
+                model, demonstrations, job.settings.dqn.horizon_as_termination
+            )
+        return SB3Adapter(run, model, extra)
+
+    job.require_demonstrations("dqnrb")  # before a finished run's metrics.json is removed
+    return train_with(job, "dqnrb", build)
 
 
 def train_ppo(job: TrainingJob) -> dict:
     """PPO from scratch with pi=[32, 32], vf=[32, 32], ent_coef 0.01."""
-    prepare(job)
-    return train_sb3(job, "ppo", sb3_model(job, "PPO"))
+    return train_with(job, "ppo", lambda run: SB3Adapter(run, sb3_model(job, "PPO")))
 
 
 def copy_bc_into_ppo(bc_state: dict[str, torch.Tensor], ppo_policy) -> list[str]:
@@ -310,8 +327,12 @@ def copy_bc_into_ppo(bc_state: dict[str, torch.Tensor], ppo_policy) -> list[str]
 
 def train_ppobc(job: TrainingJob) -> dict:
     """PPO whose policy starts from the BC policy's weights (the BC run in job.bc_policy)."""
-    prepare(job)
-    bc_run = job.require_bc_policy("ppobc")
-    model = sb3_model(job, "PPO")
-    copied = copy_bc_into_ppo(load_bc_state(bc_run), model.policy)
-    return train_sb3(job, "ppobc", model, {"warm_start_parameters": len(copied), "bc_run": str(job.bc_policy)})
+
+    def build(run: TrainingRun) -> SB3Adapter:
+        bc_run = job.require_bc_policy("ppobc")
+        model = sb3_model(job, "PPO")
+        copied = copy_bc_into_ppo(load_bc_state(bc_run), model.policy)
+        return SB3Adapter(run, model, {"warm_start_parameters": len(copied), "bc_run": str(job.bc_policy)})
+
+    job.require_bc_policy("ppobc")  # before a finished run's metrics.json is removed
+    return train_with(job, "ppobc", build)
