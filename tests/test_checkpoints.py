@@ -232,21 +232,25 @@ class Probe:
         self.at_checkpoint, self.at_resume, self.model = None, None, None
 
     def install(self, monkeypatch) -> None:
-        save, restore, restore_random = sb3.save_sb3_checkpoint, sb3.restore_sb3, Checkpoints.restore_random_state
+        state, restore, restore_random = (
+            sb3.SB3Adapter.checkpoint_state,
+            sb3.restore_sb3,
+            Checkpoints.restore_random_state,
+        )
 
-        def saving(checkpoints, keeper, model, callbacks, extra):
-            save(checkpoints, keeper, model, callbacks, extra)
-            self.at_checkpoint = sb3_summary(model)
+        def saving(adapter):
+            self.at_checkpoint = sb3_summary(adapter.model)  # what the checkpoint is written from
+            return state(adapter)
 
         def restoring(model, resumed, callbacks):
             restore(model, resumed, callbacks)
             self.model = model
 
         def restoring_random(checkpoints):
-            restore_random(checkpoints)  # train_sb3's last step before learn()
+            restore_random(checkpoints)  # the lifecycle's last step before learn()
             self.at_resume = sb3_summary(self.model)
 
-        monkeypatch.setattr(sb3, "save_sb3_checkpoint", saving)
+        monkeypatch.setattr(sb3.SB3Adapter, "checkpoint_state", saving)
         monkeypatch.setattr(sb3, "restore_sb3", restoring)
         monkeypatch.setattr(Checkpoints, "restore_random_state", restoring_random)
 

@@ -290,3 +290,15 @@ def test_a_compiled_learner_counts_its_budget_in_units_and_its_networks_read_bac
     assert model.network_metadata()["network"] == NETWORKS[name]
     for array_name, value in state_arrays(state.params).items():
         np.testing.assert_array_equal(state_arrays(agent.params)[array_name], value, err_msg=array_name)
+
+
+def test_a_jax_run_writes_its_eval_returns_and_mean_losses_to_tensorboard(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train("ppo", tmp_path)
+    events = EventAccumulator(str(tmp_path / "tb" / "ppo"))
+    events.Reload()
+
+    assert [event.step for event in events.Scalars("eval/mean_return")] == list(range(EVAL_FREQ, BUDGET + 1, EVAL_FREQ))
+    losses = {"train/loss", "train/policy_loss", "train/value_loss", "train/entropy_loss"}
+    assert losses <= set(events.Tags()["scalars"])

@@ -4,7 +4,6 @@ the report. A learner registered here, from inside a test, goes through the same
 
 import json
 import shutil
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -25,9 +24,9 @@ from workloads.learners import registry
 from workloads.learners.bc import bc_policy_for
 from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
 from workloads.learners.demo_dqn import DemoDQNSettings
-from workloads.learners.keep_best import KeepBest, restore_state, save_policy_state, state_snapshot
+from workloads.learners.lifecycle import PolicyStateAdapter, TrainingRun, train_with
 from workloads.learners.loading import load_agent
-from workloads.learners.training_job import finish, make_training_env, prepare
+from workloads.learners.training_job import make_training_env
 from workloads.run_layout import run_path
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
@@ -180,21 +179,29 @@ class FixedModeSettings:
         within(self, "mode", 0, 1)
 
 
+class FixedMode(PolicyStateAdapter):
+    """A 'learner' whose policy is BC's network wired to always take `mode`: one evaluation, no training."""
+
+    def __init__(self, run: TrainingRun) -> None:
+        job = run.job
+        self.env = make_training_env(job)
+        self.policy = bc_policy_for(self.env, job.settings.seed)
+        with torch.no_grad():
+            self.policy.action_net.weight.zero_()
+            self.policy.action_net.bias.copy_(torch.tensor([0.0, 0.0]))
+            self.policy.action_net.bias[job.settings.fixed_mode.mode] = 10.0
+        self.extra = {}
+
+    def train(self, run: TrainingRun) -> None:
+        run.evaluate(self.policy, 0)
+
+    def metrics(self) -> dict:
+        return {"timesteps": 0}
+
+
 def train_fixed_mode(job):
-    """A 'learner' whose policy is BC's network wired to always take `mode`."""
-    prepare(job)
-    started = time.perf_counter()
-    env = make_training_env(job)
-    policy = bc_policy_for(env, job.settings.seed)
-    with torch.no_grad():
-        policy.action_net.weight.zero_()
-        policy.action_net.bias.copy_(torch.tensor([0.0, 0.0]))
-        policy.action_net.bias[job.settings.fixed_mode.mode] = 10.0
-    keeper = KeepBest(job, "fixed_mode", state_snapshot(policy))
-    keeper.evaluate(policy, 0)
-    kept, record = keeper.keep_better(policy, restore_state(policy))
-    save_policy_state(job, "fixed_mode", policy, env, kept)
-    return finish(job, "fixed_mode", keeper.curve, started, {"timesteps": 0, **record})
+    """The throwaway learner through the lifecycle every backend uses."""
+    return train_with(job, "fixed_mode", FixedMode)
 
 
 FIXED_MODE = registry.LearnerSpec(
