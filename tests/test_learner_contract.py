@@ -190,7 +190,6 @@ class FixedMode(PolicyStateAdapter):
             self.policy.action_net.weight.zero_()
             self.policy.action_net.bias.copy_(torch.tensor([0.0, 0.0]))
             self.policy.action_net.bias[job.settings.fixed_mode.mode] = 10.0
-        self.extra = {}
 
     def train(self, run: TrainingRun) -> None:
         run.evaluate(self.policy, 0)

@@ -15,7 +15,7 @@ from orchestrator.config import load_config
 from workloads.learners.bc import bc_policy_for
 from workloads.learners.lifecycle import EVAL_RETURN_SCALAR, PolicyStateAdapter, TrainingRun, train_with
 from workloads.learners.training_job import TrainingJob, make_training_env
-from workloads.run_layout import AGENT_FILE, BC_POLICY_FILE, METRICS_FILE
+from workloads.run_layout import AGENT_FILE, BC_POLICY_FILE, METRICS_FILE, TENSORBOARD_DIR
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 BUDGET, UNIT, EVAL_EVERY, CHECKPOINT_EVERY = 100, 10, 30, 40
@@ -88,7 +88,7 @@ def test_progress_is_reported_at_evaluations_checkpoints_and_the_end(tmp_path):
 def test_the_run_writes_eval_returns_and_the_learners_scalars_to_tensorboard(tmp_path):
     train_with(job(tmp_path), "counting", Counting)
 
-    scalars = scalars_in(tmp_path / "tb" / "counting")
+    scalars = scalars_in(tmp_path / TENSORBOARD_DIR / "counting")
     assert scalars[EVAL_RETURN_SCALAR] == [30, 60, 90]
     assert scalars["train/loss"] == list(range(UNIT, BUDGET + 1, UNIT))
 
@@ -97,7 +97,8 @@ def test_a_learner_with_its_own_logger_gets_the_scalars_instead(tmp_path):
     logged = []
     train_with(job(tmp_path), "counting", lambda run: Counting(run, scalars=lambda step, values: logged.append(step)))
 
-    assert sorted(logged) == sorted([*range(UNIT, BUDGET + 1, UNIT), 30, 60, 90]) and not (tmp_path / "tb").exists()
+    assert sorted(logged) == sorted([*range(UNIT, BUDGET + 1, UNIT), 30, 60, 90])
+    assert not (tmp_path / TENSORBOARD_DIR).exists()
 
 
 def test_a_resumed_run_hands_the_adapter_its_checkpoint_and_ends_as_an_uninterrupted_one(tmp_path):

@@ -69,6 +69,8 @@ ARTIFACT_FILES = (SB3_MODEL_FILE, BC_POLICY_FILE, JAX_PARAMS_FILE)
 DEMONSTRATIONS_FILE = "demonstrations.json"
 LEARNING_CURVE_FILE = "learning_curve.parquet"
 LEARNING_CURVE_CSV = "learning_curve.csv"
+TENSORBOARD_DIR = "tb"
+"""A run's TensorBoard logs: RUN_DIR/tb/<learner> (the lifecycle's), SB3's and imitation's beside it."""
 CHECKPOINT_DIR = "checkpoint"
 """A run's checkpoint on this node's disk, RUN_DIR/checkpoint/, published whole."""
 CHECKPOINT_MANIFEST = "checkpoint.json"

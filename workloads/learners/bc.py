@@ -11,6 +11,7 @@ from workloads.learners.bc_settings import BCSettings as BCSettings
 from workloads.learners.checkpoints import Resumed
 from workloads.learners.lifecycle import PolicyStateAdapter, TrainingRun, train_with
 from workloads.learners.training_job import TrainingJob, make_training_env
+from workloads.run_layout import TENSORBOARD_DIR
 
 
 def bc_policy_for(env, seed: int):
@@ -67,7 +68,7 @@ class BCAdapter(PolicyStateAdapter):
             ent_weight=self.settings.ent_weight,
             l2_weight=self.settings.l2_weight,
             device="cpu",
-            custom_logger=imitation_logger.configure(str(job.run_dir / "tb"), ["tensorboard"]),
+            custom_logger=imitation_logger.configure(str(job.run_dir / TENSORBOARD_DIR), ["tensorboard"]),
         )
         self.policy = self.trainer.policy
         self.extra = {}

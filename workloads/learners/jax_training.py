@@ -1,6 +1,7 @@
-"""The paper's learners on the compiled backend (declared in `jax_backend`): one training job, as the SB3 backend
-runs it, around a learner compiled in JAX (`jax_ppo` for ppo and ppobc, `jax_dqn` for dqn and
-dqnrb; bc stays in torch, imitation's, and ppobc starts from its weights).
+"""The paper's learners on the compiled backend (declared in `jax_backend`): `CompiledAdapter`
+is what a learner compiled in JAX (`jax_ppo` for ppo and ppobc, `jax_dqn` for dqn and dqnrb;
+bc stays in torch, imitation's, and ppobc starts from its weights) gives the training
+lifecycle (`workloads.learners.lifecycle`, which runs every backend's training jobs alike).
 
 What the job does is the SB3 backend's, step for step of its schedule: an evaluation on the
 eval seeds at every multiple of eval_freq (with the policy SB3's callback would see there,

@@ -16,8 +16,9 @@ evaluation (with its return), at every checkpoint, and when the run finishes.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -31,9 +32,9 @@ from workloads.learners.keep_best import (
     state_snapshot,
 )
 from workloads.learners.training_job import TrainingJob, finish, prepare
+from workloads.run_layout import TENSORBOARD_DIR
 
 EVAL_RETURN_SCALAR = "eval/mean_return"
-TENSORBOARD_DIR = "tb"
 
 # The public API (docs/reference/api-*.md renders it from the docstrings).
 __all__ = ["PolicyStateAdapter", "TrainingAdapter", "TrainingRun", "train_with"]
@@ -50,7 +51,7 @@ class TrainingAdapter:
     TensorBoard logger when it has one (SB3's), else the run writes them itself."""
 
     artifact: str = ""
-    extra: dict
+    extra: Mapping[str, object] = MappingProxyType({})
     scalars: Scalars | None = None
 
     def snapshot(self) -> object:

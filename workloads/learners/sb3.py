@@ -4,7 +4,8 @@ preloaded replay buffer (dqnrb), PPO, and PPO warm-started from BC (ppobc).
 Each trains on SortingPlant-v0 (scenario seeds from the train seeds), evaluates every
 `eval_freq` steps on the eval seeds keeping the best model, compares the final and the best
 model at the end and keeps the better one, and writes the run directory
-(`workloads.artifacts` says what it holds).
+(`workloads.artifacts` says what it holds): `SB3Adapter` is what SB3 gives the training
+lifecycle (`workloads.learners.lifecycle`), which owns the rest.
 
 Each checkpoints at the first rollout boundary past every `checkpoint_every` env steps
 (after the gradient steps of the steps collected so far): model.zip (`model.save`: networks,
@@ -40,7 +41,7 @@ from workloads.learners.sb3_settings import DQNSettings as DQNSettings
 from workloads.learners.sb3_settings import PPOSettings as PPOSettings
 from workloads.learners.sb3_settings import is_value_key
 from workloads.learners.training_job import TrainingJob, make_training_env
-from workloads.run_layout import SB3_BEST_MODEL_FILE, SB3_MODEL_FILE
+from workloads.run_layout import SB3_BEST_MODEL_FILE, SB3_MODEL_FILE, TENSORBOARD_DIR
 
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 # What learn(reset_num_timesteps=False) continues from besides the networks and optimiser:
@@ -232,7 +233,7 @@ def sb3_model(job: TrainingJob, algorithm: str, policy="MlpPolicy", model_class=
         seed=job.settings.seed,
         device="cpu",
         verbose=0,
-        tensorboard_log=str(job.run_dir / "tb"),
+        tensorboard_log=str(job.run_dir / TENSORBOARD_DIR),
         **settings.sb3_kwargs(),
         **extra,
     )
