@@ -68,11 +68,6 @@ class TrainingAdapter:
         when its own files are damaged: the run then starts from the beginning)."""
         raise NotImplementedError
 
-    def progress_step(self, step: int) -> int:
-        """The progress count of a checkpoint at `step` (the budget's units: env or plant steps,
-        epochs)."""
-        return step
-
     def train(self, run: TrainingRun) -> None:
         """Train the rest of the budget, calling `run.evaluate` or `run.record` at the learner's
         evaluation points and `run.checkpoint` where one may fall due."""
@@ -131,7 +126,7 @@ class TrainingRun:
         resumed = self.resumed
         self.extra = {**(resumed.extra if resumed is not None else {}), **adapter.extra}
         if resumed is not None:
-            self.checkpoints.restore_keeper(self.keeper, progress_steps=adapter.progress_step(resumed.step))
+            self.checkpoints.restore_keeper(self.keeper)
             self.checkpoints.restore_random_state()
         try:
             adapter.train(self)
@@ -162,10 +157,11 @@ class TrainingRun:
         return self.checkpoints.due(step)
 
     def checkpoint(self, step: int) -> None:
-        """Publish a checkpoint at `step` (the adapter's state and files) and report progress."""
+        """Publish a checkpoint at `step` (the budget's units: env or plant steps, epochs for bc;
+        the adapter's state and files) and report progress at it."""
         adapter = self._adapter
         self.checkpoints.save(step, self.keeper, adapter.checkpoint_state(), adapter.write_checkpoint_files, self.extra)
-        self.job.report(self.learner, timesteps=adapter.progress_step(step))
+        self.job.report(self.learner, timesteps=step)
 
     def scalars(self, step: int, values: dict) -> None:
         """TensorBoard scalars at `step`: through the learner's logger when it has one, else
