@@ -501,3 +501,19 @@ def test_a_model_whose_weights_are_a_pickle_is_refused_without_running_it(tmp_pa
 def test_the_reliability_page_states_the_number_of_damaged_folder_cases():
     text = " ".join((REPO / "docs" / "reliability.md").read_text().split())
     assert f"{len(DAMAGED_FOLDERS)} damaged records of a results folder" in text
+
+
+def test_a_run_record_with_its_seeds_written_as_lists_reports_and_compares_as_the_shipped_one(folder, tmp_path):
+    """A metrics.json whose seeds are lists of numbers (as another tool might write them)
+    instead of range strings: the report and compare read it as the same run."""
+    record = folder / RUN / "metrics.json"
+    metrics = json.loads(record.read_text())
+    metrics["seeds"] = {"train": list(range(20000, 20200)), "eval": list(range(30000, 30005))}
+    record.write_text(json.dumps(metrics))
+    assert main(["compare", str(QUICK), str(folder), "--agents", "dqn", "--json", str(tmp_path / "c.json")]) == 0
+    (row,) = json.loads((tmp_path / "c.json").read_text())["agents"]
+    assert row["mean_a"] == row["mean_b"] and row["runs_a"] == row["runs_b"] == 3
+    shipped = shutil.copytree(QUICK, tmp_path / "shipped")
+    assert main(["report", str(folder)]) == 0 and main(["report", str(shipped)]) == 0
+    body = (shipped / "report.md").read_text().split("\n## ", 1)[1]
+    assert (folder / "report.md").read_text().split("\n## ", 1)[1] == body
