@@ -364,6 +364,14 @@ def test_a_damaged_record_is_one_line_naming_it_before_the_report_writes_anythin
     assert _contents(folder) == before
 
 
+def test_a_report_refused_for_a_damaged_record_completes_once_the_record_is_put_right(folder, capsys):
+    record = folder / RUN / "metrics.json"
+    record.write_text("{not json")
+    _refused(["report", folder], "metrics.json: not JSON", capsys)
+    shutil.copy2(QUICK / RUN / "metrics.json", record)
+    assert main(["report", str(folder)]) == 0 and (folder / "report.md").is_file()
+
+
 def test_a_damaged_run_record_is_one_line_naming_it_before_the_benchmark_writes_anything(folder, tmp_path, capsys):
     (folder / RUN / "metrics.json").write_text("{not json")
     argv = ["benchmark", "--config", folder / "config.yaml", "--models", folder / "models", "--out", tmp_path / "B"]
