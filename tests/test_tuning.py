@@ -348,20 +348,18 @@ def test_a_bcpi_study_trains_its_bc_policy_once_and_tunes_bcpi_settings(ray_loca
     assert merged.train.bcpi.seeds_per_iteration == summary["best"]["seeds_per_iteration"]
 
 
+def tiny_configs(study: Path) -> list[str]:
+    """The --config arguments of a tiny study: the quick config, the suite's tiny budgets, `study`."""
+    return ["--config", "configs/quick.yaml", "--config", "tests/tiny.yaml", "--config", str(study)]
+
+
 @pytest.mark.parametrize("target", ["bc", "dqnrb", "ppo", "ppobc"])
 def test_a_learner_target_runs_a_one_trial_study_from_the_command_line(target, ray_local, tmp_path, tiny_bc_run):
     one_trial = {"trials": 1, "concurrency": 1, "timesteps": 600, "eval_freq": 300, "grace_period": 300}
     space = {"learning_rate": {"distribution": "loguniform", "low": 1e-4, "high": 1e-3}}
     (tmp_path / "one-trial.yaml").write_text(yaml.safe_dump({"tune": {**one_trial, "space": space}}))
     out = tmp_path / "study"
-    configs = [
-        "--config",
-        "configs/quick.yaml",
-        "--config",
-        "tests/tiny.yaml",
-        "--config",
-        str(tmp_path / "one-trial.yaml"),
-    ]
+    configs = tiny_configs(tmp_path / "one-trial.yaml")
     assert main(["tune", target, *configs, "--store", str(tiny_bc_run / "demos"), "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["statuses"] == {"finished": 1}
@@ -403,14 +401,7 @@ def test_a_portable_study_trains_its_trials_on_workers_that_started_under_portab
         key: value for key, value in os.environ.items() if key not in (numerics.ENV_VAR, *numerics.PORTABLE_TORCH_ENV)
     }
     env |= {"RAY_TMPDIR": ray_files, "PYTHONPATH": str(Path.cwd())}
-    configs = [
-        "--config",
-        "configs/quick.yaml",
-        "--config",
-        "tests/tiny.yaml",
-        "--config",
-        str(tmp_path / "portable.yaml"),
-    ]
+    configs = tiny_configs(tmp_path / "portable.yaml")
     try:
         done = subprocess.run(
             [sys.executable, "-m", "orchestrator.cli", "tune", "dqn", *configs, "--out", str(out)],
