@@ -88,6 +88,7 @@ def _runs(kept_steps: list[dict[int, int | None]], shift: float) -> list[dict]:
                 str(size): {
                     "kept": "best" if step is not None else "final",
                     "kept_step": step,
+                    "kept_eval_return": 4.0,
                     "final_seed_returns": list(base + k + (shift if size == 50 else 0.0)),
                     "eval_s": 1.0,
                 }
@@ -101,9 +102,14 @@ def _runs(kept_steps: list[dict[int, int | None]], shift: float) -> list[dict]:
 def test_the_table_gives_the_paired_difference_from_the_papers_10_and_the_runs_that_moved():
     runs = _runs([{10: 100, 50: 200}, {10: 100, 50: 100}, {10: None, 50: 300}], shift=0.5)
     reference, larger = size_rows("ppo", runs, [10, 50])
-    assert reference[3] == "(the reference)" and reference[5] == "1 of 3"
-    assert larger[3].startswith("+0.50 [0.50, 0.50]") and larger[4] == "2 of 3" and larger[5] == "0 of 3"
-    assert larger[6] == "1.0 (10 %)"
+    assert reference[4] == "(the reference)" and reference[6] == "1 of 3"
+    assert larger[4].startswith("+0.50 [0.50, 0.50]") and larger[5] == "2 of 3" and larger[6] == "0 of 3"
+    assert larger[7] == "1.0 (10 %)"
+
+
+def test_the_table_gives_how_far_the_kept_models_eval_seed_mean_overstates_the_final_seeds():
+    (reference,) = size_rows("ppo", _runs([{10: 100}], shift=0.0), [10])
+    assert reference[2] == "2.50" and reference[3] == "4.00 (+1.50)"
 
 
 def test_the_table_says_it_is_not_measured_when_the_results_folder_has_no_measurement(tmp_path):

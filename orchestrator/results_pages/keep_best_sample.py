@@ -29,7 +29,9 @@ def size_rows(learner: str, runs: list[dict], sizes: list[int]) -> list[list[str
     """One row per sample size of `learner`'s runs: the kept model's final-seed mean, its paired
     difference from the first size's (same runs, same seeds: a two-level bootstrap of the
     runs x seeds differences, `aggregate_ci`), how many runs kept another model than the first
-    size did, and the seconds of the evaluations per run."""
+    size did, the kept model's mean on the eval seeds it was judged on (the last step's; how far
+    it overstates the final seeds' is the winner's curse of the choice), and the seconds of the
+    evaluations per run."""
     reference = final_matrix(runs, sizes[0])
     rows = []
     for size in sizes:
@@ -42,12 +44,14 @@ def size_rows(learner: str, runs: list[dict], sizes: list[int]) -> list[list[str
             others = sum(r["sizes"][str(size)]["kept_step"] != r["sizes"][str(sizes[0])]["kept_step"] for r in runs)
             moved = f"{others} of {len(runs)}"
         kept_final = sum(r["sizes"][str(size)]["kept"] == "final" for r in runs)
+        judged = np.mean([r["sizes"][str(size)]["kept_eval_return"] for r in runs])
         eval_s = np.mean([r["sizes"][str(size)]["eval_s"] for r in runs])
         rows.append(
             [
                 learner.upper(),
                 str(size),
                 f"{matrix.mean():.2f}",
+                f"{judged:.2f} ({signed(judged - matrix.mean())})",
                 difference,
                 moved,
                 f"{kept_final} of {len(runs)}",
@@ -62,6 +66,7 @@ def _keep_best_sample(studies: Studies) -> Rows:
         "learner",
         "eval seeds",
         "kept model, final-seed mean",
+        "its eval-seed mean at the last step (minus the final-seed mean)",
         f"difference from 10 [{CONFIDENCE:.0%} CI]".replace("%", " %"),
         "runs keeping another model than with 10",
         "runs keeping the final model",
