@@ -100,6 +100,7 @@ def ray_session(address: str | None = None, workers: int | None = None, env_vars
             # workers load them from the shared cache instead of each compiling them.
             compiling = start_compiling()
             try:
+                _keep_local_ray_on_loopback()
                 ray.init(
                     num_cpus=workers or os.cpu_count(),
                     include_dashboard=False,
@@ -120,6 +121,17 @@ def ray_session(address: str | None = None, workers: int | None = None, env_vars
         yield ray
     finally:
         ray.shutdown()
+
+
+def _keep_local_ray_on_loopback() -> None:
+    """A process that imported Ray before evodemo's package set RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER
+    (a user's script, `from ray import tune` first) read it unset, and a Ray it started would bind
+    the machine's address; where the variable says 0, this process's Ray keeps to loopback all
+    the same (the processes Ray starts read the variable themselves)."""
+    from ray._private import ray_constants
+
+    if os.environ.get(ray_constants.ENABLE_RAY_CLUSTERS_ENV_VAR) == "0":
+        ray_constants.ENABLE_RAY_CLUSTER = False
 
 
 def _check_job_environment(ray, env_vars: dict[str, str]) -> None:
