@@ -1411,8 +1411,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"error: {_redact(' '.join(str(error).split()))}", file=sys.stderr)
         return USER_ERROR
-    except KeyboardInterrupt:
-        print("interrupted; finished work is kept, rerun the same command to continue", file=sys.stderr)
+    except KeyboardInterrupt as interrupt:
+        said = str(interrupt) or "interrupted; finished work is kept, rerun the same command to continue"
+        print(said, file=sys.stderr)
         return 130
     except Exception as error:
         if os.environ.get("EVODEMO_DEBUG"):

@@ -536,6 +536,7 @@ def _study_into(
         fitting = time.perf_counter()
         results = tuner.fit()
         fit_wall_s = time.perf_counter() - fitting
+        _refuse_interrupted(results, trials or config.tune.trials, study)
         rows = trial_rows(target, config, results, parameters)
         names = [p.name for p in parameters]
         selection = None
@@ -545,6 +546,19 @@ def _study_into(
     summary = write_outputs(target, config, out_dir, results, rows, names, selection, cost)
     place.push(skip=(TUNING_STORAGE_DIR, "bc"))
     return summary
+
+
+def _refuse_interrupted(results, expected: int, study: RunDir) -> None:
+    """KeyboardInterrupt when Ray Tune returned from a study it did not finish: on Ctrl-C it
+    saves the study's state and returns the trials so far as if done. Nothing is selected or
+    written from a part of a study; --resume continues it."""
+    ended = results.num_terminated + results.num_errors
+    if len(results) >= expected and ended >= len(results):
+        return
+    raise KeyboardInterrupt(
+        f"interrupted: {ended} of {expected} trials ended, nothing selected or written; "
+        f"the study's state is saved in {study}: rerun the same command with --resume to continue it"
+    )
 
 
 def _workers_environment(target: str, config: ExperimentConfig) -> dict[str, str] | None:

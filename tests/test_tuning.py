@@ -514,6 +514,35 @@ def test_an_interrupted_study_resumes_without_rerunning_finished_trials(tmp_path
     assert all(after[directory] == reports for directory, reports in finished_before.items())  # nothing new
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
+def test_a_study_stopped_with_ctrl_c_writes_nothing_of_its_part_and_says_to_resume(tmp_path):
+    out, markers = tmp_path / "study", tmp_path / "trial-runs"
+    markers.mkdir()
+    tune = ["tune", "ga", "--config", GA_QUICK[0], "--config", "tests/tiny.yaml", "--trials", "3", "--concurrency", "1"]
+    first = subprocess.Popen(
+        [sys.executable, "-c", MARKED_TRIALS, str(markers), "2", *tune, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.time() + 300
+    while len(_reported_trials(out / "ray_tune" / "study")) < 1 or len(_trial_runs(markers)) < 2:
+        assert first.poll() is None, first.stderr.read()[-2000:]
+        assert time.time() < deadline, "the study never reached its second trial"
+        time.sleep(0.05)
+    os.kill(first.pid, signal.SIGINT)  # Ctrl-C: Ray Tune saves the study and returns its trials so far
+    try:
+        _, stderr = first.communicate(timeout=120)
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+    assert first.returncode == 130, stderr[-2000:]
+    assert "of 3 trials ended, nothing selected or written" in stderr and "--resume" in stderr
+    assert not [name for name in ("summary.json", "best.yaml", "trials.parquet") if (out / name).exists()]
+
+
 def _complete_state(study: Path) -> bool:
     """Ray's newest experiment state file of the study reads as JSON."""
     states = sorted(study.glob("experiment_state-*.json"))
