@@ -1,5 +1,5 @@
 """The two training backends on the same machine: stable-baselines3 (the paper's) and the
-learners compiled in JAX (workloads/learners/jax_ppo.py, jax_dqn.py), for PPO and DQN with
+learners compiled in JAX (workloads/learners/compiled/ppo.py, jax_dqn.py), for PPO and DQN with
 the paper's settings, seeds and plant (configs/paper.yaml); and the JAX plant's own speed,
 one environment in a scan and 1,024 vmapped.
 
@@ -72,7 +72,7 @@ def measure_sb3(algorithm: str, settings, train_seeds, eval_seeds, plant, timest
     import torch
 
     import envs
-    from workloads.learners.keep_best import evaluate
+    from workloads.learners.shared.keep_best import evaluate
 
     torch.set_num_threads(1)
     runs = []
@@ -98,9 +98,9 @@ def measure_jax(learner: str, settings, train_seeds, eval_seeds, plant, timestep
     import jax
     import numpy as np
 
-    from workloads.learners.jax_arrays import core_returns
+    from workloads.learners.compiled.arrays import core_returns
 
-    module = importlib.import_module(f"workloads.learners.jax_{learner}")
+    module = importlib.import_module(f"workloads.learners.compiled.{learner}")
     trainer = module.make_train(settings, train_seeds, eval_seeds, timesteps, plant)
     chunks, steps_per_chunk = trainer.units, trainer.steps_per_unit
     options = {"donate": True} if learner == "dqn" else {}

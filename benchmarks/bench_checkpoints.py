@@ -28,11 +28,11 @@ from _common import PAPER_CONFIG, best_of, write_results
 
 from orchestrator.config import load_config
 from workloads.artifacts import CHECKPOINT_DIR
-from workloads.learners.bc import bc_policy_for
-from workloads.learners.checkpoints import Checkpoints
-from workloads.learners.keep_best import KeepBest
-from workloads.learners.sb3 import restore_sb3, save_sb3_checkpoint, sb3_model
-from workloads.learners.training_job import TrainingJob, make_training_env
+from workloads.learners.sb3.dqn_ppo import restore_sb3, save_sb3_checkpoint, sb3_model
+from workloads.learners.shared.checkpoints import Checkpoints
+from workloads.learners.shared.keep_best import KeepBest
+from workloads.learners.shared.training_job import TrainingJob, make_training_env
+from workloads.learners.torch_only.bc import bc_policy_for
 
 REPEATS = 3
 STEPS_PER_S = {"ppo": 1_000, "dqn": 2_000, "bcpi": 50_000}

@@ -40,9 +40,10 @@ def paper_agents(config) -> dict:
 
     from envs import SortingPlantEnv
     from workloads.baselines import RuleBasedPolicy, SeededRandomPolicy
-    from workloads.learners import jax_dqn, jax_ppo
-    from workloads.learners.bc import bc_policy_for
-    from workloads.learners.loading import LoadedAgent
+    from workloads.learners.compiled import dqn as jax_dqn
+    from workloads.learners.compiled import ppo as jax_ppo
+    from workloads.learners.shared.loading import LoadedAgent
+    from workloads.learners.torch_only.bc import bc_policy_for
 
     torch.set_num_threads(1)
     env = SortingPlantEnv(params=config.plant)
@@ -66,7 +67,7 @@ def paper_agents(config) -> dict:
 def trained_agents(models: str) -> dict:
     """Run key ('dqn/run-0') -> the loaded agent of every trained run under `models`."""
     from workloads.evaluation.benchmark import find_learners
-    from workloads.learners.loading import load_agent
+    from workloads.learners.shared.loading import load_agent
 
     return {f"{spec.name}/run-{spec.run}": load_agent(spec.run_dir, spec.name) for spec in find_learners(models)}
 

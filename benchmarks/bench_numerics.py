@@ -71,7 +71,7 @@ def train_one(learner: str, timesteps: int, out: str) -> dict:
     from envs import numerics
     from orchestrator.config import load_config
     from workloads.learners import registry
-    from workloads.learners.training_job import TrainingJob
+    from workloads.learners.shared.training_job import TrainingJob
     from workloads.run_layout import ARTIFACT_FILES
 
     config = load_config([str(PAPER_CONFIG)])

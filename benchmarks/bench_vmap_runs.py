@@ -1,5 +1,5 @@
 """K runs of one learner on the compiled backend: K tasks, or one program with the K runs
-vmapped? PPO in JAX (workloads/learners/jax_ppo.py) with the paper's settings, seeds and plant
+vmapped? PPO in JAX (workloads/learners/compiled/ppo.py) with the paper's settings, seeds and plant
 (configs/paper.yaml), timed four ways on this machine:
 
 - tasks, one core: the K runs one after another in one process (K Ray tasks on one worker);
@@ -34,7 +34,7 @@ TWO_THREADS = "--xla_cpu_multi_thread_eigen=true intra_op_parallelism_threads=2"
 
 def _model(timesteps: int):
     from orchestrator.config import load_config
-    from workloads.learners import jax_ppo
+    from workloads.learners.compiled import ppo as jax_ppo
 
     config = load_config([str(PAPER_CONFIG)])
     return jax_ppo.make_train(config.train.ppo, config.train_seeds, config.eval_seeds, timesteps, config.plant)

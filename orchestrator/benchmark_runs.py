@@ -35,7 +35,7 @@ from workloads.evaluation.benchmark import (
     benchmark_rows,
     generator_seed,
 )
-from workloads.learners.loading import load_agent
+from workloads.learners.shared.loading import load_agent
 from workloads.progress import progress_bar
 from workloads.run_layout import METRICS_FILE, run_key
 

@@ -573,7 +573,7 @@ def _add_train_command(commands) -> None:
     train = commands.add_parser("train", help="train learners from the demonstration store")
     _add_config_option(train)
     from workloads.learners import registry
-    from workloads.learners.train_settings import MAX_RUNS, MAX_TIMESTEPS
+    from workloads.learners.shared.train_settings import MAX_RUNS, MAX_TIMESTEPS
 
     train.add_argument(
         "--algo",
@@ -646,7 +646,7 @@ def _add_force_option(parser, reads: str, doubts: str = _DOUBTS) -> None:
 
 
 def _add_study_commands(commands) -> None:
-    from workloads.learners.train_settings import MAX_RUNS
+    from workloads.learners.shared.train_settings import MAX_RUNS
 
     benchmark = commands.add_parser("benchmark", help="every agent on the held-out benchmark seeds")
     _add_config_option(benchmark)
@@ -862,7 +862,7 @@ def _teachers(args) -> int:
 
 
 def _add_compare_command(commands) -> None:
-    from workloads.learners.train_settings import MAX_RUNS
+    from workloads.learners.shared.train_settings import MAX_RUNS
 
     compare = commands.add_parser("compare", help="the same agents in two run directories, paired over seeds")
     for side, example in (("a", "demonstrations from the paper's GA"), ("b", "demonstrations from the tuned GA")):

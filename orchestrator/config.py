@@ -22,7 +22,7 @@ from orchestrator.errors import UserError
 from orchestrator.limits import MAX_CONCURRENCY, MAX_HORIZON, MAX_TRIALS
 from orchestrator.seeds import MAX_SEED, MAX_SEEDS, format_seeds, parse_seeds
 from workloads.learners import registry
-from workloads.learners.train_settings import (
+from workloads.learners.shared.train_settings import (
     MAX_LEARNER_SEED,
     MAX_RUNS,
     MAX_TIMESTEPS,

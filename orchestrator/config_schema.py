@@ -25,7 +25,7 @@ from orchestrator.config import ExperimentConfig, Seeds, to_plain
 from orchestrator.seeds import MAX_SEED
 from orchestrator.tuning import DISTRIBUTIONS
 from workloads.learners import registry
-from workloads.learners.train_settings import MAX_RUNS, TrainSettings
+from workloads.learners.shared.train_settings import MAX_RUNS, TrainSettings
 
 SCHEMA_DIALECT = "http://json-schema.org/draft-07/schema#"
 """Draft 7: the dialect YAML editors (yaml-language-server) and the jsonschema package all read."""

@@ -43,7 +43,7 @@ from workloads.evaluation.run_statistics import (
 )
 from workloads.folder_files import check_plain, write_text_whole
 from workloads.learners import registry
-from workloads.learners.keep_best import evaluate
+from workloads.learners.shared.keep_best import evaluate
 from workloads.run_layout import (
     FIGURES_DIR,
     LEARNING_CURVE_FILE,

@@ -24,8 +24,8 @@ from orchestrator.run_lease import hold_lease
 from orchestrator.store import DemoStore, StoreError
 from orchestrator.store.files import CREDENTIALS_HINT, has_credentials, printable
 from workloads.learners import registry
-from workloads.learners.train_settings import MAX_RUNS, deciding_settings, run_seed
-from workloads.learners.training_job import TrainingJob
+from workloads.learners.shared.train_settings import MAX_RUNS, deciding_settings, run_seed
+from workloads.learners.shared.training_job import TrainingJob
 from workloads.progress import LOG_INTERVAL_S, on_terminal
 from workloads.run_layout import run_key
 

@@ -27,7 +27,7 @@ from orchestrator.train_runs import job_from_config
 from workloads.evaluation import figures
 from workloads.evaluation.run_statistics import compare_runs_paired
 from workloads.learners import registry
-from workloads.learners.train_settings import run_seed
+from workloads.learners.shared.train_settings import run_seed
 from workloads.run_layout import (
     BEST_SETTINGS_FILE,
     HELD_OUT_FILE,

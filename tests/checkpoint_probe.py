@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from workloads.artifacts import CHECKPOINT_DIR, published_directory
-from workloads.learners.checkpoints import _read_manifest
+from workloads.learners.shared.checkpoints import _read_manifest
 
 
 def checkpoint_step(run_dir: Path) -> int | None:

@@ -54,8 +54,8 @@ def tiny_bc_run(tmp_path_factory):
     from orchestrator.demo_sweep import generate
     from orchestrator.store import DemoStore
     from orchestrator.train_runs import load_demonstrations
-    from workloads.learners.bc import train_bc
-    from workloads.learners.training_job import TrainingJob
+    from workloads.learners.shared.training_job import TrainingJob
+    from workloads.learners.torch_only.bc import train_bc
 
     config = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
     root = tmp_path_factory.mktemp("bc-run")

@@ -35,7 +35,7 @@ def code():
 def test_the_reference_renders_envs_the_store_the_registry_the_statistics_and_results_folders():
     for module in ("envs", "orchestrator.store", "workloads.learners.registry", "orchestrator.results_export"):
         assert module in MODULES
-    assert {"workloads.evaluation.run_statistics", "workloads.learners.training_job"} <= set(MODULES)
+    assert {"workloads.evaluation.run_statistics", "workloads.learners.shared.training_job"} <= set(MODULES)
 
 
 def test_the_reference_renders_whole_modules(code):

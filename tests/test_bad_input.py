@@ -23,7 +23,7 @@ from orchestrator.cli import main
 from orchestrator.seeds import MAX_SEEDS, parse_seeds
 from workloads.artifacts import BC_POLICY_FILE, SB3_MODEL_FILE, AgentLoadError, write_agent_metadata
 from workloads.baselines import RuleBasedPolicy
-from workloads.learners.loading import load_agent
+from workloads.learners.shared.loading import load_agent
 from workloads.run_layout import JAX_PARAMS_FILE
 
 REPO = Path(__file__).resolve().parents[1]

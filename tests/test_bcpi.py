@@ -12,8 +12,11 @@ from envs.params import PlantParams
 from orchestrator.config import load_config
 from orchestrator.train_runs import train
 from workloads.baselines import RuleBasedPolicy
-from workloads.learners.bc import bc_policy_for
-from workloads.learners.bcpi import (
+from workloads.learners.shared.keep_best import evaluate
+from workloads.learners.shared.loading import load_agent
+from workloads.learners.shared.training_job import TrainingJob
+from workloads.learners.torch_only.bc import bc_policy_for
+from workloads.learners.torch_only.bcpi import (
     BCPISettings,
     branch_rollout,
     fit_weighted,
@@ -21,9 +24,6 @@ from workloads.learners.bcpi import (
     plant_steps_per_episode,
     train_bcpi,
 )
-from workloads.learners.keep_best import evaluate
-from workloads.learners.loading import load_agent
-from workloads.learners.training_job import TrainingJob
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 PLANT = PlantParams()

@@ -23,13 +23,15 @@ from orchestrator.config import load_config
 from orchestrator.errors import UserError
 from orchestrator.train_runs import load_demonstrations
 from workloads.artifacts import CHECKPOINT_DIR, publish_directory, published_directory
-from workloads.learners import ppo_kl, registry, sb3
-from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
-from workloads.learners.checkpoints import Checkpoints
-from workloads.learners.demo_dqn import DemoDQNSettings
-from workloads.learners.loading import _artifact_file, load_agent
-from workloads.learners.train_settings import TrainSettings
-from workloads.learners.training_job import TrainingJob
+from workloads.learners import registry
+from workloads.learners.sb3 import dqn_ppo as sb3
+from workloads.learners.sb3 import ppo_kl
+from workloads.learners.sb3.demo_dqn import DemoDQNSettings
+from workloads.learners.shared.checkpoints import Checkpoints
+from workloads.learners.shared.loading import _artifact_file, load_agent
+from workloads.learners.shared.train_settings import TrainSettings
+from workloads.learners.shared.training_job import TrainingJob
+from workloads.learners.torch_only.bcpi import BCPISettings, plant_steps_per_episode
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = load_config([REPO / "configs/quick.yaml", REPO / "tests/tiny.yaml"])
@@ -265,7 +267,7 @@ def test_dqfd_resumes_with_its_buffers_generators_and_schedule_and_without_pretr
         registry.get("dqfd").train(training_job("dqfd", run_dir, tiny_bc_run, interrupt_after_the_checkpoint(run_dir)))
     first_record = json.loads((run_dir / CHECKPOINT_DIR / "checkpoint.json").read_text())["extra"]
     pretraining = []
-    monkeypatch.setattr("workloads.learners.demo_dqn.DemoDQN.pretrain", lambda *a, **k: pretraining.append(a))
+    monkeypatch.setattr("workloads.learners.sb3.demo_dqn.DemoDQN.pretrain", lambda *a, **k: pretraining.append(a))
     metrics = registry.get("dqfd").train(training_job("dqfd", run_dir, tiny_bc_run))
 
     assert probe.at_checkpoint["num_timesteps"] == BUDGET // 2 == metrics["resumed_from_step"]

@@ -18,7 +18,7 @@ from orchestrator.config_schema import config_schema, dataclass_schema
 from orchestrator.errors import UserError
 from orchestrator.tuning import parse_space
 from workloads.learners import registry
-from workloads.learners.sb3 import DQNSettings
+from workloads.learners.sb3.dqn_ppo import DQNSettings
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG_FILES = sorted([*ROOT.glob("configs/*.yaml"), *ROOT.glob("tests/*.yaml")])

@@ -13,9 +13,9 @@ from orchestrator.store import DemoStore
 from orchestrator.train_runs import load_demonstrations
 from workloads.demos import Transitions
 from workloads.learners import registry
-from workloads.learners.demo_dqn import DemoDQN, DemoDQNSettings, n_step_targets
-from workloads.learners.loading import load_agent
-from workloads.learners.training_job import TrainingJob
+from workloads.learners.sb3.demo_dqn import DemoDQN, DemoDQNSettings, n_step_targets
+from workloads.learners.shared.loading import load_agent
+from workloads.learners.shared.training_job import TrainingJob
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 

@@ -23,7 +23,7 @@ from orchestrator.cli import main
 from workloads.artifacts import SB3_MODEL_FILE, AgentLoadError, write_agent_metadata
 from workloads.evaluation.benchmark import AgentSpec
 from workloads.folder_files import ForeignFileError, save_whole
-from workloads.learners.loading import load_agent
+from workloads.learners.shared.loading import load_agent
 from workloads.search.ga import GAConfig
 
 REPO = Path(__file__).resolve().parents[1]

@@ -8,8 +8,8 @@ import pytest
 
 from orchestrator.config import load_config
 from orchestrator.train_runs import load_demonstrations
-from workloads.learners.sb3 import DQNSettings, preload_replay_buffer, sb3_model
-from workloads.learners.training_job import TrainingJob
+from workloads.learners.sb3.dqn_ppo import DQNSettings, preload_replay_buffer, sb3_model
+from workloads.learners.shared.training_job import TrainingJob
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 

@@ -1,4 +1,4 @@
-"""DQN compiled in JAX (workloads/learners/jax_dqn.py) against stable-baselines3 2.2's DQN.
+"""DQN compiled in JAX (workloads/learners/compiled/dqn.py) against stable-baselines3 2.2's DQN.
 
 What is SB3's is checked against SB3 itself: the exploration schedule against DQN.learn's
 exploration_rate, the target copies against DQN._on_step, the start of training and the
@@ -25,8 +25,9 @@ import torch
 
 import envs
 from workloads.demos import Transitions
-from workloads.learners import jax_arrays, jax_dqn
-from workloads.learners.sb3_settings import DQNSettings
+from workloads.learners.compiled import arrays as jax_arrays
+from workloads.learners.compiled import dqn as jax_dqn
+from workloads.learners.sb3.dqn_ppo_settings import DQNSettings
 
 TRAIN_SEEDS = list(range(100, 140))
 EVAL_SEEDS = list(range(20000, 20008))
@@ -80,7 +81,7 @@ def assert_same_bits(a: dict, b: dict) -> None:
 
 
 def training_env(horizon_as_termination: bool = False) -> gym.Env:
-    from workloads.learners.sb3 import HorizonAsTermination
+    from workloads.learners.sb3.dqn_ppo import HorizonAsTermination
 
     env = gym.make(envs.ENV_ID, seed_pool=TRAIN_SEEDS)
     return HorizonAsTermination(env) if horizon_as_termination else env
@@ -498,7 +499,7 @@ def test_demonstrations_are_preloaded_as_sb3s_and_online_steps_overwrite_them(co
     transitions then overwrite them in circular order."""
     from stable_baselines3.common.buffers import ReplayBuffer
 
-    from workloads.learners.sb3 import preload_replay_buffer
+    from workloads.learners.sb3.dqn_ppo import preload_replay_buffer
 
     capacity, online = 300, 100
     demos = demonstrations(count)
@@ -561,7 +562,7 @@ def test_a_short_training_beats_the_initial_random_and_constant_policies(trainer
 
 
 def test_evaluation_equals_the_cores_replay_and_the_gymnasium_evaluation_of_the_agent(trainer, trained):
-    from workloads.learners.keep_best import evaluate
+    from workloads.learners.shared.keep_best import evaluate
 
     params = trained[0].params
     actions = np.asarray(trainer.evaluate(params)[0])
@@ -585,7 +586,7 @@ def test_a_saved_q_network_is_read_back_as_the_agent_agent_json_describes(tmp_pa
 
 
 def test_a_file_of_other_networks_read_as_a_q_network_is_refused_naming_the_dqn_q_network(tmp_path):
-    from workloads.learners import jax_ppo
+    from workloads.learners.compiled import ppo as jax_ppo
 
     jax_arrays.save_state(tmp_path / "params.npz", jax_ppo.init_params(jax.random.PRNGKey(0), (32, 32), (32, 32)))
     with pytest.raises(ValueError, match="no array '0/bias'; it holds no DQN Q-network of these settings"):

@@ -1,4 +1,4 @@
-"""PPO compiled in JAX (workloads/learners/jax_ppo.py) against stable-baselines3 2.2's PPO.
+"""PPO compiled in JAX (workloads/learners/compiled/ppo.py) against stable-baselines3 2.2's PPO.
 
 What is SB3's is checked against SB3 itself: GAE against RolloutBuffer, the networks and
 their initialisation against a freshly built ActorCriticPolicy, the gradient steps against
@@ -18,8 +18,9 @@ import pytest
 import torch
 
 import envs
-from workloads.learners import jax_arrays, jax_ppo
-from workloads.learners.sb3_settings import PPOSettings
+from workloads.learners.compiled import arrays as jax_arrays
+from workloads.learners.compiled import ppo as jax_ppo
+from workloads.learners.sb3.dqn_ppo_settings import PPOSettings
 
 SMALL = {"n_steps": 128, "batch_size": 32, "n_epochs": 2, "learning_rate": 1e-3}
 TRAIN_SEEDS = list(range(100, 140))
@@ -334,7 +335,7 @@ def test_evaluation_returns_equal_the_cores_replay_of_the_same_actions(trainer):
 
 
 def test_the_gymnasium_evaluation_of_the_agent_equals_the_compiled_one(trainer):
-    from workloads.learners.keep_best import evaluate
+    from workloads.learners.shared.keep_best import evaluate
 
     params = trainer.train_chunk(trainer.init_state(5), trainer.units)[0].params
     agent = jax_ppo.JaxPolicyAgent(params)
@@ -355,7 +356,7 @@ def test_a_short_training_beats_the_initial_policy_and_every_constant_one(traine
 
 
 def test_a_warm_start_from_bc_has_bcs_action_probabilities(trainer):
-    from workloads.learners.bc import bc_policy_for
+    from workloads.learners.torch_only.bc import bc_policy_for
 
     bc = bc_policy_for(envs.SortingPlantEnv(), seed=3)
     params = jax_ppo.params_from_state_dict(bc.state_dict(), (32, 32), (32, 32))
@@ -371,7 +372,7 @@ def test_a_warm_start_from_bc_has_bcs_action_probabilities(trainer):
 
 
 def test_a_bc_state_of_another_shape_is_refused():
-    from workloads.learners.bc import bc_policy_for
+    from workloads.learners.torch_only.bc import bc_policy_for
 
     bc = bc_policy_for(envs.SortingPlantEnv(), seed=3)
     with pytest.raises(ValueError, match="mlp_extractor.policy_net.0.weight.*expected \\(64, 33\\)"):
@@ -381,7 +382,7 @@ def test_a_bc_state_of_another_shape_is_refused():
 def test_a_value_network_of_another_width_than_bcs_keeps_ppos_own_start(trainer):
     """A tuned PPOBC may choose its value network's width: BC never trained its own (its
     loss reads no values), so PPO's initial value network is kept and BC's policy copied."""
-    from workloads.learners.bc import bc_policy_for
+    from workloads.learners.torch_only.bc import bc_policy_for
 
     bc = bc_policy_for(envs.SortingPlantEnv(), seed=3)
     with pytest.raises(ValueError, match="mlp_extractor.value_net.0.weight.*expected \\(64, 33\\)"):

@@ -15,9 +15,9 @@ from orchestrator.config import load_config
 from orchestrator.train_runs import _job_config
 from workloads.artifacts import CHECKPOINT_DIR, published_directory
 from workloads.learners import registry
-from workloads.learners.keep_best import evaluate
-from workloads.learners.loading import load_agent
-from workloads.learners.training_job import TrainingJob
+from workloads.learners.shared.keep_best import evaluate
+from workloads.learners.shared.loading import load_agent
+from workloads.learners.shared.training_job import TrainingJob
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 BUDGET = 800
@@ -140,8 +140,8 @@ def test_an_interrupted_jax_run_resumes_from_its_checkpoint_to_the_uninterrupted
 
 
 def test_jax_ppobc_starts_from_bc_so_its_first_policy_acts_as_bc(tmp_path, tiny_bc_run):
-    from workloads.learners import jax_ppo
-    from workloads.learners.loading import load_bc_state
+    from workloads.learners.compiled import ppo as jax_ppo
+    from workloads.learners.shared.loading import load_bc_state
 
     bc_run = tiny_bc_run / "models" / "bc"
     settings = jax_settings().ppo
@@ -192,8 +192,8 @@ def test_a_jax_artifact_naming_a_backend_its_learner_lacks_is_refused(tmp_path):
 def test_runs_vmapped_in_one_program_end_as_each_run_alone_to_float_rounding():
     import jax
 
-    from workloads.learners import jax_ppo
-    from workloads.learners.jax_arrays import state_arrays
+    from workloads.learners.compiled import ppo as jax_ppo
+    from workloads.learners.compiled.arrays import state_arrays
 
     model = jax_ppo.make_train(TINY.train.ppo, TINY.train_seeds, TINY.eval_seeds, 400, TINY.plant)
     together, _ = model.train_chunks(model.init_states([0, 3]), model.units)
@@ -278,7 +278,7 @@ def test_a_compiled_learner_counts_its_budget_in_units_and_its_networks_read_bac
 ):
     import importlib
 
-    from workloads.learners.jax_arrays import CompiledLearner, state_arrays
+    from workloads.learners.compiled.arrays import CompiledLearner, state_arrays
 
     compiled = importlib.import_module(f"workloads.learners.{module}")
     model = compiled.make_train(getattr(TINY.train, name), TINY.train_seeds, list(TINY.eval_seeds)[:3], 500)

@@ -22,9 +22,9 @@ from orchestrator.store import ResultsStore
 from orchestrator.train_runs import parse_algos, train
 from workloads.evaluation.episodes import play, play_seeds
 from workloads.learners import registry
-from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
-from workloads.learners.demo_dqn import DemoDQNSettings
-from workloads.learners.loading import load_agent
+from workloads.learners.sb3.demo_dqn import DemoDQNSettings
+from workloads.learners.shared.loading import load_agent
+from workloads.learners.torch_only.bcpi import BCPISettings, plant_steps_per_episode
 from workloads.run_layout import run_path
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])

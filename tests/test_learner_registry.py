@@ -81,7 +81,7 @@ print(json.dumps({{**loaded, "function": dqn.__module__ + ":" + dqn.__name__}}))
     assert seen["before"] == []
     assert "torch" in seen["dqn"]
     assert "stable_baselines3" in seen["dqn_sym"]
-    assert seen["function"] == "workloads.learners.sb3:train_dqn"
+    assert seen["function"] == "workloads.learners.sb3.dqn_ppo:train_dqn"
 
 
 @pytest.mark.parametrize("name", registry.names())
@@ -114,9 +114,12 @@ def gizmo_spec(**fields) -> registry.LearnerSpec:
 @pytest.mark.parametrize(
     ("entry", "why"),
     [
-        ("workloads.learners.sb3:no_such_train", "workloads.learners.sb3 has no no_such_train"),
+        ("workloads.learners.sb3.dqn_ppo:no_such_train", "workloads.learners.sb3.dqn_ppo has no no_such_train"),
         ("workloads.learners.nowhere:train", "importing workloads.learners.nowhere failed"),
-        ("workloads.learners.sb3:REPLAY_BUFFER_FILE", "workloads.learners.sb3.REPLAY_BUFFER_FILE is not a function"),
+        (
+            "workloads.learners.sb3.dqn_ppo:REPLAY_BUFFER_FILE",
+            "workloads.learners.sb3.dqn_ppo.REPLAY_BUFFER_FILE is not a function",
+        ),
     ],
 )
 def test_a_train_function_that_does_not_resolve_is_one_line_naming_the_learner_and_the_name(entry, why):
@@ -131,7 +134,7 @@ def test_a_train_function_that_does_not_resolve_is_one_line_naming_the_learner_a
 def test_a_train_function_must_be_named_as_module_colon_function():
     expected = r"^train of gizmo \(sb3 backend\) must name a function as 'module:function'"
     with pytest.raises(SettingError, match=expected):
-        gizmo_spec(train="workloads.learners.sb3.train_dqn")
+        gizmo_spec(train="workloads.learners.sb3.dqn_ppo.train_dqn")
 
 
 def test_a_learner_registered_with_a_function_trains_through_it():
@@ -153,7 +156,7 @@ def test_a_learner_declares_every_backend_it_has_in_its_one_spec():
 def test_a_backend_a_learner_declares_is_a_known_one():
     for backend in ("tpu", "sb3"):
         with pytest.raises(SettingError, match=rf"^other_backends of gizmo may name jax, got '{backend}'$"):
-            gizmo_spec(other_backends={backend: "workloads.learners.sb3:train_dqn"})
+            gizmo_spec(other_backends={backend: "workloads.learners.sb3.dqn_ppo:train_dqn"})
 
 
 def test_the_paper_s_learners_have_the_reference_backend_and_the_rl_ones_jax_named_by_module_and_function():
@@ -212,7 +215,7 @@ def test_no_module_but_its_declaration_spells_a_backend_s_name():
     """Beyond the reference backend's, which the registry declares. envs/ names the JAX library
     (its runtime, its module), not the backend; the results pages read the benchmarks' figures
     under their JSON keys (benchmarks/results/*.json)."""
-    declarations = {ROOT / "workloads/learners/jax_backend.py"}
+    declarations = {ROOT / "workloads/learners/compiled/backend.py"}
     found = [
         f"{path.relative_to(ROOT)}:{line}"
         for package in ("workloads", "orchestrator")

@@ -23,12 +23,12 @@ from orchestrator.train_runs import _job_config, load_demonstrations, parse_algo
 from workloads.artifacts import AgentLoadError, write_agent_metadata
 from workloads.evaluation.episodes import play
 from workloads.learners import registry
-from workloads.learners.bc import BCSettings, bc_policy_for, train_bc
-from workloads.learners.bcpi import BCPISettings
-from workloads.learners.loading import load_agent, load_bc_state
-from workloads.learners.sb3 import PPOSettings, copy_bc_into_ppo, preload_replay_buffer
-from workloads.learners.train_settings import NOT_DECIDING_A_RUN
-from workloads.learners.training_job import MissingDemonstrationsError, TrainingJob
+from workloads.learners.sb3.dqn_ppo import PPOSettings, copy_bc_into_ppo, preload_replay_buffer
+from workloads.learners.shared.loading import load_agent, load_bc_state
+from workloads.learners.shared.train_settings import NOT_DECIDING_A_RUN
+from workloads.learners.shared.training_job import MissingDemonstrationsError, TrainingJob
+from workloads.learners.torch_only.bc import BCSettings, bc_policy_for, train_bc
+from workloads.learners.torch_only.bcpi import BCPISettings
 from workloads.run_layout import run_path
 
 CONFIGS = ["configs/quick.yaml", "tests/tiny.yaml"]

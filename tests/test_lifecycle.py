@@ -1,4 +1,4 @@
-"""The training lifecycle every backend runs through (workloads.learners.lifecycle): progress
+"""The training lifecycle every backend runs through (workloads.learners.shared.lifecycle): progress
 at the same points, TensorBoard scalars, resumption handing the adapter its checkpoint, and
 the run directory it finishes with. A throwaway adapter (BC's network, no training) drives it."""
 
@@ -12,9 +12,9 @@ import pytest
 import torch
 
 from orchestrator.config import load_config
-from workloads.learners.bc import bc_policy_for
-from workloads.learners.lifecycle import EVAL_RETURN_SCALAR, PolicyStateAdapter, TrainingRun, train_with
-from workloads.learners.training_job import TrainingJob, make_training_env
+from workloads.learners.shared.lifecycle import EVAL_RETURN_SCALAR, PolicyStateAdapter, TrainingRun, train_with
+from workloads.learners.shared.training_job import TrainingJob, make_training_env
+from workloads.learners.torch_only.bc import bc_policy_for
 from workloads.run_layout import AGENT_FILE, BC_POLICY_FILE, METRICS_FILE, TENSORBOARD_DIR
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])

@@ -11,7 +11,7 @@ from envs.settings import InputError
 from workloads.baselines import RandomPolicies, RandomPolicy, RuleBasedPolicy, SeededRandomPolicy, near_ties
 from workloads.evaluation.benchmark import AgentSpec, benchmark_rows
 from workloads.evaluation.episodes import play, play_seeds
-from workloads.learners.keep_best import evaluate
+from workloads.learners.shared.keep_best import evaluate
 
 SEEDS = list(range(300, 340))
 PARAMS = envs.PlantParams(sorting_noise=0.1, bale_size=150, press_time=3)
@@ -136,7 +136,7 @@ class RoundingQPolicy:
 
 
 def test_a_loaded_agent_decides_a_near_tie_of_its_batch_on_the_observation_alone():
-    from workloads.learners.loading import LoadedAgent
+    from workloads.learners.shared.loading import LoadedAgent
 
     agent = LoadedAgent("dqn", RoundingQPolicy(), None)
     batch = np.full((3, envs.OBS_SIZE), 0.5, dtype=np.float32)
@@ -146,7 +146,7 @@ def test_a_loaded_agent_decides_a_near_tie_of_its_batch_on_the_observation_alone
 
 
 def test_a_jax_agent_decides_a_near_tie_of_its_batch_on_the_observation_alone():
-    from workloads.learners.jax_arrays import JaxAgent
+    from workloads.learners.compiled.arrays import JaxAgent
 
     def act(params, obs):  # the batched pass rounds observation 0's near tie the other way
         obs = np.asarray(obs)

@@ -20,7 +20,7 @@ from envs import numerics
 from envs.settings import SettingError
 from orchestrator.config import load_config
 from orchestrator.train_runs import _already_trained, _job_config
-from workloads.learners.train_settings import deciding_settings
+from workloads.learners.shared.train_settings import deciding_settings
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])

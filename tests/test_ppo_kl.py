@@ -9,11 +9,17 @@ from stable_baselines3 import PPO
 
 import envs
 from orchestrator.config import load_config
-from workloads.learners.bc import bc_policy_for
-from workloads.learners.loading import load_agent, load_bc_state
-from workloads.learners.ppo_kl import DecayKLCoefficient, KLToBCPolicy, PPOKLSettings, kl_coefficient, train_ppobc_kl
-from workloads.learners.sb3 import PPOSettings, copy_bc_into_ppo
-from workloads.learners.training_job import TrainingJob
+from workloads.learners.sb3.dqn_ppo import PPOSettings, copy_bc_into_ppo
+from workloads.learners.sb3.ppo_kl import (
+    DecayKLCoefficient,
+    KLToBCPolicy,
+    PPOKLSettings,
+    kl_coefficient,
+    train_ppobc_kl,
+)
+from workloads.learners.shared.loading import load_agent, load_bc_state
+from workloads.learners.shared.training_job import TrainingJob
+from workloads.learners.torch_only.bc import bc_policy_for
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
 

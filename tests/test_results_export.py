@@ -117,7 +117,7 @@ def test_a_results_folder_reports_the_same_tables_as_its_run_directory_without_m
 ):
     import ray
 
-    from workloads.learners import loading
+    from workloads.learners.shared import loading
 
     run_dir, results = small_study
     copy = tmp_path / "results"
@@ -250,7 +250,7 @@ def test_a_restored_run_without_rows_for_the_seeds_asked_is_reported_not_played(
     from orchestrator.results_export import restore_runs
     from orchestrator.run_dir import RunDir
     from workloads.artifacts import AgentLoadError
-    from workloads.learners.loading import load_agent
+    from workloads.learners.shared.loading import load_agent
 
     run_dir, results = small_study
     target = RunDir.at(tmp_path / "run")

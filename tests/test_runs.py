@@ -10,7 +10,7 @@ import pytest
 
 import envs.env
 import envs.lockstep
-import workloads.learners.bcpi as bcpi_module
+import workloads.learners.torch_only.bcpi as bcpi_module
 from orchestrator.benchmark_runs import BENCHMARK, latest_results, run_benchmark
 from orchestrator.cli import main
 from orchestrator.config import load_config
@@ -18,9 +18,9 @@ from orchestrator.errors import UserError
 from orchestrator.store import ResultsStore
 from orchestrator.train_runs import _Display, train
 from workloads.learners import registry
-from workloads.learners.bcpi import BCPISettings
-from workloads.learners.demo_dqn import DemoDQNSettings
-from workloads.learners.train_settings import run_seed
+from workloads.learners.sb3.demo_dqn import DemoDQNSettings
+from workloads.learners.shared.train_settings import run_seed
+from workloads.learners.torch_only.bcpi import BCPISettings
 from workloads.run_layout import run_path
 
 TINY = load_config(["configs/quick.yaml", "tests/tiny.yaml"])

@@ -26,7 +26,7 @@ from orchestrator.pipeline import run_stages
 from orchestrator.report import build_report
 from orchestrator.store import ResultsStore
 from orchestrator.train_runs import train
-from workloads.learners.demo_dqn import DemoDQNSettings
+from workloads.learners.sb3.demo_dqn import DemoDQNSettings
 from workloads.search.ga import run_ga
 
 CONFIGS = ["configs/quick.yaml", "tests/tiny.yaml", "tests/tiny-study.yaml"]

@@ -39,7 +39,7 @@ from orchestrator.tuning import (
 from orchestrator.tuning_record import TuningRecord
 from workloads.evaluation.run_statistics import VERDICTS, compare_runs_paired
 from workloads.learners import registry
-from workloads.learners.train_settings import deciding_settings, run_seed
+from workloads.learners.shared.train_settings import deciding_settings, run_seed
 from workloads.search.ga import GAConfig, run_ga
 from workloads.search.objectives import ga_config_within_budget
 

@@ -9,7 +9,7 @@ import pytest
 
 from orchestrator.config import load_config
 from orchestrator.tuning import run_tuning_study
-from workloads.learners.train_settings import run_seed
+from workloads.learners.shared.train_settings import run_seed
 
 
 def test_a_trial_scores_the_mean_of_its_runs_and_records_their_seeds(ray_local, tmp_path):

@@ -3,14 +3,14 @@
 A run directory holds `agent.json` (learner, environment id, observation and action spaces,
 package version, artifact file) next to the artifact: `model.zip` for stable-baselines3
 learners (its serialised values are supplied by the loader, never unpickled:
-workloads.learners.loading) or `bc_policy.pt`, a
+workloads.learners.shared.loading) or `bc_policy.pt`, a
 torch state dict of imitation's FeedForward32Policy (loaded with weights_only). It also holds
 `metrics.json`, `config.yaml` (what decided the training), the learning curve, and
 `demonstrations.json` for learners that learned from demonstrations. The metadata is checked
 before anything is unpickled.
 
 While it trains, a run directory also holds `checkpoint/`, everything a killed training
-needs to resume (`workloads.learners.checkpoints.Checkpoints` says what); it is written whole
+needs to resume (`workloads.learners.shared.checkpoints.Checkpoints` says what); it is written whole
 with `publish_directory` and removed when the run finishes.
 """
 

@@ -21,7 +21,7 @@ from workloads.artifacts import learner_of, restored_fingerprint
 from workloads.baselines import RuleBasedPolicy, SeededRandomPolicy
 from workloads.evaluation.episodes import play_seeds
 from workloads.folder_files import read_plain
-from workloads.learners.loading import load_agent
+from workloads.learners.shared.loading import load_agent
 from workloads.run_layout import AGENT_FILE, ARTIFACT_FILES, run_folders
 from workloads.search.exhaustive import best_sequence
 from workloads.search.ga import GAConfig, run_ga

@@ -17,11 +17,13 @@ learner trains.
 # isort: off
 # Registration order is the order of the registry (training, the report, the command line):
 # the paper's five first.
-from workloads.learners import bc_settings, sb3_settings  # noqa: F401
-from workloads.learners import demo_dqn_settings, ppo_kl_settings, bcpi_settings  # noqa: F401
+from workloads.learners.torch_only import bc_settings  # noqa: F401
+from workloads.learners.sb3 import dqn_ppo_settings  # noqa: F401
+from workloads.learners.sb3 import demo_dqn_settings, ppo_kl_settings  # noqa: F401
+from workloads.learners.torch_only import bcpi_settings  # noqa: F401
 
 # Backends beyond the reference one, after the learners they train.
-from workloads.learners import jax_backend  # noqa: F401
+from workloads.learners.compiled import backend as compiled_backend  # noqa: F401
 
 # isort: on
 from workloads.learners.registry import LearnerSpec, get, names, paper_learners, register, registered, specs

@@ -69,7 +69,7 @@ UNTUNABLE = ("horizon_as_termination",)
 REFERENCE_BACKEND = "sb3"
 """The backend every learner has, its `train`: stable-baselines3 and the torch code built on its
 policies (imitation's BC, bcpi), what the paper ran. Every other backend is declared with
-`register_backend` (workloads.learners.jax_backend: the compiled one)."""
+`register_backend` (workloads.learners.compiled.backend: the compiled one)."""
 
 
 class EntryPointError(EvodemoError, ImportError):
@@ -140,7 +140,7 @@ class LearnerSpec:
     """Its reference backend's ('sb3') train function, by name ("module:function") or itself;
     kept as an `EntryPoint`, so `spec.train(job)` imports and calls it. train(job: TrainingJob)
     -> metrics dict; writes the run directory, resuming from its checkpoint
-    (`workloads.learners.checkpoints.Checkpoints`) when a killed training left one."""
+    (`workloads.learners.shared.checkpoints.Checkpoints`) when a killed training left one."""
     summary: str
     """One line for the command line's help."""
     settings: tuple[tuple[str, type], ...]
@@ -416,6 +416,6 @@ def training_order(selected) -> list[str]:
 
 register_backend(
     BackendSpec(
-        name=REFERENCE_BACKEND, summary="the reference", loader="workloads.learners.loading:load_reference_agent"
+        name=REFERENCE_BACKEND, summary="the reference", loader="workloads.learners.shared.loading:load_reference_agent"
     )
 )

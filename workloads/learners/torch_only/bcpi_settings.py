@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from envs import HORIZON
 from envs.settings import SettingError, above_zero, at_least, at_most, positive
 from workloads.learners import registry
-from workloads.learners.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS, MAX_TIMESTEPS
+from workloads.learners.shared.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS, MAX_TIMESTEPS
 
 
 @dataclass(frozen=True)
@@ -72,7 +72,7 @@ def plant_steps_per_episode(horizon: int, branches: int | None = None) -> int:
 registry.register(
     registry.LearnerSpec(
         name="bcpi",
-        train="workloads.learners.bcpi:train_bcpi",
+        train="workloads.learners.torch_only.bcpi:train_bcpi",
         summary="BC, then policy iteration on branched rollouts (beyond the paper)",
         settings=(("bcpi", BCPISettings),),
         artifact=registry.POLICY_STATE,

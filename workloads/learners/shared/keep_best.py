@@ -16,7 +16,7 @@ from workloads.artifacts import (
 )
 from workloads.evaluation.episodes import play_seeds
 from workloads.folder_files import save_whole
-from workloads.learners.training_job import LearningCurve, TrainingJob
+from workloads.learners.shared.training_job import LearningCurve, TrainingJob
 
 # The public API (docs/reference/api-*.md renders it from the docstrings).
 __all__ = [

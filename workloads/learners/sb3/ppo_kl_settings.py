@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from envs.settings import SettingError, at_least, probability
 from workloads.learners import registry
-from workloads.learners.sb3_settings import PPOSettings, check_ppo
+from workloads.learners.sb3.dqn_ppo_settings import PPOSettings, check_ppo
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ def check_ppobc_kl(train, budget: int, transitions: int | None = None) -> None:
 registry.register(
     registry.LearnerSpec(
         name="ppobc_kl",
-        train="workloads.learners.ppo_kl:train_ppobc_kl",
+        train="workloads.learners.sb3.ppo_kl:train_ppobc_kl",
         summary="PPO from BC with a decaying KL leash towards BC (beyond the paper)",
         settings=(("ppo_kl", PPOKLSettings), ("ppo", PPOSettings)),
         artifact=registry.SB3_ZIP,

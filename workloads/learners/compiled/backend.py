@@ -17,12 +17,12 @@ COMPILED = registry.register_backend(
     registry.BackendSpec(
         name="jax",
         summary="the whole training loop compiled",
-        loader="workloads.learners.loading:load_compiled_agent",
+        loader="workloads.learners.shared.loading:load_compiled_agent",
         trains={
-            "dqn": "workloads.learners.jax_training:train_dqn",
-            "dqnrb": "workloads.learners.jax_training:train_dqnrb",
-            "ppo": "workloads.learners.jax_training:train_ppo",
-            "ppobc": "workloads.learners.jax_training:train_ppobc",
+            "dqn": "workloads.learners.compiled.training:train_dqn",
+            "dqnrb": "workloads.learners.compiled.training:train_dqnrb",
+            "ppo": "workloads.learners.compiled.training:train_ppo",
+            "ppobc": "workloads.learners.compiled.training:train_ppobc",
         },
         artifact=JAX_PARAMS_FILE,
     )

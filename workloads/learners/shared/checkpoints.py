@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from workloads.artifacts import publish_directory, published_directory, remove_published, write_json
-from workloads.learners.keep_best import KeepBest
-from workloads.learners.training_job import TrainingJob, training_identity
+from workloads.learners.shared.keep_best import KeepBest
+from workloads.learners.shared.training_job import TrainingJob, training_identity
 from workloads.run_layout import CHECKPOINT_DIR, CHECKPOINT_MANIFEST, CHECKPOINT_STATE, METRICS_FILE
 
 CHECKPOINT_FORMAT = 1

@@ -43,7 +43,7 @@ rule names the place in SB3's source (`stable_baselines3/...`, version 2.2.1) th
   (Huber with beta 1, `F.smooth_l1_loss`, mean over the batch) between it and Q(s, a);
   gradients clipped to a global norm of `max_grad_norm` (10) as `clip_grad_norm_` does; Adam
   with torch's defaults (DQNPolicy's `optimizer_kwargs` is {}: eps 1e-8) and a constant rate.
-- Demonstrations (workloads/learners/sb3.py `preload_replay_buffer`): dqnrb adds them to
+- Demonstrations (workloads/learners/sb3/dqn_ppo.py `preload_replay_buffer`): dqnrb adds them to
   the buffer before learning with `ReplayBuffer.add`, so they count towards its capacity
   and online transitions overwrite them in circular order once it is full; a step cut by
   the horizon is a time-limit truncation (it bootstraps), or a termination under
@@ -62,7 +62,7 @@ state bit for bit; `train_chunk(state, n, donate=True)` writes into the state's 
 in place instead of copying it (a training that evaluates between chunks wants it, and
 `train_units` does it). What every compiled learner shares (saving a state, the evaluation
 points, the gradient clip, the metric sums, the deterministic play) is
-workloads.learners.jax_arrays'; this file holds DQN.
+workloads.learners.compiled.arrays'; this file holds DQN.
 """
 
 from __future__ import annotations
@@ -89,9 +89,9 @@ from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE  # noqa: E402
 from envs.settings import probability  # noqa: E402
-from workloads.learners import jax_arrays  # noqa: E402
-from workloads.learners.jax_arrays import CompiledLearner, JaxAgent  # noqa: E402
-from workloads.learners.sb3_settings import DQNSettings  # noqa: E402
+from workloads.learners.compiled import arrays as jax_arrays  # noqa: E402
+from workloads.learners.compiled.arrays import CompiledLearner, JaxAgent  # noqa: E402
+from workloads.learners.sb3.dqn_ppo_settings import DQNSettings  # noqa: E402
 
 if TYPE_CHECKING:
     from envs.params import PlantParams

@@ -79,7 +79,7 @@ class TrainSettings:
     backend: str = registry.REFERENCE_BACKEND
     """Which backend trains the learners that have it, one the registry declares: 'sb3'
     (stable-baselines3 and the torch code built on it: the reference, what the paper ran) or
-    the compiled one (workloads.learners.jax_backend: the whole training loop, plant included,
+    the compiled one (workloads.learners.compiled.backend: the whole training loop, plant included,
     compiled with JAX: dqn, dqnrb, ppo, ppobc, with SB3 2.2's semantics). A learner with only
     one backend (bc, the learners beyond the paper) trains on it whatever this says;
     metrics.json and agent.json name the backend that trained a run."""
@@ -181,7 +181,7 @@ def deciding_settings(train: Mapping[str, object], learner: str) -> dict:
     learner outside the registry). `train` maps shared field names to values and section
     names to sections (dataclasses or their plain dicts). The one rule for both the "already
     trained" check (orchestrator.train_runs) and a checkpoint's identity
-    (workloads.learners.training_job.training_identity)."""
+    (workloads.learners.shared.training_job.training_identity)."""
     known = registry.settings_sections()
     if learner in registry.names():
         spec = registry.get(learner)

@@ -32,13 +32,13 @@ from envs import HORIZON
 from envs.core import OBS_SIZE, advance, initial_state, scenario_for
 from envs.params import PlantParams
 from envs.settings import InputError, SettingError
-from workloads.learners.bc import bc_policy_for
-from workloads.learners.bcpi_settings import BCPISettings as BCPISettings
-from workloads.learners.bcpi_settings import bcpi_budget, plant_steps_per_episode
-from workloads.learners.checkpoints import Resumed
-from workloads.learners.lifecycle import PolicyStateAdapter, TrainingRun, train_with
-from workloads.learners.loading import load_bc_state
-from workloads.learners.training_job import TrainingJob, make_training_env
+from workloads.learners.shared.checkpoints import Resumed
+from workloads.learners.shared.lifecycle import PolicyStateAdapter, TrainingRun, train_with
+from workloads.learners.shared.loading import load_bc_state
+from workloads.learners.shared.training_job import TrainingJob, make_training_env
+from workloads.learners.torch_only.bc import bc_policy_for
+from workloads.learners.torch_only.bcpi_settings import BCPISettings as BCPISettings
+from workloads.learners.torch_only.bcpi_settings import bcpi_budget, plant_steps_per_episode
 
 Actor = Callable[[np.ndarray], np.ndarray]
 """Deterministic sensor modes (n,) int for observations (n, 33) float32."""

@@ -5,7 +5,7 @@ Each trains on SortingPlant-v0 (scenario seeds from the train seeds), evaluates 
 `eval_freq` steps on the eval seeds keeping the best model, compares the final and the best
 model at the end and keeps the better one, and writes the run directory
 (`workloads.artifacts` says what it holds): `SB3Adapter` is what SB3 gives the training
-lifecycle (`workloads.learners.lifecycle`), which owns the rest.
+lifecycle (`workloads.learners.shared.lifecycle`), which owns the rest.
 
 Each checkpoints at the first rollout boundary past every `checkpoint_every` env steps
 (after the gradient steps of the steps collected so far): model.zip (`model.save`: networks,
@@ -33,14 +33,14 @@ import torch
 from envs.settings import SettingError
 from workloads.demos import Transitions
 from workloads.folder_files import save_whole
-from workloads.learners.checkpoints import Checkpoints, Resumed
-from workloads.learners.keep_best import KeepBest
-from workloads.learners.lifecycle import TrainingAdapter, TrainingRun, train_with
-from workloads.learners.loading import load_bc_state
-from workloads.learners.sb3_settings import DQNSettings as DQNSettings
-from workloads.learners.sb3_settings import PPOSettings as PPOSettings
-from workloads.learners.sb3_settings import is_value_key
-from workloads.learners.training_job import TrainingJob, make_training_env
+from workloads.learners.sb3.dqn_ppo_settings import DQNSettings as DQNSettings
+from workloads.learners.sb3.dqn_ppo_settings import PPOSettings as PPOSettings
+from workloads.learners.sb3.dqn_ppo_settings import is_value_key
+from workloads.learners.shared.checkpoints import Checkpoints, Resumed
+from workloads.learners.shared.keep_best import KeepBest
+from workloads.learners.shared.lifecycle import TrainingAdapter, TrainingRun, train_with
+from workloads.learners.shared.loading import load_bc_state
+from workloads.learners.shared.training_job import TrainingJob, make_training_env
 from workloads.run_layout import SB3_BEST_MODEL_FILE, SB3_MODEL_FILE, TENSORBOARD_DIR
 
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"

@@ -20,12 +20,12 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticPolicy
 
-from workloads.learners.bc import bc_policy_for
-from workloads.learners.lifecycle import TrainingRun, train_with
-from workloads.learners.loading import load_bc_state
-from workloads.learners.ppo_kl_settings import PPOKLSettings as PPOKLSettings
-from workloads.learners.sb3 import SB3Adapter, copy_bc_into_ppo, sb3_model
-from workloads.learners.training_job import TrainingJob
+from workloads.learners.sb3.dqn_ppo import SB3Adapter, copy_bc_into_ppo, sb3_model
+from workloads.learners.sb3.ppo_kl_settings import PPOKLSettings as PPOKLSettings
+from workloads.learners.shared.lifecycle import TrainingRun, train_with
+from workloads.learners.shared.loading import load_bc_state
+from workloads.learners.shared.training_job import TrainingJob
+from workloads.learners.torch_only.bc import bc_policy_for
 
 
 def kl_coefficient(initial: float, decay_fraction: float, progress: float) -> float:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from envs.settings import SettingError, above_zero, at_most, positive
 from workloads.learners import registry
-from workloads.learners.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS
+from workloads.learners.shared.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ def check_bc(train, budget: int, transitions: int | None = None) -> None:
 registry.register(
     registry.LearnerSpec(
         name="bc",
-        train="workloads.learners.bc:train_bc",
+        train="workloads.learners.torch_only.bc:train_bc",
         summary="behavioural cloning on the demonstrations (the paper)",
         settings=(("bc", BCSettings),),
         artifact=registry.POLICY_STATE,

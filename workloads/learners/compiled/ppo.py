@@ -37,7 +37,7 @@ updates are a loop over a traced count, the rollout, epochs and minibatches scan
 it), so the caller evaluates and checkpoints between chunks, and any cut of the same updates
 into chunks gives the same state bit for bit. What every compiled learner shares (saving a
 state, the evaluation points, the gradient clip, the metric sums, the deterministic play) is
-workloads.learners.jax_arrays'; this file holds PPO.
+workloads.learners.compiled.arrays'; this file holds PPO.
 """
 
 from __future__ import annotations
@@ -60,9 +60,9 @@ from jax import lax  # noqa: E402
 from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE, PlantParams  # noqa: E402
-from workloads.learners import jax_arrays  # noqa: E402
-from workloads.learners.jax_arrays import CompiledLearner, JaxAgent  # noqa: E402
-from workloads.learners.sb3_settings import PPOSettings, is_value_key  # noqa: E402
+from workloads.learners.compiled import arrays as jax_arrays  # noqa: E402
+from workloads.learners.compiled.arrays import CompiledLearner, JaxAgent  # noqa: E402
+from workloads.learners.sb3.dqn_ppo_settings import PPOSettings, is_value_key  # noqa: E402
 
 N_ACTIONS = 2
 HIDDEN_GAIN = math.sqrt(2)

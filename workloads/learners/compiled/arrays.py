@@ -128,7 +128,7 @@ class CompiledLearner:
     env steps, and the jitted init, chunk and evaluation programs; a learner's make_train
     builds its subclass, which says what its unit of training is (`steps_per_unit`,
     `units_done`), its agent and its networks. Every compiled learner is driven through this
-    interface alone (workloads.learners.jax_training). evaluate(params) -> (actions (E, T)
+    interface alone (workloads.learners.compiled.training). evaluate(params) -> (actions (E, T)
     int32, rewards (E, T) float32) of the deterministic policy, one episode per eval seed
     from a reset."""
 

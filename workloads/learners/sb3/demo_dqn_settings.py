@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 from envs.settings import SettingError, at_least, at_most
 from workloads.learners import registry
-from workloads.learners.sb3_settings import DQNSettings, check_dqn
-from workloads.learners.train_settings import MAX_TIMESTEPS
+from workloads.learners.sb3.dqn_ppo_settings import DQNSettings, check_dqn
+from workloads.learners.shared.train_settings import MAX_TIMESTEPS
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ for _name, _summary in (
     registry.register(
         registry.LearnerSpec(
             name=_name,
-            train=f"workloads.learners.demo_dqn:train_{_name}",
+            train=f"workloads.learners.sb3.demo_dqn:train_{_name}",
             summary=_summary,
             settings=(("demo_dqn", DemoDQNSettings), ("dqn", DQNSettings)),
             artifact=registry.SB3_ZIP,

@@ -96,7 +96,7 @@ def load_bc_state(run_dir: Path, learner: str = "bc") -> dict:
 
 
 def _load_policy_state(run_dir: Path, learner: str, meta: dict):
-    from workloads.learners.bc import bc_policy_for
+    from workloads.learners.torch_only.bc import bc_policy_for
 
     policy = bc_policy_for(SortingPlantEnv(), seed=0)
     state = load_bc_state(run_dir, learner)
@@ -144,7 +144,7 @@ _SB3_UNUSED_FOR_PLAY = (
     "ep_info_buffer",
     "ep_success_buffer",
     # The demonstration settings of the DQN learners that keep their demonstrations (DemoDQN
-    # of workloads.learners.demo_dqn): how they learned, nothing their greedy play reads.
+    # of workloads.learners.sb3.demo_dqn): how they learned, nothing their greedy play reads.
     "demo_settings",
 )
 
@@ -198,7 +198,7 @@ def _sb3_settings(run_dir: Path, algorithm: str):
     it holds none."""
     import yaml
 
-    from workloads.learners.sb3_settings import DQNSettings, PPOSettings
+    from workloads.learners.sb3.dqn_ppo_settings import DQNSettings, PPOSettings
 
     kind, section = (DQNSettings, "dqn") if algorithm == "DQN" else (PPOSettings, "ppo")
     path = Path(run_dir) / CONFIG_FILE
@@ -237,7 +237,7 @@ LOADERS = {registry.SB3_ZIP: _load_sb3, registry.POLICY_STATE: _load_policy_stat
 def _check_architecture(run_dir: Path, meta: dict) -> None:
     """AgentLoadError naming agent.json when a network it describes is not a list of at most
     MAX_LAYERS whole widths from 1 to MAX_LAYER_WIDTH (the limits of the settings that train one)."""
-    from workloads.learners.train_settings import MAX_LAYER_WIDTH, MAX_LAYERS
+    from workloads.learners.shared.train_settings import MAX_LAYER_WIDTH, MAX_LAYERS
 
     for field in ("pi_arch", "vf_arch", "net_arch"):
         if field not in meta:
@@ -259,7 +259,7 @@ def load_reference_agent(run_dir: Path, learner: str, meta: dict):
 
 
 def load_compiled_agent(run_dir: Path, learner: str, meta: dict):
-    """The agent of a run the compiled backend trained (workloads.learners.jax_backend): its
+    """The agent of a run the compiled backend trained (workloads.learners.compiled.backend): its
     kept parameters, of the networks agent.json (`meta`) describes; AgentLoadError when they
     are missing, damaged or of other networks."""
     _check_architecture(run_dir, meta)
@@ -277,7 +277,8 @@ def load_compiled_agent(run_dir: Path, learner: str, meta: dict):
 def _jax_agent(path: Path, meta: dict):
     """The agent of a compiled run's parameters at `path`, its networks as agent.json (`meta`)
     says; ValueError when the file holds other networks."""
-    from workloads.learners import jax_dqn, jax_ppo
+    from workloads.learners.compiled import dqn as jax_dqn
+    from workloads.learners.compiled import ppo as jax_ppo
 
     for agent_class in (jax_ppo.JaxPolicyAgent, jax_dqn.JaxQAgent):
         if meta.get("network") == agent_class.network:

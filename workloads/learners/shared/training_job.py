@@ -21,7 +21,7 @@ from envs.settings import EvodemoError, InputError
 from workloads.artifacts import format_seeds, remove_published, write_json
 from workloads.folder_files import save_whole
 from workloads.learners import registry
-from workloads.learners.train_settings import TrainSettings, deciding_settings
+from workloads.learners.shared.train_settings import TrainSettings, deciding_settings
 from workloads.run_layout import BC_POLICY_FILE, CHECKPOINT_DIR, LEARNING_CURVE_CSV, LEARNING_CURVE_FILE, METRICS_FILE
 
 # The public API (docs/reference/api-*.md renders it from the docstrings).

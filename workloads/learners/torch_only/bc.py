@@ -7,10 +7,10 @@ import numpy as np
 import torch
 
 from workloads.demos import Transitions
-from workloads.learners.bc_settings import BCSettings as BCSettings
-from workloads.learners.checkpoints import Resumed
-from workloads.learners.lifecycle import PolicyStateAdapter, TrainingRun, train_with
-from workloads.learners.training_job import TrainingJob, make_training_env
+from workloads.learners.shared.checkpoints import Resumed
+from workloads.learners.shared.lifecycle import PolicyStateAdapter, TrainingRun, train_with
+from workloads.learners.shared.training_job import TrainingJob, make_training_env
+from workloads.learners.torch_only.bc_settings import BCSettings as BCSettings
 from workloads.run_layout import TENSORBOARD_DIR
 
 

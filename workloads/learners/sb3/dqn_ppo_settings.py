@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 
 from envs.settings import SettingError, above_zero, at_least, at_most, layer_sizes, positive, probability
 from workloads.learners import registry
-from workloads.learners.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS, MAX_LAYER_WIDTH, MAX_LAYERS
+from workloads.learners.shared.train_settings import MAX_BATCH_SIZE, MAX_EPOCHS, MAX_LAYER_WIDTH, MAX_LAYERS
 
 MAX_BUFFER_SIZE = 5_000_000
 """Replay capacity at most: SB3 allocates it up front, 33 float32 observations and next
@@ -182,7 +182,7 @@ def check_ppo(train, budget: int, transitions: int | None = None) -> None:
 registry.register(
     registry.LearnerSpec(
         name="dqn",
-        train="workloads.learners.sb3:train_dqn",
+        train="workloads.learners.sb3.dqn_ppo:train_dqn",
         summary="DQN from scratch (the paper)",
         settings=(("dqn", DQNSettings),),
         artifact=registry.SB3_ZIP,
@@ -195,7 +195,7 @@ registry.register(
 registry.register(
     registry.LearnerSpec(
         name="dqnrb",
-        train="workloads.learners.sb3:train_dqnrb",
+        train="workloads.learners.sb3.dqn_ppo:train_dqnrb",
         summary="DQN with the demonstrations preloaded into its replay buffer (the paper)",
         settings=(("dqn", DQNSettings),),
         artifact=registry.SB3_ZIP,
@@ -209,7 +209,7 @@ registry.register(
 registry.register(
     registry.LearnerSpec(
         name="ppo",
-        train="workloads.learners.sb3:train_ppo",
+        train="workloads.learners.sb3.dqn_ppo:train_ppo",
         summary="PPO from scratch (the paper)",
         settings=(("ppo", PPOSettings),),
         artifact=registry.SB3_ZIP,
@@ -222,7 +222,7 @@ registry.register(
 registry.register(
     registry.LearnerSpec(
         name="ppobc",
-        train="workloads.learners.sb3:train_ppobc",
+        train="workloads.learners.sb3.dqn_ppo:train_ppobc",
         summary="PPO warm-started from BC (the paper)",
         settings=(("ppo", PPOSettings),),
         artifact=registry.SB3_ZIP,

@@ -24,10 +24,10 @@ import torch.nn.functional as F
 from stable_baselines3 import DQN
 
 from workloads.demos import Transitions
-from workloads.learners.demo_dqn_settings import DemoDQNSettings as DemoDQNSettings
-from workloads.learners.lifecycle import TrainingRun, train_with
-from workloads.learners.sb3 import SB3Adapter, sb3_model
-from workloads.learners.training_job import TrainingJob
+from workloads.learners.sb3.demo_dqn_settings import DemoDQNSettings as DemoDQNSettings
+from workloads.learners.sb3.dqn_ppo import SB3Adapter, sb3_model
+from workloads.learners.shared.lifecycle import TrainingRun, train_with
+from workloads.learners.shared.training_job import TrainingJob
 
 
 class DemonstrationBuffer:

@@ -23,15 +23,15 @@ from types import MappingProxyType
 import numpy as np
 
 from workloads.artifacts import BC_POLICY_FILE, write_agent_metadata
-from workloads.learners.checkpoints import Checkpoints, Resumed
-from workloads.learners.keep_best import (
+from workloads.learners.shared.checkpoints import Checkpoints, Resumed
+from workloads.learners.shared.keep_best import (
     POLICY_NETWORK,
     KeepBest,
     restore_state,
     save_policy_file,
     state_snapshot,
 )
-from workloads.learners.training_job import TrainingJob, finish, prepare
+from workloads.learners.shared.training_job import TrainingJob, finish, prepare
 from workloads.run_layout import TENSORBOARD_DIR
 
 EVAL_RETURN_SCALAR = "eval/mean_return"

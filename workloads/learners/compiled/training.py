@@ -1,7 +1,7 @@
 """The paper's learners on the compiled backend (declared in `jax_backend`): `CompiledAdapter`
 is what a learner compiled in JAX (`jax_ppo` for ppo and ppobc, `jax_dqn` for dqn and dqnrb;
 bc stays in torch, imitation's, and ppobc starts from its weights) gives the training
-lifecycle (`workloads.learners.lifecycle`, which runs every backend's training jobs alike).
+lifecycle (`workloads.learners.shared.lifecycle`, which runs every backend's training jobs alike).
 
 What the job does is the SB3 backend's, step for step of its schedule: an evaluation on the
 eval seeds at every multiple of eval_freq (with the policy SB3's callback would see there,
@@ -27,19 +27,19 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from workloads.learners.checkpoints import Checkpoints, Resumed
-from workloads.learners.jax_backend import COMPILED
-from workloads.learners.lifecycle import TrainingAdapter, TrainingRun, train_with
-from workloads.learners.sb3_settings import is_value_key
-from workloads.learners.training_job import TrainingJob, make_training_env
+from workloads.learners.compiled.backend import COMPILED
+from workloads.learners.sb3.dqn_ppo_settings import is_value_key
+from workloads.learners.shared.checkpoints import Checkpoints, Resumed
+from workloads.learners.shared.lifecycle import TrainingAdapter, TrainingRun, train_with
+from workloads.learners.shared.training_job import TrainingJob, make_training_env
 from workloads.run_layout import BEST_PARAMS_FILE, JAX_STATE_FILE
 
 if TYPE_CHECKING:
-    from workloads.learners.jax_arrays import CompiledLearner
+    from workloads.learners.compiled.arrays import CompiledLearner
 
 
 def train_ppo(job: TrainingJob) -> dict:
-    """PPO on the compiled backend (SB3 2.2's semantics, workloads.learners.jax_ppo)."""
+    """PPO on the compiled backend (SB3 2.2's semantics, workloads.learners.compiled.ppo)."""
     return train_with(job, "ppo", lambda run: _ppo_adapter(run, warm_start=False))
 
 
@@ -51,14 +51,14 @@ def train_ppobc(job: TrainingJob) -> dict:
 
 
 def _ppo_adapter(run: TrainingRun, warm_start: bool) -> CompiledAdapter:
-    from workloads.learners import jax_ppo
+    from workloads.learners.compiled import ppo as jax_ppo
 
     job = run.job
     settings = job.settings.ppo
     model = jax_ppo.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
     params, extra = None, {}
     if warm_start:
-        from workloads.learners.loading import load_bc_state
+        from workloads.learners.shared.loading import load_bc_state
 
         bc_run = job.require_bc_policy(run.learner)
         bc_state = load_bc_state(bc_run)
@@ -70,7 +70,7 @@ def _ppo_adapter(run: TrainingRun, warm_start: bool) -> CompiledAdapter:
 
 
 def train_dqn(job: TrainingJob) -> dict:
-    """DQN on the compiled backend (SB3 2.2's semantics, workloads.learners.jax_dqn)."""
+    """DQN on the compiled backend (SB3 2.2's semantics, workloads.learners.compiled.dqn)."""
     return train_with(job, "dqn", lambda run: _dqn_adapter(run, demonstrations=False))
 
 
@@ -82,7 +82,7 @@ def train_dqnrb(job: TrainingJob) -> dict:
 
 
 def _dqn_adapter(run: TrainingRun, demonstrations: bool) -> CompiledAdapter:
-    from workloads.learners import jax_dqn
+    from workloads.learners.compiled import dqn as jax_dqn
 
     job = run.job
     demos = job.require_demonstrations(run.learner) if demonstrations else None
