@@ -1,5 +1,5 @@
 """The two training backends on the same machine: stable-baselines3 (the paper's) and the
-learners compiled in JAX (workloads/learners/compiled/ppo.py, jax_dqn.py), for PPO and DQN with
+learners compiled in JAX (workloads/learners/compiled/ppo.py and dqn.py), for PPO and DQN with
 the paper's settings, seeds and plant (configs/paper.yaml); and the JAX plant's own speed,
 one environment in a scan and 1,024 vmapped.
 

@@ -184,13 +184,13 @@ def _guide_learner() -> tuple[type, registry.LearnerSpec]:
     # The page's other Python (how a backend is declared) is run by test_readme_snippets.
     settings_code, train_code = block("class FixedModeSettings"), block("def train_fixed_mode")
     import_line = block("import fixed_mode_settings")
-    assert import_line.strip() == "from workloads.learners import fixed_mode_settings  # noqa: F401"
+    assert import_line.strip() == "from workloads.learners.torch_only import fixed_mode_settings  # noqa: F401"
     declared, settings_module, train_module = [], {"__name__": "guide"}, {"__name__": "guide"}
     with mock.patch.object(registry, "register", declared.append):
         exec(compile(settings_code, str(GUIDE), "exec"), settings_module)
     exec(compile(train_code, str(GUIDE), "exec"), train_module)
     (spec,) = declared
-    assert spec.train.target == "workloads.learners.fixed_mode:train_fixed_mode"
+    assert spec.train.target == "workloads.learners.torch_only.fixed_mode:train_fixed_mode"
     return settings_module["FixedModeSettings"], replace(spec, train=train_module["train_fixed_mode"])
 
 

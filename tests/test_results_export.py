@@ -447,7 +447,9 @@ def test_the_compare_your_learner_guide_runs_on_a_small_study(small_study, tmp_p
     from workloads.learners import registry
 
     (spec_code, import_line), (fragment,), (commands,) = (_guide_blocks(lang) for lang in ("python", "yaml", "bash"))
-    assert import_line.strip() == "from workloads.learners import mylearner  # noqa: F401"  # the module's name
+    assert (
+        import_line.strip() == "from workloads.learners.torch_only import mylearner  # noqa: F401"
+    )  # the module's name
     declared = []
     monkeypatch.setattr(registry, "register", declared.append)
     exec(compile(spec_code, str(GUIDE), "exec"), {"__name__": "guide"})

@@ -108,7 +108,7 @@ def _dqn_what(d: Figures) -> str:
     )
     return (
         f"DQN at the paper's settings, {steps // 1000}k env steps ({share}), one core each, stable-baselines3 / JAX "
-        "backend (`jax_dqn.py`)"
+        "backend (`compiled/dqn.py`)"
     )
 
 
@@ -289,7 +289,7 @@ MEASURES = (
         "bench_backends",
         lambda d: (
             f"PPO at the paper's settings, {d['timesteps'] // 1000}k env steps, one core each, "
-            "stable-baselines3 / JAX backend (`jax_ppo.py`)"
+            "stable-baselines3 / JAX backend (`compiled/ppo.py`)"
         ),
         _ppo_backends,
         "20x",

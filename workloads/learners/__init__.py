@@ -1,17 +1,20 @@
-"""The learners, one file per family, each beside a light `<family>_settings` module that
-declares its settings classes and registers its `LearnerSpec` in `registry`.
+"""The learners, in one folder per what they run on, one file per family, each beside a light
+`<family>_settings` module that declares its settings classes and registers its
+`LearnerSpec` in `registry`, the one place a learner or a backend is named:
 
-- `bc`: behavioural cloning (the paper); `sb3`: DQN, DQN with a preloaded replay buffer,
-  PPO and PPO from BC (the paper); `demo_dqn`: DQN that keeps its demonstrations (dqn_sym,
-  dqfd); `ppo_kl`: PPO from BC with a KL leash; `bcpi`: BC and policy iteration on branched
-  rollouts (beyond the paper).
-- `common`: the train settings and job, and the shared evaluate-and-keep-the-best helper;
-  `loading`: a run directory as an agent.
+- `shared/`: what every learner and backend uses: the train settings, the training job, the
+  lifecycle of one run, keep-best, checkpoints, and loading a run directory as an agent;
+- `sb3/`: the learners on stable-baselines3 (the reference backend): `dqn_ppo` (DQN, DQN
+  with a preloaded replay buffer, PPO and PPO from BC: the paper), `demo_dqn` (DQN that
+  keeps its demonstrations: dqn_sym, dqfd), `ppo_kl` (PPO from BC with a KL leash);
+- `torch_only/`: the learners in torch alone, on imitation's policy: `bc` (the paper) and
+  `bcpi` (BC and policy iteration on branched rollouts);
+- `compiled/`: the compiled backend (`backend`, its declaration), its learners' shared base
+  (`arrays`), PPO and DQN compiled in JAX (`ppo`, `dqn`) and their training (`training`).
 
 Importing this package registers every learner, the paper's five first, then every backend
-beyond the reference one (`jax_backend`: the compiled one), and imports none of their code: a
-spec names its train functions, imported (with torch, stable-baselines3 or JAX) when the
-learner trains.
+beyond the reference one (`compiled.backend`), and imports none of their code: a spec names
+its train functions, imported (with torch, stable-baselines3 or JAX) when the learner trains.
 """
 
 # isort: off

@@ -1,8 +1,8 @@
 """The compiled backend, declared once: the whole training loop of a learner, plant included,
 compiled with JAX (PureJaxRL's pattern) with stable-baselines3 2.2's semantics.
 
-Its learners are the paper's reinforcement learners (dqn and dqnrb on `jax_dqn`, ppo and ppobc
-on `jax_ppo`), trained as a run by `jax_training`; a run's artifact is its kept parameters as
+Its learners are the paper's reinforcement learners (dqn and dqnrb on `dqn`, ppo and ppobc
+on `ppo`, in this folder), trained as a run by `training`; a run's artifact is its kept parameters as
 named arrays (`JAX_PARAMS_FILE`), read back by `loading.load_compiled_agent`. A light module:
 it imports neither JAX nor torch, and names its train functions and its loader by
 "module:function".

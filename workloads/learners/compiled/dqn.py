@@ -37,7 +37,7 @@ rule names the place in SB3's source (`stable_baselines3/...`, version 2.2.1) th
   (`_store_transition` takes `terminal_observation`, DummyVecEnv's observation before the
   reset). A sample's `dones` are `dones * (1 - timeouts)` with `handle_timeout_termination`:
   DummyVecEnv marks `TimeLimit.truncated = truncated and not terminated`, so the 100-step
-  truncation bootstraps and only a termination does not; `horizon_as_termination` (sb3.py's
+  truncation bootstraps and only a termination does not; `horizon_as_termination` (sb3/dqn_ppo.py's
   `HorizonAsTermination`) makes the horizon a termination.
 - Loss (dqn/dqn.py `train`): target r + (1 - done) gamma max_a' Q_target(s', a'); smooth L1
   (Huber with beta 1, `F.smooth_l1_loss`, mean over the batch) between it and Q(s, a);
@@ -318,7 +318,7 @@ def buffer_sample(buffer: ReplayBuffer, words: jax.Array) -> Batch:
 def preload_buffer(
     buffer: ReplayBuffer, demonstrations: Transitions, horizon_as_termination: bool = False
 ) -> ReplayBuffer:
-    """The buffer after every demonstration transition is added in order, as sb3.py's
+    """The buffer after every demonstration transition is added in order, as sb3/dqn_ppo.py's
     `preload_replay_buffer` adds them (each counts towards the capacity; with more than the
     capacity, the last ones stay, in circular order). A truncated step bootstraps unless
     `horizon_as_termination`."""

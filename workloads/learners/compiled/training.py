@@ -1,5 +1,5 @@
-"""The paper's learners on the compiled backend (declared in `jax_backend`): `CompiledAdapter`
-is what a learner compiled in JAX (`jax_ppo` for ppo and ppobc, `jax_dqn` for dqn and dqnrb;
+"""The paper's learners on the compiled backend (declared in `backend`): `CompiledAdapter`
+is what a learner compiled in JAX (`ppo` for ppo and ppobc, `dqn` for dqn and dqnrb;
 bc stays in torch, imitation's, and ppobc starts from its weights) gives the training
 lifecycle (`workloads.learners.shared.lifecycle`, which runs every backend's training jobs alike).
 
@@ -16,7 +16,7 @@ The artifact is `jax_params.npz`, the kept policy's parameters as named arrays (
 pickle), with agent.json naming the backend and the networks; `loading.load_agent` plays it.
 Before training, a chunk of no units and one evaluation compile the programs (or load them
 from JAX's persistent cache, envs.jax_runtime); their seconds are metrics.json's `compile_s`.
-Both learners are driven through one interface, `jax_arrays.CompiledLearner` (units of
+Both learners are driven through one interface, `arrays.CompiledLearner` (units of
 training, steps per unit, evaluation points, saving and loading, the agent and its networks).
 """
 

@@ -19,7 +19,7 @@ continue from the step counter. The episode in progress at the checkpoint is not
 the resumed run starts a new one (its scenario drawn by the restored generator), so the
 resumed run equals an uninterrupted one in its budget and schedule, not bit for bit.
 
-Their settings and registry entries are in `sb3_settings`.
+Their settings and registry entries are in `dqn_ppo_settings`.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The settings and registry entries of the paper's stable-baselines3 learners (dqn, dqnrb, ppo,
-ppobc), light to import (no torch, no stable-baselines3): their code is in `sb3`, imported when
+ppobc), light to import (no torch, no stable-baselines3): their code is in `dqn_ppo`, imported when
 they train."""
 
 from __future__ import annotations
