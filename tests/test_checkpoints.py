@@ -3,12 +3,14 @@ training resumes from its last checkpoint with its budget met exactly, one conti
 learning curve, and (for bc and bcpi, whose training is deterministic) the result of an
 uninterrupted run bit for bit."""
 
+import base64
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+import zipfile
 from dataclasses import replace
 from functools import cache
 from pathlib import Path
@@ -301,6 +303,49 @@ def test_ppobc_kl_resumes_with_its_kl_schedule_continuing(tmp_path, tiny_bc_run,
     expected = [(s, ppo_kl.kl_coefficient(kl.kl_coef, kl.kl_decay_fraction, s / BUDGET)) for s in steps]
     assert decays[-1].history == expected
     assert decays[-1].model.policy._reference, "the frozen BC reference is rebuilt on resume"
+
+
+def as_written_before_the_move(archive: Path, value: str, old_class: str) -> None:
+    """Rewrite the serialised `value` of a stable-baselines3 archive as a reference to
+    `old_class` ("module:name"), a module this version no longer has: what an archive of a run
+    killed before workloads/learners/ moved into folders holds (workloads.learners.ppo_kl)."""
+    module, name = old_class.split(":")
+    with zipfile.ZipFile(archive) as read:
+        members = {member: read.read(member) for member in read.namelist()}
+    data = json.loads(members["data"])
+    data[value][":serialized:"] = base64.b64encode(f"c{module}\n{name}\n.".encode()).decode()
+    members["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(archive, "w") as write:
+        for member, content in members.items():
+            write.writestr(member, content)
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "old_class"),
+    [
+        ("ppobc_kl", "policy_class", "workloads.learners.ppo_kl:KLToBCPolicy"),
+        ("dqfd", "demo_settings", "workloads.learners.demo_dqn_settings:DemoDQNSettings"),
+    ],
+)
+def test_a_killed_run_whose_archives_name_a_module_that_has_moved_since_resumes(
+    name, value, old_class, tmp_path, tiny_bc_run
+):
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    run_dir = tmp_path / name
+    with pytest.raises(Interrupted):
+        registry.get(name).train(training_job(name, run_dir, tiny_bc_run, interrupt_after_the_checkpoint(run_dir)))
+    checkpoint = published_directory(run_dir / CHECKPOINT_DIR)
+    archives = [checkpoint / "model.zip", *checkpoint.glob("best_model.zip"), *run_dir.glob("best_model.zip")]
+    for archive in archives:
+        as_written_before_the_move(archive, value, old_class)
+    with pytest.raises(ModuleNotFoundError):
+        load_from_zip_file(checkpoint / "model.zip", device="cpu")
+
+    metrics = registry.get(name).train(training_job(name, run_dir, tiny_bc_run))
+
+    assert metrics["resumed_from_step"] == BUDGET // 2 and metrics["env_steps"] == BUDGET
+    assert load_agent(run_dir, expected_learner=name).predict(np.zeros(33, dtype=np.float32))[0] in (0, 1)
 
 
 def test_a_half_written_checkpoint_is_ignored(tmp_path, tiny_bc_run):

@@ -57,6 +57,18 @@ RESUMED_ATTRIBUTES = (
     "ep_success_buffer",
 )
 
+# What a model.zip holds pickled by reference to a class of this project: ppobc_kl's policy
+# class, the demonstration settings of dqn_sym and dqfd. A checkpoint or best_model.zip written
+# before that class's module moved (workloads/learners/ in folders) would not unpickle, so
+# reading back an archive a model wrote takes them from the model, which holds the same ones.
+PROJECT_VALUES = ("policy_class", "demo_settings")
+
+
+def project_values(model) -> dict:
+    """custom_objects for reading back an archive `model` (or one built as it was) wrote: its
+    own values of PROJECT_VALUES; every other value is read from the archive."""
+    return {name: getattr(model, name) for name in PROJECT_VALUES if hasattr(model, name)}
+
 
 class SB3Adapter(TrainingAdapter):
     """An SB3 model trained by `lifecycle.TrainingRun`: `learn` for the job's budget with an
@@ -89,7 +101,7 @@ class SB3Adapter(TrainingAdapter):
         return self.best_path
 
     def restore_snapshot(self, path: Path):
-        return self.model_class.load(path, device="cpu")
+        return self.model_class.load(path, device="cpu", custom_objects=project_values(self.model))
 
     def restore(self, run: TrainingRun, resumed: Resumed) -> None:
         restore_sb3(self.model, resumed, self.callbacks)
@@ -186,7 +198,8 @@ def restore_sb3(model, resumed: Resumed, callbacks: list) -> None:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    data, params, _ = load_from_zip_file(resumed.directory / SB3_MODEL_FILE, device="cpu")
+    archive = resumed.directory / SB3_MODEL_FILE
+    data, params, _ = load_from_zip_file(archive, device="cpu", custom_objects=project_values(model))
     model.set_parameters(params, exact_match=True, device="cpu")
     for name in RESUMED_ATTRIBUTES:
         if name in data:
