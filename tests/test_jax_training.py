@@ -225,7 +225,7 @@ def test_train_with_backend_jax_then_benchmark_reads_the_run_like_any_other(tmp_
     assert [row["return"] for row in rows] == list(evaluate(agent, [row["seed"] for row in rows], TINY.plant))
 
 
-@pytest.mark.parametrize("name, module", [("ppo", "jax_ppo"), ("dqn", "jax_dqn")])
+@pytest.mark.parametrize("name, module", [("ppo", "compiled.ppo"), ("dqn", "compiled.dqn")])
 def test_a_jax_run_draws_its_episodes_from_the_train_seeds_and_evaluates_on_the_eval_seeds(
     name, module, tmp_path, monkeypatch
 ):
@@ -272,7 +272,7 @@ def test_a_damaged_jax_checkpoint_is_set_aside_with_a_warning_and_the_run_trains
     assert published_directory(tmp_path / CHECKPOINT_DIR) is None
 
 
-@pytest.mark.parametrize("name, module", [("ppo", "jax_ppo"), ("dqn", "jax_dqn")])
+@pytest.mark.parametrize("name, module", [("ppo", "compiled.ppo"), ("dqn", "compiled.dqn")])
 def test_a_compiled_learner_counts_its_budget_in_units_and_its_networks_read_back_as_agent_json_says(
     name, module, tmp_path
 ):
