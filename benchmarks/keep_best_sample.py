@@ -8,7 +8,7 @@ and what the evaluations cost (issue 42, item 4).
 Keep-best's evaluations play the deterministic policy on the eval seeds with a program of their
 own (`CompiledLearner.eval_returns`): they draw nothing from the training's random streams and
 the training's program never reads the eval seeds, so one training run serves every sample
-size. Each run trains once, as `jax_training.CompiledAdapter` trains it (the paper's settings,
+size. Each run trains once, as `compiled.training.CompiledAdapter` trains it (the paper's settings,
 run k seeded `run_seed(seed, k)`), and at every evaluation point the policy is evaluated on the
 first 10, 50 and 200 eval seeds of configs/paper-keep-best-200.yaml (the paper's 10 are its
 first 10) by the program a run with that many eval seeds would build. Each size's evaluations
@@ -68,7 +68,7 @@ def kept_choice(job, learner: str, points, final_agent, restore) -> dict:
     it, `restore(snapshot)` an agent. {"kept": "best" | "final", "kept_step": the step of the
     evaluation kept (None: the final model), "agent": the kept agent, "record": keep_better's
     record (the returns of the last step on the first final_eval_episodes eval seeds)}."""
-    from workloads.learners.keep_best import KeepBest
+    from workloads.learners.shared.keep_best import KeepBest
 
     current: dict = {}
     keeper = KeepBest(job, learner, lambda: current["snapshot"])
@@ -83,7 +83,8 @@ def kept_choice(job, learner: str, points, final_agent, restore) -> dict:
 def _compiled(learner: str, job, eval_seeds):
     """(the compiled learner of `learner` for `job` evaluating on `eval_seeds`, its first state),
     as jax_training's adapters build them."""
-    from workloads.learners import jax_dqn, jax_ppo
+    from workloads.learners.compiled import dqn as jax_dqn
+    from workloads.learners.compiled import ppo as jax_ppo
 
     if learner == "ppo":
         model = jax_ppo.make_train(job.settings.ppo, job.train_seeds, eval_seeds, job.budget, job.plant)
@@ -162,8 +163,8 @@ def check_run(config, learner: str, kept_params, run_dir: Path) -> dict:
     import jax
 
     from orchestrator.train_runs import job_from_config
-    from workloads.learners import jax_training
-    from workloads.learners.jax_arrays import load_state
+    from workloads.learners.compiled import training as jax_training
+    from workloads.learners.compiled.arrays import load_state
     from workloads.run_layout import JAX_PARAMS_FILE
 
     job = job_from_config(config, run_dir, config.train_for(learner), run=0)

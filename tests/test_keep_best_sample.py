@@ -15,8 +15,8 @@ from orchestrator.config import load_config
 from orchestrator.results_pages.engine import Studies
 from orchestrator.results_pages.keep_best_sample import TABLES, size_rows
 from workloads.baselines import RuleBasedPolicy, SeededRandomPolicy
-from workloads.learners.train_settings import TrainSettings
-from workloads.learners.training_job import TrainingJob
+from workloads.learners.shared.train_settings import TrainSettings
+from workloads.learners.shared.training_job import TrainingJob
 
 ROOT = Path(__file__).resolve().parent.parent
 SEEDS = [30000, 30001, 30002, 30003]

@@ -8,8 +8,8 @@ each table from the results folders it needs (results/<folder>/, written by `evo
 checks or refreshes the pages and draws the figures of docs/figures/; a table or figure whose
 folders are not there yet is skipped and named with what it needs. Each question or page
 declares its tables and figures in a module of its own (`question_1` ... `question_6`,
-`backends`, `teachers`, `quick`, `performance`), which `catalogue` collects into TABLES and
-FIGURES; `cells` holds what they share. Everything is rebuilt from the folders alone (offline,
+`backends`, `keep_best_sample`, `teachers`, `quick`, `performance`), which `catalogue` collects
+into TABLES and FIGURES; `cells` holds what they share. Everything is rebuilt from the folders alone (offline,
 without weights, without Ray).
 """
 
