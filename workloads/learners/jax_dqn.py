@@ -60,13 +60,17 @@ rounds, each a scan over its steps and one over its gradient steps), so the call
 and checkpoints between chunks, and any cut of the same rounds into chunks gives the same
 state bit for bit; `train_chunk(state, n, donate=True)` writes into the state's replay buffer
 in place instead of copying it (a training that evaluates between chunks wants it, and
-`train_units` does it). What every compiled learner shares (saving a state, the evaluation
-points, the gradient clip, the metric sums, the deterministic play) is
-workloads.learners.jax_arrays'; this file holds DQN.
+`train_units` does it). The settings that change no shape (learning rate, gamma, gradient clip,
+learning_starts, target_update_interval, the exploration schedule) are arguments of the
+programs, not constants (`DQNHyper`), so trainings of the same shapes share one program: a
+tuning trial loads it from JAX's persistent cache, or finds it in the process.
+What every compiled learner shares (saving a state, the evaluation points, the gradient clip,
+the metric sums, the deterministic play) is workloads.learners.jax_arrays'; this file holds DQN.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
@@ -132,6 +136,66 @@ class DQNConfig(DQNSettings):
     def from_settings(cls, settings: Any) -> DQNConfig:
         return cls(**jax_arrays.settings_values(cls, settings, ("net_arch",)))
 
+    def program_settings(self) -> DQNConfig:
+        """These settings with every value `DQNHyper` carries set to its default: what the
+        compiled programs are built from (the shapes, the switches), so that settings that
+        differ in those values alone share one program (`compiled_programs`)."""
+        return dataclasses.replace(self, **{name: getattr(DQNConfig, name) for name in DQN_RUNTIME_SETTINGS})
+
+
+DQN_RUNTIME_SETTINGS = (
+    "learning_rate",
+    "gamma",
+    "max_grad_norm",
+    "learning_starts",
+    "target_update_interval",
+    "exploration_fraction",
+    "exploration_initial_eps",
+    "exploration_final_eps",
+)
+"""The settings the compiled programs take as arguments (`DQNHyper`): every one that changes
+no array's shape, except tau (a constant: 1, a copy, unless set)."""
+
+
+class DQNHyper(NamedTuple):
+    """DQN's settings that change no shape, as scalars the compiled programs take as
+    arguments, so a training of other values but the same shapes runs the same program. Each
+    is what the program held as a constant when it was built from the settings: learning_rate,
+    gamma, max_grad_norm float32; learning_starts, target_update_interval int32; the
+    exploration schedule of the budget (`exploration_rate`): eps_start and eps_end float32,
+    last_linear the last step it interpolates at (int32), and eps_slope the float32 slope XLA
+    folded the constants of `start + progress * (end - start) / fraction` into, progress
+    being steps / budget: ((1 / budget) * (end - start)) * (1 / fraction), each product and
+    quotient rounded to float32, so the schedule has the same bits either way."""
+
+    learning_rate: jax.Array
+    gamma: jax.Array
+    max_grad_norm: jax.Array
+    learning_starts: jax.Array
+    target_update_interval: jax.Array
+    eps_start: jax.Array
+    eps_end: jax.Array
+    eps_slope: jax.Array
+    last_linear: jax.Array
+
+    @classmethod
+    def of(cls, config: DQNSettings, budget: int) -> DQNHyper:
+        start, end, fraction = config.exploration_initial_eps, config.exploration_final_eps, config.exploration_fraction
+        f32 = np.float32
+        inverse_fraction = f32(1) / f32(max(fraction, np.finfo(np.float32).tiny))
+        slope = (f32(1) / f32(budget) * f32(end - start)) * inverse_fraction
+        return cls(
+            learning_rate=jnp.float32(config.learning_rate),
+            gamma=jnp.float32(config.gamma),
+            max_grad_norm=jnp.float32(config.max_grad_norm),
+            learning_starts=jnp.int32(config.learning_starts),
+            target_update_interval=jnp.int32(config.target_update_interval),
+            eps_start=jnp.float32(start),
+            eps_end=jnp.float32(end),
+            eps_slope=jnp.float32(slope),
+            last_linear=jnp.int32(last_linear_step(budget, fraction)),
+        )
+
 
 def last_linear_step(budget: int, fraction: float) -> int:
     """The last step count at which get_linear_fn still interpolates, computed with SB3's
@@ -152,13 +216,16 @@ def last_linear_step(budget: int, fraction: float) -> int:
 def exploration_rate(timesteps, budget: int, config: DQNSettings) -> jax.Array:
     """Epsilon of the action taken with `timesteps` env steps done (float32, any shape):
     SB3's exploration_rate then, get_linear_fn(initial, final, fraction) of the progress
-    remaining 1 - timesteps / budget, and 0 before the first step."""
+    remaining 1 - timesteps / budget, and 0 before the first step (`epsilon` of `DQNHyper`)."""
+    return epsilon(timesteps, DQNHyper.of(config, budget))
+
+
+def epsilon(timesteps, hyper: DQNHyper) -> jax.Array:
+    """`exploration_rate` of the schedule `hyper` holds: start + timesteps * slope while it
+    interpolates (where it does, the fraction is above 0: the schedule is read after a step)."""
     timesteps = jnp.asarray(timesteps)
-    start, end, fraction = config.exploration_initial_eps, config.exploration_final_eps, config.exploration_fraction
-    progress_done = timesteps.astype(jnp.float32) / jnp.float32(budget)
-    # Where it interpolates, the fraction is above 0 (the schedule is read after a step).
-    linear = start + progress_done * (end - start) / max(fraction, np.finfo(np.float32).tiny)
-    rate = jnp.where(timesteps > last_linear_step(budget, fraction), jnp.float32(end), linear)
+    linear = timesteps.astype(jnp.float32) * hyper.eps_slope + hyper.eps_start
+    rate = jnp.where(timesteps > hyper.last_linear, hyper.eps_end, linear)
     return jnp.where(timesteps == 0, 0.0, rate).astype(jnp.float32)
 
 
@@ -368,8 +435,10 @@ def dqn_loss(params: list[dict], target_params: list[dict], batch: Batch, gamma:
     return smooth_l1(current - target).mean(), lax.stop_gradient(current.mean())
 
 
-def _optimizer(config: DQNConfig) -> optax.GradientTransformation:
-    return optax.adam(config.learning_rate, b1=0.9, b2=0.999, eps=ADAM_EPS)
+def _optimizer(config: DQNConfig, hyper: DQNHyper | None = None) -> optax.GradientTransformation:
+    """Adam of `hyper`'s learning rate (default config's; its state does not depend on it)."""
+    learning_rate = config.learning_rate if hyper is None else hyper.learning_rate
+    return optax.adam(learning_rate, b1=0.9, b2=0.999, eps=ADAM_EPS)
 
 
 def init_optimizer(params: list[dict], config: DQNConfig):
@@ -377,14 +446,24 @@ def init_optimizer(params: list[dict], config: DQNConfig):
     return _optimizer(config).init(ravel_pytree(params)[0])
 
 
-def gradient_step(params: list[dict], opt_state, target_params: list[dict], batch: Batch, config: DQNConfig):
-    """One step of DQN.train's loop: the loss's gradients, clipped, then Adam.
+def gradient_step(
+    params: list[dict],
+    opt_state,
+    target_params: list[dict],
+    batch: Batch,
+    config: DQNConfig,
+    hyper: DQNHyper | None = None,
+):
+    """One step of DQN.train's loop: the loss's gradients, clipped, then Adam, with `hyper`'s
+    learning rate, gamma and gradient clip (default config's).
     Returns (params, opt_state, loss, mean Q(s, a))."""
-    (loss, q_mean), grads = jax.value_and_grad(dqn_loss, has_aux=True)(params, target_params, batch, config.gamma)
+    gamma = config.gamma if hyper is None else hyper.gamma
+    max_grad_norm = config.max_grad_norm if hyper is None else hyper.max_grad_norm
+    (loss, q_mean), grads = jax.value_and_grad(dqn_loss, has_aux=True)(params, target_params, batch, gamma)
     # One flat vector: the same arithmetic as leaf by leaf, in a few compiled kernels instead of dozens.
     flat_grads, unravel = ravel_pytree(grads)
-    flat_grads = jax_arrays.clip_by_global_norm_like_torch(flat_grads, config.max_grad_norm)
-    updates, opt_state = _optimizer(config).update(flat_grads, opt_state)
+    flat_grads = jax_arrays.clip_by_global_norm_like_torch(flat_grads, max_grad_norm)
+    updates, opt_state = _optimizer(config, hyper).update(flat_grads, opt_state)
     return optax.apply_updates(params, unravel(updates)), opt_state, loss, q_mean
 
 
@@ -560,8 +639,10 @@ def make_train(
 
     The program is the functions below, in the order a training runs them: `init_train_state`,
     then per round `collect_round` and `learn_from_buffer` (`dqn_round`), rounds looped by
-    `train_rounds`; each takes the config (and the environment and the budget where it needs them)
-    explicitly."""
+    `train_rounds`; each takes the config (and the environment where it needs it) explicitly, and
+    those that train the settings that change no shape and the budget's exploration schedule
+    (`DQNHyper`) as arguments: the programs are built from the shapes and switches alone
+    (`compiled_programs`), so settings that differ only in those values share them."""
     config = DQNConfig.from_settings(settings)
     budget = int(budget)
     if budget < 1:
@@ -569,22 +650,55 @@ def make_train(
     hat = config.horizon_as_termination
     env = SortingPlantJax(list(train_seeds), plant, horizon, hat)
     eval_params = jax_plant.make_env_params(list(eval_seeds), plant, horizon, hat)
-    chunk = functools.partial(train_rounds, config, env, budget)
+    programs = compiled_programs(config, horizon)
+    hyper = DQNHyper.of(config, budget)
     return JaxDQN(
         config=config,
         train_params=env.default_params,
         eval_params=eval_params,
         eval_seeds=tuple(int(s) for s in eval_seeds),
         budget=budget,
-        _init=jax.jit(functools.partial(init_train_state, config, env)),
-        _chunk=jax.jit(chunk),
+        _init=programs.init,
+        _chunk=functools.partial(programs.chunk, hyper),
+        _chunk_donating=functools.partial(programs.chunk_donating, hyper),
+        _evaluate=programs.evaluate,
+    )
+
+
+class Programs(NamedTuple):
+    """DQN's jitted programs for one `DQNConfig.program_settings` and horizon; those that
+    train take the settings that change no shape (`DQNHyper`) as their first argument."""
+
+    init: Any
+    chunk: Any
+    chunk_donating: Any
+    evaluate: Any
+
+
+def compiled_programs(config: DQNConfig, horizon: int = jax_plant.HORIZON) -> Programs:
+    """The jitted programs of settings `config` (shared, in this process, by every settings of
+    its shapes and switches and by every budget, so a second training of other values compiles
+    nothing)."""
+    return _programs(config.program_settings(), int(horizon))
+
+
+@functools.lru_cache(maxsize=16)
+def _programs(config: DQNConfig, horizon: int) -> Programs:
+    # The environment only steps and resets the EnvParams a program is passed (the plant and
+    # the seed pool are arguments), so any instance serves every plant and seed pool.
+    env = SortingPlantJax([0], None, horizon)
+    chunk = functools.partial(train_rounds, config, env)
+
+    def chunk_donating(hyper, buffer, state, n_rounds, env_params):
+        return chunk(hyper, state._replace(buffer=buffer), n_rounds, env_params)
+
+    return Programs(
+        init=jax.jit(functools.partial(init_train_state, config, env)),
+        chunk=jax.jit(chunk),
         # Only the buffer is donated: it is the one array worth not copying, and the caller
         # keeps the rest of its state (networks to evaluate, counters).
-        _chunk_donating=jax.jit(
-            lambda buffer, state, n_rounds, env_params: chunk(state._replace(buffer=buffer), n_rounds, env_params),
-            donate_argnums=0,
-        ),
-        _evaluate=jax.jit(functools.partial(jax_arrays.play_deterministic, act, horizon)),
+        chunk_donating=jax.jit(chunk_donating, donate_argnums=1),
+        evaluate=jax.jit(functools.partial(jax_arrays.play_deterministic, act, horizon)),
     )
 
 
@@ -615,7 +729,7 @@ def init_train_state(
 def collect_round(
     config: DQNConfig,
     env: SortingPlantJax,
-    budget: int,
+    hyper: DQNHyper,
     state: TrainState,
     draws: RoundDraws,
     env_params: jax_plant.EnvParams,
@@ -624,7 +738,7 @@ def collect_round(
     after them, their statistics)."""
     params = state.params
     steps_done = state.timesteps + jnp.arange(config.train_freq, dtype=jnp.int32)
-    explore = (steps_done < config.learning_starts) | (draws.coins < exploration_rate(steps_done, budget, config))
+    explore = (steps_done < hyper.learning_starts) | (draws.coins < epsilon(steps_done, hyper))
 
     def env_step(carry, inputs):
         env_state, obs, episode_return, buffer = carry
@@ -658,14 +772,14 @@ def collect_round(
     return state, stats
 
 
-def learn_from_buffer(config: DQNConfig, state: TrainState, index_words: jax.Array):
+def learn_from_buffer(config: DQNConfig, hyper: DQNHyper, state: TrainState, index_words: jax.Array):
     """gradient_steps steps on batches sampled from the buffer (DQN.train): (params,
     opt_state, sum of the losses, sum of the mean Q(s, a))."""
 
     def one_step(carry, words):
         params, opt_state = carry
         batch = buffer_sample(state.buffer, words)
-        params, opt_state, loss, q_mean = gradient_step(params, opt_state, state.target_params, batch, config)
+        params, opt_state, loss, q_mean = gradient_step(params, opt_state, state.target_params, batch, config, hyper)
         return (params, opt_state), (loss, q_mean)
 
     (params, opt_state), (losses, q_means) = lax.scan(one_step, (state.params, state.opt_state), index_words)
@@ -677,21 +791,23 @@ def skip_learning(state: TrainState, index_words: jax.Array):
     return state.params, state.opt_state, jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)
 
 
-def dqn_round(config: DQNConfig, env: SortingPlantJax, budget: int, state: TrainState, env_params: jax_plant.EnvParams):
+def dqn_round(
+    config: DQNConfig, env: SortingPlantJax, hyper: DQNHyper, state: TrainState, env_params: jax_plant.EnvParams
+):
     """One round: train_freq steps collected, the target updates they pass, then (past
     learning_starts) gradient_steps gradient steps; (state, its statistics)."""
-    interval = config.target_update_interval  # max(target_update_interval // n_envs, 1), one env
+    interval = hyper.target_update_interval  # max(target_update_interval // n_envs, 1), one env
     draws = round_draws(state.key, config.train_freq, config.gradient_steps, config.batch_size)
     start = state.timesteps
-    state, stats = collect_round(config, env, budget, state, draws, env_params)
+    state, stats = collect_round(config, env, hyper, state, draws, env_params)
     # _on_step's target updates at the multiples of the interval this round passed.
     copies = state.timesteps // interval - start // interval
     target_params = lax.fori_loop(
         0, copies, lambda _, target: polyak_update(target, state.params, config.tau), state.target_params
     )
     state = state._replace(target_params=target_params)
-    training = state.timesteps > config.learning_starts
-    learn = functools.partial(learn_from_buffer, config)
+    training = state.timesteps > hyper.learning_starts
+    learn = functools.partial(learn_from_buffer, config, hyper)
     params, opt_state, loss_sum, q_sum = lax.cond(training, learn, skip_learning, state, draws.index_words)
     steps_taken = jnp.where(training, config.gradient_steps, 0).astype(jnp.int32)
     stats |= {
@@ -713,7 +829,7 @@ def dqn_round(config: DQNConfig, env: SortingPlantJax, budget: int, state: Train
 def train_rounds(
     config: DQNConfig,
     env: SortingPlantJax,
-    budget: int,
+    hyper: DQNHyper,
     state: TrainState,
     n_rounds: jax.Array,
     env_params: jax_plant.EnvParams,
@@ -721,5 +837,5 @@ def train_rounds(
     """`n_rounds` rounds from `state` (a traced count: one program for any): (state, the
     METRIC_NAMES summed over them)."""
     return jax_arrays.sum_over_units(
-        lambda state: dqn_round(config, env, budget, state, env_params), METRIC_NAMES, state, n_rounds
+        lambda state: dqn_round(config, env, hyper, state, env_params), METRIC_NAMES, state, n_rounds
     )

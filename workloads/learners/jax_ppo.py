@@ -35,13 +35,17 @@ Training is a pure function of an explicit state (`TrainState`, a pytree of arra
 chunks of whole updates: `train_chunk(state, n)` is one compiled program for any n (the
 updates are a loop over a traced count, the rollout, epochs and minibatches scans inside
 it), so the caller evaluates and checkpoints between chunks, and any cut of the same updates
-into chunks gives the same state bit for bit. What every compiled learner shares (saving a
-state, the evaluation points, the gradient clip, the metric sums, the deterministic play) is
-workloads.learners.jax_arrays'; this file holds PPO.
+into chunks gives the same state bit for bit. The float settings (learning rate, gamma, GAE
+lambda, clip range, the loss coefficients, the gradient clip) are arguments of the programs,
+not constants (`PPOHyper`), so trainings of the same shapes share one program: a tuning
+trial loads it from JAX's persistent cache, or finds it in the process, instead of compiling.
+What every compiled learner shares (saving a state, the evaluation points, the gradient clip,
+the metric sums, the deterministic play) is workloads.learners.jax_arrays'; this file holds PPO.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Mapping, Sequence
@@ -90,6 +94,61 @@ class PPOConfig(PPOSettings):
     @property
     def n_minibatches(self) -> int:
         return -(-self.n_steps // self.batch_size)
+
+    def program_settings(self) -> PPOConfig:
+        """These settings with every value `PPOHyper` carries set to its default: what the
+        compiled programs are built from (the shapes, the switches), so that settings that
+        differ in those values alone share one program (`compiled_programs`)."""
+        return dataclasses.replace(
+            self,
+            **{name: getattr(PPOConfig, name) for name in PPO_RUNTIME_SETTINGS},
+            clip_range_vf=None if self.clip_range_vf is None else 0.0,
+            target_kl=None if self.target_kl is None else 0.0,
+        )
+
+
+PPO_RUNTIME_SETTINGS = ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef", "max_grad_norm")
+"""The float settings the compiled programs take as arguments (`PPOHyper`), with the values of
+clip_range_vf and target_kl; whether those two are None stays part of the program."""
+
+
+class PPOHyper(NamedTuple):
+    """PPO's float settings as float32 scalars, the arguments of the compiled programs: a
+    training of other values but the same shapes runs the same program (JAX's in-memory and
+    persistent caches hit). Each is the float32 the program held as a constant when it was
+    built from the settings (Python's float64 arithmetic on the settings, rounded once), so a
+    training computes the same bits either way: gamma_lambda is gamma * gae_lambda, clip_low
+    and clip_high 1 -+ clip_range, kl_limit 1.5 * target_kl (0 when None, and clip_range_vf 0
+    when None: the program does not read them then)."""
+
+    learning_rate: jax.Array
+    gamma: jax.Array
+    gamma_lambda: jax.Array
+    clip_range: jax.Array
+    clip_low: jax.Array
+    clip_high: jax.Array
+    ent_coef: jax.Array
+    vf_coef: jax.Array
+    max_grad_norm: jax.Array
+    clip_range_vf: jax.Array
+    kl_limit: jax.Array
+
+    @classmethod
+    def of(cls, config: PPOConfig) -> PPOHyper:
+        values = {
+            "learning_rate": config.learning_rate,
+            "gamma": config.gamma,
+            "gamma_lambda": config.gamma * config.gae_lambda,
+            "clip_range": config.clip_range,
+            "clip_low": 1 - config.clip_range,
+            "clip_high": 1 + config.clip_range,
+            "ent_coef": config.ent_coef,
+            "vf_coef": config.vf_coef,
+            "max_grad_norm": config.max_grad_norm,
+            "clip_range_vf": 0.0 if config.clip_range_vf is None else config.clip_range_vf,
+            "kl_limit": 0.0 if config.target_kl is None else 1.5 * config.target_kl,
+        }
+        return cls(**{name: jnp.float32(value) for name, value in values.items()})
 
 
 # The networks: plain functions over a dict of arrays (kernels are (in, out), torch's weight transposed).
@@ -194,19 +253,29 @@ def params_from_state_dict(
 
 
 def compute_gae(
-    rewards: jax.Array, values: jax.Array, dones: jax.Array, last_value: jax.Array, gamma: float, gae_lambda: float
+    rewards: jax.Array,
+    values: jax.Array,
+    dones: jax.Array,
+    last_value: jax.Array,
+    gamma: float,
+    gae_lambda: float,
+    gamma_lambda: float | jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """(advantages, returns) over one environment's rollout (T,), as RolloutBuffer's
     compute_returns_and_advantage: dones[t] says the episode ended at step t (SB3's
     episode_starts[t + 1], and `dones` for the last step), last_value is V of the observation
-    after the last step. Rewards already carry the truncation bootstrap."""
+    after the last step. Rewards already carry the truncation bootstrap. `gamma_lambda`, when
+    given, is gamma * gae_lambda already rounded to float32 (`PPOHyper`); else the product
+    of the two numbers given."""
+    if gamma_lambda is None:
+        gamma_lambda = gamma * gae_lambda
 
     def backwards(carry, step):
         next_advantage, next_value = carry
         reward, value, done = step
         non_terminal = 1.0 - done.astype(jnp.float32)
         delta = reward + gamma * next_value * non_terminal - value
-        advantage = delta + gamma * gae_lambda * non_terminal * next_advantage
+        advantage = delta + gamma_lambda * non_terminal * next_advantage
         return (advantage, value), advantage
 
     start = (jnp.zeros((), jnp.float32), jnp.asarray(last_value, jnp.float32))
@@ -277,9 +346,13 @@ class Minibatch(NamedTuple):
     returns: jax.Array
 
 
-def ppo_loss(params: dict, batch: Minibatch, mask: jax.Array, config: PPOConfig) -> tuple[jax.Array, dict]:
+def ppo_loss(
+    params: dict, batch: Minibatch, mask: jax.Array, config: PPOConfig, hyper: PPOHyper | None = None
+) -> tuple[jax.Array, dict]:
     """PPO.train's loss on one minibatch, and its logged statistics; `mask` (B,) is 1 for the
-    samples of the minibatch, 0 for the padding of a last, shorter one."""
+    samples of the minibatch, 0 for the padding of a last, shorter one. The float settings
+    are `hyper`'s (default: config's, `PPOHyper.of`)."""
+    hyper = PPOHyper.of(config) if hyper is None else hyper
     logits, values = logits_and_value(params, batch.obs)
     log_probs_all = jax.nn.log_softmax(logits)
     log_probs = jnp.take_along_axis(log_probs_all, batch.actions[:, None], axis=1)[:, 0]
@@ -297,37 +370,40 @@ def ppo_loss(params: dict, batch: Minibatch, mask: jax.Array, config: PPOConfig)
         advantages = jnp.where(count > 1, centred / (std + ADVANTAGE_EPS), advantages)
     log_ratio = log_probs - batch.old_log_probs
     ratio = jnp.exp(log_ratio)
-    clipped = jnp.clip(ratio, 1 - config.clip_range, 1 + config.clip_range)
+    clipped = jnp.clip(ratio, hyper.clip_low, hyper.clip_high)
     policy_loss = -mean(jnp.minimum(advantages * ratio, advantages * clipped))
     if config.clip_range_vf is None:
         values_pred = values
     else:
-        clip_vf = config.clip_range_vf
+        clip_vf = hyper.clip_range_vf
         values_pred = batch.old_values + jnp.clip(values - batch.old_values, -clip_vf, clip_vf)
     value_loss = mean((batch.returns - values_pred) ** 2)
     entropy_loss = -mean(entropy)
-    loss = policy_loss + config.ent_coef * entropy_loss + config.vf_coef * value_loss
+    loss = policy_loss + hyper.ent_coef * entropy_loss + hyper.vf_coef * value_loss
     stats = {
         "policy_loss": policy_loss,
         "value_loss": value_loss,
         "entropy_loss": entropy_loss,
         "approx_kl": lax.stop_gradient(mean((ratio - 1) - log_ratio)),
-        "clip_fraction": lax.stop_gradient(mean((jnp.abs(ratio - 1) > config.clip_range).astype(jnp.float32))),
+        "clip_fraction": lax.stop_gradient(mean((jnp.abs(ratio - 1) > hyper.clip_range).astype(jnp.float32))),
         "loss": loss,
     }
     return loss, stats
 
 
-def minibatch_update(params: dict, opt_state, batch: Minibatch, mask: jax.Array, config: PPOConfig):
+def minibatch_update(
+    params: dict, opt_state, batch: Minibatch, mask: jax.Array, config: PPOConfig, hyper: PPOHyper | None = None
+):
     """One of PPO.train's gradient steps: (params, opt_state, stats, going). `going` is False
     when target_kl stops the training at this minibatch; then params and opt_state are the
-    ones given (SB3 checks before the step)."""
-    (_, stats), grads = jax.value_and_grad(ppo_loss, has_aux=True)(params, batch, mask, config)
+    ones given (SB3 checks before the step). The float settings are `hyper`'s (default: config's)."""
+    hyper = PPOHyper.of(config) if hyper is None else hyper
+    (_, stats), grads = jax.value_and_grad(ppo_loss, has_aux=True)(params, batch, mask, config, hyper)
     going = jnp.bool_(True)
     if config.target_kl is not None:
-        going = stats["approx_kl"] <= 1.5 * config.target_kl
-    grads = jax_arrays.clip_by_global_norm_like_torch(grads, config.max_grad_norm)
-    updates, new_opt_state = _optimizer(config).update(grads, opt_state, params)
+        going = stats["approx_kl"] <= hyper.kl_limit
+    grads = jax_arrays.clip_by_global_norm_like_torch(grads, hyper.max_grad_norm)
+    updates, new_opt_state = _optimizer(config, hyper).update(grads, opt_state, params)
     new_params = optax.apply_updates(params, updates)
     params, opt_state = jax.tree.map(
         lambda new, old: jnp.where(going, new, old), (new_params, new_opt_state), (params, opt_state)
@@ -407,8 +483,10 @@ class JaxPPO(CompiledLearner):
         return self._rollout(state, self.train_params)
 
 
-def _optimizer(config: PPOConfig) -> optax.GradientTransformation:
-    return optax.adam(config.learning_rate, b1=0.9, b2=0.999, eps=ADAM_EPS)
+def _optimizer(config: PPOConfig, hyper: PPOHyper | None = None) -> optax.GradientTransformation:
+    """Adam of `hyper`'s learning rate (default config's; its state does not depend on it)."""
+    learning_rate = config.learning_rate if hyper is None else hyper.learning_rate
+    return optax.adam(learning_rate, b1=0.9, b2=0.999, eps=ADAM_EPS)
 
 
 def make_train(
@@ -428,24 +506,62 @@ def make_train(
 
     The program is the functions below, in the order a training runs them: `init_train_state`,
     then per update `collect_rollout` and `learn_from_rollout` (`ppo_update`), updates looped
-    by `train_updates`; each takes the config (and the environment where it needs it) explicitly."""
+    by `train_updates`; each takes the config (and the environment where it needs it) explicitly,
+    and those that train the float settings (`PPOHyper`) as arguments: the programs are built
+    from the shapes and switches alone (`compiled_programs`), so settings that differ only in
+    their float values share them."""
     config = PPOConfig.from_settings(settings)
     env = SortingPlantJax(list(train_seeds), plant, horizon, horizon_as_termination)
     eval_params = jax_plant.make_env_params(list(eval_seeds), plant, horizon, horizon_as_termination)
-    init = functools.partial(init_train_state, config, env)
-    chunk = functools.partial(train_updates, config, env)
+    programs = compiled_programs(config, horizon)
+    hyper = PPOHyper.of(config)
     return JaxPPO(
         config=config,
         train_params=env.default_params,
         eval_params=eval_params,
         eval_seeds=tuple(int(s) for s in eval_seeds),
         budget=int(budget),
-        _init=jax.jit(init),
-        _chunk=jax.jit(chunk),
-        _rollout=jax.jit(functools.partial(first_rollout, config, env)),
-        _evaluate=jax.jit(functools.partial(jax_arrays.play_deterministic, act, horizon)),
-        _init_many=jax.jit(jax.vmap(init, in_axes=(0, None))),
-        _chunk_many=jax.jit(jax.vmap(chunk, in_axes=(0, None, None))),
+        _init=programs.init,
+        _chunk=functools.partial(programs.chunk, hyper),
+        _rollout=functools.partial(programs.rollout, hyper),
+        _evaluate=programs.evaluate,
+        _init_many=programs.init_many,
+        _chunk_many=functools.partial(programs.chunk_many, hyper),
+    )
+
+
+class Programs(NamedTuple):
+    """PPO's jitted programs for one `PPOConfig.program_settings` and horizon; those that
+    train take the float settings (`PPOHyper`) as their first argument."""
+
+    init: Any
+    chunk: Any
+    rollout: Any
+    evaluate: Any
+    init_many: Any
+    chunk_many: Any
+
+
+def compiled_programs(config: PPOConfig, horizon: int = jax_plant.HORIZON) -> Programs:
+    """The jitted programs of settings `config` (shared by every settings of its shapes and
+    switches, in this process, so a second training of other float values compiles nothing)."""
+    return _programs(config.program_settings(), int(horizon))
+
+
+@functools.lru_cache(maxsize=16)
+def _programs(config: PPOConfig, horizon: int) -> Programs:
+    # The environment only steps and resets the EnvParams a program is passed (the plant and
+    # the seed pool are arguments), so any instance serves every plant and seed pool.
+    env = SortingPlantJax([0], None, horizon)
+    init = functools.partial(init_train_state, config, env)
+    chunk = functools.partial(train_updates, config, env)
+    return Programs(
+        init=jax.jit(init),
+        chunk=jax.jit(chunk),
+        rollout=jax.jit(functools.partial(first_rollout, config, env)),
+        evaluate=jax.jit(functools.partial(jax_arrays.play_deterministic, act, horizon)),
+        init_many=jax.jit(jax.vmap(init, in_axes=(0, None))),
+        chunk_many=jax.jit(jax.vmap(chunk, in_axes=(None, 0, None, None))),
     )
 
 
@@ -469,7 +585,12 @@ def init_train_state(
 
 
 def collect_rollout(
-    config: PPOConfig, env: SortingPlantJax, state: TrainState, key: jax.Array, env_params: jax_plant.EnvParams
+    config: PPOConfig,
+    env: SortingPlantJax,
+    hyper: PPOHyper,
+    state: TrainState,
+    key: jax.Array,
+    env_params: jax_plant.EnvParams,
 ):
     """One rollout of n_steps with the current policy (SB3's collect_rollouts): (state after
     it, transitions, rewards with the truncation bootstrap, advantages, returns)."""
@@ -503,15 +624,16 @@ def collect_rollout(
     (env_state, obs, episode_return), rollout = lax.scan(env_step, carry, jax.random.split(key, config.n_steps))
     # TimeLimit.truncated: reward += gamma * V(terminal observation) (collect_rollouts, GH #633).
     terminal_values = value_of(params, rollout.next_obs)
-    rewards = rollout.reward + config.gamma * terminal_values * rollout.truncated.astype(jnp.float32)
+    rewards = rollout.reward + hyper.gamma * terminal_values * rollout.truncated.astype(jnp.float32)
+    last_value = value_of(params, obs)
     advantages, returns = compute_gae(
-        rewards, rollout.value, rollout.done, value_of(params, obs), config.gamma, config.gae_lambda
+        rewards, rollout.value, rollout.done, last_value, hyper.gamma, None, gamma_lambda=hyper.gamma_lambda
     )
     state = state._replace(env_state=env_state, obs=obs, episode_return=episode_return)
     return state, rollout, rewards, advantages, returns
 
 
-def learn_from_rollout(config: PPOConfig, state: TrainState, key: jax.Array, data: Minibatch):
+def learn_from_rollout(config: PPOConfig, hyper: PPOHyper, state: TrainState, key: jax.Array, data: Minibatch):
     """n_epochs passes over shuffled minibatches of the rollout `data` (PPO.train): (state
     with the new networks, the minibatches' statistics summed)."""
     n_steps, batch_size, n_minibatches = config.n_steps, config.batch_size, config.n_minibatches
@@ -528,7 +650,7 @@ def learn_from_rollout(config: PPOConfig, state: TrainState, key: jax.Array, dat
             batch_indices, batch_mask = inputs
             batch = jax.tree.map(lambda x: x[batch_indices], data)
             new_params, new_opt_state, stats, step_going = minibatch_update(
-                params, opt_state, batch, batch_mask, config
+                params, opt_state, batch, batch_mask, config, hyper
             )
             # After an early stop (target_kl) no minibatch of the update steps any more.
             params, opt_state = jax.tree.map(
@@ -548,29 +670,38 @@ def learn_from_rollout(config: PPOConfig, state: TrainState, key: jax.Array, dat
     return state._replace(params=params, opt_state=opt_state), jax.tree.map(jnp.sum, stats)
 
 
-def ppo_update(config: PPOConfig, env: SortingPlantJax, state: TrainState, env_params: jax_plant.EnvParams):
+def ppo_update(
+    config: PPOConfig, env: SortingPlantJax, hyper: PPOHyper, state: TrainState, env_params: jax_plant.EnvParams
+):
     """One update: a rollout, then learning from it; (state, its statistics)."""
     key, rollout_key, learn_key = jax.random.split(state.key, 3)
-    state, rollout, _, advantages, returns = collect_rollout(config, env, state, rollout_key, env_params)
+    state, rollout, _, advantages, returns = collect_rollout(config, env, hyper, state, rollout_key, env_params)
     data = Minibatch(rollout.obs, rollout.action, rollout.value, rollout.log_prob, advantages, returns)
-    state, stats = learn_from_rollout(config, state, learn_key, data)
+    state, stats = learn_from_rollout(config, hyper, state, learn_key, data)
     stats["episodes"] = rollout.done.sum().astype(jnp.float32)
     stats["episode_return_sum"] = rollout.episode_return.sum()
     return state._replace(key=key, updates=state.updates + 1), stats
 
 
 def train_updates(
-    config: PPOConfig, env: SortingPlantJax, state: TrainState, n_updates: jax.Array, env_params: jax_plant.EnvParams
+    config: PPOConfig,
+    env: SortingPlantJax,
+    hyper: PPOHyper,
+    state: TrainState,
+    n_updates: jax.Array,
+    env_params: jax_plant.EnvParams,
 ):
     """`n_updates` updates from `state` (a traced count: one program for any): (state, the
     METRIC_NAMES summed over them)."""
     return jax_arrays.sum_over_units(
-        lambda state: ppo_update(config, env, state, env_params), METRIC_NAMES, state, n_updates
+        lambda state: ppo_update(config, env, hyper, state, env_params), METRIC_NAMES, state, n_updates
     )
 
 
-def first_rollout(config: PPOConfig, env: SortingPlantJax, state: TrainState, env_params: jax_plant.EnvParams):
+def first_rollout(
+    config: PPOConfig, env: SortingPlantJax, hyper: PPOHyper, state: TrainState, env_params: jax_plant.EnvParams
+):
     """The rollout the next update of `state` collects: (transitions, rewards, advantages, returns)."""
     _, rollout_key, _ = jax.random.split(state.key, 3)
-    _, rollout, rewards, advantages, returns = collect_rollout(config, env, state, rollout_key, env_params)
+    _, rollout, rewards, advantages, returns = collect_rollout(config, env, hyper, state, rollout_key, env_params)
     return rollout, rewards, advantages, returns
