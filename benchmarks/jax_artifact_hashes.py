@@ -2,13 +2,14 @@
 and with non-default ones, from fixed seeds, and hash what each run wrote: jax_params.npz by
 its arrays' bytes, metrics.json and the learning curves without their timings. Two trees'
 hashes compared say whether a change to the compiled programs kept every artifact bit for bit
-(the check of benchmarks/bench_trial_compile.py's commit: float settings made arguments).
+(d6fec74, the float settings made arguments of the programs, was checked against b9cafd9 so:
+benchmarks/results/jax_artifact_identity.json).
 
 Run from a tree's root with that tree on PYTHONPATH (the script imports what PYTHONPATH gives,
 so one copy of it hashes any commit's runs):
 
     PYTHONPATH=$PWD python benchmarks/jax_artifact_hashes.py OUT --shared SHARED
-    python benchmarks/jax_artifact_hashes.py --compare OUT_A/hashes.json OUT_B/hashes.json
+    python benchmarks/jax_artifact_hashes.py --compare OUT_A/hashes.json OUT_B/hashes.json   # writes the JSON
 
 SHARED holds the demonstrations and the BC run that dqnrb and ppobc start from (made on the
 first call, reused after), so that both trees start from the same inputs.
@@ -179,14 +180,19 @@ def train_and_hash(out: Path, shared: Path) -> dict:
 
 
 def compare(first: Path, second: Path) -> bool:
+    """Print, run by run, whether two trees' hashes agree, and write the comparison (with both
+    hash sets) to benchmarks/results/jax_artifact_identity.json."""
+    from _common import write_results
+
     a, b = json.loads(first.read_text()), json.loads(second.read_text())
-    same = True
+    verdicts = {}
     for run in sorted(set(a) | set(b)):
         files_a, files_b = a.get(run, {}), b.get(run, {})
         differing = sorted(f for f in set(files_a) | set(files_b) if files_a.get(f) != files_b.get(f))
-        same &= not differing
-        print(f"{run}: {len(files_a)} files, " + ("identical" if not differing else f"DIFFER: {differing}"))
-    print("all identical" if same else "some artifacts differ")
+        verdicts[run] = f"{len(files_a)} files identical" if not differing else f"differ: {differing}"
+    same = all(v.endswith("identical") for v in verdicts.values())
+    figures = {"first": str(first), "second": str(second), "runs": verdicts, "all_identical": same}
+    write_results("jax_artifact_identity", {**figures, "hashes": {"first": a, "second": b}})
     return same
 
 
