@@ -52,9 +52,12 @@ def loadavg() -> list[float]:
 
 def trial(learner: str, index: int, out: Path) -> dict:
     """Train settings `index` of `learner` into out/<learner>-<index>: its compile_s and wall_s."""
+    from jax_artifact_hashes import training_job_class
+
     from orchestrator.config import load_config
     from workloads.learners import registry
-    from workloads.learners.training_job import TrainingJob
+
+    TrainingJob = training_job_class()
 
     config = load_config(["configs/quick.yaml"])
     budget = BUDGET[learner]

@@ -120,6 +120,15 @@ def content_hash(path: Path) -> str:
     return digest.hexdigest()[:20]
 
 
+def training_job_class():
+    """TrainingJob of the tree on PYTHONPATH, before or after the learners moved into subpackages."""
+    try:
+        from workloads.learners.shared.training_job import TrainingJob
+    except ImportError:
+        from workloads.learners.training_job import TrainingJob
+    return TrainingJob
+
+
 def _inputs(config, shared: Path):
     """The demonstrations and BC run the warm-started learners use (made once in `shared`)."""
     from orchestrator.demo_sweep import generate
@@ -136,7 +145,7 @@ def _inputs(config, shared: Path):
 
 
 def _job(config, run_dir: Path, learner: str, overrides: dict, budget: int, demos, bc_policy):
-    from workloads.learners.training_job import TrainingJob
+    TrainingJob = training_job_class()
 
     settings = replace(
         config.train, backend="jax", timesteps=budget, eval_freq=budget // 4, checkpoint_every=budget // 2
@@ -159,7 +168,10 @@ def _job(config, run_dir: Path, learner: str, overrides: dict, budget: int, demo
 def train_and_hash(out: Path, shared: Path) -> dict:
     from orchestrator.config import load_config
     from workloads.learners import registry
-    from workloads.learners.sb3_settings import DQNSettings, PPOSettings
+    try:
+        from workloads.learners.sb3.dqn_ppo_settings import DQNSettings, PPOSettings
+    except ImportError:  # a tree from before the learners moved into subpackages
+        from workloads.learners.sb3_settings import DQNSettings, PPOSettings
 
     config = load_config(["configs/quick.yaml", "tests/tiny.yaml"])
     # The paper's learner settings (SB3's defaults with the paper's changes), not the quick study's.

@@ -3,12 +3,14 @@ training resumes from its last checkpoint with its budget met exactly, one conti
 learning curve, and (for bc and bcpi, whose training is deterministic) the result of an
 uninterrupted run bit for bit."""
 
+import base64
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+import zipfile
 from dataclasses import replace
 from functools import cache
 from pathlib import Path
@@ -23,13 +25,15 @@ from orchestrator.config import load_config
 from orchestrator.errors import UserError
 from orchestrator.train_runs import load_demonstrations
 from workloads.artifacts import CHECKPOINT_DIR, publish_directory, published_directory
-from workloads.learners import ppo_kl, registry, sb3
-from workloads.learners.bcpi import BCPISettings, plant_steps_per_episode
-from workloads.learners.checkpoints import Checkpoints
-from workloads.learners.demo_dqn import DemoDQNSettings
-from workloads.learners.loading import _artifact_file, load_agent
-from workloads.learners.train_settings import TrainSettings
-from workloads.learners.training_job import TrainingJob
+from workloads.learners import registry
+from workloads.learners.sb3 import dqn_ppo as sb3
+from workloads.learners.sb3 import ppo_kl
+from workloads.learners.sb3.demo_dqn import DemoDQNSettings
+from workloads.learners.shared.checkpoints import Checkpoints
+from workloads.learners.shared.loading import _artifact_file, load_agent
+from workloads.learners.shared.train_settings import TrainSettings
+from workloads.learners.shared.training_job import TrainingJob
+from workloads.learners.torch_only.bcpi import BCPISettings, plant_steps_per_episode
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = load_config([REPO / "configs/quick.yaml", REPO / "tests/tiny.yaml"])
@@ -265,7 +269,7 @@ def test_dqfd_resumes_with_its_buffers_generators_and_schedule_and_without_pretr
         registry.get("dqfd").train(training_job("dqfd", run_dir, tiny_bc_run, interrupt_after_the_checkpoint(run_dir)))
     first_record = json.loads((run_dir / CHECKPOINT_DIR / "checkpoint.json").read_text())["extra"]
     pretraining = []
-    monkeypatch.setattr("workloads.learners.demo_dqn.DemoDQN.pretrain", lambda *a, **k: pretraining.append(a))
+    monkeypatch.setattr("workloads.learners.sb3.demo_dqn.DemoDQN.pretrain", lambda *a, **k: pretraining.append(a))
     metrics = registry.get("dqfd").train(training_job("dqfd", run_dir, tiny_bc_run))
 
     assert probe.at_checkpoint["num_timesteps"] == BUDGET // 2 == metrics["resumed_from_step"]
@@ -299,6 +303,49 @@ def test_ppobc_kl_resumes_with_its_kl_schedule_continuing(tmp_path, tiny_bc_run,
     expected = [(s, ppo_kl.kl_coefficient(kl.kl_coef, kl.kl_decay_fraction, s / BUDGET)) for s in steps]
     assert decays[-1].history == expected
     assert decays[-1].model.policy._reference, "the frozen BC reference is rebuilt on resume"
+
+
+def as_written_before_the_move(archive: Path, value: str, old_class: str) -> None:
+    """Rewrite the serialised `value` of a stable-baselines3 archive as a reference to
+    `old_class` ("module:name"), a module this version no longer has: what an archive of a run
+    killed before workloads/learners/ moved into folders holds (workloads.learners.ppo_kl)."""
+    module, name = old_class.split(":")
+    with zipfile.ZipFile(archive) as read:
+        members = {member: read.read(member) for member in read.namelist()}
+    data = json.loads(members["data"])
+    data[value][":serialized:"] = base64.b64encode(f"c{module}\n{name}\n.".encode()).decode()
+    members["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(archive, "w") as write:
+        for member, content in members.items():
+            write.writestr(member, content)
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "old_class"),
+    [
+        ("ppobc_kl", "policy_class", "workloads.learners.ppo_kl:KLToBCPolicy"),
+        ("dqfd", "demo_settings", "workloads.learners.demo_dqn_settings:DemoDQNSettings"),
+    ],
+)
+def test_a_killed_run_whose_archives_name_a_module_that_has_moved_since_resumes(
+    name, value, old_class, tmp_path, tiny_bc_run
+):
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    run_dir = tmp_path / name
+    with pytest.raises(Interrupted):
+        registry.get(name).train(training_job(name, run_dir, tiny_bc_run, interrupt_after_the_checkpoint(run_dir)))
+    checkpoint = published_directory(run_dir / CHECKPOINT_DIR)
+    archives = [checkpoint / "model.zip", *checkpoint.glob("best_model.zip"), *run_dir.glob("best_model.zip")]
+    for archive in archives:
+        as_written_before_the_move(archive, value, old_class)
+    with pytest.raises(ModuleNotFoundError):
+        load_from_zip_file(checkpoint / "model.zip", device="cpu")
+
+    metrics = registry.get(name).train(training_job(name, run_dir, tiny_bc_run))
+
+    assert metrics["resumed_from_step"] == BUDGET // 2 and metrics["env_steps"] == BUDGET
+    assert load_agent(run_dir, expected_learner=name).predict(np.zeros(33, dtype=np.float32))[0] in (0, 1)
 
 
 def test_a_half_written_checkpoint_is_ignored(tmp_path, tiny_bc_run):

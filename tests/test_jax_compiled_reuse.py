@@ -1,5 +1,5 @@
 """The compiled learners' float settings are arguments of their programs, not constants
-(workloads/learners/jax_ppo.py `PPOHyper`, jax_dqn.py `DQNHyper`): trainings of other values
+(workloads/learners/compiled/ppo.py `PPOHyper`, compiled/dqn.py `DQNHyper`): trainings of other values
 but the same shapes run one program (a tuning trial traces and compiles nothing the trial
 before it in the process did), and compute the bits the programs of the settings as
 constants computed. The artifacts of b9cafd9 (constants) and of this change were compared
@@ -15,7 +15,9 @@ import pytest
 from jax._src import dispatch
 
 from envs.jax_env import SortingPlantJax
-from workloads.learners import jax_arrays, jax_dqn, jax_ppo
+from workloads.learners.compiled import arrays as jax_arrays
+from workloads.learners.compiled import dqn as jax_dqn
+from workloads.learners.compiled import ppo as jax_ppo
 
 TRAIN_SEEDS = list(range(100, 110))
 EVAL_SEEDS = list(range(20000, 20004))

@@ -37,13 +37,13 @@ rule names the place in SB3's source (`stable_baselines3/...`, version 2.2.1) th
   (`_store_transition` takes `terminal_observation`, DummyVecEnv's observation before the
   reset). A sample's `dones` are `dones * (1 - timeouts)` with `handle_timeout_termination`:
   DummyVecEnv marks `TimeLimit.truncated = truncated and not terminated`, so the 100-step
-  truncation bootstraps and only a termination does not; `horizon_as_termination` (sb3.py's
+  truncation bootstraps and only a termination does not; `horizon_as_termination` (sb3/dqn_ppo.py's
   `HorizonAsTermination`) makes the horizon a termination.
 - Loss (dqn/dqn.py `train`): target r + (1 - done) gamma max_a' Q_target(s', a'); smooth L1
   (Huber with beta 1, `F.smooth_l1_loss`, mean over the batch) between it and Q(s, a);
   gradients clipped to a global norm of `max_grad_norm` (10) as `clip_grad_norm_` does; Adam
   with torch's defaults (DQNPolicy's `optimizer_kwargs` is {}: eps 1e-8) and a constant rate.
-- Demonstrations (workloads/learners/sb3.py `preload_replay_buffer`): dqnrb adds them to
+- Demonstrations (workloads/learners/sb3/dqn_ppo.py `preload_replay_buffer`): dqnrb adds them to
   the buffer before learning with `ReplayBuffer.add`, so they count towards its capacity
   and online transitions overwrite them in circular order once it is full; a step cut by
   the horizon is a time-limit truncation (it bootstraps), or a termination under
@@ -65,7 +65,7 @@ learning_starts, target_update_interval, the exploration schedule) are arguments
 programs, not constants (`DQNHyper`), so trainings of the same shapes share one program: a
 tuning trial loads it from JAX's persistent cache, or finds it in the process.
 What every compiled learner shares (saving a state, the evaluation points, the gradient clip,
-the metric sums, the deterministic play) is workloads.learners.jax_arrays'; this file holds DQN.
+the metric sums, the deterministic play) is workloads.learners.compiled.arrays'; this file holds DQN.
 """
 
 from __future__ import annotations
@@ -93,9 +93,9 @@ from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
 from envs.params import OBS_SIZE  # noqa: E402
 from envs.settings import probability  # noqa: E402
-from workloads.learners import jax_arrays  # noqa: E402
-from workloads.learners.jax_arrays import CompiledLearner, JaxAgent  # noqa: E402
-from workloads.learners.sb3_settings import DQNSettings  # noqa: E402
+from workloads.learners.compiled import arrays as jax_arrays  # noqa: E402
+from workloads.learners.compiled.arrays import CompiledLearner, JaxAgent  # noqa: E402
+from workloads.learners.sb3.dqn_ppo_settings import DQNSettings  # noqa: E402
 
 if TYPE_CHECKING:
     from envs.params import PlantParams
@@ -385,7 +385,7 @@ def buffer_sample(buffer: ReplayBuffer, words: jax.Array) -> Batch:
 def preload_buffer(
     buffer: ReplayBuffer, demonstrations: Transitions, horizon_as_termination: bool = False
 ) -> ReplayBuffer:
-    """The buffer after every demonstration transition is added in order, as sb3.py's
+    """The buffer after every demonstration transition is added in order, as sb3/dqn_ppo.py's
     `preload_replay_buffer` adds them (each counts towards the capacity; with more than the
     capacity, the last ones stay, in circular order). A truncated step bootstraps unless
     `horizon_as_termination`."""
