@@ -168,6 +168,7 @@ def _job(config, run_dir: Path, learner: str, overrides: dict, budget: int, demo
 def train_and_hash(out: Path, shared: Path) -> dict:
     from orchestrator.config import load_config
     from workloads.learners import registry
+
     try:
         from workloads.learners.sb3.dqn_ppo_settings import DQNSettings, PPOSettings
     except ImportError:  # a tree from before the learners moved into subpackages
