@@ -83,8 +83,9 @@ def test_other_shapes_compile_programs_of_their_own():
     assert jax_dqn.compiled_programs(jax_dqn.DQNConfig(**{**DQN_SMALL, "gradient_steps": 2})) is not dqn
 
 
-def test_ppo_float_settings_as_arguments_train_the_bits_of_the_same_settings_as_constants():
-    model = jax_ppo.make_train(PPO_OTHER, TRAIN_SEEDS, EVAL_SEEDS, budget=256)
+@pytest.mark.parametrize("switches", [{}, {"target_kl": 0.003, "clip_range_vf": 0.05}], ids=["paper", "kl-and-vf-clip"])
+def test_ppo_float_settings_as_arguments_train_the_bits_of_the_same_settings_as_constants(switches):
+    model = jax_ppo.make_train({**PPO_OTHER, **switches}, TRAIN_SEEDS, EVAL_SEEDS, budget=256)
     config, env = model.config, SortingPlantJax(TRAIN_SEEDS)
     # The program of b9cafd9's kind: the settings' values closed over, constants XLA may fold.
     constants = jax.jit(functools.partial(jax_ppo.train_updates, config, env, jax_ppo.PPOHyper.of(config)))
