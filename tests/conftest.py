@@ -15,23 +15,42 @@ CLUSTER_FIXTURES = frozenset({"ray_local", "cluster", "study", "other_run"})
 Ray it starts): a test that uses one is marked `cluster`."""
 SLOW_FIXTURES = frozenset({"tiny_bc_run", "demo_store"})
 """Fixtures that train or generate before the test (seconds to tens of seconds): `slow`."""
-ONE_WORKER_FIXTURES = frozenset({"small_study", "study", "cluster"})
-"""Module fixtures that build a whole study or start Ray nodes: the tests using one go to one
-xdist worker (pyproject's --dist loadgroup), which builds it once instead of once per worker."""
+LONG_FIRST = ("cluster", "slow")
+"""The marks of the tests sent to the workers first, so that the run ends on short tests: a
+long test dealt out last keeps one worker busy while the other has nothing left to do."""
+
+
+def _module_fixtures(item) -> set[str]:
+    """The module-scoped fixtures a test uses (a study, trained runs, a head node, a built site)."""
+    info = getattr(item, "_fixtureinfo", None)
+    defined = info.name2fixturedefs.items() if info is not None else ()
+    return {name for name, defs in defined if defs and defs[-1].scope == "module"}
 
 
 def pytest_collection_modifyitems(items):
     """Marks derived from the fixtures a test uses, so that the fast lane
-    (`-m "not slow and not cluster"`) never pays for a cluster or a training it does not see,
-    and a study fixture is built on one worker."""
+    (`-m "not slow and not cluster"`) never pays for a cluster or a training it does not see;
+    the tests of a module that share a module fixture go to one xdist worker (pyproject's
+    --dist loadgroup), which builds it once instead of once per worker; and the long tests come
+    first, a group of them together (a stable sort: pytest-randomly has shuffled the order
+    before this hook, and the tests of a group stay next to one another, so that a run in one
+    process builds a module fixture once too)."""
+    groups = {}
     for item in items:
         used = set(getattr(item, "fixturenames", ()))
         if used & CLUSTER_FIXTURES:
             item.add_marker(pytest.mark.cluster)
         if used & SLOW_FIXTURES:
             item.add_marker(pytest.mark.slow)
-        for name in sorted(used & ONE_WORKER_FIXTURES):
-            item.add_marker(pytest.mark.xdist_group(name))
+        if _module_fixtures(item):
+            groups[item] = item.path.stem
+            item.add_marker(pytest.mark.xdist_group(groups[item]))
+
+    def long(item) -> bool:
+        return any(item.get_closest_marker(mark) for mark in LONG_FIRST)
+
+    long_groups = {group for item, group in groups.items() if long(item)}
+    items.sort(key=lambda item: not (groups[item] in long_groups if item in groups else long(item)))
 
 
 @pytest.fixture(scope="session")
