@@ -383,11 +383,11 @@ def test_benchmark_command_on_ray(ray_local, study, tmp_path):
     assert set(table["seed"].to_pylist()) == {1, 2, 3} and len(set(table["agent"].to_pylist())) == 8
 
 
-@pytest.fixture
-def other_run(study, tmp_path) -> Path:
+@pytest.fixture(scope="module")
+def other_run(study, tmp_path_factory) -> Path:
     """A second run directory: the baselines and a GA of 2 generations (the study's has 5) on
-    three of the study's four benchmark seeds."""
-    other = tmp_path / "other"
+    three of the study's four benchmark seeds (built once: the tests that compare it only read it)."""
+    other = tmp_path_factory.mktemp("other-run") / "other"
     config = replace(study.config, ga=replace(study.config.ga, generations=2))
     run_benchmark(config, None, other / "benchmark", [1, 2, 3], use_ray=False, progress=False)
     return other
