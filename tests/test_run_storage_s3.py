@@ -243,6 +243,8 @@ def test_a_tuning_study_keeps_its_ray_tune_storage_and_outputs_on_the_bucket(
         str(REPO / "configs/tune-ga-quick.yaml"),
         "--config",
         str(REPO / "tests/tiny.yaml"),
+        "--config",
+        str(REPO / "tests/tune-ga-tiny.yaml"),
     ]
     assert main([*argv, "--trials", "2", "--concurrency", "2", "--out", out]) == 0
     assert s3_server.s3_uri(bucket, "tune-ga/best.yaml") in capsys.readouterr().out

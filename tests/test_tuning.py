@@ -44,6 +44,9 @@ from workloads.search.ga import GAConfig, run_ga
 from workloads.search.objectives import ga_config_within_budget
 
 GA_QUICK = ["configs/tune-ga-quick.yaml"]
+GA_TINY_FILES = [*GA_QUICK, "tests/tiny.yaml", "tests/tune-ga-tiny.yaml"]
+"""A GA study whose trials and held-out comparison take seconds."""
+GA_TINY = [arg for path in GA_TINY_FILES for arg in ("--config", path)]
 
 
 def test_shipped_study_configs_have_valid_spaces():
@@ -171,10 +174,10 @@ def test_tune_ga_writes_a_best_config_that_evodemo_uses_and_a_held_out_compariso
     ray_local, tmp_path, capsys, saved_figures
 ):
     out = tmp_path / "study"
-    argv = ["tune", "ga", "--config", GA_QUICK[0], "--config", "tests/tiny.yaml", "--trials", "4"]
+    argv = ["tune", "ga", *GA_TINY, "--trials", "4"]
     assert main([*argv, "--concurrency", "2", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    config = load_config([*GA_QUICK, "tests/tiny.yaml"])
+    config = load_config(GA_TINY_FILES)
     assert summary["trials"] == 4 and summary["statuses"] == {"finished": 4}
     trials = pq.read_table(out / "trials.parquet").to_pylist()
     assert {"param_population_size", "param_mutation_rate", "score", "status", "wall_s"} <= set(trials[0])
@@ -465,7 +468,7 @@ def _trial_runs(markers: Path) -> list[tuple[int, str, int]]:
 def test_an_interrupted_study_resumes_without_rerunning_finished_trials(tmp_path):
     out, markers = tmp_path / "study", tmp_path / "trial-runs"
     markers.mkdir()
-    tune = ["tune", "ga", "--config", GA_QUICK[0], "--config", "tests/tiny.yaml", "--trials", "4", "--concurrency", "1"]
+    tune = ["tune", "ga", *GA_TINY, "--trials", "4", "--concurrency", "1"]
     command = [sys.executable, "-c", MARKED_TRIALS, str(markers)]
     with open(tmp_path / "first.log", "w") as log:
         first = subprocess.Popen(
