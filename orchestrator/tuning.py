@@ -740,16 +740,22 @@ def _fit_cost(rows: list[dict], fit_wall_s: float, concurrency: int, resumed: bo
 
 
 def _costs(rows: list[dict]) -> dict:
-    """What the trials cost: Ray's seconds of them all, the trainers' share, and the share of a
-    finished trial that was not training (its start, imports, compilation), median and largest."""
+    """What the trials cost: Ray's seconds of them all (a trial stopped early among them), the
+    trainers' seconds of those that report them (a trial stopped early reports none), and the
+    share of a finished trial that was not training (its start, imports, compilation), median
+    and largest (none below 0: Ray's clock starts inside the trial, so its training can be
+    timed a little longer than it)."""
+    costs = {"trials_wall_s": float(np.nansum([r["wall_s"] for r in rows]))}
     timed = [r for r in rows if not math.isnan(r["train_s"]) and r["wall_s"] > 0]
     if not timed:
-        return {"trials_wall_s": float(np.nansum([r["wall_s"] for r in rows]))}
+        return costs
     overheads = [
-        1 - (r["train_s"] - np.nan_to_num(r["compile_s"])) / r["wall_s"] for r in timed if r["status"] == "finished"
+        max(0.0, 1 - (r["train_s"] - np.nan_to_num(r["compile_s"])) / r["wall_s"])
+        for r in timed
+        if r["status"] == "finished"
     ]
     return {
-        "trials_wall_s": float(sum(r["wall_s"] for r in timed)),
+        **costs,
         "trials_train_s": float(sum(r["train_s"] for r in timed)),
         "overhead_share_max": float(max(overheads)) if overheads else math.nan,
         "overhead_share_median": float(np.median(overheads)) if overheads else math.nan,

@@ -28,6 +28,7 @@ from orchestrator.store import DemoStore
 from orchestrator.train_runs import load_demonstrations
 from orchestrator.tuning import (
     Parameter,
+    _costs,
     decode,
     parse_space,
     run_tuning_study,
@@ -119,6 +120,20 @@ def test_the_selection_takes_the_best_mean_of_new_runs_and_measures_the_flatteri
     assert outcome["trial_id"] == "steady" and outcome["mean"] == 25.0 and outcome["runs"] == 2
     assert outcome["best_single_trial"] == "lucky"
     assert outcome["flattering"] == pytest.approx(30.0 - 21.0)
+
+
+def test_a_studys_trial_seconds_count_the_trials_stopped_early_too():
+    """summary.json's trials_wall_s is Ray's seconds of every trial, as the pages count them
+    (orchestrator.tuning_record), not of the finished ones alone (which alone report train_s)."""
+    nan = float("nan")
+    rows = [
+        {"status": "finished", "wall_s": 136.5, "train_s": 136.7, "compile_s": 0.0},
+        {"status": "stopped early", "wall_s": 77.6, "train_s": nan, "compile_s": nan},
+        {"status": "stopped early", "wall_s": 50.8, "train_s": nan, "compile_s": nan},
+    ]
+    costs = _costs(rows)
+    assert costs["trials_wall_s"] == pytest.approx(264.9) and costs["trials_train_s"] == 136.7
+    assert costs["overhead_share_max"] == 0.0  # timed a little longer than Ray's clock: no overhead, not < 0
 
 
 def test_a_run_recorded_before_max_grad_norm_existed_reads_as_trained_with_its_default():
