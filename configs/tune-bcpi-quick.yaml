@@ -1,4 +1,5 @@
-# A bcpi study that finishes in about a minute on two CPUs (merged over configs/quick.yaml).
+# A small bcpi study (6 trials of 60,000 steps), merged over configs/quick.yaml and reading its store;
+# the command and what it took are in docs/guides/tuning.md (572 s at load 20 to 33).
 name: tune-bcpi-quick
 eval_seeds: "30000-30004"
 tune:

@@ -1,4 +1,4 @@
-# A DQN study that finishes in about a minute on two CPUs.
+# A small DQN study (4 trials of 6,000 steps); what it took is in docs/guides/tuning.md (378 s at load 6 to 30).
 name: tune-dqn-quick
 eval_seeds: "30000-30002"
 train:

@@ -1,4 +1,4 @@
-# A GA study that finishes in about a minute on two CPUs.
+# A small GA study (12 trials); what it took is in docs/guides/tuning.md (445 s at load 11 to 21).
 name: tune-ga-quick
 tuning_seeds: "40000-40004"
 tune:

@@ -1,4 +1,4 @@
-# A PPO study that finishes in about a minute on two CPUs.
+# A small PPO study (4 trials of 6,000 steps); what it took is in docs/guides/tuning.md (581 s at load 14 to 20).
 name: tune-ppo-quick
 eval_seeds: "30000-30002"
 tune:
