@@ -41,6 +41,7 @@ from orchestrator.tuning_record import TuningRecord
 from workloads.evaluation.run_statistics import VERDICTS, compare_runs_paired
 from workloads.learners import registry
 from workloads.learners.train_settings import deciding_settings, run_seed
+from workloads.run_layout import SELECTION_DIR
 from workloads.search.ga import GAConfig, run_ga
 from workloads.search.objectives import ga_config_within_budget
 
@@ -397,18 +398,21 @@ PORTABLE_ONE_TRIAL = {
         "timesteps": 600,
         "eval_freq": 300,
         "grace_period": 300,
-        "select_top": 0,
+        "select_top": 1,
+        "select_runs": 1,
         "space": {"learning_rate": {"distribution": "loguniform", "low": 1e-4, "high": 1e-3}},
     },
 }
-"""A one-trial DQN study (stable-baselines3, torch) under portable numerics."""
+"""A one-trial DQN study (stable-baselines3, torch) under portable numerics, its trial trained
+again once with a new seed (the selection step)."""
 
 
 @pytest.mark.cluster
 @pytest.mark.slow
-def test_a_portable_study_trains_its_trials_on_workers_that_started_under_portable_numerics(tmp_path):
+def test_a_portable_study_trains_its_trials_and_their_retraining_on_workers_under_portable_numerics(tmp_path):
     """In a new process, as `evodemo tune` runs: its local Ray's workers start with the portable
-    environment, so a trial's torch loads pinned (on a CPU with AVX-512 it would report AVX512)."""
+    environment, so a trial's torch loads pinned (on a CPU with AVX-512 it would report AVX512),
+    and so does the run that trains the best trial again (a Ray task, not a Ray Tune trial)."""
     (tmp_path / "portable.yaml").write_text(yaml.safe_dump(PORTABLE_ONE_TRIAL))
     out = tmp_path / "study"
     ray_files = tempfile.mkdtemp(prefix="ray-", dir="/tmp")  # short: Ray's socket paths have a limit
@@ -430,9 +434,12 @@ def test_a_portable_study_trains_its_trials_on_workers_that_started_under_portab
     assert done.returncode == 0, done.stderr[-3000:]
 
     (trained,) = (out / "ray_tune").rglob("metrics.json")
-    record = json.loads(trained.read_text())["numerics"]
-    assert record["setting"] == "portable" and record["torch_cpu_capability"] == "AVX2"
-    assert record["environment"].items() >= numerics.PORTABLE_TORCH_ENV.items()
+    (retrained,) = (out / SELECTION_DIR).rglob("metrics.json")
+    for run in (trained, retrained):
+        record = json.loads(run.read_text())["numerics"]
+        assert record["setting"] == "portable" and record["torch_cpu_capability"] == "AVX2", run
+        assert record["environment"].items() >= numerics.PORTABLE_TORCH_ENV.items(), run
+    assert pq.read_table(out / "selection.parquet").column("run").to_pylist() == [0, 1]
 
 
 def test_a_portable_study_is_refused_on_a_ray_this_process_started_without_its_environment(ray_local, tmp_path):
