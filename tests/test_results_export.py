@@ -576,6 +576,36 @@ def test_a_results_folders_config_retrains_its_runs_to_the_same_policies(small_s
         assert again == {key: published[key] for key in again}, study
 
 
+@pytest.mark.slow
+def test_a_published_torch_run_retrained_in_a_new_process_has_the_exported_fingerprint(small_study, tmp_path):
+    """The check of docs/reproducibility.md on a torch run, as a reader makes it: `evodemo train
+    --config results/<study>/config.yaml` in a process of its own trains BC run 0 again; its
+    weights hash to the fingerprint export.json published, and its learning curve is the
+    published one but for the seconds (an SB3 model.zip records when it was made: its bytes
+    never match, so an SB3 learner is checked by its curve and its episodes, the test above)."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    run_dir, results = small_study
+    out = tmp_path / "again"
+    argv = ["train", "--config", str(results / "config.yaml"), "--algo", "bc", "--runs", "1"]
+    argv += ["--store", str(run_dir / "demos"), "--out", str(out), "--no-ray"]
+    env = os.environ | {"PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", *argv], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+    (artifact,) = [p for p in (out / "bc" / "run-0").iterdir() if p.name in ARTIFACT_FILES]
+    assert hashlib.sha256(artifact.read_bytes()).hexdigest()[:16] == _fingerprints(results)[("bc", 0)]
+
+    def curve(run: Path) -> list[str]:
+        lines = (run / "learning_curve.csv").read_text().splitlines()
+        return [line.rsplit(",", 1)[0] for line in lines]  # all but wall_s, the last column
+
+    assert curve(out / "bc" / "run-0") == curve(results / "models" / "bc" / "run-0")
+
+
 def test_a_table_of_an_unfinished_study_waits_unless_it_may_use_a_partial_one(small_study, tmp_path):
     """A results folder counts for a page only when every run its config plans is there (an
     export of a study whose last learners still train must not replace a finished study's
