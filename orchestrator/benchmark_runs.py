@@ -4,6 +4,7 @@ optimum; and the final test set, benchmarked only when asked for."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import sys
@@ -21,7 +22,7 @@ from envs.settings import SettingError
 from orchestrator.config import MAX_BENCHMARK_CHUNK, ExperimentConfig, check_bootstrap_draws
 from orchestrator.errors import UserError
 from orchestrator.folder_judgement import JudgedModels, judge_models
-from orchestrator.ray_session import fan_out
+from orchestrator.ray_session import FanOut, fan_out
 from orchestrator.run_dir import RunDir
 from orchestrator.run_lease import hold_lease
 from orchestrator.seeds import bounded_seeds, format_seeds, parse_seeds
@@ -153,20 +154,61 @@ def _refuse_overlapping_models(learners: list[AgentSpec], seeds: list[int], stud
                 )
 
 
-def _check_playable(learners: list[AgentSpec], config: ExperimentConfig, out_dir: RunDir, study: str, seeds) -> None:
-    """Load, here, each run of `learners` that has seeds of `study` to play into `out_dir` (as
-    its task will): UserError naming its damaged or foreign artifact (AgentLoadError) before
-    the benchmark writes anything, instead of a failed task after the other agents' rows."""
+def _runs_to_load(learners: list[AgentSpec], config: ExperimentConfig, out_dir: RunDir, study: str, seeds) -> list:
+    """The runs of `learners` with seeds of `study` to play into `out_dir` and weights to play
+    them with (a restored run has none: said as it is skipped)."""
     done = stored_keys(ResultsStore(out_dir.text)) if out_dir.exists() else set()
+    to_load = []
     for spec in learners:
         fingerprint = _fingerprint(spec, config)
         if all((study, spec.name, spec.run, s, fingerprint) in done for s in seeds):
             continue
-        if restored_record(Path(spec.run_dir)) is None:  # a restored run has no weights: said as it is skipped
-            try:
-                load_agent(spec.run_dir, spec.name)
-            except AgentLoadError as error:
-                raise UserError(str(error)) from None
+        if restored_record(Path(spec.run_dir)) is None:
+            to_load.append(spec)
+    return to_load
+
+
+def _load_check(run: tuple[AgentSpec, RunDir | None]) -> str | None:
+    """Load a run's agent where its benchmark task will play it (its run directory brought to
+    this node first): None, or the line of the AgentLoadError naming its damaged artifact."""
+    spec, source = run
+    run_dir = source.pull() if source is not None else spec.run_dir
+    try:
+        load_agent(run_dir, spec.name)
+    except AgentLoadError as error:
+        return str(error)
+    return None
+
+
+def _check_playable(pool: FanOut, specs: list[AgentSpec], sources: dict[tuple, RunDir]) -> None:
+    """Load each run of `specs` as its task will, as tasks of `pool` (on Ray, the workers that
+    play them next, whose imports of torch, SB3 and JAX they then reuse): UserError naming a
+    damaged or foreign artifact (AgentLoadError) before the benchmark writes anything, instead of
+    a failed task after the other agents' rows."""
+    runs = [(spec, sources.get((spec.name, spec.run))) for spec in specs]
+    refusals = {}
+    for (spec, _), outcome in pool.run(_load_check, runs, retries=2):
+        if isinstance(outcome, BaseException):
+            raise outcome
+        if outcome is not None:
+            refusals[(spec.name, spec.run)] = outcome
+    if refusals:  # the first in the plan's order, whichever task finished first
+        raise UserError(next(refusals[(s.name, s.run)] for s in specs if (s.name, s.run) in refusals))
+
+
+class _LazyFanOut:
+    """One fan_out for the load check and the benchmark's tasks, started when work first needs
+    it (a benchmark with everything stored starts no Ray) and closed with `stack`."""
+
+    def __init__(self, stack: contextlib.ExitStack, use_ray: bool, address: str | None, workers: int | None) -> None:
+        self._stack, self._use_ray, self._address, self._workers = stack, use_ray, address, workers
+        self._pool: FanOut | None = None
+
+    def pool(self, work) -> FanOut:
+        """The session's FanOut when `work` is there to fan out (one in this process otherwise)."""
+        if self._pool is None and self._use_ray and work:
+            self._pool = self._stack.enter_context(fan_out(True, self._address, self._workers))
+        return self._pool or FanOut()
 
 
 def _results_directory(models: RunDir | None, out_dir) -> RunDir:
@@ -208,8 +250,8 @@ def run_benchmark(
     final seeds instead (and no short-horizon study). Rows already stored are skipped;
     `runs` limits the learners to their first `runs` runs. The runs are judged as every reader
     of a folder judges them (orchestrator.folder_judgement.judge_models; `force` as there), and
-    each run with seeds to play is loaded here first: UserError naming a damaged record or
-    artifact before anything is written."""
+    each run with seeds to play is loaded first (as Ray tasks, on the workers that then play):
+    UserError naming a damaged record or artifact before anything is written."""
     started = time.perf_counter()
     if final and seeds is not None:
         raise UserError("--final benchmarks on the config's final_seeds; do not give --seeds with it")
@@ -244,25 +286,17 @@ def run_benchmark(
         )
     _refuse_overlapping_models(learners, seeds, f"{study} ({len(seeds)} seeds)")
     out_dir = _results_directory(place, out_dir)
-    # Before anything is written: a damaged artifact is one line naming it, not a failed task.
-    _check_playable(learners, config, out_dir, study, seeds)
-    for line in judged.assumptions:
-        print(f"warning: --force: {line}", file=sys.stderr, flush=True)
-    with hold_lease(out_dir, command="evodemo benchmark"):
-        return _benchmark_into(
-            out_dir,
-            config,
-            study,
-            seeds,
-            learners,
-            sources,
-            final,
-            started,
-            address=address,
-            workers=workers,
-            use_ray=use_ray,
-            progress=progress,
-        )
+    with contextlib.ExitStack() as stack:
+        session = _LazyFanOut(stack, use_ray, address, workers)
+        # Before anything is written: a damaged artifact is one line naming it, not a failed task.
+        to_load = _runs_to_load(learners, config, out_dir, study, seeds)
+        _check_playable(session.pool(to_load), to_load, sources)
+        for line in judged.assumptions:
+            print(f"warning: --force: {line}", file=sys.stderr, flush=True)
+        with hold_lease(out_dir, command="evodemo benchmark"):
+            return _benchmark_into(
+                out_dir, config, study, seeds, learners, sources, final, started, session=session, progress=progress
+            )
 
 
 def _benchmark_into(
@@ -275,9 +309,7 @@ def _benchmark_into(
     final: bool,
     started: float,
     *,
-    address: str | None,
-    workers: int | None,
-    use_ray: bool,
+    session: _LazyFanOut,
     progress: bool,
 ) -> BenchmarkOutcome:
     """run_benchmark() of `learners` (played from `sources` on object storage) into `out_dir`,
@@ -321,9 +353,8 @@ def _benchmark_into(
         bar.update(len(chunk.seeds))
 
     try:
-        with fan_out(use_ray and bool(work), address, workers) as pool:
-            for chunk, outcome in pool.run(_task, work, {"config": config}, retries=2):
-                record(chunk, outcome)
+        for chunk, outcome in session.pool(work).run(_task, work, {"config": config}, retries=2):
+            record(chunk, outcome)
     finally:
         bar.close()
     report.wall_s = time.perf_counter() - started

@@ -388,6 +388,17 @@ def test_a_damaged_model_is_one_line_naming_it_before_the_benchmark_writes_anyth
     assert not (tmp_path / "B").exists()
 
 
+def test_a_damaged_model_loaded_by_the_ray_workers_is_one_line_naming_it_before_anything_is_written(
+    ray_local, tmp_path, capsys
+):
+    run_dir = _sb3_run(tmp_path / "models")
+    _truncate(run_dir / SB3_MODEL_FILE)
+    argv = ["benchmark", "--config", REPO / "configs/quick.yaml", "--models", tmp_path / "models"]
+    err = _refused([*argv, "--out", tmp_path / "B", "--seeds", "1-2"], "model.zip: damaged", capsys)
+    assert str(run_dir / SB3_MODEL_FILE) in err and "retrain it" in err
+    assert not (tmp_path / "B").exists()
+
+
 def test_benchmark_with_force_plays_the_run_the_layout_names_once_when_two_folders_claim_it(tmp_path, capsys):
     from orchestrator.benchmark_runs import read_results
     from orchestrator.store import ResultsStore
