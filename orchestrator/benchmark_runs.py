@@ -188,8 +188,8 @@ def _check_playable(pool: FanOut, specs: list[AgentSpec], sources: dict[tuple, R
     runs = [(spec, sources.get((spec.name, spec.run))) for spec in specs]
     refusals = {}
     for (spec, _), outcome in pool.run(_load_check, runs, retries=2):
-        if isinstance(outcome, BaseException):
-            raise outcome
+        if isinstance(outcome, BaseException):  # on Ray, its cause: the error the load raised
+            raise getattr(outcome, "cause", None) or outcome
         if outcome is not None:
             refusals[(spec.name, spec.run)] = outcome
     if refusals:  # the first in the plan's order, whichever task finished first
