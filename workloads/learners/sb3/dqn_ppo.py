@@ -5,7 +5,7 @@ Each trains on SortingPlant-v0 (scenario seeds from the train seeds), evaluates 
 `eval_freq` steps on the eval seeds keeping the best model, compares the final and the best
 model at the end and keeps the better one, and writes the run directory
 (`workloads.artifacts` says what it holds): `SB3Adapter` is what SB3 gives the training
-lifecycle (`workloads.learners.lifecycle`), which owns the rest.
+lifecycle (`workloads.learners.shared.lifecycle`), which owns the rest.
 
 Each checkpoints at the first rollout boundary past every `checkpoint_every` env steps
 (after the gradient steps of the steps collected so far): model.zip (`model.save`: networks,
@@ -19,7 +19,7 @@ continue from the step counter. The episode in progress at the checkpoint is not
 the resumed run starts a new one (its scenario drawn by the restored generator), so the
 resumed run equals an uninterrupted one in its budget and schedule, not bit for bit.
 
-Their settings and registry entries are in `sb3_settings`.
+Their settings and registry entries are in `dqn_ppo_settings`.
 """
 
 from __future__ import annotations
@@ -33,14 +33,14 @@ import torch
 from envs.settings import SettingError
 from workloads.demos import Transitions
 from workloads.folder_files import save_whole
-from workloads.learners.checkpoints import Checkpoints, Resumed
-from workloads.learners.keep_best import KeepBest
-from workloads.learners.lifecycle import TrainingAdapter, TrainingRun, train_with
-from workloads.learners.loading import load_bc_state
-from workloads.learners.sb3_settings import DQNSettings as DQNSettings
-from workloads.learners.sb3_settings import PPOSettings as PPOSettings
-from workloads.learners.sb3_settings import is_value_key
-from workloads.learners.training_job import TrainingJob, make_training_env
+from workloads.learners.sb3.dqn_ppo_settings import DQNSettings as DQNSettings
+from workloads.learners.sb3.dqn_ppo_settings import PPOSettings as PPOSettings
+from workloads.learners.sb3.dqn_ppo_settings import is_value_key
+from workloads.learners.shared.checkpoints import Checkpoints, Resumed
+from workloads.learners.shared.keep_best import KeepBest
+from workloads.learners.shared.lifecycle import TrainingAdapter, TrainingRun, train_with
+from workloads.learners.shared.loading import load_bc_state
+from workloads.learners.shared.training_job import TrainingJob, make_training_env
 from workloads.run_layout import SB3_BEST_MODEL_FILE, SB3_MODEL_FILE, TENSORBOARD_DIR
 
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
@@ -56,6 +56,18 @@ RESUMED_ATTRIBUTES = (
     "ep_info_buffer",
     "ep_success_buffer",
 )
+
+# What a model.zip holds pickled by reference to a class of this project: ppobc_kl's policy
+# class, the demonstration settings of dqn_sym and dqfd. A checkpoint or best_model.zip written
+# before that class's module moved (workloads/learners/ in folders) would not unpickle, so
+# reading back an archive a model wrote takes them from the model, which holds the same ones.
+PROJECT_VALUES = ("policy_class", "demo_settings")
+
+
+def project_values(model) -> dict:
+    """custom_objects for reading back an archive `model` (or one built as it was) wrote: its
+    own values of PROJECT_VALUES; every other value is read from the archive."""
+    return {name: getattr(model, name) for name in PROJECT_VALUES if hasattr(model, name)}
 
 
 class SB3Adapter(TrainingAdapter):
@@ -89,7 +101,7 @@ class SB3Adapter(TrainingAdapter):
         return self.best_path
 
     def restore_snapshot(self, path: Path):
-        return self.model_class.load(path, device="cpu")
+        return self.model_class.load(path, device="cpu", custom_objects=project_values(self.model))
 
     def restore(self, run: TrainingRun, resumed: Resumed) -> None:
         restore_sb3(self.model, resumed, self.callbacks)
@@ -186,7 +198,8 @@ def restore_sb3(model, resumed: Resumed, callbacks: list) -> None:
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    data, params, _ = load_from_zip_file(resumed.directory / SB3_MODEL_FILE, device="cpu")
+    archive = resumed.directory / SB3_MODEL_FILE
+    data, params, _ = load_from_zip_file(archive, device="cpu", custom_objects=project_values(model))
     model.set_parameters(params, exact_match=True, device="cpu")
     for name in RESUMED_ATTRIBUTES:
         if name in data:
