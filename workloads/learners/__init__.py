@@ -28,7 +28,12 @@ from workloads.learners.torch_only import bcpi_settings  # noqa: F401
 # Backends beyond the reference one, after the learners they train.
 from workloads.learners.compiled import backend as compiled_backend  # noqa: F401
 
+# The module names of before the folders, for one release (moved.py).
+from workloads.learners.moved import keep_old_names
+
 # isort: on
 from workloads.learners.registry import LearnerSpec, get, names, paper_learners, register, registered, specs
+
+keep_old_names()
 
 __all__ = ["LearnerSpec", "get", "names", "paper_learners", "register", "registered", "specs"]

@@ -1,0 +1,32 @@
+"""The learners' module names from before their folders still import for a release, warning."""
+
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+from workloads.learners.moved import MOVED
+
+
+@pytest.mark.parametrize("old", sorted(MOVED))
+def test_an_old_module_name_imports_the_module_that_holds_it_now_with_a_deprecation_warning(old):
+    sys.modules.pop(old, None)
+    with pytest.warns(DeprecationWarning, match=f"{old} is now {MOVED[old]}"):
+        module = importlib.import_module(old)
+    assert module is importlib.import_module(MOVED[old])
+
+
+def test_the_guides_old_import_lines_run_in_a_fresh_interpreter():
+    code = (
+        "from workloads.learners.lifecycle import PolicyStateAdapter, TrainingRun, train_with\n"
+        "from workloads.learners.training_job import make_training_env\n"
+        "from workloads.learners.bc_settings import BCSettings\n"
+        "from workloads.learners.shared import lifecycle\n"
+        "assert train_with is lifecycle.train_with\n"
+    )
+    strict = [sys.executable, "-W", "error::DeprecationWarning", "-c", code]
+    out = subprocess.run(strict, capture_output=True, text=True)
+    assert out.returncode != 0 and "is now workloads.learners.shared.lifecycle" in out.stderr
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
