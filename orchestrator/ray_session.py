@@ -28,7 +28,6 @@ def check_cluster_address(address: str, timeout_s: float | None = None) -> None:
         return
     target = address.removeprefix("ray://")
     if target == "auto":
-        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
         from ray._private.services import canonicalize_bootstrap_address
 
         try:
@@ -82,7 +81,6 @@ def ray_session(address: str | None = None, workers: int | None = None, env_vars
     read it when they load, such as Ray Tune's trials; a Ray this process runs already must
     have it (UserError otherwise: it cannot be given to a job that started).
     """
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
 
     if ray.is_initialized():
