@@ -8,9 +8,10 @@
 # The space follows rl-baselines3-zoo's DQN sampler (rl_zoo3/hyperparams_opt.py), with these changes:
 # - train_freq 4-16 and gradient_steps 1-2, batch_size 16-128 (zoo: train_freq 1 to 1,000, gradient
 #   steps train_freq / 1, 2, 4 or 8, batches to 512): at most one gradient step in two env steps
-#   (SB3's default is one in four). On this machine a trial of train_freq 1, two gradient steps of
-#   256 transitions and a [256, 256] network trained 10,000 steps in about 20 s, so its million
-#   would take over half an hour of a core; the slowest trial here costs minutes.
+#   (SB3's default is one in four). On this machine a gradient step of 256 transitions every env
+#   step on a [256, 256] network trains 700-900 env steps a second (benchmarks/bench_dqn_round.py,
+#   `every_step`), so a million would take about 20 minutes of a core; the slowest trial here
+#   costs a few.
 # - buffer_size 50,000 to 1,000,000 (zoo: from 10,000): DQNRB's buffer must hold its demonstration
 #   transitions, and DQN and DQNRB search the same space.
 # - learning_rate 1e-5 to 1e-2 (zoo: to 1), as for PPO; exploration_fraction from 0.01 (zoo: 0),

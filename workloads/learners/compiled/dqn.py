@@ -87,7 +87,6 @@ import jax  # noqa: E402  (after configure: XLA reads its flags when JAX starts 
 import jax.numpy as jnp  # noqa: E402
 import optax  # noqa: E402
 from jax import lax  # noqa: E402
-from jax.flatten_util import ravel_pytree  # noqa: E402
 
 from envs import jax_plant  # noqa: E402
 from envs.jax_env import SortingPlantJax  # noqa: E402
@@ -442,8 +441,8 @@ def _optimizer(config: DQNConfig, hyper: DQNHyper | None = None) -> optax.Gradie
 
 
 def init_optimizer(params: list[dict], config: DQNConfig):
-    """Adam's state for the network: its moments over the parameters as one flat vector."""
-    return _optimizer(config).init(ravel_pytree(params)[0])
+    """Adam's state for the network: its moments, one array per parameter."""
+    return _optimizer(config).init(params)
 
 
 def gradient_step(
@@ -460,11 +459,13 @@ def gradient_step(
     gamma = config.gamma if hyper is None else hyper.gamma
     max_grad_norm = config.max_grad_norm if hyper is None else hyper.max_grad_norm
     (loss, q_mean), grads = jax.value_and_grad(dqn_loss, has_aux=True)(params, target_params, batch, gamma)
-    # One flat vector: the same arithmetic as leaf by leaf, in a few compiled kernels instead of dozens.
-    flat_grads, unravel = ravel_pytree(grads)
-    flat_grads = jax_arrays.clip_by_global_norm_like_torch(flat_grads, max_grad_norm)
-    updates, opt_state = _optimizer(config, hyper).update(flat_grads, opt_state)
-    return optax.apply_updates(params, unravel(updates)), opt_state, loss, q_mean
+    # Leaf by leaf, as torch's clip_grad_norm_ and Adam go over the parameters. Not one flat
+    # vector: XLA CPU emits the concatenate of the gradients, fused with what makes them, as
+    # a loop of about 0.3 us an element in some programs (a [256, 256] Q-network trained 140
+    # env steps a second; benchmarks/bench_dqn_round.py).
+    grads = jax_arrays.clip_by_global_norm_like_torch(grads, max_grad_norm)
+    updates, opt_state = _optimizer(config, hyper).update(grads, opt_state)
+    return optax.apply_updates(params, updates), opt_state, loss, q_mean
 
 
 def polyak_update(target_params: list[dict], params: list[dict], tau: float) -> list[dict]:
