@@ -46,6 +46,14 @@ def _ga_store(d: Figures) -> str:
     )
 
 
+def _dqn_round(d: Figures) -> str:
+    def width(name: str, w: Figures) -> str:
+        step = w["gradient_step_ms"]
+        return f"{name}: {w['env_steps_per_s']:,} env steps/s ({step['flat']:g} / {step['leaves']:g} ms a step)"
+
+    return "; ".join(width(name, w) for name, w in d["widths"].items())
+
+
 def _s3_store(d: Figures) -> str:
     local, s3 = d["local"], d["s3_loopback"]
 
@@ -301,6 +309,17 @@ MEASURES = (
         _dqn_backends,
         "20x",
         "bench_backends.py --runs 3",
+    ),
+    Measure(
+        "dqn_round",
+        lambda d: (
+            f"a compiled DQN round (train_freq {d['round_settings']['train_freq']}, "
+            f"{d['round_settings']['gradient_steps']} gradient steps of {d['batch_size']}) by Q-network; a gradient "
+            "step on one flat vector (until 25 December) / parameter by parameter"
+        ),
+        _dqn_round,
+        "",
+        "bench_dqn_round.py",
     ),
     Measure(
         "vmap_runs",
