@@ -83,6 +83,11 @@ def read_parquet(place: RunDir, relative: str) -> pa.Table | None:
         raise damaged(place, relative, f"not a whole Parquet file ({type(error).__name__})") from None
 
 
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""yaml.safe_load's loader in libyaml's C when PyYAML has it: the same plain YAML, parsed ten times
+faster (a results page's check reads every run's config.yaml of the folders it judges, thousands)."""
+
+
 def _read_run_config(place: RunDir, relative: str) -> None:
     """A training run's config.yaml: plain YAML holding a mapping (no tags, which would say
     nothing evodemo writes)."""
@@ -90,7 +95,7 @@ def _read_run_config(place: RunDir, relative: str) -> None:
     if data is None:
         return
     try:
-        plain = yaml.safe_load(data)
+        plain = yaml.load(data, Loader=SAFE_LOADER)
     except yaml.YAMLError as error:
         raise damaged(place, relative, f"not plain YAML ({type(error).__name__})") from None
     if not isinstance(plain, dict):
