@@ -271,7 +271,7 @@ class ExperimentConfig:
         if learner not in registry.names():
             raise SettingError(f"learner_settings.{learner}", f"is not a learner; known: {', '.join(registry.names())}")
         train = self.train
-        for name in (["bc"] if registry.get(learner).starts_from_bc else []) + [learner]:
+        for name in ([registry.BC] if registry.get(learner).starts_from_bc else []) + [learner]:
             train = _with_learner_sections(train, name, self.learner_settings.get(name, {}))
         return train
 

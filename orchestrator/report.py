@@ -56,12 +56,16 @@ from workloads.run_layout import (
     run_folders,
 )
 
+# The paper's learners its findings are about, named through the registry; PPOBC, the paper's
+# best, is also what every learner beyond the paper is held against.
+DQN, DQNRB, PPO, PPOBC = registry.named.dqn, registry.named.dqnrb, registry.named.ppo, registry.named.ppobc
+
 PAPER_FINDINGS = [
     ("random < rule-based", "rule_based", "random", "The rule-based agent beats random sensor modes."),
-    ("DQN > rule-based", "dqn", "rule_based", "DQN learns to beat the rule-based agent."),
-    ("PPO > rule-based", "ppo", "rule_based", "PPO learns to beat the rule-based agent."),
-    ("DQNRB vs DQN", "dqnrb", "dqn", "Preloading DQN's replay buffer with GA demonstrations does not help."),
-    ("PPOBC > PPO", "ppobc", "ppo", "PPO warm-started from BC on GA demonstrations beats PPO from scratch."),
+    ("DQN > rule-based", DQN, "rule_based", "DQN learns to beat the rule-based agent."),
+    ("PPO > rule-based", PPO, "rule_based", "PPO learns to beat the rule-based agent."),
+    ("DQNRB vs DQN", DQNRB, DQN, "Preloading DQN's replay buffer with GA demonstrations does not help."),
+    ("PPOBC > PPO", PPOBC, PPO, "PPO warm-started from BC on GA demonstrations beats PPO from scratch."),
     ("GA > every learner", "ga", None, "The GA, planning with oracle knowledge, beats every learner."),
 ]
 
@@ -230,7 +234,7 @@ def _claims(names: list[str]) -> list[tuple[str, str, str]]:
         if learner in paper:
             continue
         extends = registry.get(learner).extends if learner in registry.names() else None
-        for other in dict.fromkeys(o for o in (extends, "ppobc") if o is not None):
+        for other in dict.fromkeys(o for o in (extends, PPOBC) if o is not None):
             if other in names:
                 claims.append((f"{learner} > {other}", learner, other))
     return claims
@@ -583,7 +587,7 @@ def _learning_curves_section(
     )
     report.table(["learner", "runs", "kept eval return", "curve area", "reached rule-based", "wall s"], rows)
     _numerics_note(report, numerics, summary)
-    if "ppobc" in per_run and "ppo" in per_run:
+    if PPOBC in per_run and PPO in per_run:
         _ppobc_converges_faster(report, per_run, bench, summary)
     report.figure(
         lambda: run_figures.learning_curve_bands_figure(bands, "learning curves over runs"),
@@ -663,7 +667,7 @@ def training_rows(summary: dict, key: str) -> list[dict]:
 def _ppobc_converges_faster(report: Report, per_run: dict, bench: BenchmarkSettings, summary: dict) -> None:
     claims = []
     for measure, label in (("auc", "curve area"), ("steps_to_rule_based", "steps to the rule-based return")):
-        a, b = per_run["ppobc"][measure], per_run["ppo"][measure]
+        a, b = per_run[PPOBC][measure], per_run[PPO][measure]
         if all(v is not None for v in (*a, *b)):
             point, low, high = difference_of_means_ci(a, b, bench.bootstrap_samples, bench.confidence)
             shown = ",.0f" if measure == "steps_to_rule_based" else ".2f"
@@ -699,11 +703,11 @@ def _equal_wall_clock(report: Report, timed: dict[str, list], bench: BenchmarkSe
     paper = registry.paper_learners()
     rows = []
     for learner in timed:
-        if learner in paper or "ppobc" not in timed:
+        if learner in paper or PPOBC not in timed:
             continue
-        at = min(float(np.median([wall[-1] for wall, _ in timed[name]])) for name in (learner, "ppobc"))
-        values = {name: [value_at(wall, curve, at) for wall, curve in timed[name]] for name in (learner, "ppobc")}
-        x, y = values[learner], values["ppobc"]
+        at = min(float(np.median([wall[-1] for wall, _ in timed[name]])) for name in (learner, PPOBC))
+        values = {name: [value_at(wall, curve, at) for wall, curve in timed[name]] for name in (learner, PPOBC)}
+        x, y = values[learner], values[PPOBC]
         if any(v is None for v in (*x, *y)):
             late = sum(v is None for v in (*x, *y))
             rows.append(
@@ -727,4 +731,4 @@ def _equal_wall_clock(report: Report, timed: dict[str, list], bench: BenchmarkSe
             "Seconds are this machine's, with whatever trained beside each run; a learner that starts from BC "
             "(ppobc, bcpi, ppobc_kl) does not count the BC run it starts from."
         )
-        report.table(["pair", "at seconds", "learner", "ppobc", "difference", f"{bench.confidence:.0%} CI"], rows)
+        report.table(["pair", "at seconds", "learner", PPOBC, "difference", f"{bench.confidence:.0%} CI"], rows)

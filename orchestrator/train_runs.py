@@ -437,14 +437,14 @@ def _train_into(
             run=k,
             demonstrations=demonstrations if spec.reads_demonstrations else None,
             demo_fingerprint=fingerprint if spec.depends_on_demonstrations else None,
-            bc_policy=out_dir.run("bc", k).here if spec.starts_from_bc else None,
+            bc_policy=out_dir.run(registry.BC, k).here if spec.starts_from_bc else None,
             progress=progress_hook,
             timesteps=timesteps,
         )
 
     def places(name: str, k: int) -> tuple[TrainingRun, TrainingRun | None]:
         """The run and the BC run it starts from."""
-        return out_dir.run(name, k), out_dir.run("bc", k) if registry.get(name).starts_from_bc else None
+        return out_dir.run(name, k), out_dir.run(registry.BC, k) if registry.get(name).starts_from_bc else None
 
     keys = {pair: run_key(*pair) for pair in todo}
     display = _display(
@@ -475,10 +475,10 @@ def _runs_to_have(
     counts = {name: (runs_of or {}).get(name, runs) for name in algos}
     from_bc = [counts[name] for name in algos if registry.get(name).starts_from_bc]
     bc_runs = max(from_bc, default=0)
-    if "bc" not in algos and any(not out_dir.run("bc", k).finished() for k in range(bc_runs)):
-        algos, counts = ["bc", *algos], {"bc": bc_runs, **counts}
-    elif "bc" in counts:
-        counts["bc"] = max(counts["bc"], bc_runs)
+    if registry.BC not in algos and any(not out_dir.run(registry.BC, k).finished() for k in range(bc_runs)):
+        algos, counts = [registry.BC, *algos], {registry.BC: bc_runs, **counts}
+    elif registry.BC in counts:
+        counts[registry.BC] = max(counts[registry.BC], bc_runs)
     return [(name, k) for name in algos for k in range(counts[name])]
 
 
@@ -488,10 +488,10 @@ def _with_restored_bc(todo: list[tuple[str, int]], out_dir: RunDir) -> list[tupl
     the same seed gives the same weights on the machine that trained it, on another they can
     differ in their last bits, and then the new BC run is a new run of the study)."""
     needed = sorted(
-        {k for name, k in todo if registry.get(name).starts_from_bc and out_dir.run("bc", k).restored()}
-        - {k for name, k in todo if name == "bc"}
+        {k for name, k in todo if registry.get(name).starts_from_bc and out_dir.run(registry.BC, k).restored()}
+        - {k for name, k in todo if name == registry.BC}
     )
-    return [("bc", k) for k in needed] + todo
+    return [(registry.BC, k) for k in needed] + todo
 
 
 def _forget_restored(todo: list[tuple[str, int]], out_dir: RunDir) -> None:
@@ -548,7 +548,7 @@ def _train_on_ray(
         task = ray.remote(num_cpus=1, max_retries=1)(_run_after)
         refs = {}
         for name, k in todo:
-            after = refs.get(("bc", k)) if registry.get(name).starts_from_bc else None
+            after = refs.get((registry.BC, k)) if registry.get(name).starts_from_bc else None
             job = job_for(name, k, _RunProgress(keys[(name, k)], board))
             on_workers = _in_numerics(task, job.settings.numerics)
             refs[(name, k)] = on_workers.remote(name, job, job_configs[(name, k)], after, *places(name, k))

@@ -225,10 +225,10 @@ def check_space_limits(target: str, config: ExperimentConfig, parameters: list[P
 def check_study_demonstrations(target: str, config: ExperimentConfig, transitions: int) -> None:
     """UserError naming the fields and the numbers when the study's trials, or the BC policy they
     start from, cannot train on `transitions` demonstration transitions."""
-    start = registry.get("bc")
+    start = registry.get(registry.BC)
     if registry.get(target).starts_from_bc:
         try:
-            start.check_trainable(config.train_for("bc"), transitions=transitions)
+            start.check_trainable(config.train_for(registry.BC), transitions=transitions)
         except SettingError as error:
             raise UserError(f"{error.field}: {error.reason} (the BC policy the {target} study starts from)") from None
     spec = registry.get(target)
@@ -363,13 +363,13 @@ def study_bc_runs(config: ExperimentConfig, out_dir: RunDir, demonstrations) -> 
     a re-trained best trial too), trained once into out_dir/bc/run-<k>/ for all trials (each
     trial pulls them)."""
     count = max(config.tune.runs_per_trial, config.tune.select_runs + 1 if config.tune.select_top else 0)
-    runs = [out_dir.run("bc", k) for k in range(count)]
+    runs = [out_dir.run(registry.BC, k) for k in range(count)]
     for k, run in enumerate(runs):
         if run.finished():
             continue
         print(f"training the BC policy trials start from, once -> {run.directory}", file=sys.stderr, flush=True)
-        job = job_from_config(config, run.pull(), config.train_for("bc"), run=k, demonstrations=demonstrations)
-        registry.get("bc").train(replace(job, checkpoint_published=run.checkpoint_published))
+        job = job_from_config(config, run.pull(), config.train_for(registry.BC), run=k, demonstrations=demonstrations)
+        registry.get(registry.BC).train(replace(job, checkpoint_published=run.checkpoint_published))
         run.push_finished()
     return runs
 
@@ -544,7 +544,7 @@ def _study_into(
             selection = select_best(target, config, place, _with_params(rows, names), demonstrations, bc_runs)
     cost = _fit_cost(rows, fit_wall_s, concurrency or config.tune.concurrency, resume)
     summary = write_outputs(target, config, out_dir, results, rows, names, selection, cost)
-    place.push(skip=(TUNING_STORAGE_DIR, "bc"))
+    place.push(skip=(TUNING_STORAGE_DIR, registry.BC))
     return summary
 
 

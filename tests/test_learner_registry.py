@@ -224,3 +224,65 @@ def test_no_module_but_its_declaration_spells_a_backend_s_name():
         for line in _backend_names_spelled(path)
     ]
     assert not found, found
+
+
+# The registry and the backends' declarations: they may spell every learner's name.
+DECLARATIONS = {ROOT / "workloads/learners/registry.py", ROOT / "workloads/learners/compiled/backend.py"}
+# Strings that equal a learner's name in another sense, each file with why (keep it short).
+NOT_LEARNERS = {
+    # Reads benchmarks/results/*.json under their keys, which name the benchmarks' parts.
+    ROOT / "orchestrator/results_pages/performance.py",
+}
+
+
+def _module_file(name: str) -> Path:
+    return ROOT / (name.replace(".", "/") + ".py")
+
+
+def _learners_owning_modules() -> dict[Path, set[str]]:
+    """Module file -> the learners it may name: a learner's declaration (the module of its
+    settings classes, which registers it and may name the learners and sections it builds on)
+    names any; the modules of the train functions a declaration names (its code) name it."""
+    every = set(registry.names())
+    owned: dict[Path, set[str]] = {}
+    for spec in registry.specs():
+        for module in {e.target.partition(":")[0] for e in spec.backends.values() if isinstance(e.target, str)}:
+            owned.setdefault(_module_file(module), set()).add(spec.name)
+    for spec in registry.specs():
+        for _, cls in spec.settings:
+            owned[_module_file(cls.__module__)] = every
+    return owned
+
+
+def _learner_names_spelled(path: Path, allowed: set[str]) -> list[str]:
+    import ast
+
+    names = set(registry.names()) - allowed
+    tree = ast.parse(path.read_text())
+    return sorted(
+        (node.lineno, node.value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in names
+    )
+
+
+def test_no_module_but_a_learner_s_declaration_and_code_spell_its_name():
+    """Everywhere else a learner is named through the registry: by a property of its spec
+    (starts_from_bc, paper, extends), `registry.BC` (what the learners that start from BC
+    start from) or `registry.named.<learner>` (checked against the registry when read)."""
+    owned = _learners_owning_modules()
+    found = [
+        f"{path.relative_to(ROOT)}:{line} {name!r}"
+        for package in ("orchestrator", "workloads", "envs")
+        for path in sorted((ROOT / package).rglob("*.py"))
+        if path not in DECLARATIONS | NOT_LEARNERS
+        for line, name in _learner_names_spelled(path, owned.get(path, set()))
+    ]
+    assert not found, found
+
+
+def test_a_learner_is_named_through_the_registry_and_an_unknown_one_is_refused():
+    assert registry.named.dqfd == "dqfd"
+    assert registry.get(registry.BC).name == "bc"
+    with pytest.raises(AttributeError, match="^no learner 'dqnx' is registered; known: bc, dqn, "):
+        _ = registry.named.dqnx

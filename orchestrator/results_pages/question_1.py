@@ -21,7 +21,7 @@ from workloads.learners import registry
 
 STUDY = "paper-runs"
 """Question 1's study: the paper's learners, K runs each (configs/paper-runs.yaml)."""
-CONVERGENCE_LEARNERS = ("ppo", "ppobc")
+CONVERGENCE_LEARNERS = (registry.named.ppo, registry.named.ppobc)
 """The learners of the convergence claim: its table waits only for their runs."""
 
 
@@ -29,7 +29,7 @@ def _question_1(studies: Studies) -> Rows:
     """The paper's findings over runs (the report's final seeds) and, beside each, its verdict
     with run 0 of every learner alone (one compare, its own Holm family)."""
     header, rows = study_findings(STUDY)(studies)
-    learners = [name for name in registry.paper_learners() if name != "bc"]
+    learners = [name for name in registry.paper_learners() if name != registry.BC]
     entries = {claim: f"{b}:{a}" for claim, a, b, _ in PAPER_FINDINGS if b is not None}
     entries |= {f"GA > {learner}": f"{learner}:ga" for learner in learners}
     compared = studies.compare(STUDY, STUDY, list(entries.values()), final=True, runs=RUN_0)

@@ -6,14 +6,16 @@ from __future__ import annotations
 
 from orchestrator.results_pages.cells import compare_cells, compare_figure, confidence, training_times
 from orchestrator.results_pages.engine import PageFigure, PageTable, Rows, Studies
+from workloads.learners import registry
 
 TRUNCATION = "paper-runs"
 """This project's study: the horizon as a truncation."""
 TERMINATION = "paper-horizon-termination"
 """The same study with the published flags: the horizon as a termination."""
-LEARNERS = ("dqn", "dqnrb")
+DQN, DQNRB = registry.named.dqn, registry.named.dqnrb
+LEARNERS = (DQN, DQNRB)
 """The learners it compares: its compare is their Holm family, its tables wait only for their runs."""
-CONTRAST = ("dqnrb", "dqn")
+CONTRAST = (DQNRB, DQN)
 COMPARE = {"contrasts": [CONTRAST], "final": True}
 """The compare's options, the table's and the figure's alike."""
 
@@ -22,14 +24,14 @@ def _question_2(studies: Studies) -> Rows:
     result = studies.compare(TRUNCATION, TERMINATION, list(LEARNERS), **COMPARE)
     runs = {side: {a: s["n_runs"] for a, s in result["summaries"][side].items()} for side in ("a", "b")}
     labels = {
-        "a": ("DQNRB - DQN, horizon as a truncation (this project)", f"{runs['a']['dqnrb']}, {runs['a']['dqn']}"),
+        "a": ("DQNRB - DQN, horizon as a truncation (this project)", f"{runs['a'][DQNRB]}, {runs['a'][DQN]}"),
         "b": (
             "DQNRB - DQN, horizon as a termination (the published flags)",
-            f"{runs['b']['dqnrb']}, {runs['b']['dqn']}",
+            f"{runs['b'][DQNRB]}, {runs['b'][DQN]}",
         ),
         "b - a": (
             "how much the published flags change DQNRB - DQN",
-            f"{runs['b']['dqnrb']}, {runs['b']['dqn']}, {runs['a']['dqnrb']}, {runs['a']['dqn']}",
+            f"{runs['b'][DQNRB]}, {runs['b'][DQN]}, {runs['a'][DQNRB]}, {runs['a'][DQN]}",
         ),
     }
     rows = [[labels[r["in"]][0], *compare_cells(r, labels[r["in"]][1])] for r in result["contrasts"]]

@@ -15,6 +15,7 @@ from orchestrator.results_pages.cells import (
     training_times,
 )
 from orchestrator.results_pages.engine import PageFigure, PageTable, Rows, Studies
+from workloads.learners import registry
 
 PAPER_RUNS = "paper-runs"
 """Question 1's study: PPOBC at 1M env steps (SB3), bcpi at 10M plant steps."""
@@ -25,7 +26,7 @@ BCPI_1M = "paper-bcpi-1m"
 STEPS_3M = "paper-3m"
 """PPOBC (JAX backend) and bcpi at 3M steps each."""
 STUDIES = (PAPER_RUNS, PAPER_RUNS_JAX, BCPI_1M, STEPS_3M)
-PPOBC, BCPI = "ppobc", "bcpi"
+PPOBC, BCPI = registry.named.ppobc, registry.named.bcpi
 QUESTION_3_LEARNERS = (PPOBC, BCPI)
 """The learners question 3's tables read: they wait only for these runs."""
 

@@ -16,7 +16,7 @@ from workloads.learners import registry
 
 STUDY = "paper-runs"
 """Question 1's study, which trains the learners beyond the paper beside the paper's."""
-PPOBC, DQN = "ppobc", "dqn"
+PPOBC, DQN = registry.named.ppobc, registry.named.dqn
 """The paper's learners every learner beyond it is also held against (DQN: by those that are DQNs)."""
 
 

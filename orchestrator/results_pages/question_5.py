@@ -20,6 +20,7 @@ from orchestrator.results_pages.cells import (
     training_times,
 )
 from orchestrator.results_pages.engine import PageFigure, PageTable, Rows, Studies
+from workloads.learners import registry
 from workloads.run_layout import DEMO_SUMMARY_FILE
 
 PAPER_TEACHER = "paper-runs"
@@ -27,9 +28,9 @@ PAPER_TEACHER = "paper-runs"
 TUNED_TEACHER = "paper-tuned-teacher"
 """The same students of the tuned GA."""
 QUESTION_5_STUDIES = (PAPER_TEACHER, TUNED_TEACHER)
-QUESTION_5_LEARNERS = ("bc", "ppobc", "dqfd")
+QUESTION_5_LEARNERS = (registry.BC, registry.named.ppobc, registry.named.dqfd)
 """The students of question 5, each taught by the paper's GA and the tuned GA."""
-BC = "bc"
+BC = registry.BC
 """The student whose training accuracy says how faithfully it imitates each teacher."""
 COMPARE = {"final": True, "differ_in": ("demonstrations",)}
 """The compare's options, the table's and the figures' alike."""

@@ -29,6 +29,7 @@ from workloads.run_layout import BC_POLICY_FILE, SB3_MODEL_FILE
 __all__ = [
     "ARTIFACT_FILES",
     "ARTIFACT_KINDS",
+    "BC",
     "BUDGET_UNITS",
     "POLICY_STATE",
     "REFERENCE_BACKEND",
@@ -41,6 +42,7 @@ __all__ = [
     "backend",
     "backend_names",
     "get",
+    "named",
     "names",
     "paper_learners",
     "register",
@@ -70,6 +72,11 @@ REFERENCE_BACKEND = "sb3"
 """The backend every learner has, its `train`: stable-baselines3 and the torch code built on its
 policies (imitation's BC, bcpi), what the paper ran. Every other backend is declared with
 `register_backend` (workloads.learners.compiled.backend: the compiled one)."""
+
+
+BC = "bc"
+"""The behavioural-cloning learner: what a learner that `starts_from_bc` starts from (BC run k
+of the same study for its run k), so trained first; declared in workloads.learners.torch_only.bc_settings."""
 
 
 class EntryPointError(EvodemoError, ImportError):
@@ -240,7 +247,7 @@ class LearnerSpec:
         """The settings sections that decide its training: its own, and BC's when it starts from BC."""
         names = [section for section, _ in self.settings]
         if self.starts_from_bc:
-            names += [s for s in get("bc").sections_read() if s not in names]
+            names += [s for s in get(BC).sections_read() if s not in names]
         return tuple(names)
 
     def budget_of(self, train_settings, timesteps: int | None = None) -> int:
@@ -343,8 +350,8 @@ def register(spec: LearnerSpec) -> LearnerSpec:
             raise SettingError(
                 "settings", f"section {section!r} belongs to {_SECTIONS[section].__name__} already, not {cls.__name__}"
             )
-    if spec.starts_from_bc and "bc" not in _LEARNERS:
-        raise SettingError("starts_from_bc", f"of {spec.name} needs a registered bc learner")
+    if spec.starts_from_bc and BC not in _LEARNERS:
+        raise SettingError("starts_from_bc", f"of {spec.name} needs a registered {BC} learner")
     if spec.extends is not None and (spec.extends not in _LEARNERS or not _LEARNERS[spec.extends].paper):
         paper = [name for name, other in _LEARNERS.items() if other.paper]
         raise SettingError(
@@ -381,6 +388,24 @@ def get(name: str) -> LearnerSpec:
         return _LEARNERS[name]
     except KeyError:
         raise SettingError("learner", f"{name!r} is unknown; known: {', '.join(_LEARNERS)}") from None
+
+
+class _Named:
+    """Each registered learner's name as an attribute: `named.ppobc` is "ppobc". How a module
+    that is about particular learners (a results page, the report's paper findings) names them
+    without spelling them: read, the name is checked against the registry."""
+
+    def __getattr__(self, name: str) -> str:
+        if name in _LEARNERS:
+            return name
+        raise AttributeError(f"no learner {name!r} is registered; known: {', '.join(_LEARNERS)}")
+
+    def __dir__(self) -> list[str]:
+        return list(_LEARNERS)
+
+
+named = _Named()
+"""The registered learners' names as attributes (`registry.named.dqn`)."""
 
 
 def names() -> list[str]:

@@ -78,7 +78,7 @@ class LoadedAgent:
             return policy.get_distribution(observations).distribution.probs.numpy()
 
 
-def load_bc_state(run_dir: Path, learner: str = "bc") -> dict:
+def load_bc_state(run_dir: Path, learner: str = registry.BC) -> dict:
     """The policy state dict from a run directory of `learner` (bc, or another learner whose
     artifact is a policy state); the metadata is checked first."""
     import torch
@@ -200,7 +200,8 @@ def _sb3_settings(run_dir: Path, algorithm: str):
 
     from workloads.learners.sb3.dqn_ppo_settings import DQNSettings, PPOSettings
 
-    kind, section = (DQNSettings, "dqn") if algorithm == "DQN" else (PPOSettings, "ppo")
+    kind = DQNSettings if algorithm == "DQN" else PPOSettings
+    section = next(name for name, cls in registry.settings_sections().items() if cls is kind)
     path = Path(run_dir) / CONFIG_FILE
     text = read_plain(path, Path(run_dir))
     try:

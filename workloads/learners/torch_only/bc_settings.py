@@ -44,7 +44,7 @@ def check_bc(train, budget: int, transitions: int | None = None) -> None:
 
 registry.register(
     registry.LearnerSpec(
-        name="bc",
+        name=registry.BC,
         train="workloads.learners.torch_only.bc:train_bc",
         summary="behavioural cloning on the demonstrations (the paper)",
         settings=(("bc", BCSettings),),
