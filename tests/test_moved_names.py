@@ -30,3 +30,19 @@ def test_the_guides_old_import_lines_run_in_a_fresh_interpreter():
     assert out.returncode != 0 and "is now workloads.learners.shared.lifecycle" in out.stderr
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_the_compiled_loader_s_old_name_gives_the_one_in_its_backend_s_folder_with_a_deprecation_warning():
+    from workloads.learners.compiled import loading as compiled_loading
+    from workloads.learners.shared import loading
+
+    with pytest.warns(DeprecationWarning, match="is now workloads.learners.compiled.loading.load_compiled_agent"):
+        old = loading.load_compiled_agent
+    assert old is compiled_loading.load_compiled_agent
+
+
+def test_a_name_loading_never_had_is_still_an_attribute_error():
+    from workloads.learners.shared import loading
+
+    with pytest.raises(AttributeError, match="has no attribute 'load_nothing'"):
+        _ = loading.load_nothing

@@ -29,6 +29,7 @@ from workloads.run_layout import BC_POLICY_FILE, SB3_MODEL_FILE
 __all__ = [
     "ARTIFACT_FILES",
     "ARTIFACT_KINDS",
+    "ARTIFACT_LOADERS",
     "BC",
     "BUDGET_UNITS",
     "POLICY_STATE",
@@ -64,6 +65,12 @@ ARTIFACT_KINDS = (SB3_ZIP, POLICY_STATE)
 """The kinds of artifact a learner's run may save (`LearnerSpec.artifact`)."""
 ARTIFACT_FILES = {SB3_ZIP: SB3_MODEL_FILE, POLICY_STATE: BC_POLICY_FILE}
 """The file of each kind of artifact on the reference backend."""
+ARTIFACT_LOADERS = {
+    SB3_ZIP: "workloads.learners.sb3.loading:load_sb3_agent",
+    POLICY_STATE: "workloads.learners.torch_only.loading:load_policy_state_agent",
+}
+"""The loader of each kind of artifact on the reference backend ("module:function", as a
+backend's `loader`: load(run_dir, learner, meta) -> the agent), in the folder of its learners."""
 BUDGET_UNITS = ("env step", "plant step", "epoch")
 """What a learner's training budget counts (`LearnerSpec.budget_unit`)."""
 # Not a hyperparameter: which question a run answers (the published code's episode flags).

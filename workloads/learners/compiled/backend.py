@@ -3,7 +3,7 @@ compiled with JAX (PureJaxRL's pattern) with stable-baselines3 2.2's semantics.
 
 Its learners are the paper's reinforcement learners (dqn and dqnrb on `dqn`, ppo and ppobc
 on `ppo`, in this folder), trained as a run by `training`; a run's artifact is its kept parameters as
-named arrays (`JAX_PARAMS_FILE`), read back by `loading.load_compiled_agent`. A light module:
+named arrays (`JAX_PARAMS_FILE`), read back by `loading.load_compiled_agent` (in this folder). A light module:
 it imports neither JAX nor torch, and names its train functions and its loader by
 "module:function".
 """
@@ -17,7 +17,7 @@ COMPILED = registry.register_backend(
     registry.BackendSpec(
         name="jax",
         summary="the whole training loop compiled",
-        loader="workloads.learners.shared.loading:load_compiled_agent",
+        loader="workloads.learners.compiled.loading:load_compiled_agent",
         trains={
             "dqn": "workloads.learners.compiled.training:train_dqn",
             "dqnrb": "workloads.learners.compiled.training:train_dqnrb",

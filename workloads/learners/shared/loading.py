@@ -1,28 +1,22 @@
 """Loading a trained learner's run directory as an agent with `predict(obs, deterministic=True)`.
 
-The artifact's loader follows from the learner's registered artifact kind; agent.json is
-checked (`workloads.artifacts.read_metadata`) before anything is unpickled.
+agent.json is checked (`workloads.artifacts.read_metadata`) against the learner's and its
+backend's declarations before anything is read; the backend's loader then reads the artifact:
+each backend's loader lives in its folder (sb3/loading, torch_only/loading, compiled/loading),
+named by the registry ("module:function").
 """
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
-import io
-import json
-import os
 import pickle
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from envs import SortingPlantEnv
-from workloads.artifacts import AGENT_FILE, BC_POLICY_FILE, SB3_MODEL_FILE, AgentLoadError, read_metadata
+from workloads.artifacts import BC_POLICY_FILE, AgentLoadError, read_metadata
 from workloads.baselines import check_observations, near_ties
-from workloads.folder_files import read_plain
 from workloads.learners import registry
-from workloads.run_layout import CONFIG_FILE, JAX_PARAMS_FILE
 
 # What the deserialisers raise on a damaged or foreign file. The error is reported by its type
 # alone: their own messages can advise loading the file with fewer safety checks.
@@ -95,196 +89,13 @@ def load_bc_state(run_dir: Path, learner: str = registry.BC) -> dict:
         ) from None
 
 
-def _load_policy_state(run_dir: Path, learner: str, meta: dict):
-    from workloads.learners.torch_only.bc import bc_policy_for
-
-    policy = bc_policy_for(SortingPlantEnv(), seed=0)
-    state = load_bc_state(run_dir, learner)
-    try:
-        policy.load_state_dict(state)
-    except DAMAGED as error:
-        raise AgentLoadError(
-            f"{Path(run_dir) / BC_POLICY_FILE}: holds no state dict of this learner's network "
-            f"({type(error).__name__}); it is damaged or foreign, retrain it"
-        ) from None
-    policy.eval()
-    return policy
-
-
-def _load_sb3(run_dir: Path, learner: str, meta: dict):
-    import stable_baselines3
-
-    spec = registry.get(learner)
-    algorithm = meta.get("algorithm")
-    if algorithm != spec.sb3_algorithm:
-        raise AgentLoadError(f"{run_dir}: learner {learner!r} names no loadable algorithm ({algorithm!r})")
-    path = run_dir / SB3_MODEL_FILE
-    if not path.is_file():
-        raise AgentLoadError(f"{run_dir}: no {SB3_MODEL_FILE}; the run directory is incomplete, retrain it")
-    if not zipfile.is_zipfile(path):
-        raise AgentLoadError(f"{path}: damaged, or not a stable-baselines3 model archive; retrain it")
-    try:
-        supplied = _sb3_supplied(path, algorithm, run_dir)
-        with _weights_only():
-            return getattr(stable_baselines3, algorithm).load(path, device="cpu", custom_objects=supplied)
-    except AgentLoadError:
-        raise
-    except DAMAGED as error:
-        raise AgentLoadError(
-            f"{path}: damaged, or not a model written by evodemo ({type(error).__name__}); retrain it"
-        ) from None
-
-
-# What an evodemo model's archive holds serialised with cloudpickle (stable-baselines3 2.2's DQN
-# and PPO), and what this project gives in its place: nothing in a model.zip is unpickled.
-_SB3_UNUSED_FOR_PLAY = (
-    "_last_obs",
-    "_last_original_obs",
-    "_last_episode_starts",
-    "ep_info_buffer",
-    "ep_success_buffer",
-    # The demonstration settings of the DQN learners that keep their demonstrations (DemoDQN
-    # of workloads.learners.sb3.demo_dqn): how they learned, nothing their greedy play reads.
-    "demo_settings",
-)
-
-
-def _sb3_supplied(path: Path, algorithm: str, run_dir: Path) -> dict:
-    """custom_objects for stable-baselines3's load: every value the archive's `data` holds
-    serialised with cloudpickle, supplied by this project from the plant and the run's own
-    settings (its config.yaml), so that no value of the file is deserialised; AgentLoadError
-    for a serialised value evodemo never writes, and for weights that are not plain tensors."""
-    import stable_baselines3
-    import torch
-    from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
-    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
-    from stable_baselines3.common.utils import constant_fn, get_linear_fn
-
-    with zipfile.ZipFile(path) as archive:
-        data = json.loads(archive.read("data"))
-        for name in archive.namelist():
-            if name.endswith(".pth"):
-                torch.load(io.BytesIO(archive.read(name)), map_location="cpu", weights_only=True)
-    if not isinstance(data, dict):
-        raise TypeError("data is not a JSON object")
-    env, settings = SortingPlantEnv(), _sb3_settings(run_dir, algorithm)
-    own = {
-        "observation_space": env.observation_space,
-        "action_space": env.action_space,
-        "policy_class": getattr(stable_baselines3, algorithm).policy_aliases["MlpPolicy"],
-        "lr_schedule": constant_fn(float(settings.learning_rate)),
-        **dict.fromkeys(_SB3_UNUSED_FOR_PLAY),
-    }
-    if algorithm == "DQN":
-        own["replay_buffer_class"] = ReplayBuffer
-        own["train_freq"] = TrainFreq(int(settings.train_freq), TrainFrequencyUnit.STEP)
-        own["exploration_schedule"] = get_linear_fn(
-            settings.exploration_initial_eps, settings.exploration_final_eps, settings.exploration_fraction
-        )
-    else:
-        own["rollout_buffer_class"] = RolloutBuffer
-        own["clip_range"] = constant_fn(float(settings.clip_range))
-    serialised = sorted(k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v)
-    foreign = [name for name in serialised if name not in own]
-    if foreign:
-        raise AgentLoadError(
-            f"{path}: holds serialised values evodemo does not write ({', '.join(foreign)}); it is foreign, retrain it"
-        )
-    return {name: own[name] for name in serialised}
-
-
-def _sb3_settings(run_dir: Path, algorithm: str):
-    """The run's DQN or PPO settings from its config.yaml (what decided it), the defaults when
-    it holds none."""
-    import yaml
-
-    from workloads.learners.sb3.dqn_ppo_settings import DQNSettings, PPOSettings
-
-    kind = DQNSettings if algorithm == "DQN" else PPOSettings
-    section = next(name for name, cls in registry.settings_sections().items() if cls is kind)
-    path = Path(run_dir) / CONFIG_FILE
-    text = read_plain(path, Path(run_dir))
-    try:
-        plain = yaml.safe_load(text) if text else None
-    except yaml.YAMLError as error:
-        raise AgentLoadError(f"{path}: not a config evodemo writes ({type(error).__name__}); retrain the run") from None
-    found = ((plain or {}).get("train") or {}).get(section) if isinstance(plain, dict) else None
-    if not isinstance(found, dict):
-        return kind()
-    fields = {f.name for f in dataclasses.fields(kind)}
-    return kind(**{k: tuple(v) if isinstance(v, list) else v for k, v in found.items() if k in fields})
-
-
-@contextlib.contextmanager
-def _weights_only():
-    """torch.load within the block reads tensors and plain data only, whatever its caller
-    (stable-baselines3's load) asks for."""
-    before = os.environ.get(_FORCE_WEIGHTS_ONLY)
-    os.environ[_FORCE_WEIGHTS_ONLY] = "1"
-    try:
-        yield
-    finally:
-        if before is None:
-            os.environ.pop(_FORCE_WEIGHTS_ONLY, None)
-        else:
-            os.environ[_FORCE_WEIGHTS_ONLY] = before
-
-
-_FORCE_WEIGHTS_ONLY = "TORCH_FORCE_WEIGHTS_ONLY_LOAD"
-
-LOADERS = {registry.SB3_ZIP: _load_sb3, registry.POLICY_STATE: _load_policy_state}
-
-
-def _check_architecture(run_dir: Path, meta: dict) -> None:
-    """AgentLoadError naming agent.json when a network it describes is not a list of at most
-    MAX_LAYERS whole widths from 1 to MAX_LAYER_WIDTH (the limits of the settings that train one)."""
-    from workloads.learners.shared.train_settings import MAX_LAYER_WIDTH, MAX_LAYERS
-
-    for field in ("pi_arch", "vf_arch", "net_arch"):
-        if field not in meta:
-            continue
-        widths = meta[field]
-        plain = isinstance(widths, list) and 0 < len(widths) <= MAX_LAYERS
-        if not plain or not all(type(w) is int and 1 <= w <= MAX_LAYER_WIDTH for w in widths):
-            raise AgentLoadError(
-                f"{Path(run_dir) / AGENT_FILE}: {field} is {widths!r}, not a list of at most {MAX_LAYERS} layer widths "
-                f"from 1 to {MAX_LAYER_WIDTH}; it is damaged or foreign, retrain the run"
-            )
-
-
 def load_reference_agent(run_dir: Path, learner: str, meta: dict):
     """The agent of a run the reference backend trained: its learner's artifact kind decides
-    how it is read (a stable-baselines3 model.zip, or a torch policy state); AgentLoadError
-    when it is damaged or foreign."""
-    return LOADERS[registry.get(learner).artifact](run_dir, learner, meta)
-
-
-def load_compiled_agent(run_dir: Path, learner: str, meta: dict):
-    """The agent of a run the compiled backend trained (workloads.learners.compiled.backend): its
-    kept parameters, of the networks agent.json (`meta`) describes; AgentLoadError when they
-    are missing, damaged or of other networks."""
-    _check_architecture(run_dir, meta)
-    path = run_dir / JAX_PARAMS_FILE
-    if not path.is_file():
-        raise AgentLoadError(f"{run_dir}: no {JAX_PARAMS_FILE}; the run directory is incomplete, retrain it")
-    try:
-        return _jax_agent(path, meta)
-    except (OSError, *DAMAGED) as error:
-        raise AgentLoadError(
-            f"{path}: damaged, or not the parameters agent.json describes ({type(error).__name__}); retrain it"
-        ) from None
-
-
-def _jax_agent(path: Path, meta: dict):
-    """The agent of a compiled run's parameters at `path`, its networks as agent.json (`meta`)
-    says; ValueError when the file holds other networks."""
-    from workloads.learners.compiled import dqn as jax_dqn
-    from workloads.learners.compiled import ppo as jax_ppo
-
-    for agent_class in (jax_ppo.JaxPolicyAgent, jax_dqn.JaxQAgent):
-        if meta.get("network") == agent_class.network:
-            return agent_class.from_file(path, meta)
-    raise ValueError(f"unknown network {meta.get('network')!r}")
+    how it is read (`registry.ARTIFACT_LOADERS`: a stable-baselines3 model.zip in sb3/, a torch
+    policy state in torch_only/); AgentLoadError when it is damaged or foreign."""
+    kind = registry.get(learner).artifact
+    loader = registry.EntryPoint(registry.ARTIFACT_LOADERS[kind], learner, role="loader")
+    return loader(run_dir, learner, meta)
 
 
 def load_agent(run_dir, expected_learner: str | None = None) -> LoadedAgent:
@@ -313,3 +124,21 @@ def load_agent(run_dir, expected_learner: str | None = None) -> LoadedAgent:
 
 def _artifact_file(kind: str) -> str:
     return registry.ARTIFACT_FILES[kind]
+
+
+# Moved to their backends' folders (issue 41); the old names work for one release.
+_MOVED = {"load_compiled_agent": "workloads.learners.compiled.loading"}
+
+
+def __getattr__(name: str):
+    if name in _MOVED:
+        import importlib
+        import warnings
+
+        warnings.warn(
+            f"{__name__}.{name} is now {_MOVED[name]}.{name}; import that, the old name goes in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
