@@ -27,7 +27,7 @@ from workloads.learners.sb3.dqn_ppo import PPOSettings, copy_bc_into_ppo, preloa
 from workloads.learners.shared.loading import load_agent, load_bc_state
 from workloads.learners.shared.train_settings import NOT_DECIDING_A_RUN
 from workloads.learners.shared.training_job import MissingDemonstrationsError, TrainingJob
-from workloads.learners.torch_only.bc import BCSettings, bc_policy_for, train_bc
+from workloads.learners.torch_only.bc import BCSettings, bc_policy_for, demonstration_loader, train_bc
 from workloads.learners.torch_only.bcpi import BCPISettings
 from workloads.run_layout import run_path
 
@@ -63,6 +63,25 @@ def trained_bc(tmp_path_factory, demonstrations):
     root = tmp_path_factory.mktemp("bc")
     metrics = train_bc(job(root, "bc", demonstrations))
     return root / "bc", metrics
+
+
+def test_bc_reads_the_batches_imitations_loader_gives_with_the_same_draws_from_torch(demonstrations):
+    from imitation.algorithms.base import make_data_loader
+
+    def epochs(loader):
+        torch.manual_seed(7)
+        batches = [(np.asarray(b["obs"]), b["acts"]) for _ in range(3) for b in loader]
+        return batches, torch.get_rng_state()
+
+    (theirs, their_state), (ours, our_state) = (
+        epochs(make_data_loader(demonstrations.to_imitation(), 16)),
+        epochs(demonstration_loader(demonstrations, 16)),
+    )
+    assert len(ours) == len(theirs) == 3 * (len(demonstrations) // 16)
+    for (their_obs, their_acts), (our_obs, our_acts) in zip(theirs, ours, strict=True):
+        assert our_obs.dtype == their_obs.dtype and np.array_equal(our_obs, their_obs)
+        assert our_acts.dtype == their_acts.dtype and torch.equal(our_acts, their_acts)
+    assert torch.equal(our_state, their_state)
 
 
 @pytest.mark.slow

@@ -26,6 +26,41 @@ def bc_policy_for(env, seed: int):
     )
 
 
+class DemonstrationBatches(torch.utils.data.Dataset):
+    """The demonstrations as imitation's BC reads them (obs as numpy, acts as an int64 tensor),
+    gathered a batch at a time: torch's DataLoader hands `__getitems__` a batch's indices, where
+    imitation's own dataset is indexed and collated transition by transition (half of a BC
+    run's seconds on the paper's 24,000 transitions)."""
+
+    def __init__(self, demonstrations: Transitions) -> None:
+        self.obs = demonstrations.obs
+        self.acts = demonstrations.action.astype(np.int64)
+
+    def __len__(self) -> int:
+        return len(self.acts)
+
+    def __getitems__(self, indices: list[int]) -> dict:
+        return {"obs": self.obs[indices], "acts": torch.as_tensor(self.acts[indices])}
+
+
+def demonstration_loader(demonstrations: Transitions, batch_size: int) -> torch.utils.data.DataLoader:
+    """The DataLoader imitation's BC builds for its demonstrations (shuffled, the last partial
+    batch dropped, so the same draws from torch's generator and the same batches), over
+    `DemonstrationBatches`. ValueError, as imitation's, when there are fewer demonstration
+    transitions than a batch."""
+    if len(demonstrations) < batch_size:
+        raise ValueError(
+            f"Number of transitions in `demonstrations` {len(demonstrations)} is smaller than batch size {batch_size}."
+        )
+    return torch.utils.data.DataLoader(
+        DemonstrationBatches(demonstrations),
+        batch_size=batch_size,
+        shuffle=True,
+        drop_last=True,
+        collate_fn=lambda batch: batch,
+    )
+
+
 def training_accuracy(policy, demonstrations: Transitions) -> float:
     """Share of demonstration steps on which the policy's deterministic action is the demonstrated one."""
     actions, _ = policy.predict(demonstrations.obs, deterministic=True)
@@ -52,17 +87,21 @@ class BCAdapter(PolicyStateAdapter):
         from imitation.algorithms import bc
         from imitation.util import logger as imitation_logger
 
+        class BatchedBC(bc.BC):
+            def set_demonstrations(self, demonstrations: Transitions) -> None:
+                self._demo_data_loader = demonstration_loader(demonstrations, self.minibatch_size)
+
         job = run.job
         self.demonstrations = job.require_demonstrations("bc")
         self.settings = job.settings.bc
         self.env = make_training_env(job)
         self.policy = bc_policy_for(self.env, job.settings.seed)
-        self.trainer = bc.BC(
+        self.trainer = BatchedBC(
             observation_space=self.env.observation_space,
             action_space=self.env.action_space,
             rng=np.random.default_rng(job.settings.seed),
             policy=self.policy,
-            demonstrations=self.demonstrations.to_imitation(),
+            demonstrations=self.demonstrations,
             batch_size=self.settings.batch_size,
             optimizer_kwargs={"lr": self.settings.learning_rate},
             ent_weight=self.settings.ent_weight,
