@@ -20,6 +20,7 @@ import argparse
 import hashlib
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -51,6 +52,18 @@ def values_digest(path: Path) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:20]
 
 
+def _tree_commit() -> str:
+    """The commit of the tree on PYTHONPATH (its path if it is no git checkout, e.g. a `git archive`)."""
+    tree = os.environ.get("PYTHONPATH", "")
+    found = subprocess.run(["git", "-C", tree or ".", "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return found.stdout.strip() if found.returncode == 0 else tree
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def train_and_fingerprint(out: Path, store: Path, epochs: int | None) -> dict:
     """Train BC run 0 into OUT with the tree on PYTHONPATH; its seconds and fingerprints."""
     command = [sys.executable, "-m", "orchestrator.cli", "train", "--algo", "bc", "--runs", "1", "--no-ray"]
@@ -61,16 +74,17 @@ def train_and_fingerprint(out: Path, store: Path, epochs: int | None) -> dict:
         extra.write_text(f"train:\n  bc:\n    epochs: {epochs}\n")
         command += ["--config", str(extra)]
     command += ["--store", str(store), "--out", str(out / "models")]
-    started = time.perf_counter()
+    started, cpu_before = time.perf_counter(), _children_cpu_s()
     subprocess.run(command, check=True, env=os.environ.copy())
-    process_s = time.perf_counter() - started
+    process_s, process_cpu_s = time.perf_counter() - started, _children_cpu_s() - cpu_before
     run = out / "models" / "bc" / "run-0"
     metrics = json.loads((run / "metrics.json").read_text())
     return {
-        "tree": os.environ.get("PYTHONPATH", ""),
+        "tree": _tree_commit(),
         "epochs": metrics["epochs"],
         "run_wall_s": round(metrics["wall_s"], 2),
         "process_s": round(process_s, 2),
+        "process_cpu_s": round(process_cpu_s, 2),
         "load_1min": round(os.getloadavg()[0], 2),
         "bc_policy_tensors": tensor_digest(run / "bc_policy.pt"),
         "learning_curve": values_digest(run / "learning_curve.csv"),
@@ -91,6 +105,8 @@ def compare(first: Path, second: Path) -> bool:
         "differing": differing,
         "run_wall_s": [a["run_wall_s"], b["run_wall_s"]],
         "process_s": [a["process_s"], b["process_s"]],
+        "process_cpu_s": [a.get("process_cpu_s"), b.get("process_cpu_s")],
+        "load_1min": [a["load_1min"], b["load_1min"]],
         "saved_per_run_s": round(a["run_wall_s"] - b["run_wall_s"], 2),
         "ratio": round(a["run_wall_s"] / b["run_wall_s"], 2),
         "first": a,

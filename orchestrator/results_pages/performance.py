@@ -294,6 +294,21 @@ MEASURES = (
         "bench_runs.py",
     ),
     Measure(
+        "bc_run",
+        lambda d: (
+            f"one BC run of question 1 (paper settings, {d['first']['epochs']} epochs, one thread): imitation's "
+            "per-transition batches (until 25 December) / one numpy index a batch"
+        ),
+        lambda d: (
+            f"{d['run_wall_s'][0]:.1f} / {d['run_wall_s'][1]:.1f} s ({d['ratio']:g}x; the process's CPU "
+            f"{d['process_cpu_s'][0]:.1f} / {d['process_cpu_s'][1]:.1f} s); "
+            + ("the same weights, learning curve and metrics" if d["identical"] else f"differ: {d['differing']}")
+            + f"; machine load {d['load_1min'][0]:.0f} / {d['load_1min'][1]:.0f}"
+        ),
+        "",
+        "bench_bc_run.py --compare A B",
+    ),
+    Measure(
         "bench_backends",
         lambda d: (
             f"PPO at the paper's settings, {d['timesteps'] // 1000}k env steps, one core each, "
