@@ -27,7 +27,7 @@ from workloads.learners.sb3.dqn_ppo import PPOSettings, copy_bc_into_ppo, preloa
 from workloads.learners.shared.loading import load_agent, load_bc_state
 from workloads.learners.shared.train_settings import NOT_DECIDING_A_RUN
 from workloads.learners.shared.training_job import MissingDemonstrationsError, TrainingJob
-from workloads.learners.torch_only.bc import BCSettings, bc_policy_for, demonstration_loader, train_bc
+from workloads.learners.torch_only.bc import ActorLoss, BCSettings, bc_policy_for, demonstration_loader, train_bc
 from workloads.learners.torch_only.bcpi import BCPISettings
 from workloads.run_layout import run_path
 
@@ -82,6 +82,26 @@ def test_bc_reads_the_batches_imitations_loader_gives_with_the_same_draws_from_t
         assert our_obs.dtype == their_obs.dtype and np.array_equal(our_obs, their_obs)
         assert our_acts.dtype == their_acts.dtype and torch.equal(our_acts, their_acts)
     assert torch.equal(our_state, their_state)
+
+
+@pytest.mark.parametrize("l2_weight", [0.0, 0.01])
+def test_bc_loss_without_the_value_network_gives_imitations_loss_and_gradients(demonstrations, l2_weight):
+    from imitation.algorithms.bc import BehaviorCloningLossCalculator
+
+    obs, acts = torch.as_tensor(demonstrations.obs[:64]), torch.as_tensor(demonstrations.action[:64].astype(np.int64))
+
+    def loss_and_gradients(calculator):
+        policy = bc_policy_for(envs.SortingPlantEnv(), seed=3)
+        metrics = calculator(policy, obs, acts)
+        metrics.loss.backward()
+        grads = [torch.zeros_like(p) if p.grad is None else p.grad for p in policy.parameters()]
+        return metrics, grads
+
+    theirs, their_grads = loss_and_gradients(BehaviorCloningLossCalculator(1e-3, l2_weight))
+    ours, our_grads = loss_and_gradients(ActorLoss(1e-3, l2_weight))
+    for field in ("neglogp", "entropy", "ent_loss", "prob_true_act", "l2_norm", "l2_loss", "loss"):
+        assert torch.equal(getattr(ours, field), getattr(theirs, field)), field
+    assert all(torch.equal(a, b) for a, b in zip(our_grads, their_grads, strict=True))
 
 
 @pytest.mark.slow
