@@ -7,8 +7,8 @@ for bit (same weights, same curve) and what it saved a run.
 Run from a tree's root with that tree on PYTHONPATH (the run is `evodemo train ... --no-ray`
 in a new process, so one copy of this script times any commit's BC):
 
-    PYTHONPATH=$PWD python benchmarks/bench_bc_run.py OUT --store DEMOS [--epochs N]
-    python benchmarks/bench_bc_run.py --compare OUT_A/bc_run.json OUT_B/bc_run.json   # writes the JSON
+    PYTHONPATH=$PWD python benchmarks/bench_bc_run.py OUT --store DEMOS [--epochs N] [--name COMMIT]
+    python benchmarks/bench_bc_run.py --compare A1/bc_run.json B1/bc_run.json [A2/... B2/...]   # the JSON
 
 DEMOS is a demonstration store of configs/paper.yaml (`evodemo demos generate --config
 configs/paper.yaml`); both trees must read the same one.
@@ -64,7 +64,7 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def train_and_fingerprint(out: Path, store: Path, epochs: int | None) -> dict:
+def train_and_fingerprint(out: Path, store: Path, epochs: int | None, name: str | None = None) -> dict:
     """Train BC run 0 into OUT with the tree on PYTHONPATH; its seconds and fingerprints."""
     command = [sys.executable, "-m", "orchestrator.cli", "train", "--algo", "bc", "--runs", "1", "--no-ray"]
     command += [arg for config in CONFIGS for arg in ("--config", config)]
@@ -80,7 +80,7 @@ def train_and_fingerprint(out: Path, store: Path, epochs: int | None) -> dict:
     run = out / "models" / "bc" / "run-0"
     metrics = json.loads((run / "metrics.json").read_text())
     return {
-        "tree": _tree_commit(),
+        "tree": name or _tree_commit(),
         "epochs": metrics["epochs"],
         "run_wall_s": round(metrics["wall_s"], 2),
         "process_s": round(process_s, 2),
@@ -92,25 +92,31 @@ def train_and_fingerprint(out: Path, store: Path, epochs: int | None) -> dict:
     }
 
 
-def compare(first: Path, second: Path) -> bool:
-    """Print whether two runs' fingerprints agree and the seconds saved, and write both to
-    benchmarks/results/bc_run.json."""
+def compare(paths: list[Path]) -> bool:
+    """Print whether runs' fingerprints agree and the seconds saved, over pairs (before, after)
+    timed one after the other, and write them to benchmarks/results/bc_run.json."""
     from _common import write_results
 
-    a, b = json.loads(first.read_text()), json.loads(second.read_text())
+    runs = [json.loads(path.read_text()) for path in paths]
+    before, after = runs[0::2], runs[1::2]
     keys = ("epochs", "bc_policy_tensors", "learning_curve", "metrics")
-    differing = [k for k in keys if a[k] != b[k]]
+    differing = sorted({k for run in runs for k in keys if run[k] != runs[0][k]})
+
+    def mean(side: list[dict], key: str) -> float:
+        return round(sum(run[key] for run in side) / len(side), 2)
+
     figures = {
         "identical": not differing,
         "differing": differing,
-        "run_wall_s": [a["run_wall_s"], b["run_wall_s"]],
-        "process_s": [a["process_s"], b["process_s"]],
-        "process_cpu_s": [a.get("process_cpu_s"), b.get("process_cpu_s")],
-        "load_1min": [a["load_1min"], b["load_1min"]],
-        "saved_per_run_s": round(a["run_wall_s"] - b["run_wall_s"], 2),
-        "ratio": round(a["run_wall_s"] / b["run_wall_s"], 2),
-        "first": a,
-        "second": b,
+        "pairs": len(after),
+        "trees": [before[0]["tree"], after[0]["tree"]],
+        "run_wall_s": [mean(before, "run_wall_s"), mean(after, "run_wall_s")],
+        "process_cpu_s": [mean(before, "process_cpu_s"), mean(after, "process_cpu_s")],
+        "load_1min": [mean(before, "load_1min"), mean(after, "load_1min")],
+        "saved_per_run_s": round(mean(before, "run_wall_s") - mean(after, "run_wall_s"), 2),
+        "ratio": round(mean(before, "run_wall_s") / mean(after, "run_wall_s"), 2),
+        "cpu_ratio": round(mean(before, "process_cpu_s") / mean(after, "process_cpu_s"), 2),
+        "runs": runs,
     }
     write_results("bc_run", figures)
     return not differing
@@ -121,13 +127,16 @@ def main() -> None:
     parser.add_argument("out", nargs="?", type=Path)
     parser.add_argument("--store", type=Path, help="demonstration store of configs/paper.yaml")
     parser.add_argument("--epochs", type=int, help="fewer epochs than the paper's 100 (a shorter check)")
-    parser.add_argument("--compare", nargs=2, type=Path, metavar=("FIRST", "SECOND"))
+    parser.add_argument("--name", help="what the tree is (default: its commit), e.g. for a `git archive` of one")
+    parser.add_argument("--compare", nargs="+", type=Path, metavar="RUN_JSON", help="before, after[, before, after...]")
     args = parser.parse_args()
     if args.compare:
-        sys.exit(0 if compare(*args.compare) else 1)
+        if len(args.compare) % 2:
+            parser.error("--compare takes pairs: BEFORE AFTER [BEFORE AFTER ...]")
+        sys.exit(0 if compare(args.compare) else 1)
     if args.out is None or args.store is None:
-        parser.error("give OUT and --store, or --compare FIRST SECOND")
-    figures = train_and_fingerprint(args.out, args.store, args.epochs)
+        parser.error("give OUT and --store, or --compare BEFORE AFTER [BEFORE AFTER ...]")
+    figures = train_and_fingerprint(args.out, args.store, args.epochs, args.name)
     (args.out / "bc_run.json").write_text(json.dumps(figures, indent=2) + "\n")
     for key, value in figures.items():
         print(f"{key}: {value}")

@@ -296,14 +296,16 @@ MEASURES = (
     Measure(
         "bc_run",
         lambda d: (
-            f"one BC run of question 1 (paper settings, {d['first']['epochs']} epochs, one thread): imitation's "
-            "per-transition batches (until 25 December) / one numpy index a batch"
+            f"one BC run of question 1 (paper settings, {d['runs'][0]['epochs']} epochs, one thread), "
+            f"{d['trees'][0]} / {d['trees'][1]}: imitation's per-transition batches and loss (until 25 December) / "
+            "a batch by one numpy index, the loss without the unused value network"
         ),
         lambda d: (
             f"{d['run_wall_s'][0]:.1f} / {d['run_wall_s'][1]:.1f} s ({d['ratio']:g}x; the process's CPU "
-            f"{d['process_cpu_s'][0]:.1f} / {d['process_cpu_s'][1]:.1f} s); "
+            f"{d['process_cpu_s'][0]:.1f} / {d['process_cpu_s'][1]:.1f} s, {d['cpu_ratio']:g}x), mean of "
+            f"{d['pairs']} pairs; "
             + ("the same weights, learning curve and metrics" if d["identical"] else f"differ: {d['differing']}")
-            + f"; machine load {d['load_1min'][0]:.0f} / {d['load_1min'][1]:.0f}"
+            + f"; machine load about {sum(d['load_1min']) / 2:.0f}"
         ),
         "",
         "bench_bc_run.py --compare A B",
