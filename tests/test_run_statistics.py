@@ -441,7 +441,8 @@ def test_probability_of_improvement_figure_shows_one_interval_per_pair(tmp_path)
     assert [t.get_text() for t in ax.get_yticklabels()] == ["ppobc > ppo", "ppo > rule_based"]
     (bars,) = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
     np.testing.assert_array_equal(bars.lines[0].get_xdata(), [0.7, 0.4])
-    assert "P(a > b)" in ax.get_xlabel() and ax.get_xlim() == (0, 1)
+    # the label reads with the rows, whatever a and b mean to the caller (compare calls its runs a and b)
+    assert "the left agent scores above the right one" in ax.get_xlabel() and ax.get_xlim() == (0, 1)
     figure.savefig(tmp_path / "improvement.png")
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from orchestrator.results_pages.cells import (
     compare_cells,
+    compare_figure,
     confidence,
     findings,
     headline,
@@ -18,6 +19,7 @@ from orchestrator.results_pages.cells import (
     p_value,
     run_metrics,
     signed,
+    training_times,
 )
 from orchestrator.results_pages.engine import PageFigure, PageTable, Rows, Studies
 from orchestrator.tuning_record import TuningRecord
@@ -216,14 +218,34 @@ TABLES = (
         _findings,
     ),
     PageTable("question-7-gap", (TUNED,), f"the student section of `evodemo report results/{TUNED}`", _gap),
+    PageTable(
+        "question-7-training-times",
+        (TUNED,),
+        f"wall_s of each run's metrics.json in results/{TUNED}",
+        training_times(TUNED, LEARNERS),
+    ),
 )
 
-FIGURES = tuple(
-    PageFigure(
-        f"question_7_trials_{learner}.png",
-        (study_folder(learner), PAPER_SETTINGS),
-        f"results/{study_folder(learner)}/trials.parquet and the runs of results/{PAPER_SETTINGS}",
-        _trials_figure(learner),
-    )
-    for learner in LEARNERS
+FIGURES = (
+    *(
+        PageFigure(
+            f"question_7_trials_{learner}.png",
+            (study_folder(learner), PAPER_SETTINGS),
+            f"results/{study_folder(learner)}/trials.parquet and the runs of results/{PAPER_SETTINGS}",
+            _trials_figure(learner),
+        )
+        for learner in LEARNERS
+    ),
+    *(
+        PageFigure(
+            f"question_7_gain{suffix}.png",
+            (PAPER_SETTINGS, TUNED),
+            f"{option} of `evodemo compare results/{PAPER_SETTINGS} results/{TUNED} --final`",
+            compare_figure(PAPER_SETTINGS, TUNED, list(LEARNERS), kind, final=True),
+        )
+        for suffix, kind, option in (
+            ("", "conditions", "--figure"),
+            ("_improvement", "improvement", "--improvement-figure"),
+        )
+    ),
 )

@@ -61,7 +61,7 @@ def probability_of_improvement_figure(rows: Sequence[Mapping], title: str = "") 
         color="tab:blue",
     )
     ax.set_xlim(0, 1)
-    ax.set_xlabel("probability of improvement P(a > b)")
+    ax.set_xlabel("probability of improvement: P(the left agent scores above the right one on a seed)")
     ax.set_title(title)
     return figure
 
