@@ -11,7 +11,7 @@ from pathlib import Path
 
 from orchestrator.comparison import comparison_figure, curves_figure, improvement_figure
 from orchestrator.report import PAPER_FINDINGS
-from orchestrator.results_pages.engine import Rows, Studies
+from orchestrator.results_pages.engine import PageFigure, Rows, Studies
 from workloads.evaluation.figures import save_figure_as
 from workloads.learners import registry
 from workloads.run_layout import FIGURES_DIR, METRICS_FILE, MODELS_DIR, RunFolder, run_folders
@@ -198,3 +198,22 @@ def compare_figure(
         save_figure_as(drawn, path)
 
     return draw
+
+
+COMPARE_FIGURES = (("", "conditions", "--figure"), ("_improvement", "improvement", "--improvement-figure"))
+"""(file suffix, kind, the compare option that draws it) of the two figures a compare gives."""
+
+
+def compare_figures(stem: str, a: str, b: str, agents, source: str, partial: bool = False, **options) -> tuple:
+    """A compare's conditions figure (`<stem>.png`) and its probability-of-improvement figure
+    (`<stem>_improvement.png`); `source` is formatted with the compare option that draws each."""
+    return tuple(
+        PageFigure(
+            f"{stem}{suffix}.png",
+            (a, b),
+            source.format(option=option),
+            compare_figure(a, b, agents, kind, **options),
+            partial=partial,
+        )
+        for suffix, kind, option in COMPARE_FIGURES
+    )

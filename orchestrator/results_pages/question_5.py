@@ -9,7 +9,7 @@ import json
 from orchestrator.results_pages.cells import (
     RUN_0,
     compare_cells,
-    compare_figure,
+    compare_figures,
     confidence,
     finished_runs,
     headline,
@@ -19,7 +19,7 @@ from orchestrator.results_pages.cells import (
     runs_text,
     training_times,
 )
-from orchestrator.results_pages.engine import PageFigure, PageTable, Rows, Studies
+from orchestrator.results_pages.engine import PageTable, Rows, Studies
 from workloads.learners import registry
 from workloads.run_layout import DEMO_SUMMARY_FILE
 
@@ -104,16 +104,11 @@ TABLES = (
     ),
 )
 
-FIGURES = tuple(
-    PageFigure(
-        f"runs_tuned_teacher{suffix}.png",
-        QUESTION_5_STUDIES,
-        f"{option} of question 5's compare",
-        compare_figure(*QUESTION_5_STUDIES, _question_5_students, kind, **COMPARE),
-        partial=True,
-    )
-    for suffix, kind, option in (
-        ("", "conditions", "--figure"),
-        ("_improvement", "improvement", "--improvement-figure"),
-    )
+FIGURES = compare_figures(
+    "runs_tuned_teacher",
+    *QUESTION_5_STUDIES,
+    _question_5_students,
+    "{option} of question 5's compare",
+    partial=True,
+    **COMPARE,
 )

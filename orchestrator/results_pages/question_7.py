@@ -11,7 +11,7 @@ import numpy as np
 
 from orchestrator.results_pages.cells import (
     compare_cells,
-    compare_figure,
+    compare_figures,
     confidence,
     findings,
     headline,
@@ -236,16 +236,12 @@ FIGURES = (
         )
         for learner in LEARNERS
     ),
-    *(
-        PageFigure(
-            f"question_7_gain{suffix}.png",
-            (PAPER_SETTINGS, TUNED),
-            f"{option} of `evodemo compare results/{PAPER_SETTINGS} results/{TUNED} --final`",
-            compare_figure(PAPER_SETTINGS, TUNED, list(LEARNERS), kind, final=True),
-        )
-        for suffix, kind, option in (
-            ("", "conditions", "--figure"),
-            ("_improvement", "improvement", "--improvement-figure"),
-        )
+    *compare_figures(
+        "question_7_gain",
+        PAPER_SETTINGS,
+        TUNED,
+        list(LEARNERS),
+        f"{{option}} of `evodemo compare results/{PAPER_SETTINGS} results/{TUNED} --final`",
+        final=True,
     ),
 )
