@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +20,14 @@ from orchestrator.cli import main
 from orchestrator.errors import UserError
 from orchestrator.results_export import machine_roots, publishable_bytes
 from orchestrator.results_pages import (
+    PARTS,
     ROOT,
     TABLES,
     PagesOutcome,
+    PageText,
     Studies,
     build_tables,
+    engine,
     missing,
     page_markers,
     pages,
@@ -319,26 +323,92 @@ def test_compare_refuses_other_demonstrations_unless_they_are_what_it_compares(s
     assert "--differ-in: teacher is none of plant, seeds, demonstrations" in capsys.readouterr().err
 
 
-def test_every_table_marker_on_the_pages_has_a_generator():
+def test_every_marker_on_the_pages_has_a_generator_of_its_kind():
     markers = page_markers()
-    assert {"quick-findings", "quick-agents", "question-1"} <= {name for _, name in markers}
-    assert [f"{page}: {name}" for page, name in markers if name not in TABLES] == []
+    assert {"quick-findings", "quick-agents", "question-1"} <= {name for _, kind, name in markers if kind == "table"}
+    assert [f"{page}: {name}" for page, kind, name in markers if name not in PARTS or PARTS[name].kind != kind] == []
 
 
-def test_a_page_is_found_by_its_table_markers_anywhere_in_docs(tmp_path):
+def test_a_page_is_found_by_its_table_or_text_markers_anywhere_in_docs(tmp_path):
     (tmp_path / "docs" / "deep" / "er").mkdir(parents=True)
     (tmp_path / "docs" / "deep" / "er" / "question-7.md").write_text("# Q7\n\n<!-- table: q7 -->\n<!-- /table -->\n")
     (tmp_path / "docs" / "prose.md").write_text("a page that names `<!-- table: NAME -->` in passing\n")
+    (tmp_path / "docs" / "said.md").write_text("Tuning gained <!-- text: q7-gain -->+10.32<!-- /text --> points.\n")
     (tmp_path / "README.md").write_text("<!-- table: quick-agents -->\n<!-- /table -->\n")
-    assert pages(tmp_path) == ["README.md", "docs/deep/er/question-7.md"]
-    assert page_markers(tmp_path) == [("README.md", "quick-agents"), ("docs/deep/er/question-7.md", "q7")]
+    assert pages(tmp_path) == ["README.md", "docs/deep/er/question-7.md", "docs/said.md"]
+    assert page_markers(tmp_path) == [
+        ("README.md", "table", "quick-agents"),
+        ("docs/deep/er/question-7.md", "table", "q7"),
+        ("docs/said.md", "text", "q7-gain"),
+    ]
 
 
 def test_a_marker_no_module_declares_is_refused_naming_its_page(tmp_path):
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "question-7.md").write_text("<!-- table: question-7 -->\n<!-- /table -->\n")
-    with pytest.raises(UserError, match="docs/question-7.md: question-7; declare them in a module of"):
+    with pytest.raises(UserError, match="docs/question-7.md: <!-- table: question-7 -->; declare them in a module of"):
         refresh_pages({}, PagesOutcome(), write=False, root=tmp_path)
+
+
+def _said(words: str, needs: tuple[str, ...] = ()) -> PageText:
+    return PageText("said", needs, "a test", lambda studies: words)
+
+
+def _page_with_texts(root: Path) -> Path:
+    """A page with the text `said` twice: on lines of its own, and inside a line."""
+    page = root / "docs" / "said.md"
+    page.parent.mkdir(parents=True, exist_ok=True)
+    page.write_text(
+        "**Said.**\n<!-- text: said -->\nIt gained 8.\n<!-- /text -->\n\n"
+        "Inline, <!-- text: said -->It gained 8.<!-- /text --> Then typed prose.\n"
+    )
+    return page
+
+
+def _built(root: Path, parts: dict, outcome: PagesOutcome) -> dict[str, str]:
+    studies = Studies(root / "results", figures=False)
+    try:
+        return engine.build_tables(studies, outcome, parts)
+    finally:
+        studies.close()
+
+
+def test_a_text_marker_no_module_declares_is_refused_and_so_is_one_that_names_a_table(tmp_path):
+    _page_with_texts(tmp_path)
+    both = "docs/said.md: <!-- text: said -->, docs/said.md: <!-- text: said -->; declare them"
+    with pytest.raises(UserError, match=both):
+        engine.refresh_pages({}, PagesOutcome(), {}, write=False, root=tmp_path)
+    with pytest.raises(UserError, match="docs/said.md: <!-- text: said -->"):
+        engine.refresh_pages({}, PagesOutcome(), {"said": TABLES["results-folders"]}, write=False, root=tmp_path)
+
+
+def test_a_text_that_differs_is_reported_and_rewritten_on_its_own_lines_or_inside_a_line(tmp_path):
+    page = _page_with_texts(tmp_path)
+    parts = {"said": _said("It gained 9.\n")}
+    built = _built(tmp_path, parts, PagesOutcome())
+    assert built == {"said": "It gained 9.\n"}
+    checked = PagesOutcome()
+    engine.refresh_pages(built, checked, parts, write=False, root=tmp_path)
+    assert checked.differing == ["docs/said.md: said", "docs/said.md: said"] and "gained 8" in page.read_text()
+    engine.refresh_pages(built, PagesOutcome(), parts, write=True, root=tmp_path)
+    assert page.read_text() == (
+        "**Said.**\n<!-- text: said -->\nIt gained 9.\n<!-- /text -->\n\n"
+        "Inline, <!-- text: said -->It gained 9.<!-- /text --> Then typed prose.\n"
+    )
+    again = PagesOutcome()
+    engine.refresh_pages(built, again, parts, write=False, root=tmp_path)
+    assert again.differing == []
+
+
+def test_a_text_whose_results_folders_are_missing_is_skipped_and_its_page_kept(tmp_path):
+    page = _page_with_texts(tmp_path)
+    before = page.read_text()
+    parts = {"said": _said("It gained 9.", needs=("paper-runs-tuned",))}
+    outcome = PagesOutcome()
+    built = _built(tmp_path, parts, outcome)
+    assert built == {} and outcome.skipped == [("text said", "results/paper-runs-tuned/")]
+    engine.refresh_pages(built, outcome, parts, write=True, root=tmp_path)
+    assert outcome.differing == [] and page.read_text() == before
 
 
 def test_every_declaration_module_is_collected_and_a_name_declared_twice_is_refused():
@@ -353,6 +423,10 @@ def test_every_declaration_module_is_collected_and_a_name_declared_twice_is_refu
     twice = SimpleNamespace(__file__="question_7.py", TABLES=(TABLES["question-6"],), FIGURES=())
     with pytest.raises(EvodemoError, match="question_7.py: question-6 is declared twice"):
         catalogue._collect([*catalogue.declaration_modules(), twice])
+    a_text_named_as_a_table = SimpleNamespace(__file__="q.py", TABLES=(), TEXTS=(_said("x"),), FIGURES=())
+    a_table = SimpleNamespace(__file__="p.py", TABLES=(replace(TABLES["question-6"], name="said"),), FIGURES=())
+    with pytest.raises(EvodemoError, match="q.py: said is declared twice"):
+        catalogue._collect([a_table, a_text_named_as_a_table])
     with pytest.raises(EvodemoError, match="question_7.py: a declaration module needs TABLES and FIGURES"):
         catalogue._collect([SimpleNamespace(__file__="question_7.py", TABLES=())])
 
@@ -412,7 +486,7 @@ def test_the_page_tables_are_what_results_gives_now(generated_tables):
     refresh_pages(built, outcome, write=False)
     assert outcome.differing == [], f"regenerate them with `evodemo results tables`: {outcome.differing}"
     assert {"quick-findings", "quick-agents"} <= set(built)
-    assert {name.removeprefix("table ") for name, _ in skipped}.isdisjoint(built)
+    assert {name.partition(" ")[2] for name, _ in skipped}.isdisjoint(built)
 
 
 def test_a_changed_number_in_a_page_table_is_found(tmp_path):

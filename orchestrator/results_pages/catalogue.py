@@ -1,11 +1,12 @@
-"""Every table and figure of the pages, collected from the declaration modules of this
+"""Every table, text and figure of the pages, collected from the declaration modules of this
 package, and the commands over them: `evodemo results tables [--check]`, or `python -m
 orchestrator.results_pages [--check]`.
 
 A declaration module is any module of this package but the engine, the shared cells and this
 catalogue: it holds one question's or page's tables and figures as `TABLES` and `FIGURES`
-(tuples of PageTable and PageFigure), and is found here by being there, so adding a question
-is a new module and a new page with its markers.
+(tuples of PageTable and PageFigure, maybe empty) and, when its page's prose quotes results,
+its texts as `TEXTS` (a tuple of PageText). It is found here by being there, so adding a
+question is a new module and a new page with its markers.
 """
 
 from __future__ import annotations
@@ -19,7 +20,16 @@ from types import ModuleType
 
 from orchestrator.errors import EvodemoError
 from orchestrator.results_pages import engine
-from orchestrator.results_pages.engine import ROOT, PageFigure, PagesOutcome, PageTable, Rows, Studies
+from orchestrator.results_pages.engine import (
+    ROOT,
+    PageFigure,
+    PagePart,
+    PagesOutcome,
+    PageTable,
+    PageText,
+    Rows,
+    Studies,
+)
 from workloads.run_layout import CONFIG_FILE, EXPORT_FILE, SUMMARY_FILE
 
 NOT_DECLARATIONS = frozenset({"engine", "cells", "catalogue", "__main__"})
@@ -36,23 +46,27 @@ def declaration_modules() -> list[ModuleType]:
 
 def _collect(
     modules: list[ModuleType], own: tuple[PageTable, ...] = ()
-) -> tuple[dict[str, PageTable], dict[str, PageFigure]]:
-    """{name: table} (`own` first), {file: figure} of `modules`; EvodemoError for a module
-    without TABLES or FIGURES, or a name declared twice."""
-    tables: dict[str, PageTable] = {table.name: table for table in own}
+) -> tuple[dict[str, PageTable], dict[str, PageText], dict[str, PageFigure]]:
+    """{name: table} (`own` first), {name: text}, {file: figure} of `modules`; EvodemoError for
+    a module without TABLES or FIGURES, or a name declared twice (a table and a text share one
+    set of names, so that a marker's name says what it holds)."""
+    parts: dict[str, PagePart] = {table.name: table for table in own}
     figures: dict[str, PageFigure] = {}
     for module in modules:
         if not hasattr(module, "TABLES") or not hasattr(module, "FIGURES"):
             raise EvodemoError(
                 f"{module.__file__}: a declaration module needs TABLES and FIGURES (tuples, maybe empty)"
             )
-        for found, declared, key in ((tables, module.TABLES, "name"), (figures, module.FIGURES, "file")):
-            for item in declared:
+        declared = ((parts, (*module.TABLES, *getattr(module, "TEXTS", ())), "name"), (figures, module.FIGURES, "file"))
+        for found, items, key in declared:
+            for item in items:
                 name = getattr(item, key)
                 if name in found:
                     raise EvodemoError(f"{module.__file__}: {name} is declared twice")
                 found[name] = item
-    return tables, figures
+    tables = {name: part for name, part in parts.items() if isinstance(part, PageTable)}
+    texts = {name: part for name, part in parts.items() if isinstance(part, PageText)}
+    return tables, texts, figures
 
 
 def _results_folders(studies: Studies) -> Rows:
@@ -75,7 +89,7 @@ def _results_folders(studies: Studies) -> Rows:
             planned = sum(studies.config(name).run_plan().values())
             finished = planned - len(studies.unfinished(name))
             rows.append([f"`{name}`", "a study", f"{finished} of {planned} runs", exported_on])
-    needed = sorted({need for table in TABLES.values() for need in table.needs} - present)
+    needed = sorted({need for part in PARTS.values() for need in part.needs} - present)
     rows += [[f"`{name}`", "not exported yet", "—", "—"] for name in needed]
     return ["results folder", "what", "finished", "exported"], rows
 
@@ -83,33 +97,36 @@ def _results_folders(studies: Studies) -> Rows:
 RESULTS_FOLDERS = PageTable(
     "results-folders",
     (),
-    "the folders of results/ and their configs, and the folders the other tables need",
+    "the folders of results/ and their configs, and the folders the other tables and texts need",
     _results_folders,
 )
 """The table of what results/ holds: the catalogue's own, since it reads every other table's needs."""
 
-TABLES, FIGURES = _collect(declaration_modules(), own=(RESULTS_FOLDERS,))
-"""Every table a page may hold, by the NAME of its markers; every figure of docs/figures/ that
-results folders rebuild, by file name."""
+TABLES, TEXTS, FIGURES = _collect(declaration_modules(), own=(RESULTS_FOLDERS,))
+"""Every table and every text a page may hold, by the NAME of its markers; every figure of
+docs/figures/ that results folders rebuild, by file name."""
+PARTS: dict[str, PagePart] = {**TABLES, **TEXTS}
+"""Every table and text, by name: what the pages' markers name."""
 
 
 def build_tables(studies: Studies, outcome: PagesOutcome) -> dict[str, str]:
-    """{table name: its Markdown} of every table whose results folders are there; the others
+    """{name: its Markdown} of every table and text whose results folders are there; the others
     noted as skipped in `outcome`."""
-    return engine.build_tables(studies, outcome, TABLES)
+    return engine.build_tables(studies, outcome, PARTS)
 
 
 def refresh_pages(built: dict[str, str], outcome: PagesOutcome, *, write: bool, root: Path = ROOT) -> None:
-    """Note in `outcome` each page table that differs from `built` (and, with `write`, replace it)."""
-    engine.refresh_pages(built, outcome, TABLES, write=write, root=root)
+    """Note in `outcome` each page table or text that differs from `built` (and, with `write`,
+    replace it)."""
+    engine.refresh_pages(built, outcome, PARTS, write=write, root=root)
 
 
 def regenerate(
     results: str | Path = "results", *, write: bool = True, figures: bool = True, root: Path = ROOT
 ) -> PagesOutcome:
-    """Rebuild every page table (and, with `figures`, every figure) whose results folders are in
-    `results`; with `write`, into the pages and docs/figures/, else only note the tables that
-    differ. UserError for a marker no table of TABLES has."""
+    """Rebuild every page table and text (and, with `figures`, every figure) whose results
+    folders are in `results`; with `write`, into the pages and docs/figures/, else only note the
+    tables and texts that differ. UserError for a marker no table of TABLES or text of TEXTS is."""
     studies, outcome = Studies(results, figures), PagesOutcome()
     try:
         refresh_pages(build_tables(studies, outcome), outcome, write=write, root=root)
@@ -121,14 +138,14 @@ def regenerate(
 
 
 def check_pages(results: str | Path = "results", root: Path = ROOT) -> tuple[list[str], list[tuple[str, str]]]:
-    """(page: table that differs from what results/ gives now, the tables skipped and what
-    they need); nothing is written."""
+    """(page: table or text that differs from what results/ gives now, the tables and texts
+    skipped and what they need); nothing is written."""
     outcome = regenerate(results, write=False, figures=False, root=root)
-    return outcome.differing, [s for s in outcome.skipped if s[0].startswith("table ")]
+    return outcome.differing, [s for s in outcome.skipped if not s[0].startswith("figure ")]
 
 
 def write_pages(results: str | Path = "results", root: Path = ROOT) -> PagesOutcome:
-    """Every page table and figure that results/ can give, written."""
+    """Every page table, text and figure that results/ can give, written."""
     return regenerate(results, root=root)
 
 

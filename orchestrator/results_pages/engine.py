@@ -1,9 +1,10 @@
 """The generic part of the results pages: the results folders a page is built from
-(`Studies`), what a table or figure declares (`PageTable`, `PageFigure`), the pages found by
-their markers, and building, checking and refreshing the tables and drawing the figures.
+(`Studies`), what a table, a text or a figure declares (`PageTable`, `PageText`, `PageFigure`),
+the pages found by their markers, and building, checking and refreshing the tables and texts and
+drawing the figures.
 
 Nothing here names a study, a learner or a page: the declaration modules beside this one
-(one per question or page) say which tables and figures there are and what they read.
+(one per question or page) say which tables, texts and figures there are and what they read.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import tempfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from orchestrator.comparison import compare_runs
 from orchestrator.config import ExperimentConfig
@@ -25,10 +27,16 @@ from workloads.run_layout import CONFIG_FILE, EXPORT_FILE, METRICS_FILE, MODELS_
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 PAGE_GLOBS = ("README.md", "docs/**/*.md")
-"""Where pages may hold generated tables, relative to the repository: a page is any of these
-files with a table marker in it."""
+"""Where pages may hold generated tables and texts, relative to the repository: a page is any of
+these files with a marker in it."""
 FIGURES_OUT = "docs/figures"
-MARKER = re.compile(r"(<!-- table: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /table -->)", flags=re.S)
+MARKERS = {
+    "table": re.compile(r"(<!-- table: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /table -->)", flags=re.S),
+    "text": re.compile(r"(<!-- text: (?P<name>[\w-]+) -->\n?)(?P<body>.*?)(<!-- /text -->)", flags=re.S),
+}
+"""The markers around what a page generates, by kind. A table's stand on lines of their own; a
+text's either stand on lines of their own around whole paragraphs, or sit inside a line around a
+few words (`with <!-- text: NAME -->two findings changed<!-- /text -->, the page goes on`)."""
 
 Rows = tuple[list[str], list[list[str]]]
 
@@ -97,8 +105,11 @@ class Studies:
 class PageTable:
     """A table a page may hold, as its question's module declares it."""
 
+    kind: ClassVar[str] = "table"
+    """The word of its markers."""
     name: str
-    """The NAME of its markers, `<!-- table: NAME -->`, unique over every declaration module."""
+    """The NAME of its markers, `<!-- table: NAME -->`, unique over every declaration module's
+    tables and texts."""
     needs: tuple[str, ...]
     """The results folders (results/<name>/) it is built from."""
     source: str
@@ -110,6 +121,40 @@ class PageTable:
     learners: tuple[str, ...] | None = None
     """The learners it reads, when it waits only for their runs (a compare of those agents is
     one Holm family of its own); None: every learner (a report's family holds them all)."""
+
+    def markdown(self, studies: Studies) -> str:
+        """What its markers hold: the table, a line a row."""
+        return markdown_table(self.build(studies))
+
+
+@dataclass(frozen=True)
+class PageText:
+    """Prose a page may hold (paragraphs, a sentence, a few words) whose numbers come from
+    results folders, as its question's module declares it."""
+
+    kind: ClassVar[str] = "text"
+    """The word of its markers."""
+    name: str
+    """The NAME of its markers, `<!-- text: NAME -->`, unique as PageTable.name."""
+    needs: tuple[str, ...]
+    """As PageTable.needs."""
+    source: str
+    """As PageTable.source."""
+    build: Callable[[Studies], str]
+    """The Markdown its markers hold, without the newlines around it."""
+    partial: bool = False
+    """As PageTable.partial."""
+    learners: tuple[str, ...] | None = None
+    """As PageTable.learners."""
+
+    def markdown(self, studies: Studies) -> str:
+        """What its markers hold when they stand on lines of their own (inside a line, the same
+        without the last newline)."""
+        return self.build(studies).strip("\n") + "\n"
+
+
+PagePart = PageTable | PageText
+"""What a page's markers name: a table or a text, generated from results folders."""
 
 
 @dataclass(frozen=True)
@@ -136,9 +181,9 @@ class PagesOutcome:
 
     written: list[str] = field(default_factory=list)
     skipped: list[tuple[str, str]] = field(default_factory=list)
-    """(table or figure, the results folders it needs that are not there)."""
+    """("table NAME", "text NAME" or "figure FILE", the results folders it needs that are not there)."""
     differing: list[str] = field(default_factory=list)
-    """page: table whose text differs from what the folders give."""
+    """page: NAME of each table or text whose page holds other than what the folders give."""
 
 
 def markdown_table(rows: Rows) -> str:
@@ -150,18 +195,23 @@ def markdown_table(rows: Rows) -> str:
 
 def pages(root: Path = ROOT) -> list[str]:
     """The pages (relative to `root`, README first, then docs/ in path order) that hold at
-    least one table marker."""
+    least one table or text marker."""
     found = []
     for pattern in PAGE_GLOBS:
         for path in sorted(root.glob(pattern)):
-            if path.is_file() and MARKER.search(path.read_text()):
+            if path.is_file() and any(marker.search(path.read_text()) for marker in MARKERS.values()):
                 found.append(path.relative_to(root).as_posix())
     return found
 
 
-def page_markers(root: Path = ROOT) -> list[tuple[str, str]]:
-    """(page, table name) of every table marker on the pages."""
-    return [(page, m["name"]) for page in pages(root) for m in MARKER.finditer((root / page).read_text())]
+def page_markers(root: Path = ROOT) -> list[tuple[str, str, str]]:
+    """(page, kind, name) of every marker on the pages: each page's tables, then its texts."""
+    return [
+        (page, kind, m["name"])
+        for page in pages(root)
+        for kind, marker in MARKERS.items()
+        for m in marker.finditer((root / page).read_text())
+    ]
 
 
 def missing(
@@ -179,29 +229,31 @@ def missing(
     return ", ".join(absent) if absent else None
 
 
-def build_tables(studies: Studies, outcome: PagesOutcome, tables: Mapping[str, PageTable]) -> dict[str, str]:
-    """{table name: its Markdown} of every table of `tables` whose results folders are there;
+def build_tables(studies: Studies, outcome: PagesOutcome, parts: Mapping[str, PagePart]) -> dict[str, str]:
+    """{name: its Markdown} of every table and text of `parts` whose results folders are there;
     the others noted as skipped in `outcome`."""
     built = {}
-    for name, table in tables.items():
-        absent = missing(studies, table.needs, table.partial, table.learners)
+    for name, part in parts.items():
+        absent = missing(studies, part.needs, part.partial, part.learners)
         if absent is not None:
-            outcome.skipped.append((f"table {name}", absent))
+            outcome.skipped.append((f"{part.kind} {name}", absent))
         else:
-            built[name] = markdown_table(table.build(studies))
+            built[name] = part.markdown(studies)
     return built
 
 
 def refresh_pages(
-    built: dict[str, str], outcome: PagesOutcome, tables: Mapping[str, PageTable], *, write: bool, root: Path = ROOT
+    built: dict[str, str], outcome: PagesOutcome, parts: Mapping[str, PagePart], *, write: bool, root: Path = ROOT
 ) -> None:
-    """Note in `outcome` each page table that differs from `built` (and, with `write`, replace
-    it). UserError for a marker that none of `tables` is."""
-    unknown = [f"{page}: {name}" for page, name in page_markers(root) if name not in tables]
+    """Note in `outcome` each page table or text that differs from `built` (and, with `write`,
+    replace it). UserError for a marker that none of `parts` is (by name and kind)."""
+    unknown = [
+        f"{page}: <!-- {kind}: {name} -->"
+        for page, kind, name in page_markers(root)
+        if name not in parts or parts[name].kind != kind
+    ]
     if unknown:
-        raise UserError(
-            f"table markers without a generator: {', '.join(unknown)}; declare them in a module of {__package__}"
-        )
+        raise UserError(f"markers without a generator: {', '.join(unknown)}; declare them in a module of {__package__}")
     for page in pages(root):
         _refresh_page(root / page, page, built, outcome, write)
 
@@ -213,11 +265,15 @@ def _refresh_page(path: Path, page: str, built: dict[str, str], outcome: PagesOu
         name = match["name"]
         if name not in built:
             return match[0]
-        if match["body"] != built[name]:
+        # Markers inside a line hold the text without its last newline.
+        body = built[name] if match[1].endswith("\n") else built[name].removesuffix("\n")
+        if match["body"] != body:
             outcome.differing.append(f"{page}: {name}")
-        return match[1] + built[name] + match[4]
+        return match[1] + body + match[4]
 
-    new = MARKER.sub(replace, text)
+    new = text
+    for marker in MARKERS.values():
+        new = marker.sub(replace, new)
     if write and new != text:
         path.write_text(new)
         outcome.written.append(page)
