@@ -36,7 +36,8 @@ MARKERS = {
 }
 """The markers around what a page generates, by kind. A table's stand on lines of their own; a
 text's either stand on lines of their own around whole paragraphs, or sit inside a line around a
-few words (`with <!-- text: NAME -->two findings changed<!-- /text -->, the page goes on`)."""
+few words (`with <!-- text: NAME -->two findings changed<!-- /text -->, the page goes on`), never
+first on it: Markdown reads a line that opens with `<!--` as HTML."""
 
 Rows = tuple[list[str], list[list[str]]]
 
