@@ -326,6 +326,7 @@ def test_compare_refuses_other_demonstrations_unless_they_are_what_it_compares(s
 def test_every_marker_on_the_pages_has_a_generator_of_its_kind():
     markers = page_markers()
     assert {"quick-findings", "quick-agents", "question-1"} <= {name for _, kind, name in markers if kind == "table"}
+    assert {"question-7-answer", "question-7-changed-findings"} <= {name for _, kind, name in markers if kind == "text"}
     assert [f"{page}: {name}" for page, kind, name in markers if name not in PARTS or PARTS[name].kind != kind] == []
 
 
@@ -411,6 +412,22 @@ def test_a_text_whose_results_folders_are_missing_is_skipped_and_its_page_kept(t
     assert outcome.differing == [] and page.read_text() == before
 
 
+def test_a_generated_paragraph_is_wrapped_and_opens_no_line_with_markdown_block_syntax():
+    from orchestrator.results_pages.cells import paragraph
+
+    # "-", "2." and "<!--" first on a line would open a list item, a numbered item and HTML.
+    wrapped = paragraph("PPO gained +8.14 - more than BC", "it did. Tuned, 2. a <!-- b", width=16)
+    assert wrapped == "PPO gained +8.14 -\nmore than BC it\ndid. Tuned, 2. a <!--\nb"
+
+
+def test_question_7_s_prose_refuses_words_its_results_no_longer_bear_out():
+    from orchestrator.results_pages import question_7
+
+    assert question_7._borne_out("shrinks", True) == "shrinks"
+    with pytest.raises(UserError, match="question-7.md says 'shrinks', which results/ no longer bears out: rewrite"):
+        question_7._borne_out("shrinks", False)
+
+
 def test_every_declaration_module_is_collected_and_a_name_declared_twice_is_refused():
     from types import SimpleNamespace
 
@@ -463,7 +480,7 @@ def test_a_table_whose_results_folders_are_missing_is_skipped_naming_them(tmp_pa
     assert skipped["table quick-findings"] == "results/quick/"
     # The skipped tables keep their pages; only the tables that need no folder are built (the
     # table of what results/ holds, and question 7's of each tuning study there is).
-    unneeding = {name for name, table in TABLES.items() if not table.needs}
+    unneeding = {name for name, part in PARTS.items() if not part.needs}
     assert "docs/results/index.md: results-folders" in outcome.differing
     assert {where.split(": ")[1] for where in outcome.differing} <= unneeding
 

@@ -1,10 +1,12 @@
 """The cells and builders the declaration modules share: how a difference, an interval or a
-p-value is written, a study's findings and agents tables, its runs' training times, and the
-figures copied from a report or drawn from a compare."""
+p-value is written, how a generated paragraph is worded and wrapped, a study's findings and
+agents tables, its runs' training times, and the figures copied from a report or drawn from a
+compare."""
 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +37,51 @@ def percent(share: float) -> str:
 
 def confidence(studies: Studies, name: str) -> str:
     return percent(studies.config(name).benchmark.confidence)
+
+
+NUMBER_WORDS = (
+    "zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve",
+    "thirteen", "fourteen", "fifteen", "sixteen", "seventeen", "eighteen", "nineteen", "twenty",
+)  # fmt: skip
+ORDINAL_WORDS = (
+    "zeroth", "first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth", "ninth", "tenth",
+    "eleventh", "twelfth", "thirteenth", "fourteenth", "fifteenth", "sixteenth", "seventeenth", "eighteenth",
+    "nineteenth", "twentieth",
+)  # fmt: skip
+
+
+def number_word(count: int) -> str:
+    """A count as prose writes it: in words to twenty, in digits above."""
+    return NUMBER_WORDS[count] if 0 <= count < len(NUMBER_WORDS) else f"{count:,}"
+
+
+def ordinal_word(place: int) -> str:
+    """A place in an order (1: first) in words to the twentieth, in digits above."""
+    return ORDINAL_WORDS[place] if 0 <= place < len(ORDINAL_WORDS) else f"{place:,}th"
+
+
+def listed(items: list[str]) -> str:
+    """The items as prose joins them: "a", "a and b", "a, b and c"."""
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
+
+
+PROSE_WIDTH = 95
+"""The column the pages' paragraphs are wrapped at."""
+OPENS_A_BLOCK = re.compile(r"(?:[-+*>|=]+|#{1,6}|\d+[.)]|<.*)")
+"""A word that, first on a line, would make Markdown read the line as something other than the
+paragraph's (a list item, a heading, a quote, a table row, HTML)."""
+
+
+def paragraph(*sentences: str, width: int = PROSE_WIDTH) -> str:
+    """The sentences as one Markdown paragraph, wrapped at `width` columns; a word that would
+    open a block when first on a line stays on the line before."""
+    lines: list[str] = []
+    for word in " ".join(sentences).split():
+        if lines and (len(lines[-1]) + 1 + len(word) <= width or OPENS_A_BLOCK.fullmatch(word)):
+            lines[-1] += f" {word}"
+        else:
+            lines.append(word)
+    return "\n".join(lines)
 
 
 def headline(summary: dict) -> tuple[dict, str]:
@@ -151,25 +198,25 @@ def run_metrics(folder: Path) -> list[dict]:
     return [metrics for _, metrics in finished_runs(folder)]
 
 
+def run_walls(studies: Studies, name: str, learners: tuple[str, ...] | None = None) -> dict[str, list[float]]:
+    """{learner: the wall-clock seconds each of its finished runs took (wall_s of its
+    metrics.json)} of a study, of `learners` only when given, in their order (else by name)."""
+    walls: dict[str, list[float]] = {}
+    for run, metrics in finished_runs(studies.folder(name)):
+        learner = metrics.get("learner", run.learner_dir)
+        if (learners is None or learner in learners) and metrics.get("wall_s") is not None:
+            walls.setdefault(learner, []).append(metrics["wall_s"])
+    return {learner: walls[learner] for learner in (learners or sorted(walls)) if learner in walls}
+
+
 def training_times(name: str, learners: tuple[str, ...] | None = None) -> Callable[[Studies], Rows]:
     """Per learner of a study (of `learners` only, when given): its finished runs, the wall-clock
     seconds one run took (wall_s of its metrics.json) and their sum."""
 
     def build(studies: Studies) -> Rows:
-        walls: dict[str, list[float]] = {}
-        for run, metrics in finished_runs(studies.folder(name)):
-            learner = metrics.get("learner", run.learner_dir)
-            if (learners is None or learner in learners) and metrics.get("wall_s") is not None:
-                walls.setdefault(learner, []).append(metrics["wall_s"])
-        order = [learner for learner in (learners or sorted(walls)) if learner in walls]
         rows = [
-            [
-                learner,
-                str(len(walls[learner])),
-                f"{min(walls[learner]):,.0f} to {max(walls[learner]):,.0f}",
-                f"{sum(walls[learner]):,.0f}",
-            ]
-            for learner in order
+            [learner, str(len(seconds)), f"{min(seconds):,.0f} to {max(seconds):,.0f}", f"{sum(seconds):,.0f}"]
+            for learner, seconds in run_walls(studies, name, learners).items()
         ]
         return ["learner", "runs", "one run took, s", "summed, s"], rows
 
