@@ -77,19 +77,18 @@ class TuningRecord:
         return choice["best_single_score"], choice["best_single_retrained_mean"], choice["flattering"]
 
     def costs(self) -> dict:
-        """Seconds the trials took (Ray's clock); the training seconds of those that trained the
-        whole budget (their trainers' time less compilation: a trial stopped early reports no
-        timings) and the median share of such a trial that was not training; the study's wall
-        seconds and the share of its worker seconds not training, where known; the seconds of
-        re-training the best trials (`selection_s`), where they were timed."""
-        finished = [t for t in self.trials if t["status"] == "finished" and t.get("wall_s", 0) > 0]
-        learning = [t["train_s"] - _or_zero(t.get("compile_s")) for t in finished if _known(t.get("train_s"))]
-        # Ray's clock starts inside the trial, so its training can be timed a little longer than it.
-        shares = [
-            max(0.0, 1 - (t["train_s"] - _or_zero(t.get("compile_s"))) / t["wall_s"])
-            for t in finished
-            if _known(t.get("train_s"))
+        """Seconds the trials took (Ray's clock); the training seconds of the trials that report
+        their trainers' time, less compilation (every trial since trials report timings at each
+        evaluation; in a study recorded before, those that trained the whole budget), and the
+        median share of such a trial that was not training; the study's wall seconds and the
+        share of its worker seconds not training, where known; the seconds of re-training the
+        best trials (`selection_s`), where they were timed."""
+        timed = [
+            t for t in self.trials if t["status"] != "error" and t.get("wall_s", 0) > 0 and _known(t.get("train_s"))
         ]
+        learning = [t["train_s"] - _or_zero(t.get("compile_s")) for t in timed]
+        # Ray's clock starts inside the trial, so its training can be timed a little longer than it.
+        shares = [max(0.0, 1 - learning_s / t["wall_s"]) for t, learning_s in zip(timed, learning, strict=True)]
         retraining = [r.get("wall_s") for r in self.selection if r["run"] > 0]
         return {
             "trials_wall_s": float(sum(_or_zero(t.get("wall_s")) for t in self.trials)),

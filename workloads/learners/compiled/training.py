@@ -15,7 +15,10 @@ Python.
 The artifact is `jax_params.npz`, the kept policy's parameters as named arrays (read without
 pickle), with agent.json naming the backend and the networks; `loading.load_agent` plays it.
 Before training, a chunk of no units and one evaluation compile the programs (or load them
-from JAX's persistent cache, envs.jax_runtime); their seconds are metrics.json's `compile_s`.
+from JAX's persistent cache, envs.jax_runtime, or find them in the process); metrics.json's
+`compile_s` is the seconds from building the model (its initial state's program compiled
+too) to the end of those calls, the run's time not spent training, which the adapter reports
+as progress once it is known (a tuning trial stopped early still says how long it compiled).
 Both learners are driven through one interface, `arrays.CompiledLearner` (units of
 training, steps per unit, evaluation points, saving and loading, the agent and its networks).
 """
@@ -53,6 +56,7 @@ def train_ppobc(job: TrainingJob) -> dict:
 def _ppo_adapter(run: TrainingRun, warm_start: bool) -> CompiledAdapter:
     from workloads.learners.compiled import ppo as jax_ppo
 
+    started = time.perf_counter()
     job = run.job
     settings = job.settings.ppo
     model = jax_ppo.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
@@ -66,7 +70,7 @@ def _ppo_adapter(run: TrainingRun, warm_start: bool) -> CompiledAdapter:
         params = jax_ppo.params_from_state_dict(bc_state, settings.pi_arch, settings.vf_arch, initial=initial)
         copied = [key for key in bc_state if params["vf"] is not initial["vf"] or not is_value_key(key)]
         extra = {"warm_start_parameters": len(copied), "bc_run": str(bc_run)}
-    return CompiledAdapter(run, model, model.init_state(job.settings.seed, params), extra)
+    return CompiledAdapter(run, model, model.init_state(job.settings.seed, params), extra, started)
 
 
 def train_dqn(job: TrainingJob) -> dict:
@@ -84,24 +88,26 @@ def train_dqnrb(job: TrainingJob) -> dict:
 def _dqn_adapter(run: TrainingRun, demonstrations: bool) -> CompiledAdapter:
     from workloads.learners.compiled import dqn as jax_dqn
 
+    started = time.perf_counter()
     job = run.job
     demos = job.require_demonstrations(run.learner) if demonstrations else None
     model = jax_dqn.make_train(job.settings.dqn, job.train_seeds, job.eval_seeds, job.budget, job.plant)
     extra = {"preloaded_transitions": len(demos)} if demos is not None else {}
-    return CompiledAdapter(run, model, model.init_state(job.settings.seed, demos), extra)
+    return CompiledAdapter(run, model, model.init_state(job.settings.seed, demos), extra, started)
 
 
 class CompiledAdapter(TrainingAdapter):
     """A compiled learner trained by `lifecycle.TrainingRun` from state `initial`: chunks of
     units between its evaluation points and due checkpoints (`train`), jax_params.npz the kept
-    policy's parameters."""
+    policy's parameters. `started`: when building the model began (perf_counter), the start of
+    `compile_s`."""
 
     artifact = COMPILED.artifact
 
-    def __init__(self, run: TrainingRun, model: CompiledLearner, initial, extra: dict) -> None:
+    def __init__(self, run: TrainingRun, model: CompiledLearner, initial, extra: dict, started: float) -> None:
         self.job, self.model, self.initial, self.state, self.extra = run.job, model, initial, initial, extra
         self.best_path = self.job.run_dir / BEST_PARAMS_FILE
-        self.done, self.compile_s = 0, 0.0
+        self.done, self.compile_s, self.started = 0, 0.0, started
 
     def snapshot(self) -> Path:
         self.model.save_state(self.best_path, self.state.params)
@@ -122,12 +128,12 @@ class CompiledAdapter(TrainingAdapter):
         before the resumed checkpoint were made before it), checkpoints at the first unit
         boundary past each multiple of checkpoint_every; TensorBoard gets each chunk's mean losses."""
         model, per = self.model, self.model.steps_per_unit
-        started = time.perf_counter()
         # No units and one evaluation: the programs compile (or load from the cache) here.
         self.state, _ = model.train_units(self.state, 0)
         model.eval_returns(self.state.params)
-        self.compile_s = time.perf_counter() - started
+        self.compile_s = time.perf_counter() - self.started
         self.done = model.units_done(self.state)
+        run.job.report(run.learner, timesteps=self.done * per, compile_s=self.compile_s)
         for step, units in [*model.evaluation_points(self.job.settings.eval_freq), (None, model.units)]:
             if step is not None and step <= run.checkpoints.last_step:
                 continue  # evaluated before the checkpoint this run resumed from
