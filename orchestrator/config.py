@@ -150,6 +150,10 @@ class TuneSettings:
     select_runs: int = 3
     """Learner targets: new training runs of each trial select_top re-trains (runs 1.. of the
     trial's seed, as train.runs numbers them: the trial itself was run 0)."""
+    reuse_workers: bool = True
+    """Run a trial in the worker process of a trial before it where Ray Tune can (its imports
+    done, the compiled programs of the same shapes in memory); false: a new process a trial.
+    What it saves is benchmarks/bench_tuning_overhead.py's figure."""
     space: dict[str, typing.Any] = field(default_factory=dict)
     """Parameter -> {distribution: uniform|loguniform|int|int_log|categorical, low, high | choices}."""
 

@@ -292,6 +292,38 @@ def trial_job(config: ExperimentConfig, run_dir: Path, settings, run: int, **fie
     )
 
 
+def trial_directory(context) -> Path:
+    """The directory of the trial running here (a Ray Tune context's), where its runs write:
+    the one Ray Tune gives a trial's first process, whose files reach the study's folder. Not
+    `get_trial_dir()`: for a trial run in the worker of a trial before it (reuse_actors), Ray
+    2.61 answers that with the worker's own working directory, which the study never sees."""
+    return Path(context.get_storage().trial_driver_staging_path)
+
+
+class _TrainerClock:
+    """A trial's trainer seconds (`train_s`: its runs', the one training now so far) and its
+    programs' (`compile_s`: its runs', the one training now once its adapter reported them)."""
+
+    def __init__(self) -> None:
+        self.train_s = self.compile_s = self.run_compile_s = 0.0
+        self.started: float | None = None
+
+    def start(self) -> None:
+        self.started, self.run_compile_s = time.perf_counter(), 0.0
+
+    def compiled(self, seconds: float) -> None:
+        self.run_compile_s = seconds
+
+    def stop(self, compile_s: float) -> None:
+        self.train_s += time.perf_counter() - self.started
+        self.compile_s += compile_s
+        self.started, self.run_compile_s = None, 0.0
+
+    def so_far(self) -> dict:
+        running = time.perf_counter() - self.started if self.started is not None else 0.0
+        return {"train_s": self.train_s + running, "compile_s": self.compile_s + self.run_compile_s}
+
+
 def _learner_trial(
     params: dict, target: str, config: ExperimentConfig, parameters: list[Parameter], demonstrations, bc_runs
 ) -> None:
@@ -299,14 +331,15 @@ def _learner_trial(
     mean of their kept models' returns on the tuning seeds. With one run, every evaluation is
     reported (ASHA compares trials at equal steps); with several, the running mean after each
     run, at `timesteps` = runs done x the budget (ASHA compares trials at equal numbers of runs).
-    The last report says how long the trainer took (`train_s`, its programs' compilation
-    `compile_s` among it), what came before it in the trial (`setup_s`: the BC runs pulled)
-    and the XLA flags its process trained under (`xla_flags`, in Ray Tune's result.json: the
-    trial's artifacts stay on its node, its results reach the study's folder)."""
+    Every report says how long the trainer has taken (`train_s`, its programs' compilation
+    `compile_s` among it) and what came before it in the trial (`setup_s`: the BC runs pulled),
+    so a trial ASHA stops has its timings too; the last also the XLA flags its process trained
+    under (`xla_flags`, in Ray Tune's result.json: the trial's artifacts stay on its node, its
+    results reach the study's folder)."""
     from ray import tune
 
     started = time.perf_counter()
-    trial_dir = Path(tune.get_context().get_trial_dir())
+    trial_dir = trial_directory(tune.get_context())
     # This node's copies of the BC runs (on object storage, pulled into its cache).
     bc_runs = [run.pull() for run in bc_runs] if bc_runs else bc_runs
     spec = registry.get(target)
@@ -314,17 +347,23 @@ def _learner_trial(
     budget = config.tune.timesteps
     settings = trial_settings(config, target, decode(parameters, params))
 
+    clock = _TrainerClock()
+
     def report(update: dict) -> None:
+        if update.get("compile_s") is not None:
+            clock.compiled(float(update["compile_s"]))
         if runs == 1 and update.get("eval_return") is not None and not update.get("done"):
             tune.report(
                 {
                     "score": update["eval_return"],
                     "timesteps": int(update["timesteps"]),
                     "trial_wall_s": time.perf_counter() - started,
+                    "setup_s": setup_s,
+                    **clock.so_far(),
                 }
             )
 
-    scores, seeds, train_s, compile_s = [], [], 0.0, 0.0
+    scores, seeds = [], []
     setup_s = time.perf_counter() - started
     for k in range(runs):
         job = trial_job(
@@ -336,10 +375,9 @@ def _learner_trial(
             bc_policy=bc_runs[k] if bc_runs else None,
             progress=report,
         )
-        trained = time.perf_counter()
+        clock.start()
         metrics = spec.trainer(spec.backend_for(job.settings.backend))(job)
-        train_s += time.perf_counter() - trained
-        compile_s += metrics.get("compile_s", 0.0)
+        clock.stop(metrics.get("compile_s", 0.0))
         scores.append(metrics["kept_eval_return"])
         seeds.append(job.settings.seed)
         last = k == runs - 1
@@ -350,8 +388,7 @@ def _learner_trial(
                 "trial_wall_s": time.perf_counter() - started,
                 "runs_scored": len(scores),
                 "run_seeds": list(seeds),
-                "train_s": train_s,
-                "compile_s": compile_s,
+                **clock.so_far(),
                 "setup_s": setup_s,
                 "xla_flags": os.environ.get("XLA_FLAGS", ""),
             }
@@ -599,7 +636,9 @@ def _trainable(target: str, config: ExperimentConfig, demonstrations, bc_runs):
 
 def _new_tuner(trainable, scheduler, parameters, storage: RunDir, config: ExperimentConfig, trials, concurrency):
     """A new study of `parameters` kept in `storage`: TPE (Optuna) with at most `concurrency`
-    trials at once (default tune.concurrency), `trials` trials (default tune.trials)."""
+    trials at once (default tune.concurrency), `trials` trials (default tune.trials). With
+    tune.reuse_workers a trial runs in the worker process of one before it where Ray Tune can
+    reuse it: its imports are done and the compiled programs of the same shapes are in memory."""
     from ray import tune
 
     return tune.Tuner(
@@ -611,6 +650,7 @@ def _new_tuner(trainable, scheduler, parameters, storage: RunDir, config: Experi
             num_samples=trials or config.tune.trials,
             metric="score",
             mode="max",
+            reuse_actors=config.tune.reuse_workers,
         ),
         run_config=tune.RunConfig(name=TUNING_STUDY_NAME, verbose=1, **storage.tune_run_options()),
     )
@@ -755,19 +795,15 @@ def _fit_cost(rows: list[dict], fit_wall_s: float, concurrency: int, resumed: bo
 
 def _costs(rows: list[dict]) -> dict:
     """What the trials cost: Ray's seconds of them all (a trial stopped early among them), the
-    trainers' seconds of those that report them (a trial stopped early reports none), and the
-    share of a finished trial that was not training (its start, imports, compilation), median
-    and largest (none below 0: Ray's clock starts inside the trial, so its training can be
-    timed a little longer than it)."""
+    trainers' seconds of those that report them (every trial does since a stopped one says its
+    timings too; one recorded before did not), and the share of such a trial that was not
+    training (its model built, its programs compiled), median and largest (none below 0: Ray's
+    clock starts inside the trial, so its training can be timed a little longer than it)."""
     costs = {"trials_wall_s": float(np.nansum([r["wall_s"] for r in rows]))}
     timed = [r for r in rows if not math.isnan(r["train_s"]) and r["wall_s"] > 0]
     if not timed:
         return costs
-    overheads = [
-        max(0.0, 1 - (r["train_s"] - np.nan_to_num(r["compile_s"])) / r["wall_s"])
-        for r in timed
-        if r["status"] == "finished"
-    ]
+    overheads = [max(0.0, 1 - (r["train_s"] - np.nan_to_num(r["compile_s"])) / r["wall_s"]) for r in timed]
     return {
         **costs,
         "trials_train_s": float(sum(r["train_s"] for r in timed)),

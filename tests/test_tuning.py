@@ -128,16 +128,22 @@ def test_the_selection_takes_the_best_mean_of_new_runs_and_measures_the_flatteri
 
 def test_a_studys_trial_seconds_count_the_trials_stopped_early_too():
     """summary.json's trials_wall_s is Ray's seconds of every trial, as the pages count them
-    (orchestrator.tuning_record), not of the finished ones alone (which alone report train_s)."""
+    (orchestrator.tuning_record); the trainers' seconds and the share not training count every
+    trial that reports them, a trial stopped early too (one recorded before reports none)."""
     nan = float("nan")
     rows = [
         {"status": "finished", "wall_s": 136.5, "train_s": 136.7, "compile_s": 0.0},
+        {"status": "stopped early", "wall_s": 20.0, "train_s": 19.0, "compile_s": 5.0},
         {"status": "stopped early", "wall_s": 77.6, "train_s": nan, "compile_s": nan},
         {"status": "stopped early", "wall_s": 50.8, "train_s": nan, "compile_s": nan},
     ]
     costs = _costs(rows)
-    assert costs["trials_wall_s"] == pytest.approx(264.9) and costs["trials_train_s"] == 136.7
-    assert costs["overhead_share_max"] == 0.0  # timed a little longer than Ray's clock: no overhead, not < 0
+    assert costs["trials_wall_s"] == pytest.approx(284.9) and costs["trials_train_s"] == pytest.approx(155.7)
+    # Timed a little longer than Ray's clock: no overhead, not < 0; the stopped trial's 6 s of 20 not training.
+    assert costs["overhead_share_max"] == pytest.approx(0.3) and costs["overhead_share_median"] == pytest.approx(0.15)
+    record = TuningRecord(Path("study"), {}, rows, [])
+    assert record.costs()["training_s"] == pytest.approx(136.7 + 14.0)
+    assert record.costs()["overhead_share_median"] == pytest.approx(0.15)
 
 
 def test_a_run_recorded_before_max_grad_norm_existed_reads_as_trained_with_its_default():
@@ -282,10 +288,15 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     stopped = [t for t in trials if t["status"] == "stopped early"]
     assert stopped, summary["statuses"]
     # What was trained, on disk: a stopped trial's training never finished, a finished one's did.
-    trial_dirs = list((tmp_path / "study" / "ray_tune" / "study").iterdir())
+    trial_dirs = [d for d in (tmp_path / "study" / "ray_tune" / "study").iterdir() if d.is_dir()]
     for trial in trials:
         (trial_dir,) = [d for d in trial_dirs if trial["trial_id"] in d.name]
         assert (trial_dir / "dqn" / "metrics.json").is_file() == (trial["status"] == "finished"), trial
+        # Every trial says how long its trainer took, a stopped one too (SB3 compiles nothing).
+        assert trial["train_s"] > 0 and trial["compile_s"] == 0.0 and trial["setup_s"] >= 0, trial
+    # Trials run in the worker process of a trial before them (its imports done).
+    processes = {json.loads((d / "result.json").read_text().splitlines()[-1])["pid"] for d in trial_dirs}
+    assert len(processes) < len(trials), processes
     best = yaml.safe_load((tmp_path / "study" / "best.yaml").read_text())["train"]["dqn"]
     assert set(best) == {"learning_rate", "exploration_fraction"}
     # The finished trials trained again with one new seed; the best new mean decides.
@@ -319,7 +330,8 @@ def test_learner_study_with_asha_stops_a_trial_early(ray_local, tmp_path):
     assert len(record.scores("finished")) == len(finished) and len(record.scores("stopped early")) == len(stopped)
     assert record.flattering()[2] == chosen["flattering"]
     costs = record.costs()
-    assert 0 < costs["training_s"] <= costs["trials_wall_s"] and costs["fit_wall_s"] > costs["training_s"]
+    # Every trial's training (a stopped one's too) fits in the study's worker seconds.
+    assert 0 < costs["training_s"] < summary["concurrency"] * costs["fit_wall_s"]
     assert costs["selection_s"] == pytest.approx(sum(r["wall_s"] for r in selection if r["run"] == 1))
     # Exported as question 7 reads it, the study fills its learner's row of the tuning table;
     # a selection recorded before it held its runs' seconds gains them from the runs' metrics.
