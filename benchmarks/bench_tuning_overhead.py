@@ -44,7 +44,8 @@ def study(learner: str, trials: int, reuse: bool, scratch: Path, store: Path | N
     out, fragment = scratch / f"tune-{learner}-{way}", scratch / f"{way}.yaml"
     tune = f"tune:\n  trials: {trials}\n  concurrency: 1\n  select_top: 0\n  reuse_workers: {str(reuse).lower()}\n"
     fragment.write_text(tune)
-    command = ["evodemo", "tune", learner, "--config", "configs/paper.yaml", "--config", TUNE_CONFIG[learner]]
+    command = [sys.executable, "-m", "orchestrator.cli", "tune", learner, "--config", "configs/paper.yaml"]
+    command += ["--config", TUNE_CONFIG[learner]]
     command += ["--config", str(fragment), "--out", str(out), *(["--store", str(store)] if store else [])]
     env = {
         **os.environ,
