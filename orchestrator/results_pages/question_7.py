@@ -405,6 +405,25 @@ def _changed_findings(studies: Studies) -> str:
     return f"{number_word(changed)} {'finding changes' if changed == 1 else 'findings change'}"
 
 
+def _index_answer(studies: Studies) -> str:
+    """Question 7's answer in the results index's table cell (one line)."""
+    gains, found = _gains(studies), _verdicts(studies)
+    gained = sorted((r for r in gains.values() if r["verdict"] == "holds"), key=lambda r: -r["mean_difference"])
+    flat = [_name(r["agent"]) for r in gains.values() if r["verdict"] == "no difference"]
+    lead, lead_before = found[TUNED][LEAD], found[PAPER_SETTINGS][LEAD]
+    ga, ga_before = found[TUNED][EVERY_LEARNER], found[PAPER_SETTINGS][EVERY_LEARNER]
+    said = [f"{_name(r['agent'])} {r['mean_difference']:+.1f}" for r in gained] + [f"{listed(flat)} nothing"] * bool(
+        flat
+    )
+    shrinks = _borne_out("shrinks", lead["mean_difference"] < lead_before["mean_difference"])
+    return (
+        f"{'partly' if _changed(found) else 'yes'}: tuning gains {listed(said)}; "
+        f'"{LEAD}" {shrinks} from {lead_before["mean_difference"]:+.1f} to {signed(lead["mean_difference"])}, '
+        f"{lead['verdict']} after Holm; the GA's lead over the best learner from "
+        f"{ga_before['mean_difference']:+.1f} to {ga['mean_difference']:+.1f}"
+    )
+
+
 def _lead_before_tuning(studies: Studies) -> str:
     """Question 1's (SB3) difference in "PPOBC > PPO", to the point."""
     (found,) = _verdicts(studies, (REFERENCE,)).values()
@@ -547,6 +566,42 @@ def _studies_cost(studies: Studies) -> str:
     )
 
 
+TRIAL_OVERHEAD_GOAL = 0.10
+"""The issue's bound on the share of a trial not training."""
+
+
+def _trial_overhead(studies: Studies) -> str:
+    """What reusing Ray Tune's workers saved the first trials of a study, and what is left
+    (benchmarks/results/tuning_overhead.json)."""
+    figures = json.loads((BENCHMARKS / "tuning_overhead.json").read_text())
+    reused, new = figures["reused workers"], figures["a new worker a trial"]
+    faster = _borne_out("took", reused["fit_wall_s"] < new["fit_wall_s"])
+    compiled = sorted(reused["compile_s"][1:])
+    median = reused["trial_overhead_share_median"]
+    return paragraph(
+        f"**Trial overhead, measured again** (`python benchmarks/bench_tuning_overhead.py`, the first "
+        f"{number_word(figures['trials'])} trials of {_name(figures['learner'])}'s study, the same settings as its "
+        f"trials had, each way on an empty compilation cache, one trial at a time, the machine's load "
+        f"{_loads(reused, new)}): with Ray Tune "
+        f"reusing its workers across trials (`tune.reuse_workers`, the default now) they {faster} "
+        f"{reused['fit_wall_s']:.0f} s, against {new['fit_wall_s']:.0f} s with a new worker a trial, with the same "
+        f"scores; the worker's time not training fell from {percent(new['fit_overhead_share'])} to "
+        f"{percent(reused['fit_overhead_share'])}, and a trial's at the median from "
+        f"{percent(new['trial_overhead_share_median'])} to {percent(median)} (at most "
+        f"{percent(reused['trial_overhead_share_max'])}), every trial counted, those ASHA stopped too.",
+        f"What is left is compiling: after the first, each trial compiled for {compiled[0]:.1f}-{compiled[-1]:.1f} s "
+        "the programs of its shapes (rollout length, batch size, epochs, widths), which no trial before it had, "
+        f"so the issue's {percent(TRIAL_OVERHEAD_GOAL)} a trial is "
+        f"{'met' if median < TRIAL_OVERHEAD_GOAL else 'not met'}.",
+    )
+
+
+def _loads(*ways: dict) -> str:
+    """The one-minute load averages before and after each way's study, as a range."""
+    loads = [load[0] for way in ways for load in way["loadavg"]]
+    return f"{min(loads):.1f}-{max(loads):.1f}"
+
+
 def _tuned_study(studies: Studies) -> str:
     """How the tuned study trained and what it is compared with."""
     plan = studies.config(TUNED).run_plan()
@@ -626,6 +681,12 @@ TEXTS = (
         _changed_findings,
     ),
     PageText(
+        "question-7-index-answer",
+        (REFERENCE, PAPER_SETTINGS, TUNED),
+        f"{GAIN_SOURCE} and {FINDINGS_SOURCE}",
+        _index_answer,
+    ),
+    PageText(
         "question-7-lead-before-tuning",
         (REFERENCE,),
         f'"{LEAD}" in the report of results/{REFERENCE}',
@@ -642,6 +703,12 @@ TEXTS = (
         _trial_figures,
     ),
     PageText("question-7-studies-cost", STUDY_FOLDERS, f"the timings in {TUNING_SOURCE}", _studies_cost),
+    PageText(
+        "question-7-trial-overhead",
+        (),
+        "benchmarks/results/tuning_overhead.json (benchmarks/bench_tuning_overhead.py)",
+        _trial_overhead,
+    ),
     PageText(
         "question-7-tuned-study", (PAPER_SETTINGS, TUNED), f"results/{TUNED}'s config and {GAIN_SOURCE}", _tuned_study
     ),
