@@ -922,12 +922,12 @@ def _add_results_commands(commands) -> None:
     export.add_argument("--out", required=True, help="the results folder to write (a local path, e.g. results/quick)")
     _add_force_option(export, "RUN_DIR")
     export.set_defaults(handler=_export)
-    results = commands.add_parser("results", help="the study pages' tables and figures, generated from results/")
+    results = commands.add_parser("results", help="the study pages' tables, texts and figures, generated from results/")
     sub = results.add_subparsers(dest="results_command", required=True, parser_class=_Parser)
-    tables = sub.add_parser("tables", help="regenerate the tables and figures of the study pages from results/")
+    tables = sub.add_parser("tables", help="regenerate the tables, texts and figures of the study pages from results/")
     tables.add_argument("--results", default="results", help="the directory of results folders (default: results)")
     tables.add_argument(
-        "--check", action="store_true", help="write nothing; exit 1 naming each page table that differs"
+        "--check", action="store_true", help="write nothing; exit 1 naming each page table or text that differs"
     )
     tables.set_defaults(handler=_results_tables)
 
@@ -1235,13 +1235,13 @@ _ABOUT = {
         "evodemo export runs/quick --out results/my-quick",
     ),
     "results": (
-        "The study pages' tables and figures (docs/results/, the README), generated from the results folders "
+        "The study pages' tables, texts and figures (docs/results/, the README), generated from the results folders "
         "under results/.",
         "evodemo results tables --check",
     ),
     "results tables": (
-        "Regenerate every table and figure of the study pages from the results folders, or with --check write "
-        "nothing and name each table that differs from what the folders give.",
+        "Regenerate every table, text and figure of the study pages from the results folders, or with --check "
+        "write nothing and name each table or text that differs from what the folders give.",
         "evodemo results tables --check",
     ),
     "config": (
