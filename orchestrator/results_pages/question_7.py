@@ -45,6 +45,14 @@ PAPER_SETTINGS = "paper-runs-jax"
 REFERENCE = "paper-runs"
 """Question 1's study (SB3), whose verdicts the tuned findings stand beside."""
 LEARNERS = tuple(registry.paper_learners())
+BC, DQN, DQNRB, PPO, PPOBC = (
+    registry.BC,
+    registry.named.dqn,
+    registry.named.dqnrb,
+    registry.named.ppo,
+    registry.named.ppobc,
+)
+"""The learners the page's sentences name one by one."""
 """The learners tuned: the paper's five."""
 
 
@@ -296,7 +304,7 @@ LEAD = "PPOBC > PPO"
 """The finding that is the paper's case for GA demonstrations."""
 PRELOADING = FINDING_LABELS["DQNRB vs DQN"]
 """The finding that preloading DQN's replay buffer with demonstrations does not help."""
-Q_NETWORK_LEARNERS = ("dqn", "dqnrb")
+Q_NETWORK_LEARNERS = (DQN, DQNRB)
 """The two learners whose studies searched Q-network widths, told of together."""
 GOAL_HOURS = 3
 """Issue 40's goal for the five studies, an afternoon: hours on two cores (the issue's, not a result)."""
@@ -514,16 +522,16 @@ def _trial_figures(studies: Studies) -> str:
     """Each study's trial-score figure, told of in the page's order: BC's, PPO's and PPOBC's,
     DQN's and DQNRB's."""
     records = {learner: _record(studies, learner) for learner in LEARNERS}
-    ppo, ppobc = (len(records[learner].trials) for learner in ("ppo", "ppobc"))
+    ppo, ppobc = (len(records[learner].trials) for learner in (PPO, PPOBC))
     return "\n\n".join(
         [
-            _trial_figure(records["bc"], "bc"),
+            _trial_figure(records[BC], BC),
             paragraph(
                 f"PPO's study ({ppo} trials) and PPOBC's ({ppobc} trials), drawn the same way; a trial ASHA stopped "
                 "at a rung is drawn with the score it had there:"
             ),
-            _trial_figure(records["ppo"], "ppo"),
-            _trial_figure(records["ppobc"], "ppobc"),
+            _trial_figure(records[PPO], PPO),
+            _trial_figure(records[PPOBC], PPOBC),
             _q_networks(studies, records),
             *(_trial_figure(records[learner], learner) for learner in Q_NETWORK_LEARNERS),
         ]
@@ -540,18 +548,18 @@ def _studies_cost(studies: Studies) -> str:
     hours = (trials_s + sum(retraining)) / 3600
     whole = float(np.nansum([t["wall_s"] for r in records.values() for t in r.trials if t["status"] == "finished"]))
     most = _borne_out("Most", whole / trials_s > 0.5)
-    chosen = records["dqn"].chosen()
+    chosen = records[DQN].chosen()
     shape = (chosen["param_net_arch"], chosen["param_batch_size"])
     shaped = [
         t["wall_s"]
-        for t in records["dqn"].trials
+        for t in records[DQN].trials
         if t["status"] == "finished" and (t["param_net_arch"], t["param_batch_size"]) == shape
     ]
     share = {learner: _share(cost["overhead_share_median"]) for learner, cost in costs.items()}
-    if share["dqn"] == share["dqnrb"]:
-        q_networks = f"{_names(Q_NETWORK_LEARNERS, possessive=True)} trials spent {share['dqn']}"
+    if share[DQN] == share[DQNRB]:
+        q_networks = f"{_names(Q_NETWORK_LEARNERS, possessive=True)} trials spent {share[DQN]}"
     else:
-        q_networks = f"DQN's trials spent {share['dqn']} and DQNRB's {share['dqnrb']}"
+        q_networks = f"DQN's trials spent {share[DQN]} and DQNRB's {share[DQNRB]}"
     return paragraph(
         f"**What the studies cost.** Summed over the {number_word(len(records))} studies, the trials took "
         f"{trials_s / 60:,.0f} minutes of one worker (Ray's clock) and the re-training of the best "
@@ -561,7 +569,7 @@ def _studies_cost(studies: Studies) -> str:
         f"{most} of the trials' minutes, {percent(whole / trials_s)}, went to the trials that trained the whole "
         f"budget; a DQN trial of {shape[0]} and batches of {shape[1]} took {min(shaped):.0f}-{max(shaped):.0f} s.",
         f"{q_networks} of their time not training at the median (compiling their shapes, most trials' own); PPO's "
-        f"{share['ppo']} and PPOBC's {share['ppobc']} were compilation, at commits before the float settings became "
+        f"{share[PPO]} and PPOBC's {share[PPOBC]} were compilation, at commits before the float settings became "
         "the programs' arguments.",
     )
 
@@ -619,8 +627,8 @@ def _tuned_study(studies: Studies) -> str:
 def _what_changed(studies: Studies) -> str:
     """What tuning changed of the findings, and why "PPOBC > PPO" is not one any more."""
     gains, found = _gains(studies), _verdicts(studies)
-    least = _borne_out("gain least", gains["ppobc"]["mean_difference"] < gains["ppo"]["mean_difference"])
-    catches = _borne_out("nearly catches", gains["ppo"]["mean_b"] < gains["ppobc"]["mean_b"])
+    least = _borne_out("gain least", gains[PPOBC]["mean_difference"] < gains[PPO]["mean_difference"])
+    catches = _borne_out("nearly catches", gains[PPO]["mean_b"] < gains[PPOBC]["mean_b"])
 
     lead = found[TUNED][LEAD]
     comparisons = headline(studies.summary(TUNED))[0]["comparisons"]
@@ -629,8 +637,8 @@ def _what_changed(studies: Studies) -> str:
     above = _borne_out("lies above zero", lead["ci_low"] > 0)
     not_one = _borne_out("not a finding", lead["verdict"] != "holds")
 
-    bc = _record(studies, "bc").chosen()
-    carried = _borne_out("did not carry over", gains["bc"]["verdict"] != "holds")
+    bc = _record(studies, BC).chosen()
+    carried = _borne_out("did not carry over", gains[BC]["verdict"] != "holds")
 
     preloaded = found[TUNED][PRELOADING]
     margin = preloaded["equivalence_margin"]
@@ -641,16 +649,16 @@ def _what_changed(studies: Studies) -> str:
     return paragraph(
         f"Tuning changed what the demonstrations are worth, not whether learning works: {_margins_double(found)}, "
         f"and the learners the GA's demonstrations helped most with the paper's settings {least} from tuning (PPOBC "
-        f"{signed(gains['ppobc']['mean_difference'])} against PPO's {signed(gains['ppo']['mean_difference'])}), so "
-        f"tuned PPO {catches} tuned PPOBC ({gains['ppo']['mean_b']:.2f} against {gains['ppobc']['mean_b']:.2f}).",
+        f"{signed(gains[PPOBC]['mean_difference'])} against PPO's {signed(gains[PPO]['mean_difference'])}), so "
+        f"tuned PPO {catches} tuned PPOBC ({gains[PPO]['mean_b']:.2f} against {gains[PPOBC]['mean_b']:.2f}).",
         f'The "{LEAD}" interval, {interval(lead)}, {above}, but the report corrects its '
         f"{number_word(len(comparisons))} claims' difference tests and their {number_word(len(comparisons))} "
         f"equivalence tests as one Holm family of {number_word(len(family))} p-values, and "
         f"{p_value(lead['p_value'])} is the {ordinal_word(place)} smallest, so it is adjusted to "
         f"{p_value(lead['adjusted_p'])}: by the plan fixed before the runs, {not_one}.",
         f"BC's tuning {carried}: its settings scored {bc['mean']:.2f} on the tuning seeds over "
-        f"{number_word(bc['runs'])} new runs and {gains['bc']['mean_b']:.2f} on the final seeds, the paper's BC "
-        f"{gains['bc']['mean_a']:.2f}.",
+        f"{number_word(bc['runs'])} new runs and {gains[BC]['mean_b']:.2f} on the final seeds, the paper's BC "
+        f"{gains[BC]['mean_a']:.2f}.",
         f"Preloading the replay buffer with demonstrations (DQNRB) {nothing}; tuned, it is "
         f"{-preloaded['mean_difference']:.2f} {below} DQN, with an interval, {interval(preloaded)}, that {both} "
         f"{-margin:g} (the equivalence margin) with {number_word(side)} runs a side.",
@@ -714,7 +722,7 @@ TEXTS = (
     ),
     PageText(
         "question-7-what-changed",
-        (REFERENCE, PAPER_SETTINGS, TUNED, study_folder("bc")),
+        (REFERENCE, PAPER_SETTINGS, TUNED, study_folder(BC)),
         f"{GAIN_SOURCE}, {FINDINGS_SOURCE} and the tuning table",
         _what_changed,
     ),
