@@ -24,6 +24,7 @@ from orchestrator.run_dir import RunDir, TrainingRun
 from orchestrator.run_lease import hold_lease
 from orchestrator.store.files import CREDENTIALS_HINT, has_credentials
 from orchestrator.train_runs import job_from_config
+from orchestrator.tuning_record import learning_seconds, timed_trials
 from workloads.evaluation import figures
 from workloads.evaluation.run_statistics import compare_runs_paired
 from workloads.learners import registry
@@ -788,7 +789,7 @@ def _fit_cost(rows: list[dict], fit_wall_s: float, concurrency: int, resumed: bo
     """The study's wall seconds, and the share of its worker-seconds (concurrency x wall) that
     was not training, Ray's actor starts and the compilations included; for a study resumed,
     only its last leg's wall is known, so no share is given."""
-    learning = float(np.nansum([r["train_s"] - np.nan_to_num(r["compile_s"]) for r in rows]))
+    learning = float(np.nansum([learning_seconds(r) for r in rows]))
     share = None if resumed or not learning else 1 - learning / (concurrency * fit_wall_s)
     return {"fit_wall_s": fit_wall_s, "concurrency": concurrency, "fit_overhead_share": share}
 
@@ -797,13 +798,12 @@ def _costs(rows: list[dict]) -> dict:
     """What the trials cost: Ray's seconds of them all (a trial stopped early among them), the
     trainers' seconds of those that report them (every trial does since a stopped one says its
     timings too; one recorded before did not), and the share of such a trial that was not
-    training (its model built, its programs compiled), median and largest (none below 0: Ray's
-    clock starts inside the trial, so its training can be timed a little longer than it)."""
+    training (its model built, its programs compiled), median and largest (`timed_trials`, as
+    the pages read them)."""
     costs = {"trials_wall_s": float(np.nansum([r["wall_s"] for r in rows]))}
-    timed = [r for r in rows if not math.isnan(r["train_s"]) and r["wall_s"] > 0]
+    timed, overheads = timed_trials(rows)
     if not timed:
         return costs
-    overheads = [max(0.0, 1 - (r["train_s"] - np.nan_to_num(r["compile_s"])) / r["wall_s"]) for r in timed]
     return {
         **costs,
         "trials_train_s": float(sum(r["train_s"] for r in timed)),

@@ -83,18 +83,13 @@ class TuningRecord:
         median share of such a trial that was not training; the study's wall seconds and the
         share of its worker seconds not training, where known; the seconds of re-training the
         best trials (`selection_s`), where they were timed."""
-        timed = [
-            t for t in self.trials if t["status"] != "error" and t.get("wall_s", 0) > 0 and _known(t.get("train_s"))
-        ]
-        learning = [t["train_s"] - _or_zero(t.get("compile_s")) for t in timed]
-        # Ray's clock starts inside the trial, so its training can be timed a little longer than it.
-        shares = [max(0.0, 1 - learning_s / t["wall_s"]) for t, learning_s in zip(timed, learning, strict=True)]
+        timed, shares = timed_trials(self.trials)
         retraining = [r.get("wall_s") for r in self.selection if r["run"] > 0]
         return {
             "trials_wall_s": float(sum(_or_zero(t.get("wall_s")) for t in self.trials)),
             # None when the selection's runs are not timed (recorded before they were) or none ran.
             "selection_s": float(sum(retraining)) if retraining and all(map(_known, retraining)) else None,
-            "training_s": float(sum(learning)),
+            "training_s": float(sum(learning_seconds(t) for t in timed)),
             "overhead_share_median": float(np.median(shares)) if shares else math.nan,
             # A study resumed knows only its last leg's wall (and no share): not the whole study's.
             "fit_wall_s": None if self.summary.get("fit_overhead_share") is None else self.summary.get("fit_wall_s"),
@@ -107,6 +102,20 @@ class TuningRecord:
 
 def _known(value) -> bool:
     return value is not None and not (isinstance(value, float) and math.isnan(value))
+
+
+def learning_seconds(trial: dict) -> float:
+    """A trial's trainer seconds less its programs' compilation (NaN where it reports no
+    trainer's time)."""
+    return trial["train_s"] - _or_zero(trial.get("compile_s")) if _known(trial.get("train_s")) else math.nan
+
+
+def timed_trials(trials: list[dict]) -> tuple[list[dict], list[float]]:
+    """The trials that report their trainer's time (not failed, Ray's clock above 0), and the
+    share of each that was not training: none below 0, since Ray's clock starts inside the
+    trial and its training can be timed a little longer than it."""
+    timed = [t for t in trials if t["status"] != "error" and _or_zero(t.get("wall_s")) > 0 and _known(t.get("train_s"))]
+    return timed, [max(0.0, 1 - learning_seconds(t) / t["wall_s"]) for t in timed]
 
 
 def _or_zero(value) -> float:
