@@ -81,14 +81,11 @@ class ActorLoss:
         entropy = distribution.entropy().mean()
         prob_true_act, log_prob = torch.exp(log_prob).mean(), log_prob.mean()
         ent_loss, neglogp = -self.ent_weight * entropy, -log_prob
-        if self.l2_weight == 0:
-            with torch.no_grad():
-                l2_norm = sum(torch.sum(torch.square(w)) for w in policy.parameters()) / 2
-            l2_loss, loss = self.l2_weight * l2_norm, neglogp + ent_loss
-        else:
+        weighted = self.l2_weight != 0
+        with torch.set_grad_enabled(weighted and torch.is_grad_enabled()):  # else only reported
             l2_norm = sum(torch.sum(torch.square(w)) for w in policy.parameters()) / 2
-            l2_loss = self.l2_weight * l2_norm
-            loss = neglogp + ent_loss + l2_loss
+        l2_loss = self.l2_weight * l2_norm
+        loss = neglogp + ent_loss + l2_loss if weighted else neglogp + ent_loss
         return self.metrics(neglogp, entropy, ent_loss, prob_true_act, l2_norm, l2_loss, loss)
 
 
