@@ -460,11 +460,12 @@ class JaxPPO(CompiledLearner):
     def init_state(self, seed: int, params: dict | None = None) -> TrainState:
         """The state before the first update: networks from `seed` (or `params`, a warm start),
         a fresh Adam, a reset plant on a scenario drawn from the train seeds."""
-        key = jax.random.PRNGKey(int(seed))
-        state = self._init(key, self.train_params)
-        if params is not None:
-            state = state._replace(params=params, opt_state=_optimizer(self.config).init(params))
-        return state
+        state = self._init(jax.random.PRNGKey(int(seed)), self.train_params)
+        return state if params is None else self.with_params(state, params)
+
+    def with_params(self, state: TrainState, params: dict) -> TrainState:
+        """`state` with `params` for its networks (a warm start) and a fresh Adam for them."""
+        return state._replace(params=params, opt_state=_optimizer(self.config).init(params))
 
     def init_states(self, seeds: Sequence[int]) -> TrainState:
         """K runs' states stacked on a leading axis (run k from seeds[k], as `init_state`)."""

@@ -60,17 +60,18 @@ def _ppo_adapter(run: TrainingRun, warm_start: bool) -> CompiledAdapter:
     job = run.job
     settings = job.settings.ppo
     model = jax_ppo.make_train(settings, job.train_seeds, job.eval_seeds, job.budget, job.plant)
-    params, extra = None, {}
+    state, extra = model.init_state(job.settings.seed), {}
     if warm_start:
         from workloads.learners.shared.loading import load_bc_state
 
         bc_run = job.require_bc_policy(run.learner)
         bc_state = load_bc_state(bc_run)
-        initial = model.init_state(job.settings.seed).params
+        initial = state.params
         params = jax_ppo.params_from_state_dict(bc_state, settings.pi_arch, settings.vf_arch, initial=initial)
         copied = [key for key in bc_state if params["vf"] is not initial["vf"] or not is_value_key(key)]
         extra = {"warm_start_parameters": len(copied), "bc_run": str(bc_run)}
-    return CompiledAdapter(run, model, model.init_state(job.settings.seed, params), extra, started)
+        state = model.with_params(state, params)
+    return CompiledAdapter(run, model, state, extra, started)
 
 
 def train_dqn(job: TrainingJob) -> dict:
