@@ -96,6 +96,23 @@ class TuningRecord:
             "fit_overhead_share": self.summary.get("fit_overhead_share"),
         }
 
+    def same_trials(self, other: TuningRecord) -> int:
+        """How many of the first trials `other` ran as this study did, trial for trial: the same
+        settings sampled, the same budget, status and score, bit for bit (a study run again from
+        the same config and seeds repeats its trials until a scheduler's decision differs)."""
+        keys = [*(PARAM_PREFIX + name for name in self.settings()), "timesteps", "status", "score"]
+        same = 0
+        for mine, theirs in zip(self.trials, other.trials, strict=False):
+            if any(mine.get(key) != theirs.get(key) for key in keys):
+                break
+            same += 1
+        return same
+
+    def same_choice(self, other: TuningRecord) -> bool:
+        """Whether `other` chose the settings this study chose."""
+        mine, theirs = self.chosen(), other.chosen()
+        return all(mine[PARAM_PREFIX + name] == theirs.get(PARAM_PREFIX + name) for name in self.settings())
+
     def _scored(self) -> list[dict]:
         return [t for t in self.trials if _known(t["score"]) and t["status"] != "error"]
 

@@ -428,6 +428,35 @@ def test_question_7_s_prose_refuses_words_its_results_no_longer_bear_out():
         question_7._borne_out("shrinks", False)
 
 
+def test_question_7_packs_its_studies_on_two_cores_with_bc_ending_before_ppobc_starts():
+    from orchestrator.results_pages.question_7 import _two_cores
+
+    # 217 s of studies: the best split of two cores is 115 | 102 ({60, 55} | {20, 40, 42}).
+    walls = {"bc": 20.0, "ppo": 40.0, "ppobc": 42.0, "dqn": 55.0, "dqnrb": 60.0}
+    seconds, cores = _two_cores(walls, {"ppobc": "bc"})
+    assert seconds == 115.0 and sorted(map(sorted, cores)) == [["bc", "ppo", "ppobc"], ["dqn", "dqnrb"]]
+    # Alone, two 60 s studies run side by side; when one starts from the other, one after the other.
+    assert _two_cores({"bc": 60.0, "ppobc": 60.0, "ppo": 10.0}, {})[0] == 70.0
+    assert _two_cores({"bc": 60.0, "ppobc": 60.0, "ppo": 10.0}, {"ppobc": "bc"})[0] == 120.0
+
+
+def test_a_study_run_again_is_compared_trial_for_trial_and_by_its_choice(tmp_path):
+    from orchestrator.tuning_record import TuningRecord
+
+    def trial(trial_id, rate, score, status="finished"):
+        return {"trial_id": trial_id, "param_lr": rate, "timesteps": 10, "status": status, "score": score}
+
+    exported = [trial("a", 0.1, 1.0), trial("b", 0.2, 2.0, "stopped early"), trial("c", 0.3, 3.0)]
+    again = [trial("x", 0.1, 1.0), trial("y", 0.2, 2.0), trial("z", 0.3, 3.0)]  # y went on where b stopped
+    choice = {"selection": {"trial_id": "c", "mean": 2.9, "runs": 3}}
+    first = TuningRecord(tmp_path, choice, exported, [])
+    second = TuningRecord(tmp_path, {"selection": {"trial_id": "z", "mean": 2.9, "runs": 3}}, again, [])
+    assert first.same_trials(second) == 1 and first.same_trials(first) == 3
+    assert first.same_choice(second)  # other trial ids (Ray's), the same settings
+    other = TuningRecord(tmp_path, {"selection": {"trial_id": "y", "mean": 2.1, "runs": 3}}, again, [])
+    assert not first.same_choice(other)
+
+
 def test_every_declaration_module_is_collected_and_a_name_declared_twice_is_refused():
     from types import SimpleNamespace
 

@@ -7,6 +7,7 @@ changed), written from the same rows as the tables."""
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -64,13 +65,24 @@ def study_folder(learner: str) -> str:
 STUDY_FOLDERS = tuple(study_folder(learner) for learner in LEARNERS)
 
 
+def rerun_folder(learner: str) -> str:
+    """The results folder of a learner's tuning study run again from scratch, uninterrupted on an
+    otherwise idle machine, to measure what a study costs (the exported study stays the one the
+    tuned study's settings came from)."""
+    return f"tune-{learner}-q7-rerun"
+
+
+RERUN_FOLDERS = tuple(rerun_folder(learner) for learner in LEARNERS)
+
+
 def trials_file(learner: str) -> str:
     """The figure of docs/figures/ that draws a learner's trial scores."""
     return f"question_7_trials_{learner}.png"
 
 
-def _record(studies: Studies, learner: str) -> TuningRecord | None:
-    return TuningRecord.read(studies.folder(study_folder(learner))) if studies.has(study_folder(learner)) else None
+def _record(studies: Studies, learner: str, folder=study_folder) -> TuningRecord | None:
+    """The learner's tuning study (or, with folder=rerun_folder, its rerun); None when not exported."""
+    return TuningRecord.read(studies.folder(folder(learner))) if studies.has(folder(learner)) else None
 
 
 def _minutes(seconds) -> str:
@@ -131,6 +143,49 @@ def _costs(studies: Studies) -> Rows:
     header = ["learner", "study, wall minutes", "trials, minutes summed", "re-training the best, minutes summed"]
     header = [*header, "not training, median trial"]
     return [*header, "not training, the study's worker time"], rows
+
+
+def _study_wall(record: TuningRecord) -> float | None:
+    """A study's seconds on its one worker, its trials and the re-training of its best (which
+    run one after another); None for a study stopped and resumed, which knows only its last leg."""
+    costs = record.costs()
+    return (
+        None
+        if costs["fit_wall_s"] is None or costs["selection_s"] is None
+        else costs["fit_wall_s"] + costs["selection_s"]
+    )
+
+
+def _reruns(studies: Studies) -> Rows:
+    """Each study run again from scratch: its wall on one worker, where its time went, and how
+    far it repeated the exported study (the trials ran alike, the settings chosen)."""
+    rows = []
+    for learner in LEARNERS:
+        exported, rerun = _record(studies, learner), _record(studies, learner, rerun_folder)
+        if rerun is None:
+            rows.append([learner, "not run again yet", *["—"] * 6])
+            continue
+        costs = rerun.costs()
+        chosen = rerun.chosen()
+        if exported.same_choice(rerun):
+            choice = f"the same settings ({chosen['mean']:.2f})"
+        else:
+            choice = f"other settings: {chosen['mean']:.2f} (exported {exported.chosen()['mean']:.2f})"
+        rows.append(
+            [
+                learner,
+                _minutes(_study_wall(rerun)),
+                _minutes(costs["trials_wall_s"]),
+                _minutes(costs["selection_s"]),
+                _share(costs["overhead_share_median"]),
+                _share(costs["fit_overhead_share"]),
+                f"{exported.same_trials(rerun)} of {len(rerun.trials)}",
+                choice,
+            ]
+        )
+    header = ["learner", "study, wall minutes", "trials, minutes summed", "re-training the best, minutes"]
+    header += ["not training, median trial", "not training, the study's worker time"]
+    return [*header, "first trials as exported", "chosen: mean of new runs"], rows
 
 
 def _value(value) -> str:
@@ -270,6 +325,12 @@ TABLES = (
         f"the paper's findings of `evodemo report results/{TUNED}` beside question 1's",
         _findings,
     ),
+    PageTable(
+        "question-7-reruns",
+        STUDY_FOLDERS,
+        f"the timings and trials in results/{rerun_folder('<learner>')} beside {TUNING_SOURCE}",
+        _reruns,
+    ),
     PageTable("question-7-gap", (TUNED,), f"the student section of `evodemo report results/{TUNED}`", _gap),
     PageTable(
         "question-7-training-times",
@@ -307,7 +368,12 @@ PRELOADING = FINDING_LABELS["DQNRB vs DQN"]
 Q_NETWORK_LEARNERS = (DQN, DQNRB)
 """The two learners whose studies searched Q-network widths, told of together."""
 GOAL_HOURS = 3
-"""Issue 40's goal for the five studies, an afternoon: hours on two cores (the issue's, not a result)."""
+"""Issue 40's goal for the whole question, tuning and the tuned study: hours on two cores (the
+issue's, not a result)."""
+CORES = 2
+"""The cores the issue's goal is for: the machine CI and the suite run on."""
+STARTS_FROM = {PPOBC: BC}
+"""A study that needs another's result before it starts: PPOBC's starts from BC's tuned settings."""
 
 
 def _borne_out(words: str, holds: bool) -> str:
@@ -361,11 +427,21 @@ def _margins_double(found: dict[str, dict]) -> str:
     return f"{names} margins over the rule-based agent {_borne_out('more than double', min(ratios) > 2)}"
 
 
+def _held_gains(gains: dict[str, dict]) -> list[dict]:
+    """The learners whose tuning gain holds, the largest first."""
+    return sorted((r for r in gains.values() if r["verdict"] == "holds"), key=lambda r: -r["mean_difference"])
+
+
+def _lead_shrinks(found: dict[str, dict]) -> str:
+    """ "shrinks", where tuning shrank "PPOBC > PPO" from question 1 on JAX."""
+    return _borne_out("shrinks", found[TUNED][LEAD]["mean_difference"] < found[PAPER_SETTINGS][LEAD]["mean_difference"])
+
+
 def _answer(studies: Studies) -> str:
     """The page's answer: what tuning gained each learner, and the findings that changed."""
     gains, found = _gains(studies), _verdicts(studies)
     tuned, sb3, jax = found[TUNED], found[REFERENCE], found[PAPER_SETTINGS]
-    gained = sorted((r for r in gains.values() if r["verdict"] == "holds"), key=lambda r: -r["mean_difference"])
+    gained = _held_gains(gains)
     said = [f"{_name(r['agent'])} {signed(r['mean_difference'])}" for r in gained]
     said[0] += f" {interval(gained[0])}"
     flat = [
@@ -377,7 +453,7 @@ def _answer(studies: Studies) -> str:
     changed = _changed(found)
 
     lead, lead_before = tuned[LEAD], jax[LEAD]
-    shrinks = _borne_out("shrinks", lead["mean_difference"] < lead_before["mean_difference"])
+    shrinks = _lead_shrinks(found)
     held = _borne_out("held in both backends", sb3[LEAD]["verdict"] == lead_before["verdict"] == "holds")
     under_one = _borne_out("well under one", lead["mean_difference"] < 1)
     ga, ga_before = tuned[EVERY_LEARNER], jax[EVERY_LEARNER]
@@ -416,17 +492,17 @@ def _changed_findings(studies: Studies) -> str:
 def _index_answer(studies: Studies) -> str:
     """Question 7's answer in the results index's table cell (one line)."""
     gains, found = _gains(studies), _verdicts(studies)
-    gained = sorted((r for r in gains.values() if r["verdict"] == "holds"), key=lambda r: -r["mean_difference"])
+    gained = _held_gains(gains)
     flat = [_name(r["agent"]) for r in gains.values() if r["verdict"] == "no difference"]
     lead, lead_before = found[TUNED][LEAD], found[PAPER_SETTINGS][LEAD]
     ga, ga_before = found[TUNED][EVERY_LEARNER], found[PAPER_SETTINGS][EVERY_LEARNER]
     said = [f"{_name(r['agent'])} {r['mean_difference']:+.1f}" for r in gained] + [f"{listed(flat)} nothing"] * bool(
         flat
     )
-    shrinks = _borne_out("shrinks", lead["mean_difference"] < lead_before["mean_difference"])
     return (
         f"{'partly' if _changed(found) else 'yes'}: tuning gains {listed(said)}; "
-        f'"{LEAD}" {shrinks} from {lead_before["mean_difference"]:+.1f} to {signed(lead["mean_difference"])}, '
+        f'"{LEAD}" {_lead_shrinks(found)} from {lead_before["mean_difference"]:+.1f} to '
+        f"{signed(lead['mean_difference'])}, "
         f"{lead['verdict']} after Holm; the GA's lead over the best learner from "
         f"{ga_before['mean_difference']:+.1f} to {ga['mean_difference']:+.1f}"
     )
@@ -563,9 +639,8 @@ def _studies_cost(studies: Studies) -> str:
     return paragraph(
         f"**What the studies cost.** Summed over the {number_word(len(records))} studies, the trials took "
         f"{trials_s / 60:,.0f} minutes of one worker (Ray's clock) and the re-training of the best "
-        f"{sum(retraining) / 60:,.0f} more: about {hours:.1f} hours of one core, about {hours / 2:.1f} hours of two, "
-        f"against the issue's goal of an afternoon ({GOAL_HOURS} hours on two cores), so the goal is "
-        f"{'not met' if hours / 2 > GOAL_HOURS else 'met'}.",
+        f"{sum(retraining) / 60:,.0f} more: about {hours:.1f} hours of one core, about {hours / CORES:.1f} hours of "
+        f"{number_word(CORES)}, on a machine that other work shared.",
         f"{most} of the trials' minutes, {percent(whole / trials_s)}, went to the trials that trained the whole "
         f"budget; a DQN trial of {shape[0]} and batches of {shape[1]} took {min(shaped):.0f}-{max(shaped):.0f} s.",
         f"{q_networks} of their time not training at the median (compiling their shapes, most trials' own); PPO's "
@@ -599,8 +674,8 @@ def _trial_overhead(studies: Studies) -> str:
         f"{percent(reused['trial_overhead_share_max'])}), every trial counted, those ASHA stopped too.",
         f"What is left is compiling: after the first, each trial compiled for {compiled[0]:.1f}-{compiled[-1]:.1f} s "
         "the programs of its shapes (rollout length, batch size, epochs, widths), which no trial before it had, "
-        f"so the issue's {percent(TRIAL_OVERHEAD_GOAL)} a trial is "
-        f"{'met' if median < TRIAL_OVERHEAD_GOAL else 'not met'}.",
+        f"so in a study's first trials a trial's share not training is "
+        f"{'under' if median < TRIAL_OVERHEAD_GOAL else 'over'} the issue's {percent(TRIAL_OVERHEAD_GOAL)}.",
     )
 
 
@@ -608,6 +683,122 @@ def _loads(*ways: dict) -> str:
     """The one-minute load averages before and after each way's study, as a range."""
     loads = [load[0] for way in ways for load in way["loadavg"]]
     return f"{min(loads):.1f}-{max(loads):.1f}"
+
+
+def _two_cores(walls: dict[str, float], starts_from: dict[str, str]) -> tuple[float, list[list[str]]]:
+    """The shortest wall of the studies on two cores, each study on one core and started when a
+    core is free and the study it starts from has ended: (seconds, each core's studies in
+    order), the best of every order of starting them."""
+    best: tuple[float, list[list[str]]] | None = None
+    for order in itertools.permutations(walls):
+        if any(order.index(need) > order.index(study) for study, need in starts_from.items() if need in walls):
+            continue
+        free, ended, cores = [0.0] * CORES, {}, [[] for _ in range(CORES)]
+        for study in order:
+            core = min(range(CORES), key=free.__getitem__)
+            start = max(free[core], ended.get(starts_from.get(study), 0.0))
+            ended[study] = free[core] = start + walls[study]
+            cores[core].append(study)
+        if best is None or max(free) < best[0]:
+            best = (max(free), cores)
+    return best
+
+
+def _question_cost(studies: Studies) -> str:
+    """What the whole question costs on two cores, from the studies run again and the tuned
+    study's runs, against the issue's goal; where the studies' time not training went."""
+    reruns = {learner: _record(studies, learner, rerun_folder) for learner in LEARNERS}
+    reruns = {learner: record for learner, record in reruns.items() if record is not None}
+    walls = {learner: _study_wall(record) for learner, record in reruns.items()}
+    _borne_out("run again from scratch without a stop", None not in walls.values())
+    exported = {learner: _study_seconds(_record(studies, learner)) for learner in LEARNERS}
+    # A study not run again yet stands in with its seconds as exported: more than it takes alone.
+    stand_ins = [learner for learner in LEARNERS if learner not in reruns]
+    walls = {learner: walls.get(learner, exported[learner]) for learner in LEARNERS}
+    packed, cores = _two_cores(walls, STARTS_FROM)
+    tuned = sum(sum(seconds) for seconds in run_walls(studies, TUNED, LEARNERS).values())
+    hours = (packed + tuned / CORES) / 3600
+    longest = max(reruns, key=walls.get)
+    ran = "; ".join(f"core {k + 1}: {', then '.join(map(_name, core))}" for k, core in enumerate(cores))
+    differ = [learner for learner in reruns if not _record(studies, learner).same_choice(reruns[learner])]
+    return paragraph(
+        f"**What the question costs, measured again.** Run again from scratch without a stop, "
+        f"the studies of {_names(reruns)} took {sum(walls[learner] for learner in reruns) / 60:,.0f} minutes of one "
+        f"core, trials and re-training, against {sum(exported[learner] for learner in reruns) / 60:,.0f} as "
+        f"exported from a shared machine; the longest, {_name(longest)}'s, {walls[longest] / 60:.0f} minutes.",
+        *(
+            [
+                f"{_names(stand_ins, possessive=True)} {'study was' if len(stand_ins) == 1 else 'studies were'} not "
+                f"run again yet: {'its' if len(stand_ins) == 1 else 'their'} minutes as exported stand in "
+                f"({', '.join(f'{exported[learner] / 60:.0f}' for learner in stand_ins)}), more than "
+                f"{'it takes' if len(stand_ins) == 1 else 'they take'} on an idle machine."
+            ]
+            if stand_ins
+            else []
+        ),
+        f"On {number_word(CORES)} cores, a study on each and {_name(BC)}'s before {_name(PPOBC)}'s (which starts "
+        f"from {_name(BC)}'s settings), they take {packed / 60:.0f} minutes ({ran}), and the tuned study's runs, "
+        f"{tuned:,.0f} s of one core, {number_word(CORES)} at a time, about {tuned / CORES / 60:.0f} more: the "
+        f"whole question about {hours:.1f} hours on {number_word(CORES)} cores, so the issue's goal of "
+        f"{GOAL_HOURS} hours is {'met' if hours <= GOAL_HOURS else 'not met'}.",
+        _reruns_overhead(reruns),
+        (
+            f"{_names(differ)} chose other settings when run again ({_differs(studies, reruns, differ)}); the tuned "
+            "study keeps the exported choice, since its tests are run once."
+            if differ
+            else "Every study run again chose the settings it had chosen before."
+        ),
+    )
+
+
+def _study_seconds(record: TuningRecord) -> float:
+    """A study's trials and re-training, summed (Ray's clock and each run's own)."""
+    costs = record.costs()
+    return costs["trials_wall_s"] + costs["selection_s"]
+
+
+def _percents(shares) -> str:
+    """Shares as a range of percentages ("7-15 %"), or one ("0 %")."""
+    low, high = (f"{share:.0%}".removesuffix("%") for share in (min(shares), max(shares)))
+    return f"{low} %" if low == high else f"{low}-{high} %"
+
+
+def _reruns_overhead(reruns: dict[str, TuningRecord]) -> str:
+    """The share of the reruns' worker time and of their median trial that was not training,
+    and why the median trial compiles little: its shapes were compiled by a trial before."""
+    shares = {learner: record.costs()["fit_overhead_share"] for learner, record in reruns.items()}
+    medians = [record.costs()["overhead_share_median"] for record in reruns.values()]
+    over = [learner for learner, share in shares.items() if share > TRIAL_OVERHEAD_GOAL]
+    compiling = [record.trials for record in reruns.values() if any(t["compile_s"] > 0 for t in record.trials)]
+    first_later = [
+        (
+            np.median([t["compile_s"] for t in trials[: len(trials) // 2]]),
+            np.median([t["compile_s"] for t in trials[len(trials) // 2 :]]),
+        )
+        for trials in compiling
+    ]
+    less = _borne_out("compile less", all(later < first for first, later in first_later))
+    return (
+        f"Not training was {_percents(shares.values())} of a study's worker time "
+        f"({', '.join(f'{_name(learner)} {percent(share)}' for learner, share in shares.items())})"
+        + (f", over the issue's {percent(TRIAL_OVERHEAD_GOAL)} for {_names(over)}" if over else "")
+        + f", and {_percents(medians)} of the median trial: the second half of a compiled learner's trials {less} "
+        "than the first (the median trial's compile seconds), since TPE comes back to shapes that an earlier trial "
+        "compiled and the reused workers and the compilation cache keep, while the first trials each compile their "
+        "own (the benchmark above)."
+    )
+
+
+def _differs(studies: Studies, reruns: dict[str, TuningRecord], learners: list[str]) -> str:
+    """Each of `learners`' rerun choice's mean over its new runs against the exported choice's."""
+    said = [
+        f"{reruns[learner].chosen()['mean']:.2f} over its new runs against the exported choice's "
+        f"{_record(studies, learner).chosen()['mean']:.2f}"
+        for learner in learners
+    ]
+    if len(learners) == 1:
+        return f"a mean of {said[0]}"
+    return "; ".join(f"{_name(learner)}'s {words}" for learner, words in zip(learners, said, strict=True))
 
 
 def _tuned_study(studies: Studies) -> str:
@@ -716,6 +907,12 @@ TEXTS = (
         (),
         "benchmarks/results/tuning_overhead.json (benchmarks/bench_tuning_overhead.py)",
         _trial_overhead,
+    ),
+    PageText(
+        "question-7-question-cost",
+        (*STUDY_FOLDERS, TUNED),
+        f"the rerun table, {TUNING_SOURCE}, and wall_s of each run's metrics.json in results/{TUNED}",
+        _question_cost,
     ),
     PageText(
         "question-7-tuned-study", (PAPER_SETTINGS, TUNED), f"results/{TUNED}'s config and {GAIN_SOURCE}", _tuned_study
