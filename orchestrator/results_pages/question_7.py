@@ -46,6 +46,7 @@ PAPER_SETTINGS = "paper-runs-jax"
 REFERENCE = "paper-runs"
 """Question 1's study (SB3), whose verdicts the tuned findings stand beside."""
 LEARNERS = tuple(registry.paper_learners())
+"""The learners tuned: the paper's five."""
 BC, DQN, DQNRB, PPO, PPOBC = (
     registry.BC,
     registry.named.dqn,
@@ -54,7 +55,6 @@ BC, DQN, DQNRB, PPO, PPOBC = (
     registry.named.ppobc,
 )
 """The learners the page's sentences name one by one."""
-"""The learners tuned: the paper's five."""
 
 
 def study_folder(learner: str) -> str:
@@ -707,35 +707,21 @@ def _two_cores(walls: dict[str, float], starts_from: dict[str, str]) -> tuple[fl
 def _question_cost(studies: Studies) -> str:
     """What the whole question costs on two cores, from the studies run again and the tuned
     study's runs, against the issue's goal; where the studies' time not training went."""
+    exported = {learner: _record(studies, learner) for learner in LEARNERS}
     reruns = {learner: _record(studies, learner, rerun_folder) for learner in LEARNERS}
-    reruns = {learner: record for learner, record in reruns.items() if record is not None}
     walls = {learner: _study_wall(record) for learner, record in reruns.items()}
     _borne_out("run again from scratch without a stop", None not in walls.values())
-    exported = {learner: _study_seconds(_record(studies, learner)) for learner in LEARNERS}
-    # A study not run again yet stands in with its seconds as exported: more than it takes alone.
-    stand_ins = [learner for learner in LEARNERS if learner not in reruns]
-    walls = {learner: walls.get(learner, exported[learner]) for learner in LEARNERS}
     packed, cores = _two_cores(walls, STARTS_FROM)
     tuned = sum(sum(seconds) for seconds in run_walls(studies, TUNED, LEARNERS).values())
     hours = (packed + tuned / CORES) / 3600
-    longest = max(reruns, key=walls.get)
+    longest = max(walls, key=walls.get)
     ran = "; ".join(f"core {k + 1}: {', then '.join(map(_name, core))}" for k, core in enumerate(cores))
-    differ = [learner for learner in reruns if not _record(studies, learner).same_choice(reruns[learner])]
+    differ = [learner for learner in LEARNERS if not exported[learner].same_choice(reruns[learner])]
     return paragraph(
-        f"**What the question costs, measured again.** Run again from scratch without a stop, "
-        f"the studies of {_names(reruns)} took {sum(walls[learner] for learner in reruns) / 60:,.0f} minutes of one "
-        f"core, trials and re-training, against {sum(exported[learner] for learner in reruns) / 60:,.0f} as "
-        f"exported from a shared machine; the longest, {_name(longest)}'s, {walls[longest] / 60:.0f} minutes.",
-        *(
-            [
-                f"{_names(stand_ins, possessive=True)} {'study was' if len(stand_ins) == 1 else 'studies were'} not "
-                f"run again yet: {'its' if len(stand_ins) == 1 else 'their'} minutes as exported stand in "
-                f"({', '.join(f'{exported[learner] / 60:.0f}' for learner in stand_ins)}), more than "
-                f"{'it takes' if len(stand_ins) == 1 else 'they take'} on an idle machine."
-            ]
-            if stand_ins
-            else []
-        ),
+        f"**What the question costs, measured again.** Run again from scratch without a stop, the "
+        f"{number_word(len(walls))} studies took {sum(walls.values()) / 60:,.0f} minutes of one core, trials and "
+        f"re-training, against {sum(map(_study_seconds, exported.values())) / 60:,.0f} as exported from a shared "
+        f"machine; the longest, {_name(longest)}'s, {walls[longest] / 60:.0f} minutes.",
         f"On {number_word(CORES)} cores, a study on each and {_name(BC)}'s before {_name(PPOBC)}'s (which starts "
         f"from {_name(BC)}'s settings), they take {packed / 60:.0f} minutes ({ran}), and the tuned study's runs, "
         f"{tuned:,.0f} s of one core, {number_word(CORES)} at a time, about {tuned / CORES / 60:.0f} more: the "
@@ -743,8 +729,8 @@ def _question_cost(studies: Studies) -> str:
         f"{GOAL_HOURS} hours is {'met' if hours <= GOAL_HOURS else 'not met'}.",
         _reruns_overhead(reruns),
         (
-            f"{_names(differ)} chose other settings when run again ({_differs(studies, reruns, differ)}); the tuned "
-            "study keeps the exported choice, since its tests are run once."
+            f"{_names(differ)} chose other settings when run again ({_differs(exported, reruns, differ)}); the "
+            "tuned study keeps the exported choice, since its tests are run once."
             if differ
             else "Every study run again chose the settings it had chosen before."
         ),
@@ -766,8 +752,9 @@ def _percents(shares) -> str:
 def _reruns_overhead(reruns: dict[str, TuningRecord]) -> str:
     """The share of the reruns' worker time and of their median trial that was not training,
     and why the median trial compiles little: its shapes were compiled by a trial before."""
-    shares = {learner: record.costs()["fit_overhead_share"] for learner, record in reruns.items()}
-    medians = [record.costs()["overhead_share_median"] for record in reruns.values()]
+    costs = {learner: record.costs() for learner, record in reruns.items()}
+    shares = {learner: cost["fit_overhead_share"] for learner, cost in costs.items()}
+    medians = [cost["overhead_share_median"] for cost in costs.values()]
     over = [learner for learner, share in shares.items() if share > TRIAL_OVERHEAD_GOAL]
     compiling = [record.trials for record in reruns.values() if any(t["compile_s"] > 0 for t in record.trials)]
     first_later = [
@@ -789,11 +776,11 @@ def _reruns_overhead(reruns: dict[str, TuningRecord]) -> str:
     )
 
 
-def _differs(studies: Studies, reruns: dict[str, TuningRecord], learners: list[str]) -> str:
+def _differs(exported: dict[str, TuningRecord], reruns: dict[str, TuningRecord], learners: list[str]) -> str:
     """Each of `learners`' rerun choice's mean over its new runs against the exported choice's."""
     said = [
         f"{reruns[learner].chosen()['mean']:.2f} over its new runs against the exported choice's "
-        f"{_record(studies, learner).chosen()['mean']:.2f}"
+        f"{exported[learner].chosen()['mean']:.2f}"
         for learner in learners
     ]
     if len(learners) == 1:
@@ -910,7 +897,7 @@ TEXTS = (
     ),
     PageText(
         "question-7-question-cost",
-        (*STUDY_FOLDERS, TUNED),
+        (*STUDY_FOLDERS, *RERUN_FOLDERS, TUNED),
         f"the rerun table, {TUNING_SOURCE}, and wall_s of each run's metrics.json in results/{TUNED}",
         _question_cost,
     ),
